@@ -1,0 +1,33 @@
+"""Package exceptions. Each carries the diagnostic it reports (which file, element, key or value)."""
+from __future__ import annotations
+
+
+class ZmpPathfollowError(Exception):
+    """Root of every error this package raises on purpose."""
+
+
+class ModelError(ZmpPathfollowError):
+    """A URDF or robot description that cannot be used: names the file and the element."""
+
+    def __init__(self, message: str, *, path: str | None = None, element: str | None = None):
+        self.path = path
+        self.element = element
+        super().__init__(f"{path}: {message}" if path else message)
+
+
+class GaitError(ZmpPathfollowError):
+    """A gait file that does not follow `zmp-pathfollow-gait/1`: names the file and the key."""
+
+    def __init__(self, message: str, *, path: str | None = None, key: str | None = None):
+        self.path = path
+        self.key = key
+        super().__init__(f"{path}: {message}" if path else message)
+
+
+class ControlError(ZmpPathfollowError):
+    """The control law cannot be evaluated (e.g. the s-acceleration denominator vanishes)."""
+
+    def __init__(self, message: str, *, s: float | None = None, value: float | None = None):
+        self.s = s
+        self.value = value
+        super().__init__(message)

@@ -1,0 +1,188 @@
+"""Gait files (`zmp-pathfollow-gait/1`, shared/GAIT_FORMAT.md): the joint path q_d(s) and ZMP path l_d(s).
+
+q_d(s) is a polynomial per role, coefficients highest power first (seed eq. 33 for degree 4);
+l_d(s) = start + (end - start) s. Evaluation is vectorised over s.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .description import ROLES, RobotDescription
+from .errors import GaitError
+
+FORMAT = "zmp-pathfollow-gait/1"
+#: The gait the package ships (designed by `scripts.design_gait`; its record is in the file).
+DEFAULT_GAIT = Path(__file__).resolve().parent / "data" / "default_gait.json"
+
+_TOP_KEYS = {"format", "description", "joint_path", "zmp_path"}
+_REQUIRED_TOP = {"format", "joint_path", "zmp_path"}
+
+
+def _poly_derivative(coeffs: np.ndarray) -> np.ndarray:
+    """Row-wise derivative of highest-power-first coefficient rows, keeping the column count."""
+    deg = coeffs.shape[1] - 1
+    powers = np.arange(deg, 0, -1, dtype=float)
+    out = np.zeros_like(coeffs)
+    out[:, 1:] = coeffs[:, :-1] * powers
+    return out
+
+
+@dataclass(frozen=True)
+class Gait:
+    """One step of a periodic gait: q_d(s) in role order and l_d(s), for s in [0, 1].
+
+    `coefficients` is 6 x (d+1), highest power first, every row padded with leading zeros to the
+    largest degree d; `degrees` keeps each role's own degree so that saving writes what was read.
+    """
+
+    coefficients: np.ndarray
+    zmp_start: float
+    zmp_end: float
+    description: str = ""
+    degrees: tuple[int, ...] = ()
+    source: str | None = None
+    _stack: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        c = np.array(self.coefficients, dtype=float)
+        if c.ndim != 2 or c.shape[0] != len(ROLES) or c.shape[1] < 2:
+            raise GaitError(f"coefficients must be a 6 x (degree+1) array, got shape {c.shape}",
+                            path=self.source, key="joint_path.coefficients")
+        c.setflags(write=False)
+        object.__setattr__(self, "coefficients", c)
+        if not self.degrees:
+            object.__setattr__(self, "degrees", (c.shape[1] - 1,) * len(ROLES))
+        d1 = _poly_derivative(c)
+        stack = np.vstack((c, d1, _poly_derivative(d1)))
+        stack.setflags(write=False)
+        object.__setattr__(self, "_stack", stack)
+
+    @property
+    def degree(self) -> int:
+        """Largest polynomial degree among the roles."""
+        return self.coefficients.shape[1] - 1
+
+    def path(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q_d(s), q_d'(s), q_d''(s) at a scalar s (one matrix-vector product)."""
+        powers = s ** np.arange(self.degree, -1, -1, dtype=float)
+        out = self._stack @ powers
+        return out[:6], out[6:12], out[12:]
+
+    def path_grid(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q_d, q_d', q_d'' on an array of s, each of shape (len(s), 6)."""
+        s = np.asarray(s, dtype=float)
+        powers = s[:, None] ** np.arange(self.degree, -1, -1, dtype=float)[None, :]
+        out = powers @ self._stack.T
+        return out[:, :6], out[:, 6:12], out[:, 12:]
+
+    def zmp(self, s: float | np.ndarray) -> float | np.ndarray:
+        """l_d(s) = start + (end - start) s [m]."""
+        return self.zmp_start + (self.zmp_end - self.zmp_start) * s
+
+    @property
+    def zmp_slope(self) -> float:
+        """dl_d/ds [m]."""
+        return self.zmp_end - self.zmp_start
+
+    def check_zmp_on_sole(self, robot: RobotDescription) -> None:
+        """Raise `GaitError` if l_d(s) leaves [heel_x, toe_x] of the robot's sole (it is linear in s)."""
+        for key, value in (("zmp_path.start", self.zmp_start), ("zmp_path.end", self.zmp_end)):
+            if not robot.heel_x <= value <= robot.toe_x:
+                raise GaitError(f"{key} = {value} m leaves the sole [{robot.heel_x}, {robot.toe_x}] m",
+                                path=self.source, key=key)
+
+    def to_dict(self) -> dict:
+        """The gait as a `zmp-pathfollow-gait/1` JSON object."""
+        coeffs = {role: [float(v) for v in row[len(row) - 1 - deg:]]
+                  for role, row, deg in zip(ROLES, self.coefficients, self.degrees)}
+        return {
+            "format": FORMAT,
+            "description": self.description,
+            "joint_path": {"basis": "monomial", "coefficients": coeffs},
+            "zmp_path": {"start": float(self.zmp_start), "end": float(self.zmp_end)},
+        }
+
+
+def _number(value: object, key: str, path: str | None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise GaitError(f"{key} must be a finite number, got {value!r}", path=path, key=key)
+    return float(value)
+
+
+def _check_keys(obj: object, allowed: set[str], required: set[str], where: str, path: str | None) -> dict:
+    if not isinstance(obj, dict):
+        raise GaitError(f"{where} must be a JSON object, got {type(obj).__name__}", path=path, key=where)
+    for key in obj:
+        if key not in allowed:
+            name = f"{where}.{key}" if where else key
+            raise GaitError(f"unknown key '{name}' (allowed: {', '.join(sorted(allowed))})", path=path, key=name)
+    for key in sorted(required):
+        if key not in obj:
+            name = f"{where}.{key}" if where else key
+            raise GaitError(f"missing key '{name}'", path=path, key=name)
+    return obj
+
+
+def gait_from_dict(obj: object, source: str | None = None,
+                   robot: RobotDescription | None = None) -> Gait:
+    """Validate a `zmp-pathfollow-gait/1` object and build the `Gait`; errors name the key."""
+    top = _check_keys(obj, _TOP_KEYS, _REQUIRED_TOP, "", source)
+    if top["format"] != FORMAT:
+        raise GaitError(f"format is {top['format']!r}, expected {FORMAT!r}", path=source, key="format")
+    description = top.get("description", "")
+    if not isinstance(description, str):
+        raise GaitError("description must be a string", path=source, key="description")
+    jp = _check_keys(top["joint_path"], {"basis", "coefficients"}, {"basis", "coefficients"},
+                     "joint_path", source)
+    if jp["basis"] != "monomial":
+        raise GaitError(f"joint_path.basis is {jp['basis']!r}, only 'monomial' is defined",
+                        path=source, key="joint_path.basis")
+    coeffs = _check_keys(jp["coefficients"], set(ROLES), set(ROLES), "joint_path.coefficients", source)
+    rows = []
+    for role in ROLES:
+        key = f"joint_path.coefficients.{role}"
+        values = coeffs[role]
+        if not isinstance(values, list) or not values:
+            raise GaitError(f"{key} must be a non-empty list of numbers", path=source, key=key)
+        rows.append([_number(v, f"{key}[{i}]", source) for i, v in enumerate(values)])
+    degrees = tuple(len(r) - 1 for r in rows)
+    if min(degrees) < 1:
+        role = ROLES[degrees.index(min(degrees))]
+        raise GaitError(f"joint_path.coefficients.{role} has degree 0; a joint path needs degree >= 1",
+                        path=source, key=f"joint_path.coefficients.{role}")
+    width = max(degrees) + 1
+    matrix = np.array([[0.0] * (width - len(r)) + r for r in rows])
+    zp = _check_keys(top["zmp_path"], {"start", "end"}, {"start", "end"}, "zmp_path", source)
+    gait = Gait(coefficients=matrix,
+                zmp_start=_number(zp["start"], "zmp_path.start", source),
+                zmp_end=_number(zp["end"], "zmp_path.end", source),
+                description=description, degrees=degrees, source=source)
+    gait.check_zmp_on_sole(robot or RobotDescription())
+    return gait
+
+
+def load_gait(path: str | Path = DEFAULT_GAIT, robot: RobotDescription | None = None) -> Gait:
+    """Read and validate a gait file; `GaitError` names the file and the offending key."""
+    spath = str(path)
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise GaitError("gait file not found", path=spath) from None
+    except OSError as exc:
+        raise GaitError(f"cannot read gait file ({exc.strerror})", path=spath) from None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GaitError(f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})",
+                        path=spath) from None
+    return gait_from_dict(obj, source=spath, robot=robot)
+
+
+def save_gait(gait: Gait, path: str | Path) -> None:
+    """Write a gait file in `zmp-pathfollow-gait/1`."""
+    Path(path).write_text(json.dumps(gait.to_dict(), indent=2) + "\n")

@@ -1,0 +1,379 @@
+"""Pinocchio model of a sagittal biped in single support (stance sole flat and fixed on the ground).
+
+The URDF is loaded twice: with its root link fixed (kinematics of the tree) and with a planar root
+joint PX + PZ + RY (`JointModelPlanar` is the x-y plane, the wrong one) for dynamics and impacts.
+With the stance sole fixed flat, the 6 joint angles q (in role order, `description.ROLES`) fix the
+whole floating configuration q_f; the stance sole's constraint J_c q̇_f = 0 (3 rows: x, z, pitch)
+fixes the base velocity. Writing q̇_f = T(q) q̇ + 0 and q̈_f = T q̈ + a_0 (a_0 is the base acceleration
+that keeps the sole still when q̈ = 0), the constrained dynamics
+
+    M_f q̈_f + h_f = Sᵀ τ + J_cᵀ λ,          J_c q̈_f + J̇_c q̇_f = 0            (DESIGN.md)
+
+reduce to M q̈ + h = τ with M = Tᵀ M_f T, h = Tᵀ (M_f a_0 + h_f) (Tᵀ J_cᵀ = 0), and the three
+unactuated base rows give the ground wrench λ = (F_x, F_z, M_y) on the stance foot at the sole origin,
+affine in q̈. Its zero moment point, measured from the point below the stance ankle, is l = -M_y / F_z.
+"""
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .description import DEFAULT_URDF, N_JOINTS, SIDES, RobotDescription, other_side
+from .errors import ModelError
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Rows of a 6-D spatial quantity that live in the sagittal plane: x, z, pitch (about y).
+PLANAR_ROWS = (0, 2, 4)
+_AXIS_TOL = 1e-9
+
+
+def planar_root_joint() -> pin.JointModelComposite:
+    """The sagittal floating root: translation x, translation z, rotation about y (in that order)."""
+    joint = pin.JointModelComposite()
+    joint.addJoint(pin.JointModelPX())
+    joint.addJoint(pin.JointModelPZ())
+    joint.addJoint(pin.JointModelRY())
+    return joint
+
+
+def swap_roles(x: np.ndarray) -> np.ndarray:
+    """Exchange the stance and swing halves of a role-ordered 6-vector (the leg swap at impact).
+
+    Both legs hang from the torso with the same joint conventions, so the swap is a plain exchange of
+    left and right values; it is an involution.
+    """
+    return np.concatenate((x[3:], x[:3]))
+
+
+def validate_urdf(path: Path, description: RobotDescription) -> None:
+    """Check the URDF file for what this package needs, before Pinocchio sees it.
+
+    Raises `ModelError` naming the file and the element: missing or unparsable file, a missing joint or
+    sole frame, a joint that is not revolute about +y, a non-positive mass or inertia.
+    """
+    spath = str(path)
+    if not path.is_file():
+        raise ModelError("URDF file not found", path=spath)
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ModelError(f"URDF is not valid XML ({exc})", path=spath) from None
+    if root.tag != "robot":
+        raise ModelError(f"root element is <{root.tag}>, expected <robot>", path=spath, element=root.tag)
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    links = {link.get("name"): link for link in root.findall("link")}
+    for side in SIDES:
+        for name in description.joints(side):
+            joint = joints.get(name)
+            if joint is None:
+                raise ModelError(f"joint '{name}' is missing", path=spath, element=name)
+            if joint.get("type") not in ("revolute", "continuous"):
+                raise ModelError(f"joint '{name}' is of type '{joint.get('type')}', expected revolute",
+                                 path=spath, element=name)
+            axis_el = joint.find("axis")
+            axis_text = axis_el.get("xyz", "1 0 0") if axis_el is not None else "1 0 0"
+            try:
+                axis = np.array([float(v) for v in axis_text.split()])
+            except ValueError:
+                raise ModelError(f"joint '{name}' has an unreadable axis '{axis_text}'",
+                                 path=spath, element=name) from None
+            if axis.shape != (3,) or np.linalg.norm(axis - (0.0, 1.0, 0.0)) > _AXIS_TOL:
+                raise ModelError(f"joint '{name}' axis is ({axis_text}), expected (0 1 0) (+y)",
+                                 path=spath, element=name)
+            rpy = joint.find("origin")
+            if rpy is not None and any(abs(float(v)) > _AXIS_TOL for v in rpy.get("rpy", "0 0 0").split()):
+                raise ModelError(f"joint '{name}' origin is rotated (rpy={rpy.get('rpy')}); "
+                                 "the sagittal model needs unrotated joint frames", path=spath, element=name)
+        sole = description.sole(side)
+        if sole not in links and sole not in joints:
+            raise ModelError(f"sole frame '{sole}' is missing (no link or joint of that name)",
+                             path=spath, element=sole)
+    for name, link in links.items():
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        mass_el = inertial.find("mass")
+        mass = float(mass_el.get("value", "nan")) if mass_el is not None else math.nan
+        if not mass > 0.0:
+            raise ModelError(f"link '{name}' has mass {mass}, which is not positive",
+                             path=spath, element=name)
+        inertia_el = inertial.find("inertia")
+        if inertia_el is None:
+            raise ModelError(f"link '{name}' has no <inertia>", path=spath, element=name)
+        c = {k: float(inertia_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        tensor = np.array([[c["ixx"], c["ixy"], c["ixz"]],
+                           [c["ixy"], c["iyy"], c["iyz"]],
+                           [c["ixz"], c["iyz"], c["izz"]]])
+        eig = np.linalg.eigvalsh(tensor)
+        if not eig.min() > 0.0:
+            raise ModelError(f"link '{name}' inertia is not positive definite "
+                             f"(ixx={c['ixx']}, iyy={c['iyy']}, izz={c['izz']}, smallest eigenvalue {eig.min():.3g})",
+                             path=spath, element=name)
+
+
+def planar_pose(placement: pin.SE3) -> np.ndarray:
+    """(x, z, pitch) of a frame whose rotation is about y only: R = R_y(pitch), R[0,2] = sin(pitch)."""
+    r = placement.rotation
+    return np.array([placement.translation[0], placement.translation[2], math.atan2(r[0, 2], r[0, 0])])
+
+
+@dataclass(frozen=True)
+class FootPoints:
+    """Heel and toe of one sole in the world: positions (x, z) and velocities (ẋ, ż) [m, m/s]."""
+
+    heel: np.ndarray
+    toe: np.ndarray
+    heel_velocity: np.ndarray
+    toe_velocity: np.ndarray
+
+
+@dataclass(frozen=True)
+class SingleSupport:
+    """Dynamics of one single-support state, in role order (stance hip, knee, ankle, swing ...).
+
+    M q̈ + h = τ; ground wrench on the stance foot λ = (F_x, F_z, M_y) = W q̈ + w at the stance sole
+    origin, world axes. Also the floating state (q_f, v_f), the map q̇_f = T q̇, the base drift a_0,
+    and the swing sole's pose (x, z, pitch) and velocity in the world.
+    """
+
+    side: str
+    q: np.ndarray
+    dq: np.ndarray
+    q_f: np.ndarray
+    v_f: np.ndarray
+    T: np.ndarray
+    a0: np.ndarray
+    M: np.ndarray
+    h: np.ndarray
+    W: np.ndarray
+    w: np.ndarray
+    swing_pose: np.ndarray
+    swing_velocity: np.ndarray
+
+    def wrench(self, ddq: np.ndarray) -> np.ndarray:
+        """Ground wrench (F_x, F_z, M_y) on the stance foot for joint accelerations q̈ [N, N, N·m]."""
+        return self.W @ ddq + self.w
+
+    def zmp(self, ddq: np.ndarray) -> float:
+        """ZMP l = -M_y / F_z [m] from the point below the stance ankle, forward positive."""
+        lam = self.wrench(ddq)
+        return -lam[2] / lam[1]
+
+    def zmp_row(self, l: float) -> tuple[np.ndarray, float]:
+        """(a, b) with a·q̈ + b = M_y + l F_z, which vanishes iff the ZMP is at l (eq. 10 form)."""
+        return self.W[2] + l * self.W[1], float(self.w[2] + l * self.w[1])
+
+    def forward_dynamics(self, tau: np.ndarray) -> np.ndarray:
+        """Joint accelerations q̈ = M⁻¹ (τ - h) of the constrained plant."""
+        return np.linalg.solve(self.M, tau - self.h)
+
+    def inverse_dynamics(self, ddq: np.ndarray) -> np.ndarray:
+        """Torques τ = M q̈ + h (eq. 29)."""
+        return self.M @ ddq + self.h
+
+
+@dataclass(frozen=True)
+class Centroidal:
+    """Centre of mass and angular momentum about the point A0 below the stance ankle (the paper's route).
+
+    x_G, z_G; J_G (2x6) and drift (J̇_G q̇, 2) so that (ẍ_G, z̈_G) = J_G q̈ + drift; L = N q̇ about A0
+    and L̇ = N q̈ + Ṅq̇ (`N_drift`). Ground reaction R = m (J_G q̈ + drift) + m g e_z; ZMP from
+    l R_z = m g x_G - L̇, i.e. eq. 10 (N_0 + l N_L) q̈ + h_0 + l h_l = 0 with
+    N_0 = N, N_L = m ∂z_G/∂q, h_0 = Ṅq̇ - m g x_G, h_l = m (q̇ᵀ ∂²z_G/∂q² q̇ + g).
+    """
+
+    mass: float
+    gravity: float
+    com: np.ndarray
+    com_jacobian: np.ndarray
+    com_drift: np.ndarray
+    N: np.ndarray
+    N_drift: float
+
+    def reaction(self, ddq: np.ndarray) -> np.ndarray:
+        """Ground reaction force (R_x, R_z) = m (G̈ + g e_z) [N] (the paper's eqs. 5-6)."""
+        acc = self.com_jacobian @ ddq + self.com_drift
+        return self.mass * (acc + np.array([0.0, self.gravity]))
+
+    def zmp_equation(self, l: float) -> tuple[np.ndarray, float]:
+        """(N_0 + l N_L, h_0 + l h_l) of eq. 10 (corrected)."""
+        m, g = self.mass, self.gravity
+        a = self.N + l * m * self.com_jacobian[1]
+        b = self.N_drift - m * g * self.com[0] + l * m * (self.com_drift[1] + g)
+        return a, b
+
+    def zmp(self, ddq: np.ndarray) -> float:
+        """l = (m g x_G - L̇) / R_z [m]."""
+        r_z = self.reaction(ddq)[1]
+        return (self.mass * self.gravity * self.com[0] - (self.N @ ddq + self.N_drift)) / r_z
+
+
+class Biped:
+    """A sagittal biped from a URDF, in single support on either leg.
+
+    `q`, `dq`, `ddq` are always the 6 joint values in role order for the given stance `side`.
+    """
+
+    def __init__(self, urdf: str | Path = DEFAULT_URDF, description: RobotDescription | None = None):
+        self.urdf_path = Path(urdf)
+        self.description = description or RobotDescription()
+        validate_urdf(self.urdf_path, self.description)
+        try:
+            self.model = pin.buildModelFromUrdf(str(self.urdf_path), planar_root_joint())
+            self.fixed_model = pin.buildModelFromUrdf(str(self.urdf_path))
+        except (RuntimeError, ValueError) as exc:
+            raise ModelError(f"Pinocchio cannot load the URDF ({exc})", path=str(self.urdf_path)) from None
+        self.data = self.model.createData()
+        self.fixed_data = self.fixed_model.createData()
+        self.mass = float(pin.computeTotalMass(self.model))
+        self.gravity = float(-self.model.gravity.linear[2])
+        self._v_idx = {side: self._role_indices(side) for side in SIDES}
+        self._sole_id = {}
+        for side in SIDES:
+            name = self.description.sole(side)
+            if not self.model.existFrame(name):
+                raise ModelError(f"sole frame '{name}' is not in the Pinocchio model",
+                                 path=str(self.urdf_path), element=name)
+            self._sole_id[side] = self.model.getFrameId(name)
+        self._fixed_sole_id = {side: self.fixed_model.getFrameId(self.description.sole(side)) for side in SIDES}
+        self._fixed_q_idx = {
+            side: np.array([self.fixed_model.joints[self.fixed_model.getJointId(n)].idx_q
+                            for n in self._role_names(side)])
+            for side in SIDES
+        }
+        self._zero_v = np.zeros(self.model.nv)
+
+    # -- role map -----------------------------------------------------------------------------
+    def _role_names(self, side: str) -> tuple[str, ...]:
+        return self.description.joints(side) + self.description.joints(other_side(side))
+
+    def _role_indices(self, side: str) -> np.ndarray:
+        idx = []
+        for name in self._role_names(side):
+            jid = self.model.getJointId(name)
+            joint = self.model.joints[jid]
+            if joint.nq != 1 or joint.nv != 1:
+                raise ModelError(f"joint '{name}' is not a 1-dof revolute joint",
+                                 path=str(self.urdf_path), element=name)
+            idx.append(joint.idx_v)
+        return np.array(idx)
+
+    def joint_indices(self, side: str) -> np.ndarray:
+        """Indices into q_f (and v_f) of the 6 joints in role order, for stance `side`."""
+        return self._v_idx[side]
+
+    def sole_frame_id(self, side: str) -> int:
+        """Pinocchio frame id (floating model) of a leg's sole."""
+        return self._sole_id[side]
+
+    # -- kinematics ---------------------------------------------------------------------------
+    def configuration(self, side: str, q: np.ndarray, stance_x: float = 0.0) -> np.ndarray:
+        """Floating configuration q_f with the `side` sole flat on the ground at (stance_x, 0)."""
+        fq = np.zeros(self.fixed_model.nq)
+        fq[self._fixed_q_idx[side]] = q
+        pin.forwardKinematics(self.fixed_model, self.fixed_data, fq)
+        rel = planar_pose(pin.updateFramePlacement(self.fixed_model, self.fixed_data,
+                                                   self._fixed_sole_id[side]))
+        # base ∘ rel = (stance_x, 0, 0): pitch_b = -pitch_rel, p_b = p - R_y(pitch_b) p_rel
+        th = -rel[2]
+        c, s = math.cos(th), math.sin(th)
+        q_f = np.empty(self.model.nq)
+        q_f[0] = stance_x - (c * rel[0] + s * rel[1])
+        q_f[1] = -(-s * rel[0] + c * rel[1])
+        q_f[2] = th
+        q_f[self._v_idx[side]] = q
+        return q_f
+
+    def sole_jacobian(self, side: str, q_f: np.ndarray) -> np.ndarray:
+        """3x9 Jacobian of a sole's (ẋ, ż, ω_y) at its origin, world axes, at configuration q_f."""
+        pin.computeJointJacobians(self.model, self.data, q_f)
+        return pin.getFrameJacobian(self.model, self.data, self._sole_id[side], _LWA)[PLANAR_ROWS, :]
+
+    def velocity_map(self, side: str, q_f: np.ndarray) -> np.ndarray:
+        """T (9x6) with q̇_f = T q̇ for the `side` sole held still: base rows -J_b⁻¹ J_q."""
+        J = self.sole_jacobian(side, q_f)
+        idx = self._v_idx[side]
+        T = np.zeros((self.model.nv, N_JOINTS))
+        T[:3] = -np.linalg.solve(J[:, :3], J[:, idx])
+        T[idx, np.arange(N_JOINTS)] = 1.0
+        return T
+
+    def sole_pose(self, side: str, q_f: np.ndarray) -> np.ndarray:
+        """(x, z, pitch) of a leg's sole in the world."""
+        pin.framesForwardKinematics(self.model, self.data, q_f)
+        return planar_pose(self.data.oMf[self._sole_id[side]])
+
+    def sole_velocity(self, side: str, q_f: np.ndarray, v_f: np.ndarray) -> np.ndarray:
+        """(ẋ, ż, ω_y) of a leg's sole origin in the world."""
+        pin.forwardKinematics(self.model, self.data, q_f, v_f)
+        vel = pin.getFrameVelocity(self.model, self.data, self._sole_id[side], _LWA)
+        return np.array([vel.linear[0], vel.linear[2], vel.angular[1]])
+
+    def foot_points(self, pose: np.ndarray, velocity: np.ndarray) -> FootPoints:
+        """Heel and toe of a sole with planar pose (x, z, pitch) and velocity (ẋ, ż, ω)."""
+        x, z, th = pose
+        c, s = math.cos(th), math.sin(th)
+        pts = []
+        for d in (self.description.heel_x, self.description.toe_x):
+            r = np.array([c * d, -s * d])  # R_y(th) (d, 0, 0) in (x, z)
+            # ω e_y × r = (ω r_z, -ω r_x)
+            pts.append((pose[:2] + r, velocity[:2] + velocity[2] * np.array([r[1], -r[0]])))
+        return FootPoints(heel=pts[0][0], toe=pts[1][0], heel_velocity=pts[0][1], toe_velocity=pts[1][1])
+
+    # -- dynamics -----------------------------------------------------------------------------
+    def support(self, side: str, q: np.ndarray, dq: np.ndarray, stance_x: float = 0.0) -> SingleSupport:
+        """Constrained single-support dynamics at (q, q̇) with the `side` sole flat at (stance_x, 0)."""
+        model, data = self.model, self.data
+        q = np.asarray(q, dtype=float)
+        dq = np.asarray(dq, dtype=float)
+        idx = self._v_idx[side]
+        sole = self._sole_id[side]
+        q_f = self.configuration(side, q, stance_x)
+        T = self.velocity_map(side, q_f)
+        Jb = pin.getFrameJacobian(model, data, sole, _LWA)[PLANAR_ROWS, :3]
+        v_f = T @ dq
+        # J̇_c q̇_f: the sole's acceleration with every q̈_f = 0 (its velocity is zero, so the spatial
+        # and classical accelerations coincide).
+        pin.forwardKinematics(model, data, q_f, v_f, self._zero_v)
+        gamma = pin.getFrameClassicalAcceleration(model, data, sole, _LWA)
+        a0 = np.zeros(model.nv)
+        a0[:3] = -np.linalg.solve(Jb, np.array([gamma.linear[0], gamma.linear[2], gamma.angular[1]]))
+        swing = self._sole_id[other_side(side)]
+        swing_pose = planar_pose(pin.updateFramePlacement(model, data, swing))
+        vel = pin.getFrameVelocity(model, data, swing, _LWA)
+        swing_velocity = np.array([vel.linear[0], vel.linear[2], vel.angular[1]])
+        Mf = pin.crba(model, data, q_f)
+        hf = pin.nonLinearEffects(model, data, q_f, v_f)
+        bias = Mf @ a0 + hf
+        M = T.T @ Mf @ T
+        h = T.T @ bias
+        JbT = Jb.T
+        W = np.linalg.solve(JbT, Mf[:3] @ T)
+        w = np.linalg.solve(JbT, bias[:3])
+        return SingleSupport(side=side, q=q, dq=dq, q_f=q_f, v_f=v_f, T=T, a0=a0, M=M, h=h, W=W, w=w,
+                             swing_pose=swing_pose, swing_velocity=swing_velocity)
+
+    def centroidal(self, support: SingleSupport) -> Centroidal:
+        """CoM and angular momentum about A0 for a single-support state (the paper's route, eq. 10)."""
+        model, data = self.model, self.data
+        q_f, v_f, T, a0 = support.q_f, support.v_f, support.T, support.a0
+        stance_x = self.sole_pose(support.side, q_f)[0]
+        pin.centerOfMass(model, data, q_f, v_f, a0)
+        com = np.array([data.com[0][0] - stance_x, data.com[0][2]])
+        acom = np.array([data.acom[0][0], data.acom[0][2]])
+        Jcom = pin.jacobianCenterOfMass(model, data, q_f)
+        Ag = pin.computeCentroidalMap(model, data, q_f)
+        pin.computeCentroidalMomentumTimeVariation(model, data, q_f, v_f, a0)
+        m = self.mass
+        x_g, z_g = com
+        # L_A0 = L_G + (r_G × m v_G)_y, (r × f)_y = r_z f_x - r_x f_z
+        N_f = Ag[4] + m * (z_g * Jcom[0] - x_g * Jcom[2])
+        # d/dt (r_G × m v_G) = r_G × m a_G, since v_G × m v_G = 0
+        N_drift = float(data.dhg.angular[1] + m * (z_g * acom[0] - x_g * acom[1]))
+        return Centroidal(mass=m, gravity=self.gravity, com=com, com_jacobian=Jcom[[0, 2]] @ T,
+                          com_drift=acom, N=N_f @ T, N_drift=N_drift)
