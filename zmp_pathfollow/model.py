@@ -122,6 +122,46 @@ def planar_pose(placement: pin.SE3) -> np.ndarray:
     return np.array([placement.translation[0], placement.translation[2], math.atan2(r[0, 2], r[0, 0])])
 
 
+def contact_wrench(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+                   a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Total wrench the environment exerts on a floating robot moving with (q, v, a), world frame.
+
+    RNEA's backward pass leaves in `data.f[1]` the spatial force the root joint transmits to its
+    subtree, i.e. the whole robot's momentum rate minus gravity (in the root's frame). Returns the
+    force f and the moment n about the world origin. Works for any root joint (planar or free-flyer).
+    RNEA does not update `data.oMi`; the root's placement is its `liMi` (its parent is the universe).
+    """
+    pin.rnea(model, data, q, v, a)
+    wrench = data.liMi[1].act(data.f[1])
+    return np.array(wrench.linear), np.array(wrench.angular)
+
+
+def zmp_from_wrench(force: np.ndarray, moment: np.ndarray, ground_z: float = 0.0) -> np.ndarray:
+    """ZMP (x, y) on the plane z = ground_z of a wrench (f, n about the world origin).
+
+    The moment about p = (p_x, p_y, z_0) is n - p × f; its horizontal part vanishes at
+    p_x = (-n_y + z_0 f_x) / f_z, p_y = (n_x + z_0 f_y) / f_z. In the sagittal plane, about the sole
+    origin, this is l = -M_y / F_z.
+    """
+    f, n = force, moment
+    return np.array([(-n[1] + ground_z * f[0]) / f[2], (n[0] + ground_z * f[1]) / f[2]])
+
+
+def centroidal_zmp(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+                   ground_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """ZMP (x, y) and ground force from the centre of mass and the centroidal angular momentum.
+
+    f = m (c̈ - g), n_O = L̇_G + c × f (L_G about the CoM), then the ZMP of (f, n_O): the paper's
+    route (eq. 10 in the plane), independent of RNEA's joint forces. Returns (zmp, f).
+    """
+    mass = pin.computeTotalMass(model)
+    c = pin.centerOfMass(model, data, q, v, a)
+    force = mass * (data.acom[0] - model.gravity.linear)
+    pin.computeCentroidalMomentumTimeVariation(model, data, q, v, a)
+    moment = np.array(data.dhg.angular) + np.cross(c, force)
+    return zmp_from_wrench(force, moment, ground_z), force
+
+
 @dataclass(frozen=True)
 class FootPoints:
     """Heel and toe of one sole in the world: positions (x, z) and velocities (ẋ, ż) [m, m/s]."""
