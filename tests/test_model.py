@@ -172,3 +172,19 @@ def test_swap_leaves_every_link_where_it_was(biped, rng, side):
 def _placements(biped: Biped, q_f: np.ndarray) -> list[pin.SE3]:
     pin.framesForwardKinematics(biped.model, biped.data, q_f)
     return [pin.SE3(m) for m in biped.data.oMf]
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_rerooted_stance_model_equals_projected_floating_model(biped, rng, side):
+    """The fast route (model re-rooted at the stance sole) against the constraint projection."""
+    for _ in range(20):
+        q, dq, _ = random_state(rng)
+        stance_x = rng.uniform(-1, 1)
+        fast = biped.support(side, q, dq, stance_x=stance_x)
+        ref = biped.support_floating(side, q, dq, stance_x=stance_x)
+        scale = {"M": 1.0, "h": 100.0, "W": 10.0, "w": 1000.0, "swing_pose": 1.0, "swing_velocity": 10.0}
+        for name, s in scale.items():
+            np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=0,
+                                       atol=ROUND_OFF * s, err_msg=name)
+        np.testing.assert_allclose(fast.M, fast.M.T, atol=1e-15)
+        assert np.linalg.eigvalsh(fast.M).min() > 0

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -173,27 +174,56 @@ class FootPoints:
 
 
 @dataclass(frozen=True)
+class FloatingState:
+    """A single-support state on the floating model: q_f, v_f = T q̇, and q̈_f = T q̈ + a0."""
+
+    q_f: np.ndarray
+    v_f: np.ndarray
+    T: np.ndarray
+    a0: np.ndarray
+
+
+@dataclass(frozen=True)
 class SingleSupport:
     """Dynamics of one single-support state, in role order (stance hip, knee, ankle, swing ...).
 
     M q̈ + h = τ; ground wrench on the stance foot λ = (F_x, F_z, M_y) = W q̈ + w at the stance sole
-    origin, world axes. Also the floating state (q_f, v_f), the map q̇_f = T q̇, the base drift a_0,
-    and the swing sole's pose (x, z, pitch) and velocity in the world.
+    origin, world axes; the swing sole's pose (x, z, pitch) and velocity in the world. The floating
+    state (q_f, v_f, T, a0) is computed on first use.
     """
 
     side: str
     q: np.ndarray
     dq: np.ndarray
-    q_f: np.ndarray
-    v_f: np.ndarray
-    T: np.ndarray
-    a0: np.ndarray
+    stance_x: float
     M: np.ndarray
     h: np.ndarray
     W: np.ndarray
     w: np.ndarray
     swing_pose: np.ndarray
     swing_velocity: np.ndarray
+    biped: "Biped" = field(repr=False, compare=False)
+
+    @cached_property
+    def floating(self) -> FloatingState:
+        """The same state on the floating model (the URDF with its planar root joint)."""
+        return self.biped.floating_state(self.side, self.q, self.dq, self.stance_x)
+
+    @property
+    def q_f(self) -> np.ndarray:
+        return self.floating.q_f
+
+    @property
+    def v_f(self) -> np.ndarray:
+        return self.floating.v_f
+
+    @property
+    def T(self) -> np.ndarray:
+        return self.floating.T
+
+    @property
+    def a0(self) -> np.ndarray:
+        return self.floating.a0
 
     def wrench(self, ddq: np.ndarray) -> np.ndarray:
         """Ground wrench (F_x, F_z, M_y) on the stance foot for joint accelerations q̈ [N, N, N·m]."""
@@ -215,6 +245,88 @@ class SingleSupport:
     def inverse_dynamics(self, ddq: np.ndarray) -> np.ndarray:
         """Torques τ = M q̈ + h (eq. 29)."""
         return self.M @ ddq + self.h
+
+
+class StanceModel:
+    """The biped re-rooted at one stance sole, so that single support needs no constraint projection.
+
+    Built from the URDF's own Pinocchio model: a planar root joint (PX, PZ, RY) sits at the stance
+    sole, then the stance foot, the stance ankle, knee and hip in reverse (each reversed joint's angle
+    is minus the URDF angle), the torso, and the swing leg as in the URDF. With the root at rest at
+    the origin (the sole held flat), one `crba` and one `nonLinearEffects` on this model give
+
+        M = M_f[3:, 3:],  h = h_f[3:]            (reduced dynamics M q̈ + h = τ)
+        λ = M_f[:3, 3:] q̈ + h_f[:3]              (the ground wrench the root must receive)
+
+    i.e. the same M, h, W, w as the projection of the floating model (tests check round-off
+    agreement), at a fraction of the cost. Requires unrotated joint frames (`validate_urdf`).
+    """
+
+    #: reversed-model joint index of each role: stance ankle, knee, hip come first, reversed
+    ORDER = np.array([2, 1, 0, 3, 4, 5])
+    SIGN = np.array([-1.0, -1.0, -1.0, 1.0, 1.0, 1.0])
+
+    def __init__(self, fixed: pin.Model, description: RobotDescription, side: str):
+        self.side = side
+        ids = [fixed.getJointId(n) for n in description.joints(side)]
+        swing_ids = [fixed.getJointId(n) for n in description.joints(other_side(side))]
+        hip, knee, ankle = ids
+        sole = fixed.frames[fixed.getFrameId(description.sole(side))]
+        if sole.parentJoint != ankle:
+            raise ModelError(f"sole frame '{sole.name}' is not attached to joint "
+                             f"'{description.joints(side)[2]}'", element=sole.name)
+        place = fixed.jointPlacements
+        model = pin.Model()
+        model.name = f"{fixed.name}_{side}_stance"
+        model.gravity = fixed.gravity
+        # inertia of a body re-expressed in a frame whose pose in the body's frame is `M_child`
+        root = model.addJoint(0, planar_root_joint(), pin.SE3.Identity(), "stance_sole_root")
+        sole_inv = sole.placement.inverse()
+        model.appendBodyToJoint(root, sole_inv.act(fixed.inertias[ankle]), pin.SE3.Identity())
+        j_ankle = model.addJoint(root, pin.JointModelRY(), sole_inv, "reversed_" + fixed.names[ankle])
+        model.appendBodyToJoint(j_ankle, place[ankle].inverse().act(fixed.inertias[knee]), pin.SE3.Identity())
+        j_knee = model.addJoint(j_ankle, pin.JointModelRY(), place[ankle].inverse(), "reversed_" + fixed.names[knee])
+        model.appendBodyToJoint(j_knee, place[knee].inverse().act(fixed.inertias[hip]), pin.SE3.Identity())
+        j_hip = model.addJoint(j_knee, pin.JointModelRY(), place[knee].inverse(), "reversed_" + fixed.names[hip])
+        torso_parent = fixed.parents[hip]
+        model.appendBodyToJoint(j_hip, place[hip].inverse().act(fixed.inertias[torso_parent]), pin.SE3.Identity())
+        parent, offset = j_hip, place[hip].inverse()
+        for jid in swing_ids:
+            parent = model.addJoint(parent, pin.JointModelRY(), offset * place[jid], fixed.names[jid])
+            model.appendBodyToJoint(parent, fixed.inertias[jid], pin.SE3.Identity())
+            offset = pin.SE3.Identity()
+        swing_sole = fixed.frames[fixed.getFrameId(description.sole(other_side(side)))]
+        self.swing_sole_id = model.addFrame(pin.Frame(swing_sole.name, parent, swing_sole.placement,
+                                                      pin.FrameType.OP_FRAME))
+        self.model = model
+        self.data = model.createData()
+        self._q = np.zeros(model.nq)
+        self._v = np.zeros(model.nv)
+        self._sel = 3 + self.ORDER
+        nv = model.nv
+        # flat indices into M_f for the role-ordered blocks (np.take beats fancy 2-D indexing)
+        self._m_idx = self._sel[:, None] * nv + self._sel[None, :]
+        self._w_idx = np.arange(3)[:, None] * nv + self._sel[None, :]
+        self._m_sign = np.outer(self.SIGN, self.SIGN)
+
+    def terms(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(M, h, W, w) in role order at (q, q̇): M q̈ + h = τ and λ = W q̈ + w."""
+        sel, sign = self._sel, self.SIGN
+        self._q[sel] = sign * q
+        self._v[sel] = sign * dq
+        Mf = pin.crba(self.model, self.data, self._q)
+        hf = pin.nonLinearEffects(self.model, self.data, self._q, self._v)
+        return (Mf.take(self._m_idx) * self._m_sign, hf.take(sel) * sign,
+                Mf.take(self._w_idx) * sign, hf[:3].copy())
+
+    def swing_sole(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Swing sole (x, z, pitch) relative to the stance sole, and its (ẋ, ż, ω_y)."""
+        self._q[self._sel] = self.SIGN * q
+        self._v[self._sel] = self.SIGN * dq
+        pin.forwardKinematics(self.model, self.data, self._q, self._v)
+        pose = planar_pose(pin.updateFramePlacement(self.model, self.data, self.swing_sole_id))
+        vel = pin.getFrameVelocity(self.model, self.data, self.swing_sole_id, _LWA)
+        return pose, np.array([vel.linear[0], vel.linear[2], vel.angular[1]])
 
 
 @dataclass(frozen=True)
@@ -287,6 +399,10 @@ class Biped:
             for side in SIDES
         }
         self._zero_v = np.zeros(self.model.nv)
+        if self.fixed_model.nq != N_JOINTS:
+            raise ModelError(f"the URDF has {self.fixed_model.nq} joint coordinates; a sagittal biped "
+                             f"of this package has exactly {N_JOINTS}", path=str(self.urdf_path))
+        self._stance = {side: StanceModel(self.fixed_model, self.description, side) for side in SIDES}
 
     # -- role map -----------------------------------------------------------------------------
     def _role_names(self, side: str) -> tuple[str, ...]:
@@ -366,12 +482,24 @@ class Biped:
         return FootPoints(heel=pts[0][0], toe=pts[1][0], heel_velocity=pts[0][1], toe_velocity=pts[1][1])
 
     # -- dynamics -----------------------------------------------------------------------------
+    def stance_model(self, side: str) -> StanceModel:
+        """The model re-rooted at the `side` sole (the fast route to single-support dynamics)."""
+        return self._stance[side]
+
     def support(self, side: str, q: np.ndarray, dq: np.ndarray, stance_x: float = 0.0) -> SingleSupport:
         """Constrained single-support dynamics at (q, q̇) with the `side` sole flat at (stance_x, 0)."""
-        model, data = self.model, self.data
         q = np.asarray(q, dtype=float)
         dq = np.asarray(dq, dtype=float)
-        idx = self._v_idx[side]
+        stance = self._stance[side]
+        M, h, W, w = stance.terms(q, dq)
+        pose, vel = stance.swing_sole(q, dq)
+        pose[0] += stance_x
+        return SingleSupport(side=side, q=q, dq=dq, stance_x=stance_x, M=M, h=h, W=W, w=w,
+                             swing_pose=pose, swing_velocity=vel, biped=self)
+
+    def floating_state(self, side: str, q: np.ndarray, dq: np.ndarray, stance_x: float = 0.0) -> FloatingState:
+        """q_f, v_f = T q̇ and the base drift a0 (q̈_f = T q̈ + a0) with the `side` sole held flat."""
+        model, data = self.model, self.data
         sole = self._sole_id[side]
         q_f = self.configuration(side, q, stance_x)
         T = self.velocity_map(side, q_f)
@@ -383,26 +511,36 @@ class Biped:
         gamma = pin.getFrameClassicalAcceleration(model, data, sole, _LWA)
         a0 = np.zeros(model.nv)
         a0[:3] = -np.linalg.solve(Jb, np.array([gamma.linear[0], gamma.linear[2], gamma.angular[1]]))
-        swing = self._sole_id[other_side(side)]
-        swing_pose = planar_pose(pin.updateFramePlacement(model, data, swing))
-        vel = pin.getFrameVelocity(model, data, swing, _LWA)
-        swing_velocity = np.array([vel.linear[0], vel.linear[2], vel.angular[1]])
-        Mf = pin.crba(model, data, q_f)
-        hf = pin.nonLinearEffects(model, data, q_f, v_f)
-        bias = Mf @ a0 + hf
-        M = T.T @ Mf @ T
-        h = T.T @ bias
-        JbT = Jb.T
-        W = np.linalg.solve(JbT, Mf[:3] @ T)
-        w = np.linalg.solve(JbT, bias[:3])
-        return SingleSupport(side=side, q=q, dq=dq, q_f=q_f, v_f=v_f, T=T, a0=a0, M=M, h=h, W=W, w=w,
-                             swing_pose=swing_pose, swing_velocity=swing_velocity)
+        return FloatingState(q_f=q_f, v_f=v_f, T=T, a0=a0)
+
+    def support_floating(self, side: str, q: np.ndarray, dq: np.ndarray, stance_x: float = 0.0) -> SingleSupport:
+        """The same as `support`, by projecting the floating model's dynamics (the reference route).
+
+        M = Tᵀ M_f T, h = Tᵀ (M_f a0 + h_f); the base rows M_f[b] q̈_f + h_f[b] = J_bᵀ λ give λ.
+        """
+        model, data = self.model, self.data
+        q = np.asarray(q, dtype=float)
+        dq = np.asarray(dq, dtype=float)
+        fs = self.floating_state(side, q, dq, stance_x)
+        Jb = self.sole_jacobian(side, fs.q_f)[:, :3]
+        swing = other_side(side)
+        pose = self.sole_pose(swing, fs.q_f)
+        vel = self.sole_velocity(swing, fs.q_f, fs.v_f)
+        Mf = pin.crba(model, data, fs.q_f)
+        hf = pin.nonLinearEffects(model, data, fs.q_f, fs.v_f)
+        bias = Mf @ fs.a0 + hf
+        support = SingleSupport(side=side, q=q, dq=dq, stance_x=stance_x, M=fs.T.T @ Mf @ fs.T,
+                                h=fs.T.T @ bias, W=np.linalg.solve(Jb.T, Mf[:3] @ fs.T),
+                                w=np.linalg.solve(Jb.T, bias[:3]), swing_pose=pose, swing_velocity=vel,
+                                biped=self)
+        support.__dict__["floating"] = fs  # seed the cache: computed above already
+        return support
 
     def centroidal(self, support: SingleSupport) -> Centroidal:
         """CoM and angular momentum about A0 for a single-support state (the paper's route, eq. 10)."""
         model, data = self.model, self.data
         q_f, v_f, T, a0 = support.q_f, support.v_f, support.T, support.a0
-        stance_x = self.sole_pose(support.side, q_f)[0]
+        stance_x = support.stance_x
         pin.centerOfMass(model, data, q_f, v_f, a0)
         com = np.array([data.com[0][0] - stance_x, data.com[0][2]])
         acom = np.array([data.acom[0][0], data.acom[0][2]])
