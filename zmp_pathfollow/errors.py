@@ -31,3 +31,12 @@ class ControlError(ZmpPathfollowError):
         self.s = s
         self.value = value
         super().__init__(message)
+
+
+class OptionError(ZmpPathfollowError):
+    """A run option that cannot be used (non-positive count or step, unwritable output): names it."""
+
+    def __init__(self, message: str, *, option: str | None = None, value: object = None):
+        self.option = option
+        self.value = value
+        super().__init__(f"{option}: {message}" if option else message)

@@ -1,0 +1,252 @@
+"""Figures of a walk (matplotlib, Agg canvas, no display and no pyplot global state).
+
+The paper's figures: the ground reaction over a step (Fig. 3), the joint path q_d(s) (Fig. 5), the ZMP
+along the sole (Fig. 6), the (s, ṡ) phase plane converging to the periodic orbit (Fig. 7); and three
+that show why it walks: ṡ before each impact against the analytic return map, the joint torques, and
+the tracking errors on a log scale (finite-time convergence: they drop to round-off within a step).
+
+Every function takes plain arrays through small protocols (a simulation log, its step records, the
+analytic orbit), returns a `matplotlib.figure.Figure`, and `write_figures` saves them all as PNG.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Protocol, Sequence
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .description import ROLES, RobotDescription
+from .gait import Gait
+
+#: Figure size [inch] and resolution [dot/inch] of the written PNGs.
+FIG_SIZE = (7.0, 4.2)
+DPI = 130
+#: Errors below this are drawn at this value on the log scale [rad] (an exact zero has no logarithm).
+ERROR_FLOOR = 1e-16
+
+_ROLE_LABELS = tuple(r.replace("_", " ") for r in ROLES)
+_ROLE_STYLE = tuple((c, ls) for ls in ("-", "--") for c in ("C0", "C1", "C2"))
+
+
+class WalkLog(Protocol):
+    """What the figures read from a simulation log (engineer A's `SimulationLog`), role order."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    s: np.ndarray
+    ds: np.ndarray
+    tau: np.ndarray
+    zmp: np.ndarray
+    zmp_desired: np.ndarray
+    reaction: np.ndarray
+    step: np.ndarray
+
+
+class StepLike(Protocol):
+    """One walked step (engineer A's `StepRecord`)."""
+
+    index: int
+    t_start: float
+    duration: float
+    sdot_before_impact: float
+
+
+class OrbitLike(Protocol):
+    """The analytic periodic orbit (engineer B's `OrbitAnalysis`): fixed point and samples on it."""
+
+    sdot_before_impact: float
+    eigenvalue: float
+    orbit: object  # OrbitSamples: s, t, sdot, R_x, R_z
+
+    def predict_sdot_before_impact(self, sdot0_minus: float, steps: int) -> np.ndarray: ...
+
+
+def _figure(title: str, size: tuple[float, float] = FIG_SIZE) -> tuple[Figure, object]:
+    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def _step_boundaries(ax: object, steps: Sequence[StepLike]) -> None:
+    """Thin vertical lines at each impact."""
+    for st in steps:
+        ax.axvline(st.t_start + st.duration, color="0.6", lw=0.6, zorder=0)
+
+
+def _broken_at_impacts(log: WalkLog, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) with a NaN between steps, so that a curve is not joined across an impact's jump."""
+    t = np.asarray(log.t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    cut = np.flatnonzero(np.diff(np.asarray(log.step)) != 0) + 1
+    return np.insert(t, cut, np.nan), np.insert(y, cut, np.nan)
+
+
+def _step_mask(log: WalkLog, index: int) -> np.ndarray:
+    return np.asarray(log.step) == index
+
+
+def ground_reaction(log: WalkLog, steps: Sequence[StepLike], orbit: OrbitLike | None = None) -> Figure:
+    """Fig. 3: ground reaction (R_x, R_z) over the last walked step, against the periodic orbit's."""
+    index = int(steps[-1].index) if steps else int(np.max(log.step))
+    mask = _step_mask(log, index)
+    t = np.asarray(log.t)[mask]
+    r = np.asarray(log.reaction)[mask]
+    fig, ax = _figure(f"Fig. 3 - ground reaction over step {index}")
+    t0 = t[0] if t.size else 0.0
+    ax.plot(t - t0, r[:, 1], color="C0", label="$R_z$ (normal), simulated")
+    ax.plot(t - t0, r[:, 0], color="C3", label="$R_x$ (tangential), simulated")
+    if orbit is not None:
+        o = orbit.orbit
+        ax.plot(o.t, o.R_z, color="k", ls="--", lw=1.0, label="periodic orbit (analytic)")
+        ax.plot(o.t, o.R_x, color="k", ls="--", lw=1.0)
+    ax.axhline(0.0, color="0.3", lw=0.6)
+    ax.set_xlabel("time since the step began [s]")
+    ax.set_ylabel("force on the stance foot [N]")
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def joint_path(gait: Gait, samples: int = 201) -> Figure:
+    """Fig. 5: the reference path q_d(s) of every joint, in roles."""
+    s = np.linspace(0.0, 1.0, samples)
+    q = gait.path_grid(s)[0]
+    fig, ax = _figure("Fig. 5 - joint reference path $q_d(s)$")
+    for i, label in enumerate(_ROLE_LABELS):
+        color, ls = _ROLE_STYLE[i]
+        ax.plot(s, q[:, i], color=color, ls=ls, label=label)
+    ax.set_xlabel("path parameter $s$ [-]")
+    ax.set_ylabel("joint angle [rad]")
+    ax.set_xlim(0.0, 1.0)
+    ax.legend(loc="best", fontsize=8, ncol=2)
+    return fig
+
+
+def zmp(log: WalkLog, steps: Sequence[StepLike], robot: RobotDescription) -> Figure:
+    """Fig. 6: the ZMP along the stance sole, actual and desired, with the heel and toe."""
+    fig, ax = _figure("Fig. 6 - ZMP along the stance sole")
+    ax.axhspan(robot.heel_x, robot.toe_x, color="0.92", zorder=0)
+    ax.axhline(robot.toe_x, color="0.35", lw=1.0, ls=":", label=f"toe ({robot.toe_x:+.2f} m)")
+    ax.axhline(robot.heel_x, color="0.35", lw=1.0, ls="-.", label=f"heel ({robot.heel_x:+.2f} m)")
+    _step_boundaries(ax, steps)
+    ax.plot(*_broken_at_impacts(log, log.zmp_desired), color="k", ls="--", lw=1.2, label="desired $l_d(s)$")
+    ax.plot(*_broken_at_impacts(log, log.zmp), color="C3", lw=1.0, label="actual (ground wrench of the plant)")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("ZMP from the stance ankle [m]")
+    margin = 0.1 * robot.foot_length
+    ax.set_ylim(robot.heel_x - margin, robot.toe_x + margin)
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    return fig
+
+
+def phase_plane(log: WalkLog, orbit: OrbitLike | None = None) -> Figure:
+    """Fig. 7: (s, ṡ) of every step, converging to the analytic periodic orbit; impacts dotted."""
+    s = np.asarray(log.s)
+    ds = np.asarray(log.ds)
+    step = np.asarray(log.step)
+    indices = np.unique(step)
+    fig, ax = _figure("Fig. 7 - phase plane of the zero dynamics")
+    colours = colormaps["viridis"](np.linspace(0.0, 0.85, max(len(indices), 1)))
+    last = None
+    for colour, k in zip(colours, indices):
+        m = step == k
+        if last is not None:
+            ax.plot([last[0], s[m][0]], [last[1], ds[m][0]], color="0.5", ls=":", lw=0.8)
+        ax.plot(s[m], ds[m], color=colour, lw=1.2, label=f"step {k}" if len(indices) <= 12 else None)
+        last = (s[m][-1], ds[m][-1])
+    if orbit is not None:
+        ax.plot(orbit.orbit.s, orbit.orbit.sdot, color="C3", ls="--", lw=2.0, label="periodic orbit (analytic)")
+    ax.set_xlabel("path parameter $s$ [-]")
+    ax.set_ylabel(r"$\dot s$ [1/s]")
+    ax.set_xlim(-0.02, 1.02)
+    ax.legend(loc="best", fontsize=7, ncol=2)
+    return fig
+
+
+def return_map(steps: Sequence[StepLike], orbit: OrbitLike) -> Figure:
+    """ṡ before each impact: simulated, predicted by the analytic return map from the first, fixed point."""
+    k = np.array([st.index for st in steps], dtype=float)
+    sim = np.array([st.sdot_before_impact for st in steps], dtype=float)
+    fig, ax = _figure(r"$\dot s$ before impact: walk against the analytic return map")
+    ax.axhline(orbit.sdot_before_impact, color="k", ls="--", lw=1.0,
+               label=rf"fixed point $\dot s^-_*$ = {orbit.sdot_before_impact:.4f} 1/s")
+    if sim.size:
+        pred = orbit.predict_sdot_before_impact(float(sim[0]), len(sim) - 1)
+        ax.plot(k, pred, "s", mfc="none", color="C3", ms=8,
+                label=rf"return map from step {int(k[0])} ($\lambda$ = {orbit.eigenvalue:.3f})")
+        ax.plot(k, sim, "o-", color="C0", ms=4, label="simulated walk")
+    ax.set_xlabel("step [-]")
+    ax.set_ylabel(r"$\dot s^-$ [1/s]")
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def torques(log: WalkLog, steps: Sequence[StepLike]) -> Figure:
+    """Joint torques τ(t) in roles (stance/swing swap at each impact)."""
+    t = np.asarray(log.t)
+    tau = np.asarray(log.tau)
+    fig, ax = _figure("Joint torques")
+    _step_boundaries(ax, steps)
+    for i, label in enumerate(_ROLE_LABELS):
+        color, ls = _ROLE_STYLE[i]
+        ax.plot(t, tau[:, i], color=color, ls=ls, lw=1.0, label=label)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("torque [N·m]")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+    return fig
+
+
+def tracking_errors(log: WalkLog, gait: Gait, steps: Sequence[StepLike]) -> Figure:
+    """|q_d(s) - q| per joint on a log scale: finite-time convergence reaches round-off, not a slope."""
+    t = np.asarray(log.t)
+    e = np.abs(gait.path_grid(np.asarray(log.s))[0] - np.asarray(log.q))
+    fig, ax = _figure("Tracking errors $|q_d(s) - q|$ (finite-time convergence)")
+    _step_boundaries(ax, steps)
+    for i, label in enumerate(_ROLE_LABELS):
+        color, ls = _ROLE_STYLE[i]
+        ax.semilogy(t, np.maximum(e[:, i], ERROR_FLOOR), color=color, ls=ls, lw=1.0, label=label)
+    ax.set_ylim(ERROR_FLOOR / 2, max(1.0, float(np.max(e)) * 2 if e.size else 1.0))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("joint error [rad]")
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    return fig
+
+
+@dataclass(frozen=True)
+class Figures:
+    """PNG files written by `write_figures`, by name."""
+
+    paths: dict[str, Path]
+
+    def __iter__(self) -> Iterator[Path]:
+        return iter(self.paths.values())
+
+
+def write_figures(directory: str | Path, log: WalkLog, steps: Sequence[StepLike], gait: Gait,
+                  robot: RobotDescription, orbit: OrbitLike | None = None) -> Figures:
+    """Draw every figure and save it as `<directory>/<name>.png` (directory created if needed)."""
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = {
+        "fig3_ground_reaction": lambda: ground_reaction(log, steps, orbit),
+        "fig5_joint_path": lambda: joint_path(gait),
+        "fig6_zmp": lambda: zmp(log, steps, robot),
+        "fig7_phase_plane": lambda: phase_plane(log, orbit),
+        "joint_torques": lambda: torques(log, steps),
+        "tracking_errors": lambda: tracking_errors(log, gait, steps),
+    }
+    if orbit is not None and steps:
+        figures["return_map"] = lambda: return_map(steps, orbit)
+    paths = {}
+    for name, draw in figures.items():
+        path = out / f"{name}.png"
+        draw().savefig(path)
+        paths[name] = path
+    return Figures(paths=paths)
