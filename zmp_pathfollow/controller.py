@@ -1,0 +1,130 @@
+"""ZMP path-following controller (seed section IV, corrected in DESIGN.md "Control law").
+
+The joints track the path q_d(s); the path parameter s is a controller state whose acceleration s̈ is
+a supplementary input chosen so that the ZMP sits on l_d(s) at every instant, transients included:
+
+    e = q_d(s) - q,   ė = q_d'(s) ṡ - q̇                                        (eqs. 17-18)
+    q̈ = q_d'(s) s̈ + v,   v = q_d''(s) ṡ² + ψ(e, ė)                              (eqs. 23-24)
+    s̈ = -[(N_0 + l_d N_L) v + h_0 + l_d h_l] / [(N_0 + l_d N_L) q_d']          (eq. 28)
+    τ = M (q_d' s̈ + v) + h                                                      (eq. 29)
+
+The ZMP row (N_0 + l N_L, h_0 + l h_l) of eq. 10 is taken from the ground wrench of the constrained
+model, `SingleSupport.zmp_row` (M_y + l F_z = 0), which `model.py` verifies equal to the centroidal
+route. Everything is evaluated at the actual state with the controller's own `Biped`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ControlError
+from .gait import Gait
+from .model import Biped, SingleSupport
+
+#: Finite-time exponent ν of the Bhat-Bernstein feedback (dimensionless, 0 < ν < 1).
+DEFAULT_NU = 0.7
+#: Time scale ε of the feedback [s]. With ν = 0.7 an error of 0.05 rad at rest settles in 0.235 s
+#: (exact error dynamics ë = -ψ, RK4 at 10 µs); peak |ψ| = |0.05|^(ν/(2-ν)) / ε² = 20 rad/s².
+DEFAULT_EPSILON = 0.1
+#: Smallest admissible |(N_0 + l_d N_L) q_d'| relative to |N_0 + l_d N_L| |q_d'| (a cosine).
+DEFAULT_SINGULAR_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Gains of the finite-time feedback ψ and the singularity guard of eq. 28.
+
+    `nu` is ν in (0, 1); `epsilon` is ε > 0 [s] (the settling time scales with ε);
+    `singular_tol` is the smallest accepted |den| / (|N_0 + l_d N_L| |q_d'|) of eq. 28.
+    """
+
+    nu: float = DEFAULT_NU
+    epsilon: float = DEFAULT_EPSILON
+    singular_tol: float = DEFAULT_SINGULAR_TOL
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.nu < 1.0:
+            raise ControlError(f"nu = {self.nu} must lie in (0, 1)", value=self.nu)
+        if not self.epsilon > 0.0:
+            raise ControlError(f"epsilon = {self.epsilon} s must be positive", value=self.epsilon)
+        if not self.singular_tol >= 0.0:
+            raise ControlError(f"singular_tol = {self.singular_tol} must be >= 0", value=self.singular_tol)
+
+
+def finite_time_feedback(e: np.ndarray, de: np.ndarray, nu: float, epsilon: float) -> np.ndarray:
+    """ψ(e, ė) of Bhat & Bernstein (1998), per joint (DESIGN.md, corrected eq. 20):
+
+    φ = e + sign(ε ė) |ε ė|^(2-ν) / (2-ν),
+    ψ = (1/ε²) (sign(ε ė) |ε ė|^ν + sign(φ) |φ|^(ν/(2-ν))).
+
+    With q̈ = q̈_d + ψ the error obeys ë = -ψ(e, ė) and reaches 0 in finite time. sign(0) = 0 and every
+    exponent is positive, so ψ(0, 0) = 0 exactly (continuous, not differentiable at 0).
+    """
+    y = epsilon * de
+    ay = np.abs(y)
+    sy = np.sign(y)
+    phi = e + sy * ay ** (2.0 - nu) / (2.0 - nu)
+    return (sy * ay ** nu + np.sign(phi) * np.abs(phi) ** (nu / (2.0 - nu))) / (epsilon * epsilon)
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One evaluation of the control law at (q, q̇, s, ṡ).
+
+    `tau` (6, role order) [N·m], `sddot` s̈ [1/s²], `ddq` the commanded q̈ = q_d' s̈ + v [rad/s²],
+    `error` e and `error_rate` ė [rad, rad/s], `zmp_desired` l_d(s) [m], `denominator` of eq. 28,
+    `support` the controller model's single-support dynamics at the state.
+    """
+
+    tau: np.ndarray
+    sddot: float
+    ddq: np.ndarray
+    error: np.ndarray
+    error_rate: np.ndarray
+    zmp_desired: float
+    denominator: float
+    support: SingleSupport
+
+
+class Controller:
+    """The ZMP path-following law for one gait, on the controller's own model of the robot."""
+
+    def __init__(self, biped: Biped, gait: Gait, params: ControllerParams | None = None):
+        self.biped = biped
+        self.gait = gait
+        self.params = params or ControllerParams()
+
+    def compute(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> ControlOutput:
+        """τ and s̈ at the actual state (eqs. 17-29); `ControlError` if eq. 28's denominator vanishes."""
+        p = self.params
+        support = self.biped.support(side, q, dq)
+        qd, dqd, ddqd = self.gait.path(s)
+        e = qd - q
+        de = dqd * ds - dq
+        v = ddqd * (ds * ds) + finite_time_feedback(e, de, p.nu, p.epsilon)
+        l_d = self.gait.zmp(s)
+        a, b = support.zmp_row(l_d)
+        den = float(a @ dqd)
+        scale = math.sqrt(float(a @ a) * float(dqd @ dqd))
+        if not abs(den) > p.singular_tol * scale:
+            raise ControlError(
+                f"eq. 28 denominator (N_0 + l_d N_L) q_d' = {den:.3e} vanishes at s = {s:.6f} "
+                f"(relative {abs(den) / scale if scale > 0 else 0.0:.2e} <= {p.singular_tol:.1e})",
+                s=float(s), value=den)
+        sddot = -(float(a @ v) + b) / den
+        ddq = dqd * sddot + v
+        tau = support.M @ ddq + support.h
+        return ControlOutput(tau=tau, sddot=sddot, ddq=ddq, error=e, error_rate=de, zmp_desired=float(l_d),
+                             denominator=den, support=support)
+
+    def sdot_after_impact(self, dq_plus: np.ndarray) -> float:
+        """ṡ⁺ = q_d'(0)ᵀ q̇⁺ / |q_d'(0)|², the least-squares fit of q̇⁺ = q_d'(0) ṡ⁺ (eq. 32)."""
+        return path_sdot(self.gait, dq_plus)
+
+
+def path_sdot(gait: Gait, dq: np.ndarray, s: float = 0.0) -> float:
+    """ṡ minimising |q̇ - q_d'(s) ṡ|² (eq. 32): q_d'(s)ᵀ q̇ / |q_d'(s)|²."""
+    tangent = gait.path(s)[1]
+    return float(tangent @ dq) / float(tangent @ tangent)
