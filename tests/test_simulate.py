@@ -1,0 +1,240 @@
+"""Hybrid simulator: ZMP held during transients, finite-time convergence, touchdown location, RK4 order,
+sampled-data mode, plant/controller separation, every failure reason, the return map step by step."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helpers_gait import ik_gait
+from zmp_pathfollow.controller import Controller
+from zmp_pathfollow.description import DEFAULT_URDF, RobotDescription
+from zmp_pathfollow.errors import OptionError
+from zmp_pathfollow.gait import Gait
+from zmp_pathfollow.model import Biped
+from zmp_pathfollow.simulate import (FAILURE_REASONS, InitialState, initial_state_on_path, simulate)
+
+KNEE_ERROR = np.array([0.0, 0.05, 0.0, 0.0, 0.05, 0.0])  # both knees 0.05 rad more flexed than the path
+
+
+@pytest.fixture(scope="module")
+def plant() -> Biped:
+    return Biped()
+
+
+@pytest.fixture(scope="module")
+def controller() -> Controller:
+    return Controller(Biped(), ik_gait())
+
+
+@pytest.fixture(scope="module")
+def transient(plant, controller):
+    """One step from 0.05 rad knee errors, continuous controller, dt = 1 ms."""
+    init = initial_state_on_path(controller.gait, sdot=1.5, joint_error=KNEE_ERROR)
+    return simulate(plant, controller, init, steps=1)
+
+
+def _heavy_plant(tmp_path, torso_mass: float = 20.0) -> Biped:
+    text = DEFAULT_URDF.read_text()
+    assert text.count('<mass value="17.0"/>') == 1
+    path = tmp_path / "heavy.urdf"
+    path.write_text(text.replace('<mass value="17.0"/>', f'<mass value="{torso_mass}"/>'))
+    return Biped(path)
+
+
+def _state_at(log, i: int) -> InitialState:
+    return InitialState(side="left" if log.stance_side[i] == 0 else "right", q=log.q[i], dq=log.dq[i],
+                        s=float(log.s[i]), ds=float(log.ds[i]), stance_x=float(log.stance_x[i]))
+
+
+def test_zmp_equals_ld_at_every_sample_during_the_transient(transient):
+    assert transient.status == "walking", transient.failure
+    log = transient.log
+    assert len(log) == int(round(transient.steps[0].duration / 1e-3)) + 2  # every grid sample + touchdown
+    np.testing.assert_allclose(log.zmp, log.zmp_desired, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(log.zmp_desired, transient.steps[0].duration * 0 + ik_gait().zmp(log.s))
+    assert transient.steps[0].max_zmp_error < 1e-8
+    # the plant's own ground reaction was used: it is not the static weight
+    assert np.ptp(log.reaction[:, 1]) > 10.0
+
+
+def test_joint_errors_vanish_in_finite_time_within_the_first_step(transient):
+    log = transient.log
+    qd = ik_gait().path_grid(log.s)[0]
+    err = np.abs(qd - log.q).max(axis=1)
+    assert err[0] == pytest.approx(0.05)
+    below = err < 1e-6
+    first = int(np.argmax(below))
+    assert below[first] and np.all(below[first:])
+    t_settle, duration = log.t[first], transient.steps[0].duration
+    assert t_settle < 0.6 * duration
+
+
+def test_log_and_step_record_are_complete_and_consistent(transient):
+    log, rec = transient.log, transient.steps[0]
+    n = len(log)
+    for name, shape in (("q", (n, 6)), ("dq", (n, 6)), ("tau", (n, 6)), ("reaction", (n, 2)),
+                        ("swing_pose", (n, 3)), ("q_f", (n, 9))):
+        assert getattr(log, name).shape == shape
+    assert np.all(np.diff(log.t) > 0) and log.t[0] == 0.0
+    assert rec.index == 0 and rec.stance_side == "left" and rec.impact_admissible
+    assert log.t[-1] == pytest.approx(rec.t_start + rec.duration, abs=1e-15)
+    assert log.swing_pose[-1, 1] == pytest.approx(0.0, abs=1e-12)  # last row: touchdown, sole on the floor
+    assert rec.length == pytest.approx(0.2, abs=1e-6)
+    assert rec.sdot_before_impact == log.ds[-1]
+    assert rec.sdot_after_impact == rec.impact.sdot
+    assert rec.min_normal_force == pytest.approx(log.reaction[:, 1].min())
+    assert rec.max_friction_ratio == pytest.approx(np.max(np.abs(log.reaction[:, 0]) / log.reaction[:, 1]))
+    np.testing.assert_array_equal(rec.impulse, rec.impact.impulse)
+    final = transient.final
+    assert final.side == "right" and final.s == 0.0 and final.ds == rec.sdot_after_impact
+    assert final.stance_x == pytest.approx(rec.impact.stance_x)
+    with pytest.raises(ValueError):
+        log.q[0, 0] = 1.0  # the log is read-only
+
+
+def test_touchdown_time_matches_a_refined_integration(plant, controller, transient):
+    """Re-integrate the last 50 ms before touchdown with dt = 10 µs from the same state."""
+    log, rec = transient.log, transient.steps[0]
+    t_td = rec.t_start + rec.duration
+    assert abs(t_td / 1e-3 - round(t_td / 1e-3)) > 1e-6  # not on the grid
+    for back in (2, 51):
+        i = len(log) - back
+        fine = simulate(plant, controller, _state_at(log, i), steps=1, dt=1e-5)
+        assert fine.status == "walking"
+        assert log.t[i] + fine.steps[0].duration == pytest.approx(t_td, abs=1e-7)
+        # ṡ⁻ agrees to the chatter of the finite-time feedback at dt = 1 ms: the settled error
+        # (|e| ~ 1e-7 rad) still gets ψ ~ |e|^(ν/(2-ν))/ε² ~ 1e-2 rad/s², which moves ṡ by ~1e-5.
+        assert fine.steps[0].sdot_before_impact == pytest.approx(rec.sdot_before_impact, abs=3e-5)
+
+
+def test_rk4_converges_at_fourth_order_on_a_smooth_stretch(plant, controller):
+    """Every joint in transient (e, ė, φ away from 0), 16 ms: halving dt divides the error by ~16."""
+    gait = controller.gait
+    init = initial_state_on_path(gait, s=0.3, sdot=1.5,
+                                 joint_error=np.array([0.01, 0.03, -0.01, 0.02, 0.03, -0.02]))
+    warm = simulate(plant, controller, init, steps=1, max_step_time=0.02)
+    assert warm.failure.reason == "no_touchdown"
+    start = _state_at(warm.log, 20)  # t = 20 ms: ė != 0 on every joint
+    finals = {}
+    for dt in (4e-3, 2e-3, 1e-3, 5e-4, 1.25e-4):
+        run = simulate(plant, controller, start, steps=1, dt=dt, max_step_time=0.016)
+        j = int(np.argmin(np.abs(run.log.t - 0.016)))
+        assert run.log.t[j] == pytest.approx(0.016, abs=1e-12)
+        finals[dt] = np.concatenate((run.log.q[j], run.log.dq[j], [run.log.s[j], run.log.ds[j]]))
+    errs = [np.abs(finals[dt] - finals[1.25e-4]).max() for dt in (4e-3, 2e-3, 1e-3, 5e-4)]
+    ratios = np.array(errs[:-1]) / np.array(errs[1:])
+    np.testing.assert_allclose(ratios, 16.0, rtol=0.1)
+
+
+def test_sampled_data_mode_holds_torques_and_still_walks(plant, controller):
+    init = initial_state_on_path(controller.gait, sdot=1.5)
+    run = simulate(plant, controller, init, steps=1, dt=1e-3, control_rate=250.0)
+    assert run.status == "walking", run.failure
+    tau = run.log.tau[:-1]  # the touchdown row is mid-period
+    held = tau.reshape(-1, 4, 6)[: len(tau) // 4] if len(tau) % 4 == 0 else tau[: len(tau) // 4 * 4].reshape(-1, 4, 6)
+    np.testing.assert_array_equal(held, np.repeat(held[:, :1], 4, axis=1))  # zero-order hold over 4 ms
+    assert not np.array_equal(held[0, 0], held[1, 0])
+    # the held torque lets the ZMP drift off l_d between samples, but it stays close
+    err = np.abs(run.log.zmp - run.log.zmp_desired)
+    assert 1e-6 < err.max() < 5e-3
+    assert err[::4][:-1].max() < 1e-8  # at the control instants the law is exact
+    continuous = simulate(plant, controller, init, steps=1)
+    assert run.steps[0].duration == pytest.approx(continuous.steps[0].duration, abs=5e-3)
+    with pytest.raises(OptionError, match="not an integer multiple"):
+        simulate(plant, controller, init, steps=1, dt=1e-3, control_rate=300.0)
+
+
+def test_plant_heavier_than_the_controller_model_is_simulated_as_such(tmp_path, controller):
+    heavy = _heavy_plant(tmp_path)
+    assert heavy.mass == pytest.approx(42.0)
+    init = initial_state_on_path(controller.gait, sdot=1.5)
+    run = simulate(heavy, controller, init, steps=1)
+    assert run.status == "walking", run.failure
+    err = run.log.zmp - run.log.zmp_desired
+    assert 1e-4 < np.abs(err).max() < 2e-2  # the model error shows in the ZMP...
+    exact = simulate(Biped(), controller, init, steps=1)
+    assert exact.steps[0].max_zmp_error < 1e-8  # ...and vanishes with the exact model
+    assert run.steps[0].duration != pytest.approx(exact.steps[0].duration, abs=1e-3)
+
+
+def _failure(run, reason):
+    assert run.status == "fell"
+    assert run.failure.reason == reason, run.failure
+    if reason not in ("non_finite", "inadmissible_impact", "scuffing", "control_singular"):
+        assert run.failure.time == run.log.t[-1]  # the failing sample is the last logged one
+    return run.failure
+
+
+def test_each_failure_reason_is_produced_by_a_constructed_case(tmp_path, plant, controller):
+    gait = controller.gait
+    seen = set()
+
+    f = _failure(simulate(plant, controller, initial_state_on_path(gait, sdot=10.0), steps=1), "foot_lift")
+    assert "R_z" in f.message and f.step == 0
+    seen.add(f.reason)
+
+    # the gait moves the ZMP to 0.10 m; this robot's toe is at 0.08 m: the foot would tip over its toe
+    short_feet = Biped(description=RobotDescription(toe_x=0.08))
+    run = simulate(short_feet, controller, initial_state_on_path(gait, sdot=1.5), steps=1)
+    f = _failure(run, "zmp_off_sole")
+    assert "off the sole" in f.message
+    assert run.log.zmp[-1] > 0.08 >= run.log.zmp[-2]
+    seen.add(f.reason)
+
+    f = _failure(simulate(plant, controller, initial_state_on_path(gait, sdot=1.5), steps=1, mu=0.2), "slip")
+    assert "> mu = 0.2" in f.message
+    seen.add(f.reason)
+
+    f = _failure(simulate(plant, controller, initial_state_on_path(gait, sdot=0.3), steps=1), "fell_back")
+    assert f.time > 0.0 and "sdot" in f.message
+    seen.add(f.reason)
+
+    # knees straighter than the path push the swing foot into the floor at the start
+    f = _failure(simulate(plant, controller, initial_state_on_path(gait, sdot=1.5, joint_error=-KNEE_ERROR),
+                          steps=1), "scuffing")
+    assert "below the ground" in f.message
+    seen.add(f.reason)
+
+    run = simulate(plant, controller, initial_state_on_path(gait, sdot=1.5), steps=1, max_step_time=0.05)
+    f = _failure(run, "no_touchdown")
+    assert f.time == pytest.approx(0.051) and len(run.log) == 52  # the log is kept up to the failure
+    seen.add(f.reason)
+
+    bad = initial_state_on_path(gait, sdot=1.5, joint_rate_error=np.array([np.nan, 0, 0, 0, 0, 0]))
+    f = _failure(simulate(plant, controller, bad, steps=1), "non_finite")
+    seen.add(f.reason)
+
+    bent = Controller(Biped(), ik_gait(step_length=0.25, hip_height=0.864, hip_lead=0.0))
+    run = simulate(plant, bent, initial_state_on_path(bent.gait, sdot=2.5), steps=2)
+    f = _failure(run, "inadmissible_impact")
+    assert "does not lift" in f.message and len(run.steps) == 1 and not run.steps[0].impact_admissible
+    assert f.time == pytest.approx(run.steps[0].t_start + run.steps[0].duration)
+    seen.add(f.reason)
+
+    q = gait.path(0.0)[0]
+    still = Controller(Biped(), Gait(coefficients=np.column_stack((np.zeros(6), q)), zmp_start=0.0, zmp_end=0.0))
+    f = _failure(simulate(plant, still, InitialState("left", q, np.zeros(6), 0.0, 1.0), steps=1), "control_singular")
+    assert "denominator" in f.message
+    seen.add(f.reason)
+
+    assert seen == set(FAILURE_REASONS)
+
+
+def test_simulated_impacts_follow_the_analytic_return_map(plant, controller):
+    """On the path (no initial error, impact-compatible gait) ṡ⁻ of each step is the return map's, and the
+    difference shrinks with dt (it is the integrator's, not the model's)."""
+    analysis = pytest.importorskip("zmp_pathfollow.analysis")
+    result = analysis.analyse(Biped(), controller.gait)
+    sdot0 = 1.2
+    # the return map acts on ṡ⁻; the first step starts at s = 0 with ṡ⁺ = 1.2, i.e. after an impact
+    # from ṡ⁻ = 1.2 / δ
+    predicted = result.predict_sdot_before_impact(sdot0 / result.delta, 3)[1:]
+    errors = []
+    for dt in (2e-3, 1e-3):
+        run = simulate(plant, controller, initial_state_on_path(controller.gait, sdot=sdot0), steps=3, dt=dt)
+        assert run.status == "walking", run.failure
+        errors.append(np.abs(run.sdot_before_impact / predicted - 1.0).max())
+        np.testing.assert_allclose([r.sdot_after_impact / r.sdot_before_impact for r in run.steps],
+                                   result.delta, rtol=1e-4)  # the pre-impact state is on the path to ~1e-5
+    assert errors[1] < 1e-5
+    assert errors[1] < errors[0] / 4

@@ -1,0 +1,496 @@
+"""Hybrid walking simulator: single support by RK4, touchdown located inside the step, impact, leg swap.
+
+The plant and the controller are separate (DESIGN.md, last section). The plant is a `Biped` whose
+constrained single-support dynamics M q̈ + h = τ (stance sole a bilateral contact) are integrated;
+the controller computes τ and s̈ from the plant's state with its own `Biped`. The integrated state is
+x = (q, q̇, s, ṡ) in role order, with
+
+    ẋ = (q̇, M_plant⁻¹ (τ - h_plant), ṡ, s̈),      (τ, s̈) = controller(q, q̇, s, ṡ).
+
+Continuous mode: the controller is evaluated at every RK4 stage. Sampled-data mode (`control_rate`):
+τ and s̈ are computed at the control instants and held (zero-order hold) over the control period,
+the plant still integrated by RK4 at `dt`; the control clock restarts at each touchdown (the contact
+switch triggers the controller). Ground reaction, ZMP and the failure checks are evaluated at the
+grid samples from the plant's own wrench at its own q̈.
+
+Touchdown: the swing sole origin's height z (flat landing: z is the sole's height) crosses 0 while
+descending, once the swing sole has risen above `lift_height` (or at once for a start with s > 0 and
+the swing sole above the ground). It is located inside the RK4 step by
+re-integrating from the step start with one RK4 step of length h ∈ (0, dt] and solving z(h) = 0 with
+Brent's method: the RK4 map is a smooth function of h, so the root is the integrator's own crossing.
+
+Failures (`FAILURE_REASONS`) end the run and keep the log up to the failing sample:
+- "foot_lift": R_z <= 0 (the stance foot would lift);
+- "zmp_off_sole": the ZMP leaves [heel_x, toe_x] (the stance foot would rotate);
+- "slip": |R_x| > μ R_z;
+- "fell_back": ṡ <= 0 (the robot falls back along its path);
+- "scuffing": the swing foot touches the ground early, i.e. its heel or toe is below the ground by more
+  than `scuff_tolerance` before the touchdown event, or the sole origin reaches the ground at
+  s < 1 - `touchdown_window`, or it lands with heel or toe below the ground by more than
+  `scuff_tolerance` (not flat). At s = 0 the swing foot still rests on the ground: that is not scuffing;
+- "no_touchdown": no touchdown within `max_step_time` of the step's start, or s > 1 + `touchdown_window`;
+- "non_finite": a non-finite state;
+- "inadmissible_impact": the impact violates an admissibility condition (`ImpactResult.violations`);
+- "control_singular": the controller raised `ControlError` (eq. 28's denominator vanished).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .controller import Controller
+from .description import SIDES
+from .errors import ControlError, OptionError
+from .gait import Gait
+from .impact import DEFAULT_MU, ImpactResult, impact
+from .model import Biped
+
+FAILURE_REASONS: tuple[str, ...] = (
+    "zmp_off_sole", "foot_lift", "slip", "fell_back", "scuffing", "no_touchdown", "non_finite",
+    "inadmissible_impact", "control_singular",
+)
+#: Default integration step [s].
+DEFAULT_DT = 1e-3
+#: Default limit on one step's duration [s].
+DEFAULT_MAX_STEP_TIME = 3.0
+#: The swing sole must rise above this height [m] before a touchdown can be detected.
+DEFAULT_LIFT_HEIGHT = 5e-3
+#: Heel or toe of the swing foot may dip this far below the ground [m] before it counts as scuffing.
+DEFAULT_SCUFF_TOLERANCE = 1e-3
+#: A touchdown counts as the planned one for |s - 1| <= this [-].
+DEFAULT_TOUCHDOWN_WINDOW = 0.1
+#: Absolute tolerance of the touchdown time [s].
+TOUCHDOWN_XTOL = 1e-14
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Start of a run: stance `side`, joints q, q̇ (role order) [rad, rad/s], path state s, ṡ [-, 1/s],
+    stance sole x in the world [m]."""
+
+    side: str
+    q: np.ndarray
+    dq: np.ndarray
+    s: float
+    ds: float
+    stance_x: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.side not in SIDES:
+            raise OptionError(f"side must be one of {SIDES}, got {self.side!r}", option="side", value=self.side)
+        for name in ("q", "dq"):
+            value = np.array(getattr(self, name), dtype=float)
+            if value.shape != (6,):
+                raise OptionError(f"must be a 6-vector in role order, got shape {value.shape}",
+                                  option=name, value=value)
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+
+def initial_state_on_path(gait: Gait, side: str = "left", *, sdot: float, s: float = 0.0,
+                          joint_error: float | np.ndarray = 0.0, joint_rate_error: float | np.ndarray = 0.0,
+                          stance_x: float = 0.0) -> InitialState:
+    """A start on (or near) the path: q = q_d(s) - e₀, q̇ = q_d'(s) ṡ - ė₀ (so e(0) = e₀, ė(0) = ė₀)."""
+    qd, dqd, _ = gait.path(s)
+    q = qd - np.broadcast_to(np.asarray(joint_error, dtype=float), (6,))
+    dq = dqd * sdot - np.broadcast_to(np.asarray(joint_rate_error, dtype=float), (6,))
+    return InitialState(side=side, q=q, dq=dq, s=float(s), ds=float(sdot), stance_x=float(stance_x))
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Why a run ended early: `reason` (one of `FAILURE_REASONS`), one-line `message` with the values,
+    simulated `time` [s] and `step` index."""
+
+    reason: str
+    message: str
+    time: float
+    step: int
+
+    def __post_init__(self) -> None:
+        if self.reason not in FAILURE_REASONS:
+            raise OptionError(f"unknown failure reason {self.reason!r}", option="reason", value=self.reason)
+
+
+@dataclass(frozen=True)
+class SimulationLog:
+    """One row per logged sample (grid samples every `log_every`, each touchdown's pre-impact state and
+    the failing sample). Role order for q, q̇, τ; `zmp` is the plant's actual ZMP, `zmp_desired` l_d(s),
+    both from the stance ankle [m]; `reaction` (R_x, R_z) on the stance foot [N]; `swing_pose` world
+    (x, z, pitch); `stance_side` 0 = left, 1 = right; `q_f` the plant's floating configuration."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    s: np.ndarray
+    ds: np.ndarray
+    tau: np.ndarray
+    zmp: np.ndarray
+    zmp_desired: np.ndarray
+    reaction: np.ndarray
+    swing_pose: np.ndarray
+    stance_side: np.ndarray
+    stance_x: np.ndarray
+    step: np.ndarray
+    q_f: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One single-support phase and the impact that ends it.
+
+    `max_zmp_error` max |l - l_d(s)| [m], `min_normal_force` min R_z [N], `max_friction_ratio`
+    max |R_x|/R_z, all over every grid sample of the step (not only the logged ones) and the touchdown
+    state; `length` the landing sole's x minus the stance sole's x [m]; `s_at_touchdown`.
+    """
+
+    index: int
+    stance_side: str
+    t_start: float
+    duration: float
+    length: float
+    s_at_touchdown: float
+    sdot_before_impact: float
+    sdot_after_impact: float
+    max_zmp_error: float
+    min_normal_force: float
+    max_friction_ratio: float
+    impulse: np.ndarray
+    impact_admissible: bool
+    impact: ImpactResult
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """`status` "walking" (all steps done) or "fell" (`failure` says why); `final` the state after the
+    last impact (None if the run failed); `wall_time` [s] and `rhs_evaluations` (plant dynamics calls)."""
+
+    status: str
+    failure: Failure | None
+    log: SimulationLog
+    steps: tuple[StepRecord, ...]
+    final: InitialState | None
+    dt: float
+    control_rate: float | None
+    wall_time: float
+    rhs_evaluations: int
+
+    @property
+    def sdot_before_impact(self) -> np.ndarray:
+        """ṡ⁻ of every completed step."""
+        return np.array([r.sdot_before_impact for r in self.steps])
+
+
+class _Log:
+    """Preallocated log buffers (rows bounded by the run's options)."""
+
+    def __init__(self, rows: int):
+        self.n = 0
+        self.t = np.empty(rows)
+        self.q = np.empty((rows, 6))
+        self.dq = np.empty((rows, 6))
+        self.s = np.empty(rows)
+        self.ds = np.empty(rows)
+        self.tau = np.empty((rows, 6))
+        self.zmp = np.empty(rows)
+        self.zmp_desired = np.empty(rows)
+        self.reaction = np.empty((rows, 2))
+        self.swing_pose = np.empty((rows, 3))
+        self.stance_side = np.empty(rows, dtype=int)
+        self.stance_x = np.empty(rows)
+        self.step = np.empty(rows, dtype=int)
+        self.q_f = np.empty((rows, 9))
+
+    def freeze(self) -> SimulationLog:
+        n = self.n
+        fields = {}
+        for name in SimulationLog.__dataclass_fields__:
+            arr = getattr(self, name)[:n].copy()
+            arr.setflags(write=False)
+            fields[name] = arr
+        return SimulationLog(**fields)
+
+
+class _Failed(Exception):
+    def __init__(self, failure: Failure):
+        self.failure = failure
+
+
+class _Run:
+    """One simulation run. Holds the options and the preallocated log; `stage` is the right-hand side."""
+
+    def __init__(self, plant: Biped, controller: Controller, dt: float, n_hold: int | None, mu: float,
+                 max_step_time: float, log_every: int, lift_height: float, scuff_tolerance: float,
+                 touchdown_window: float, rows: int):
+        self.plant = plant
+        self.controller = controller
+        self.gait = controller.gait
+        self.dt = dt
+        self.n_hold = n_hold
+        self.mu = mu
+        self.max_step_time = max_step_time
+        self.log_every = log_every
+        self.lift_height = lift_height
+        self.scuff_tolerance = scuff_tolerance
+        self.touchdown_window = touchdown_window
+        self.heel_x = plant.description.heel_x
+        self.toe_x = plant.description.toe_x
+        self.log = _Log(rows)
+        self.evaluations = 0
+        self.step = 0
+        self.t = 0.0
+
+    # -- dynamics -----------------------------------------------------------------------------
+    def stage(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None, stance_x: float = 0.0):
+        """ẋ at x, with (τ, s̈) from the controller (hold None) or held; also τ and the plant support."""
+        q = x[:6]
+        dq = x[6:12]
+        if hold is None:
+            try:
+                out = self.controller.compute(side, q, dq, x[12], x[13])
+            except ControlError as exc:
+                raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
+            tau, sddot = out.tau, out.sddot
+        else:
+            tau, sddot = hold
+        support = self.plant.support(side, q, dq, stance_x)
+        ddq = support.forward_dynamics(tau)
+        self.evaluations += 1
+        dx = np.empty(14)
+        dx[:6] = dq
+        dx[6:12] = ddq
+        dx[12] = x[13]
+        dx[13] = sddot
+        return dx, tau, support, ddq
+
+    def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> np.ndarray:
+        """One classical RK4 step of length h from x, with k1 = ẋ(x) already known."""
+        k2 = self.stage(side, x + (0.5 * h) * k1, hold)[0]
+        k3 = self.stage(side, x + (0.5 * h) * k2, hold)[0]
+        k4 = self.stage(side, x + h * k3, hold)[0]
+        return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+    def control(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """(τ, s̈) at a control instant of the sampled-data mode."""
+        try:
+            out = self.controller.compute(side, x[:6], x[6:12], x[12], x[13])
+        except ControlError as exc:
+            raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
+        return out.tau, out.sddot
+
+    def swing_height(self, side: str, x: np.ndarray) -> float:
+        """Height of the swing sole origin [m] (plant kinematics)."""
+        return float(self.plant.stance_model(side).swing_sole(x[:6], x[6:12])[0][1])
+
+    # -- logging ------------------------------------------------------------------------------
+    def record(self, side: str, x: np.ndarray, tau: np.ndarray, support, zmp: float, l_d: float,
+               wrench: np.ndarray, stance_x: float) -> None:
+        lg = self.log
+        i = lg.n
+        lg.t[i] = self.t
+        lg.q[i] = x[:6]
+        lg.dq[i] = x[6:12]
+        lg.s[i] = x[12]
+        lg.ds[i] = x[13]
+        lg.tau[i] = tau
+        lg.zmp[i] = zmp
+        lg.zmp_desired[i] = l_d
+        lg.reaction[i, 0] = wrench[0]
+        lg.reaction[i, 1] = wrench[1]
+        lg.swing_pose[i] = support.swing_pose
+        lg.stance_side[i] = SIDES.index(side)
+        lg.stance_x[i] = stance_x
+        lg.step[i] = self.step
+        lg.q_f[i] = self.plant.configuration(side, x[:6], stance_x)
+        lg.n = i + 1
+
+    # -- one single-support phase and its impact ---------------------------------------------
+    def single_support(self, side: str, x: np.ndarray, stance_x: float, t_start: float
+                       ) -> tuple[StepRecord, np.ndarray]:
+        """Integrate from x until touchdown; apply the impact. Returns the record and the new x."""
+        dt, gait, mu = self.dt, self.gait, self.mu
+        heel_x, toe_x, scuff = self.heel_x, self.toe_x, self.scuff_tolerance
+        s_high = 1.0 + self.touchdown_window
+        armed = False
+        max_zmp_err, min_rz, max_fric = 0.0, math.inf, 0.0
+        hold = None
+        prev = None
+        k = 0
+        while True:
+            self.t = t_start + k * dt
+            if self.n_hold is not None and k % self.n_hold == 0:
+                hold = self.control(side, x)
+            k1, tau, support, ddq = self.stage(side, x, hold, stance_x)
+            z = support.swing_pose[1]
+            if armed and z <= 0.0:
+                x_prev, k1_prev, hold_prev, t_prev = prev
+                h = self.locate_touchdown(side, x_prev, k1_prev, hold_prev)
+                x = self.rk4(side, x_prev, h, k1_prev, hold_prev) if h > 0.0 else x_prev
+                self.t = t_prev + h
+                k1, tau, support, ddq = self.stage(side, x, hold_prev, stance_x)
+                wrench = support.wrench(ddq)
+                zmp = -wrench[2] / wrench[1]
+                l_d = gait.zmp(x[12])
+                max_zmp_err = max(max_zmp_err, abs(zmp - l_d))
+                min_rz = min(min_rz, wrench[1])
+                max_fric = max(max_fric, abs(wrench[0]) / wrench[1] if wrench[1] > 0 else math.inf)
+                self.record(side, x, tau, support, zmp, l_d, wrench, stance_x)
+                return self.touchdown(side, x, support, stance_x, t_start, max_zmp_err, min_rz, max_fric)
+            wrench = support.wrench(ddq)
+            r_x, r_z = wrench[0], wrench[1]
+            zmp = -wrench[2] / r_z if r_z != 0.0 else math.nan
+            s, ds = x[12], x[13]
+            l_d = gait.zmp(s)
+            err = abs(zmp - l_d)
+            if err > max_zmp_err:
+                max_zmp_err = err
+            if r_z < min_rz:
+                min_rz = r_z
+            ratio = abs(r_x) / r_z if r_z > 0.0 else math.inf
+            if ratio > max_fric:
+                max_fric = ratio
+            failure = self.check(support, s, ds, r_x, r_z, zmp, ratio, t_start, heel_x, toe_x, scuff, s_high)
+            if failure is not None or k % self.log_every == 0:
+                self.record(side, x, tau, support, zmp, l_d, wrench, stance_x)
+            if failure is not None:
+                raise _Failed(failure)
+            # Right after an impact (s = 0) the swing foot rests on the ground and must first lift; a
+            # run started mid-step (s > 0) with the swing sole in the air is armed at once.
+            if not armed and (z > self.lift_height or (k == 0 and s > 0.0 and z > 0.0)):
+                armed = True
+            x_new = self.rk4(side, x, dt, k1, hold)
+            if not np.all(np.isfinite(x_new)):
+                raise _Failed(Failure("non_finite", f"non-finite state after the RK4 step from t = {self.t:.6f} s",
+                                      self.t + dt, self.step))
+            prev = (x, k1, hold, self.t)
+            x = x_new
+            k += 1
+
+    def check(self, support, s: float, ds: float, r_x: float, r_z: float, zmp: float, ratio: float,
+              t_start: float, heel_x: float, toe_x: float, scuff: float, s_high: float) -> Failure | None:
+        """The single-support failure checks at one grid sample (module docstring, in that order)."""
+        t, step = self.t, self.step
+        if not r_z > 0.0:
+            return Failure("foot_lift", f"normal force R_z = {r_z:.4g} N <= 0 at s = {s:.4f}", t, step)
+        if not heel_x <= zmp <= toe_x:
+            return Failure("zmp_off_sole", f"ZMP {zmp:.4g} m off the sole [{heel_x}, {toe_x}] m at s = {s:.4f}",
+                           t, step)
+        if ratio > self.mu:
+            return Failure("slip", f"friction ratio |R_x|/R_z = {ratio:.4g} > mu = {self.mu} "
+                           f"(R_x = {r_x:.4g} N, R_z = {r_z:.4g} N) at s = {s:.4f}", t, step)
+        if not ds > 0.0:
+            return Failure("fell_back", f"sdot = {ds:.4g} 1/s <= 0 at s = {s:.4f}", t, step)
+        z, pitch = support.swing_pose[1], support.swing_pose[2]
+        sn = math.sin(pitch)
+        low = min(z - sn * heel_x, z - sn * toe_x)
+        if low < -scuff:
+            return Failure("scuffing", f"swing foot {(-low) * 1e3:.3g} mm below the ground before touchdown "
+                           f"at s = {s:.4f}", t, step)
+        if t - t_start > self.max_step_time:
+            return Failure("no_touchdown", f"no touchdown within {self.max_step_time} s (s = {s:.4f})", t, step)
+        if s > s_high:
+            return Failure("no_touchdown", f"s = {s:.4f} > {s_high} without touchdown", t, step)
+        return None
+
+    def locate_touchdown(self, side: str, x_prev: np.ndarray, k1_prev: np.ndarray, hold) -> float:
+        """h in [0, dt] where the RK4 step of length h from x_prev puts the swing sole at z = 0."""
+        z0 = self.swing_height(side, x_prev)
+        if z0 <= 0.0:
+            return 0.0
+        return brentq(lambda h: self.swing_height(side, self.rk4(side, x_prev, h, k1_prev, hold)),
+                      0.0, self.dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
+
+    def touchdown(self, side: str, x: np.ndarray, support, stance_x: float, t_start: float,
+                  max_zmp_err: float, min_rz: float, max_fric: float) -> tuple[StepRecord, np.ndarray]:
+        t, step = self.t, self.step
+        s = x[12]
+        if s < 1.0 - self.touchdown_window:
+            raise _Failed(Failure("scuffing", f"swing sole reached the ground early, at s = {s:.4f} "
+                                  f"< {1.0 - self.touchdown_window}", t, step))
+        pitch = support.swing_pose[2]
+        sn = math.sin(pitch)
+        low = min(-sn * self.heel_x, -sn * self.toe_x)
+        if low < -self.scuff_tolerance:
+            raise _Failed(Failure("scuffing", f"swing sole landed not flat: pitch {pitch:.4g} rad puts the "
+                                  f"{'toe' if -sn * self.toe_x < -sn * self.heel_x else 'heel'} "
+                                  f"{-low * 1e3:.3g} mm below the ground", t, step))
+        result = impact(self.plant, side, x[:6], x[6:12], stance_x, mu=self.mu, gait=self.gait)
+        record = StepRecord(
+            index=step, stance_side=side, t_start=t_start, duration=t - t_start,
+            length=result.stance_x - stance_x, s_at_touchdown=float(s), sdot_before_impact=float(x[13]),
+            sdot_after_impact=float(result.sdot), max_zmp_error=float(max_zmp_err),
+            min_normal_force=float(min_rz), max_friction_ratio=float(max_fric), impulse=result.impulse,
+            impact_admissible=result.admissible, impact=result)
+        x_new = np.concatenate((result.q, result.dq, (0.0, result.sdot)))
+        return record, x_new
+
+
+def simulate(plant: Biped, controller: Controller, initial: InitialState, steps: int = 10,
+             dt: float = DEFAULT_DT, control_rate: float | None = None, mu: float = DEFAULT_MU,
+             max_step_time: float = DEFAULT_MAX_STEP_TIME, log_every: int = 1, *,
+             lift_height: float = DEFAULT_LIFT_HEIGHT, scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE,
+             touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW) -> SimulationResult:
+    """Walk `steps` steps of the controller's gait on `plant` from `initial` (module docstring).
+
+    `control_rate` [Hz]: None for the continuous controller; otherwise the sampled-data mode, whose
+    period must be an integer multiple of `dt` (`OptionError` otherwise).
+    """
+    if not steps >= 1:
+        raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
+    if not dt > 0.0:
+        raise OptionError(f"must be positive, got {dt}", option="dt", value=dt)
+    if not log_every >= 1:
+        raise OptionError(f"must be >= 1, got {log_every}", option="log_every", value=log_every)
+    n_hold = None
+    if control_rate is not None:
+        if not control_rate > 0.0:
+            raise OptionError(f"must be positive, got {control_rate}", option="control_rate", value=control_rate)
+        ratio = 1.0 / (control_rate * dt)
+        n_hold = int(round(ratio))
+        if n_hold < 1 or abs(ratio - n_hold) > 1e-9 * ratio:
+            raise OptionError(f"the control period 1/{control_rate} s is not an integer multiple of dt = {dt} s "
+                              f"(ratio {ratio:.9g}); choose dt dividing the period", option="control_rate",
+                              value=control_rate)
+    rows = steps * (int(math.ceil(max_step_time / dt / log_every)) + 4) + 4
+    run = _Run(plant, controller, dt, n_hold, mu, max_step_time, log_every, lift_height, scuff_tolerance,
+               touchdown_window, rows)
+    x = np.concatenate((initial.q, initial.dq, (initial.s, initial.ds)))
+    side, stance_x, t = initial.side, float(initial.stance_x), 0.0
+    records: list[StepRecord] = []
+    failure = None
+    final = None
+    wall = time.perf_counter()
+    try:
+        if not (np.all(np.isfinite(x)) and math.isfinite(stance_x)):
+            raise _Failed(Failure("non_finite", f"non-finite initial state {x.tolist()}", 0.0, 0))
+        for index in range(steps):
+            run.step = index
+            record, x = run.single_support(side, x, stance_x, t)
+            records.append(record)
+            t = record.t_start + record.duration
+            if not record.impact_admissible:
+                raise _Failed(Failure("inadmissible_impact", "; ".join(record.impact.violations()),
+                                      t, index))
+            side, stance_x = record.impact.new_side, record.impact.stance_x
+            if not np.all(np.isfinite(x)):
+                raise _Failed(Failure("non_finite", "non-finite state after the impact", t, index))
+        final = InitialState(side=side, q=x[:6], dq=x[6:12], s=float(x[12]), ds=float(x[13]), stance_x=stance_x)
+    except _Failed as exc:
+        failure = exc.failure
+    wall = time.perf_counter() - wall
+    return SimulationResult(status="walking" if failure is None else "fell", failure=failure,
+                            log=run.log.freeze(), steps=tuple(records), final=final, dt=dt,
+                            control_rate=control_rate, wall_time=wall, rhs_evaluations=run.evaluations)
+
+
+__all__ = [
+    "FAILURE_REASONS", "Failure", "InitialState", "SimulationLog", "SimulationResult", "StepRecord",
+    "initial_state_on_path", "simulate",
+]
