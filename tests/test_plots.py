@@ -82,10 +82,11 @@ def test_zmp_figure_draws_the_heel_and_toe_of_the_robot_and_both_zmp_curves(walk
 def test_error_figure_plots_the_path_error_with_exact_zeros_at_the_floor(walk):
     ax = plots.tracking_errors(walk.log, walk.gait, walk.steps).axes[0]
     assert ax.get_yscale() == "log"
-    first = next(line for line in ax.lines if len(line.get_ydata()) == len(walk.log.t))
-    y = np.asarray(first.get_ydata())
+    first = next(line for line in ax.lines if len(line.get_ydata()) >= len(walk.log.t))
+    t, y = np.asarray(first.get_xdata()), np.asarray(first.get_ydata())
     assert y[0] == pytest.approx(0.03)
-    assert np.all(y[walk.log.t >= 0.2] == plots.ERROR_FLOOR)
+    assert np.all(y[t >= 0.2] == plots.ERROR_FLOOR)
+    assert np.isnan(y).sum() == STEPS - 1  # not joined across the impacts, where the roles swap
 
 
 def test_return_map_figure_compares_the_walk_with_the_map_prediction(walk):

@@ -190,13 +190,12 @@ def return_map(steps: Sequence[StepLike], orbit: OrbitLike) -> Figure:
 
 def torques(log: WalkLog, steps: Sequence[StepLike]) -> Figure:
     """Joint torques τ(t) in roles (stance/swing swap at each impact)."""
-    t = np.asarray(log.t)
     tau = np.asarray(log.tau)
     fig, ax = _figure("Joint torques")
     _step_boundaries(ax, steps)
     for i, label in enumerate(_ROLE_LABELS):
         color, ls = _ROLE_STYLE[i]
-        ax.plot(t, tau[:, i], color=color, ls=ls, lw=1.0, label=label)
+        ax.plot(*_broken_at_impacts(log, tau[:, i]), color=color, ls=ls, lw=1.0, label=label)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("torque [N·m]")
     ax.legend(loc="best", fontsize=8, ncol=2)
@@ -204,15 +203,21 @@ def torques(log: WalkLog, steps: Sequence[StepLike]) -> Figure:
 
 
 def tracking_errors(log: WalkLog, gait: Gait, steps: Sequence[StepLike]) -> Figure:
-    """|q_d(s) - q| per joint on a log scale: finite-time convergence reaches round-off, not a slope."""
-    t = np.asarray(log.t)
+    """|q_d(s) - q| per joint on a log scale.
+
+    Finite-time convergence shows as a plunge by orders of magnitude within a fraction of the first step
+    (an exponential one would be a straight line), down to the integrator's resolution.
+    """
     e = np.abs(gait.path_grid(np.asarray(log.s))[0] - np.asarray(log.q))
     fig, ax = _figure("Tracking errors $|q_d(s) - q|$ (finite-time convergence)")
     _step_boundaries(ax, steps)
     for i, label in enumerate(_ROLE_LABELS):
         color, ls = _ROLE_STYLE[i]
-        ax.semilogy(t, np.maximum(e[:, i], ERROR_FLOOR), color=color, ls=ls, lw=1.0, label=label)
-    ax.set_ylim(ERROR_FLOOR / 2, max(1.0, float(np.max(e)) * 2 if e.size else 1.0))
+        ax.semilogy(*_broken_at_impacts(log, np.maximum(e[:, i], ERROR_FLOOR)), color=color, ls=ls, lw=1.0,
+                    label=label)
+    positive = e[e > 0.0]
+    bottom = max(ERROR_FLOOR / 2, 0.2 * float(np.percentile(positive, 1))) if positive.size else ERROR_FLOOR / 2
+    ax.set_ylim(bottom, max(1.0, 2.0 * float(np.max(e))) if e.size else 1.0)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("joint error [rad]")
     ax.legend(loc="upper right", fontsize=8, ncol=2)
