@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from scipy.optimize import brentq
@@ -436,8 +437,11 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
              dt: float = DEFAULT_DT, control_rate: float | None = None, mu: float = DEFAULT_MU,
              max_step_time: float = DEFAULT_MAX_STEP_TIME, log_every: int = 1, *,
              lift_height: float = DEFAULT_LIFT_HEIGHT, scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE,
-             touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW) -> SimulationResult:
+             touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW,
+             on_step: Callable[[StepRecord], None] | None = None) -> SimulationResult:
     """Walk `steps` steps of the controller's gait on `plant` from `initial` (module docstring).
+
+    `on_step`, if given, is called with each `StepRecord` as soon as its impact is computed (progress).
 
     `control_rate` [Hz]: None for the continuous controller; otherwise the sampled-data mode, whose
     period must be an integer multiple of `dt` (`OptionError` otherwise).
@@ -474,6 +478,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
             run.step = index
             record, x = run.single_support(side, x, stance_x, t)
             records.append(record)
+            if on_step is not None:
+                on_step(record)
             t = record.t_start + record.duration
             if not record.impact_admissible:
                 raise _Failed(Failure("inadmissible_impact", "; ".join(record.impact.violations()),
