@@ -116,7 +116,8 @@ def _number(value: object, key: str, path: str | None) -> float:
 
 def _check_keys(obj: object, allowed: set[str], required: set[str], where: str, path: str | None) -> dict:
     if not isinstance(obj, dict):
-        raise GaitError(f"{where} must be a JSON object, got {type(obj).__name__}", path=path, key=where)
+        raise GaitError(f"{where or 'gait file'} must be a JSON object, got {type(obj).__name__}",
+                        path=path, key=where or None)
     for key in obj:
         if key not in allowed:
             name = f"{where}.{key}" if where else key
