@@ -27,10 +27,14 @@ _FD = 1e-5  # finite-difference step in s for the IK path's rate
 
 
 def posture(biped: Biped, s: float, guess: np.ndarray, step_length: float = STEP_LENGTH,
-            hip_height: float = HIP_HEIGHT, clearance: float = CLEARANCE, hip_lead: float = 0.0) -> np.ndarray:
-    """Joint angles (role order, left stance at x = 0) of the test gait's posture at s."""
+            hip_height: float = HIP_HEIGHT, clearance: float = CLEARANCE, hip_lead: float = 0.0, arch: float = 1.0) -> np.ndarray:
+    """Joint angles (role order, left stance at x = 0) of the test gait's posture at s.
+
+    The swing sole follows z = clearance sin(pi s / arch): `arch` = 1 lands at s = 1, `arch` = 0.5 is back on
+    the ground at s = 1/2 (a gait that scuffs).
+    """
     target_hip = np.array([step_length * (s - 0.5) + hip_lead, hip_height, 0.0])
-    target_swing = np.array([-step_length * math.cos(math.pi * s), clearance * math.sin(math.pi * s), 0.0])
+    target_swing = np.array([-step_length * math.cos(math.pi * s), clearance * math.sin(math.pi * s / arch), 0.0])
 
     def residual(q: np.ndarray) -> np.ndarray:
         q_f = biped.configuration("left", q)
@@ -56,20 +60,20 @@ def _quartic(q0: float, q_half: float, q1: float, dq0: float, dq1: float) -> np.
 
 @functools.lru_cache(maxsize=8)
 def _ik_gait(step_length: float, hip_height: float, clearance: float, hip_lead: float, zmp_start: float,
-             zmp_end: float) -> Gait:
+             zmp_end: float, arch: float) -> Gait:
     from zmp_pathfollow.impact import impact
 
     biped = Biped()
     guess = np.array([-0.2, 0.4, -0.2, 0.2, 0.4, -0.6])  # knees flexed forward, as a human's
     knots = {}
     for s in KNOTS:
-        guess = posture(biped, s, guess, step_length, hip_height, clearance, hip_lead)
+        guess = posture(biped, s, guess, step_length, hip_height, clearance, hip_lead, arch)
         knots[s] = guess
-    before = posture(biped, 1.0 - _FD, knots[1.0], step_length, hip_height, clearance, hip_lead)
-    after = posture(biped, 1.0 + _FD, knots[1.0], step_length, hip_height, clearance, hip_lead)
+    before = posture(biped, 1.0 - _FD, knots[1.0], step_length, hip_height, clearance, hip_lead, arch)
+    after = posture(biped, 1.0 + _FD, knots[1.0], step_length, hip_height, clearance, hip_lead, arch)
     dq1 = (after - before) / (2 * _FD)
-    start_after = posture(biped, _FD, knots[0.0], step_length, hip_height, clearance, hip_lead)
-    start_before = posture(biped, -_FD, knots[0.0], step_length, hip_height, clearance, hip_lead)
+    start_after = posture(biped, _FD, knots[0.0], step_length, hip_height, clearance, hip_lead, arch)
+    start_before = posture(biped, -_FD, knots[0.0], step_length, hip_height, clearance, hip_lead, arch)
     dq0_ik = (start_after - start_before) / (2 * _FD)
     dq_plus = impact(biped, "left", knots[1.0], dq1).dq
     # q_d'(0) = dq⁺ / δ with δ > 0 chosen so that |q_d'(0)| equals the IK path's rate at s = 0.
@@ -81,7 +85,8 @@ def _ik_gait(step_length: float, hip_height: float, clearance: float, hip_lead: 
 
 
 def ik_gait(step_length: float = STEP_LENGTH, hip_height: float = HIP_HEIGHT, clearance: float = CLEARANCE,
-            hip_lead: float = HIP_LEAD, zmp_start: float = ZMP_START, zmp_end: float = ZMP_END) -> Gait:
+            hip_lead: float = HIP_LEAD, zmp_start: float = ZMP_START, zmp_end: float = ZMP_END,
+            arch: float = 1.0) -> Gait:
     """The IK test gait (cached; frozen, so sharing it is safe)."""
     return _ik_gait(float(step_length), float(hip_height), float(clearance), float(hip_lead), float(zmp_start),
-                    float(zmp_end))
+                    float(zmp_end), float(arch))

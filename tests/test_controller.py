@@ -101,6 +101,17 @@ def test_commanded_acceleration_puts_zmp_on_ld_by_both_routes(biped, rng):
         np.testing.assert_allclose(out.error, qd - q)
 
 
+def test_lean_command_returns_exactly_what_compute_returns(biped, rng):
+    gait = ik_gait()
+    ctrl = Controller(biped, gait)
+    for side in ("left", "right"):
+        q, dq, s, ds = _perturbed_state(gait, rng)
+        tau, sddot = ctrl.command(side, q, dq, s, ds)
+        out = ctrl.compute(side, q, dq, s, ds)
+        np.testing.assert_array_equal(tau, out.tau)
+        assert sddot == out.sddot
+
+
 def test_on_the_path_the_joints_accelerate_along_the_path(biped):
     gait = ik_gait()
     ctrl = Controller(biped, gait)

@@ -11,7 +11,7 @@ from zmp_pathfollow.description import DEFAULT_URDF, RobotDescription
 from zmp_pathfollow.errors import OptionError
 from zmp_pathfollow.gait import Gait
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.simulate import (FAILURE_REASONS, InitialState, initial_state_on_path, simulate)
+from zmp_pathfollow.simulate import FAILURE_REASONS, InitialState, initial_state_on_path, simulate, solve_spd
 
 KNEE_ERROR = np.array([0.0, 0.05, 0.0, 0.0, 0.05, 0.0])  # both knees 0.05 rad more flexed than the path
 
@@ -107,6 +107,22 @@ def test_touchdown_time_matches_a_refined_integration(plant, controller, transie
         assert fine.steps[0].sdot_before_impact == pytest.approx(rec.sdot_before_impact, abs=3e-5)
 
 
+def test_plant_forward_dynamics_by_cholesky_equal_the_models(plant, rng):
+    q, dq, tau = rng.normal(size=6) * 0.2, rng.normal(size=6), rng.normal(size=6) * 20
+    support = plant.support("right", q, dq)
+    np.testing.assert_allclose(solve_spd(support.M, tau - support.h), support.forward_dynamics(tau),
+                               rtol=1e-12, atol=1e-10)
+
+
+def test_step_callback_receives_each_record_as_it_is_made(plant, controller):
+    seen = []
+    run = simulate(plant, controller, initial_state_on_path(controller.gait, sdot=1.5), steps=2,
+                   on_step=seen.append)
+    assert run.status == "walking" and tuple(seen) == run.steps
+    assert [r.stance_side for r in seen] == ["left", "right"] and seen[1].t_start == pytest.approx(
+        seen[0].t_start + seen[0].duration)
+
+
 def test_rk4_converges_at_fourth_order_on_a_smooth_stretch(plant, controller):
     """Every joint in transient (e, ė, φ away from 0), 16 ms: halving dt divides the error by ~16."""
     gait = controller.gait
@@ -194,6 +210,11 @@ def test_each_failure_reason_is_produced_by_a_constructed_case(tmp_path, plant, 
                           steps=1), "scuffing")
     assert "below the ground" in f.message
     seen.add(f.reason)
+
+    # the swing knee and ankle start with a fast downward rate: the sole reaches the floor at s ~ 0.31
+    falling = initial_state_on_path(gait, s=0.3, sdot=1.5, joint_rate_error=np.array([0, 0, 0, 0, 12.0, -12.0]))
+    f = _failure(simulate(plant, controller, falling, steps=1), "scuffing")
+    assert "reached the ground early, at s = 0.31" in f.message
 
     run = simulate(plant, controller, initial_state_on_path(gait, sdot=1.5), steps=1, max_step_time=0.05)
     f = _failure(run, "no_touchdown")

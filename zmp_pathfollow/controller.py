@@ -89,23 +89,29 @@ class ControlOutput:
 
 
 class Controller:
-    """The ZMP path-following law for one gait, on the controller's own model of the robot."""
+    """The ZMP path-following law for one gait, on the controller's own model of the robot.
+
+    `compute` returns every intermediate of the law (for logs and diagnostics); `command` returns only
+    (τ, s̈) and skips the swing-foot kinematics and the result objects (the simulator's hot loop).
+    """
 
     def __init__(self, biped: Biped, gait: Gait, params: ControllerParams | None = None):
         self.biped = biped
         self.gait = gait
         self.params = params or ControllerParams()
 
-    def compute(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> ControlOutput:
-        """τ and s̈ at the actual state (eqs. 17-29); `ControlError` if eq. 28's denominator vanishes."""
+    def _law(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float, M: np.ndarray, h: np.ndarray,
+             W: np.ndarray, w: np.ndarray):
+        """Eqs. 17-29 from the reduced dynamics (M, h) and the ground wrench λ = W q̈ + w."""
         p = self.params
-        support = self.biped.support(side, q, dq)
         qd, dqd, ddqd = self.gait.path(s)
         e = qd - q
         de = dqd * ds - dq
         v = ddqd * (ds * ds) + finite_time_feedback(e, de, p.nu, p.epsilon)
-        l_d = self.gait.zmp(s)
-        a, b = support.zmp_row(l_d)
+        l_d = self.gait.zmp_start + (self.gait.zmp_end - self.gait.zmp_start) * s
+        # ZMP row (eq. 10 form): a·q̈ + b = M_y + l_d F_z
+        a = W[2] + l_d * W[1]
+        b = w[2] + l_d * w[1]
         den = float(a @ dqd)
         scale = math.sqrt(float(a @ a) * float(dqd @ dqd))
         if not abs(den) > p.singular_tol * scale:
@@ -115,9 +121,22 @@ class Controller:
                 s=float(s), value=den)
         sddot = -(float(a @ v) + b) / den
         ddq = dqd * sddot + v
-        tau = support.M @ ddq + support.h
+        tau = M @ ddq + h
+        return tau, sddot, ddq, e, de, l_d, den
+
+    def compute(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> ControlOutput:
+        """τ and s̈ at the actual state (eqs. 17-29); `ControlError` if eq. 28's denominator vanishes."""
+        support = self.biped.support(side, q, dq)
+        tau, sddot, ddq, e, de, l_d, den = self._law(np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
+                                                     s, ds, support.M, support.h, support.W, support.w)
         return ControlOutput(tau=tau, sddot=sddot, ddq=ddq, error=e, error_rate=de, zmp_desired=float(l_d),
                              denominator=den, support=support)
+
+    def command(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> tuple[np.ndarray, float]:
+        """(τ, s̈) of `compute`, from the same model terms, without the diagnostics."""
+        M, h, W, w = self.biped.stance_model(side).terms(q, dq)
+        out = self._law(q, dq, s, ds, M, h, W, w)
+        return out[0], out[1]
 
     def sdot_after_impact(self, dq_plus: np.ndarray) -> float:
         """ṡ⁺ = q_d'(0)ᵀ q̇⁺ / |q_d'(0)|², the least-squares fit of q̇⁺ = q_d'(0) ṡ⁺ (eq. 32)."""

@@ -37,10 +37,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 from scipy.optimize import brentq
 
 from .controller import Controller
@@ -189,6 +191,16 @@ class SimulationResult:
         return np.array([r.sdot_before_impact for r in self.steps])
 
 
+def solve_spd(M: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """M⁻¹ r for the symmetric positive definite joint-space inertia: the plant's forward dynamics
+    q̈ = M⁻¹ (τ - h) (`SingleSupport.forward_dynamics`) by Cholesky (LAPACK dposv, a third of the cost
+    of `np.linalg.solve` at this size); LU if M is not numerically positive definite."""
+    _, x, info = _dposv(M, r)
+    if info != 0:
+        return np.linalg.solve(M, r)
+    return x
+
+
 class _Log:
     """Preallocated log buffers (rows bounded by the run's options)."""
 
@@ -249,20 +261,29 @@ class _Run:
         self.t = 0.0
 
     # -- dynamics -----------------------------------------------------------------------------
-    def stage(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None, stance_x: float = 0.0):
-        """ẋ at x, with (τ, s̈) from the controller (hold None) or held; also τ and the plant support."""
+    def stage(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None, full: bool = False,
+              stance_x: float = 0.0):
+        """ẋ at x, with (τ, s̈) from the controller (hold None) or held, and τ.
+
+        `full`: also the plant's `SingleSupport` (swing sole, ground wrench) and q̈, for the checks and
+        the log; otherwise only the plant's (M, h) are formed (RK4's inner stages).
+        """
         q = x[:6]
         dq = x[6:12]
         if hold is None:
             try:
-                out = self.controller.compute(side, q, dq, x[12], x[13])
+                tau, sddot = self.controller.command(side, q, dq, x[12], x[13])
             except ControlError as exc:
                 raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
-            tau, sddot = out.tau, out.sddot
         else:
             tau, sddot = hold
-        support = self.plant.support(side, q, dq, stance_x)
-        ddq = support.forward_dynamics(tau)
+        if full:
+            support = self.plant.support(side, q, dq, stance_x)
+            M, h = support.M, support.h
+        else:
+            support = None
+            M, h = self.plant.stance_model(side).terms(q, dq)[:2]
+        ddq = solve_spd(M, tau - h)
         self.evaluations += 1
         dx = np.empty(14)
         dx[:6] = dq
@@ -281,10 +302,9 @@ class _Run:
     def control(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
         """(τ, s̈) at a control instant of the sampled-data mode."""
         try:
-            out = self.controller.compute(side, x[:6], x[6:12], x[12], x[13])
+            return self.controller.command(side, x[:6], x[6:12], x[12], x[13])
         except ControlError as exc:
             raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
-        return out.tau, out.sddot
 
     def swing_height(self, side: str, x: np.ndarray) -> float:
         """Height of the swing sole origin [m] (plant kinematics)."""
@@ -328,14 +348,14 @@ class _Run:
             self.t = t_start + k * dt
             if self.n_hold is not None and k % self.n_hold == 0:
                 hold = self.control(side, x)
-            k1, tau, support, ddq = self.stage(side, x, hold, stance_x)
+            k1, tau, support, ddq = self.stage(side, x, hold, True, stance_x)
             z = support.swing_pose[1]
             if armed and z <= 0.0:
                 x_prev, k1_prev, hold_prev, t_prev = prev
                 h = self.locate_touchdown(side, x_prev, k1_prev, hold_prev)
                 x = self.rk4(side, x_prev, h, k1_prev, hold_prev) if h > 0.0 else x_prev
                 self.t = t_prev + h
-                k1, tau, support, ddq = self.stage(side, x, hold_prev, stance_x)
+                k1, tau, support, ddq = self.stage(side, x, hold_prev, True, stance_x)
                 wrench = support.wrench(ddq)
                 zmp = -wrench[2] / wrench[1]
                 l_d = gait.zmp(x[12])
