@@ -1,0 +1,223 @@
+"""Analytic return map: each quantity against an independent route (direct ZMP and dynamics evaluation,
+the centroidal route, scipy's ODE integrator, Pinocchio's impulseDynamics), and the shipped gait's
+conditions on a fine grid."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.integrate import solve_ivp
+
+from zmp_pathfollow import analysis
+from zmp_pathfollow.analysis import analyse, impact_map, path_dynamics, return_map, spectral_grid
+from zmp_pathfollow.description import other_side
+from zmp_pathfollow.gait import DEFAULT_GAIT, Gait, load_gait
+from zmp_pathfollow.model import swap_roles
+
+
+@pytest.fixture(scope="module")
+def gait() -> Gait:
+    return load_gait(DEFAULT_GAIT)
+
+
+@pytest.fixture(scope="module")
+def orbit(biped, gait) -> analysis.OrbitAnalysis:
+    return analyse(biped, gait, samples=801)
+
+
+# -- quadrature -------------------------------------------------------------------------------------
+def test_spectral_cumulative_integral_is_exact_for_polynomials_and_spectral_for_smooth_functions():
+    grid = spectral_grid(17)
+    s = grid.s
+    p = np.polynomial.Polynomial([0.3, -1.0, 2.0, 0.5, -4.0, 1.5] + [0.1] * 10)  # degree 15 < 17
+    np.testing.assert_allclose(grid.cumulative @ p(s), p.integ()(s) - p.integ()(0.0), atol=1e-13)
+    np.testing.assert_allclose(grid.cumulative @ np.exp(np.sin(3 * s)),
+                               [_quad(lambda r: math.exp(math.sin(3 * r)), si) for si in s], atol=1e-10)
+    fine = np.linspace(0, 1, 11)
+    np.testing.assert_allclose(grid.interpolate(np.cos(2 * s), fine), np.cos(2 * fine), atol=1e-12)
+
+
+def _quad(f, b: float) -> float:
+    from scipy.integrate import quad
+    return quad(f, 0.0, b, epsabs=1e-13, epsrel=1e-13)[0]
+
+
+# -- zero dynamics ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_alpha_beta_put_the_zmp_on_the_path_by_both_routes(biped, gait, rng, side):
+    """s̈ = α ṡ² + β makes q̈ = q_d' s̈ + q_d'' ṡ² hold the ZMP at l_d(s), for any ṡ: checked with the
+    wrench route (`SingleSupport.zmp`) and the CoM / angular-momentum route (`Centroidal.zmp`)."""
+    s = rng.uniform(0.0, 1.0, 6)
+    dyn = path_dynamics(biped, gait, side, s)
+    for i, si in enumerate(s):
+        q, dq, ddq = gait.path(float(si))
+        for sdot in (0.4, 1.7):
+            sdd = dyn.alpha[i] * sdot ** 2 + dyn.beta[i]
+            acc = dq * sdd + ddq * sdot ** 2
+            sup = biped.support(side, q, dq * sdot)
+            assert sup.zmp(acc) == pytest.approx(gait.zmp(si), abs=1e-12)
+            assert biped.centroidal(sup).zmp(acc) == pytest.approx(gait.zmp(si), abs=1e-12)
+
+
+def test_torques_and_ground_wrench_match_inverse_and_forward_dynamics(biped, gait, rng):
+    """τ = tau_w w + tau_0 is the inverse dynamics of the path motion, and the plant's forward dynamics
+    under that τ returns the path acceleration; the wrench matches the centroidal reaction m(G̈ + g)."""
+    s = rng.uniform(0.0, 1.0, 5)
+    dyn = path_dynamics(biped, gait, "left", s)
+    w = rng.uniform(0.3, 4.0, len(s))
+    tau = dyn.torques(w)
+    wrench = dyn.wrench(w)
+    for i, si in enumerate(s):
+        q, dq, ddq = gait.path(float(si))
+        acc = dq * (dyn.alpha[i] * w[i] + dyn.beta[i]) + ddq * w[i]
+        sup = biped.support("left", q, dq * math.sqrt(w[i]))
+        np.testing.assert_allclose(tau[i], sup.inverse_dynamics(acc), atol=1e-10)
+        np.testing.assert_allclose(sup.forward_dynamics(tau[i]), acc, atol=1e-9)
+        np.testing.assert_allclose(wrench[i, :2], biped.centroidal(sup).reaction(acc), atol=1e-9)
+
+
+def test_swing_heights_match_the_model_foot_points(biped, gait):
+    dyn = path_dynamics(biped, gait, "left", np.array([0.2, 0.5, 0.8]))
+    heel, toe = analysis._heel_toe_heights(biped, dyn.swing_pose)
+    for i, s in enumerate(dyn.s):
+        q_f = biped.configuration("left", gait.path(float(s))[0])
+        pts = biped.foot_points(biped.sole_pose("right", q_f), np.zeros(3))
+        assert heel[i] == pytest.approx(pts.heel[1], abs=1e-14)
+        assert toe[i] == pytest.approx(pts.toe[1], abs=1e-14)
+
+
+# -- return map -------------------------------------------------------------------------------------
+def _sdot_at_end(biped, gait, sdot0: float) -> tuple[float, float]:
+    """Integrate s̈ = α(s) ṡ² + β(s) in time (α, β evaluated pointwise, no quadrature) to s = 1."""
+
+    def rhs(_t, y):
+        d = path_dynamics(biped, gait, "left", np.array([min(max(y[0], 0.0), 1.0)]))
+        return [y[1], d.alpha[0] * y[1] ** 2 + d.beta[0]]
+
+    def reach_end(_t, y):
+        return y[0] - 1.0
+    reach_end.terminal = True
+    sol = solve_ivp(rhs, (0.0, 10.0), [0.0, sdot0], method="DOP853", rtol=1e-12, atol=1e-12, events=reach_end)
+    assert sol.status == 1, "s reaches 1"
+    return float(sol.y_events[0][0][1]), float(sol.t_events[0][0])
+
+
+def test_phi_psi_and_step_duration_match_time_integration_of_the_zero_dynamics(biped, gait, orbit):
+    rmap = orbit.return_map
+    for w0 in (orbit.delta ** 2 * orbit.w_star, 5.0):
+        sdot1, duration = _sdot_at_end(biped, gait, math.sqrt(w0))
+        assert sdot1 ** 2 == pytest.approx(rmap.Phi * w0 + rmap.Psi, rel=1e-7)
+        if w0 != 5.0:
+            assert sdot1 == pytest.approx(orbit.sdot_before_impact, rel=1e-7)
+            assert duration == pytest.approx(orbit.step_duration, rel=1e-7)
+
+
+def test_quadrature_has_converged_at_the_default_node_count(biped, gait):
+    a, b = return_map(biped, gait, nodes=analysis.DEFAULT_NODES), return_map(biped, gait, nodes=41)
+    for name in ("Phi", "Psi", "w_star", "eigenvalue"):
+        assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-7), name
+
+
+def test_fixed_point_and_contraction_of_the_affine_return_map(orbit):
+    rmap = orbit.return_map
+    assert rmap.next_w(orbit.w_star) == pytest.approx(orbit.w_star, rel=1e-14)
+    w = 2.0 * orbit.w_star
+    for _ in range(5):
+        w_next = rmap.next_w(w)
+        assert (w_next - orbit.w_star) == pytest.approx(orbit.eigenvalue * (w - orbit.w_star), rel=1e-10)
+        w = w_next
+    seq = orbit.predict_sdot_before_impact(2.0 * orbit.sdot_before_impact, 60)
+    assert seq[-1] == pytest.approx(orbit.sdot_before_impact, rel=1e-4)
+    assert orbit.eigenvalue == pytest.approx(orbit.delta ** 2 * orbit.Phi, rel=1e-15)
+    assert orbit.sdot_after_impact == pytest.approx(orbit.delta * orbit.sdot_before_impact, rel=1e-15)
+
+
+# -- impact -----------------------------------------------------------------------------------------
+def test_linear_impact_map_matches_pinocchio_impulse_dynamics(biped, gait, rng):
+    q1, dq1, _ = gait.path(1.0)
+    imp = impact_map(biped, "left", q1)
+    dq_minus = dq1 * 1.3 + rng.normal(0.0, 0.2, 6)
+    v_minus = imp.T @ dq_minus
+    model, data = biped.model, biped.data
+    pin.computeJointJacobians(model, data, imp.q_f)
+    J2 = biped.sole_jacobian("right", imp.q_f)
+    pin.impulseDynamics(model, data, imp.q_f, v_minus, J2, 0.0, 0.0)
+    np.testing.assert_allclose(imp.velocity @ dq_minus, data.dq_after, atol=1e-11)
+    np.testing.assert_allclose(imp.impulse @ dq_minus, data.impulse_c, atol=1e-10)
+    np.testing.assert_allclose(J2 @ data.dq_after, 0.0, atol=1e-12)
+    # Delta is the post-impact joint velocity in the swapped roles (new stance = the landed leg)
+    np.testing.assert_allclose(imp.Delta @ dq_minus, data.dq_after[biped.joint_indices("right")], atol=1e-11)
+    # and the post-impact state is a single-support state on the landed foot
+    v_plus = biped.velocity_map("right", imp.q_f) @ (imp.Delta @ dq_minus)
+    np.testing.assert_allclose(v_plus, data.dq_after, atol=1e-11)
+
+
+def test_impact_factor_is_the_least_squares_fit_of_the_post_impact_velocity(orbit, gait):
+    imp = orbit.return_map.impact
+    dq0 = gait.path(0.0)[1]
+    post = imp.Delta @ gait.path(1.0)[1] * orbit.sdot_before_impact
+    fitted = float(np.linalg.lstsq(dq0[:, None], post, rcond=None)[0][0])
+    assert orbit.sdot_after_impact == pytest.approx(fitted, rel=1e-12)
+    assert orbit.impact_residual < 1e-12, "the designer makes q_d'(0) parallel to Δ q_d'(1)"
+
+
+def test_landed_configuration_is_the_swapped_start_of_the_next_step(biped, gait, orbit):
+    q1 = gait.path(1.0)[0]
+    q_f = biped.configuration("left", q1)
+    q_next = biped.configuration("right", swap_roles(q1), stance_x=orbit.step_length)
+    np.testing.assert_allclose(q_next, q_f, atol=1e-9)
+    np.testing.assert_allclose(gait.path(0.0)[0], swap_roles(q1), atol=1e-12)
+
+
+def test_impact_on_the_orbit_loses_energy_and_is_admissible(orbit):
+    imp = orbit.impact
+    assert 0.0 < imp.energy_loss < 1.0
+    assert imp.admissible, [str(c) for c in imp.conditions if not c.holds]
+    assert imp.impulse[1] > 0 and abs(imp.impulse[0]) <= 0.7 * imp.impulse[1]
+
+
+# -- the shipped gait -------------------------------------------------------------------------------
+def test_shipped_gait_walks_periodically_uniquely_and_stably(orbit):
+    assert orbit.exists and orbit.unique and orbit.stable
+    assert orbit.admissible, "\n".join(str(c) for c in orbit.failed)
+    assert 0.0 <= orbit.eigenvalue < 1.0 and orbit.w_star > 0 and orbit.w_min > 0
+
+
+def test_shipped_gait_orbit_is_consistent_with_the_kinematics(biped, gait, orbit):
+    q_f = biped.configuration("left", gait.path(1.0)[0])
+    assert orbit.step_length == pytest.approx(biped.sole_pose("right", q_f)[0], abs=1e-12)
+    assert orbit.speed == pytest.approx(orbit.step_length / orbit.step_duration, rel=1e-15)
+    o = orbit.orbit
+    np.testing.assert_allclose(o.zmp_check, o.zmp, atol=1e-12)
+    assert np.all(np.diff(o.t) > 0) and o.t[0] == pytest.approx(0.0, abs=1e-14)
+    assert orbit.min_normal_force == pytest.approx(o.R_z.min())
+    assert orbit.max_friction_ratio <= 0.7
+
+
+def test_stance_side_does_not_change_the_orbit(biped, gait, orbit):
+    right = analyse(biped, gait, side="right", samples=21)
+    for name in ("Phi", "Psi", "delta", "eigenvalue", "w_star", "step_duration", "step_length"):
+        assert getattr(right, name) == pytest.approx(getattr(orbit, name), rel=1e-10), name
+
+
+# -- failing conditions are reported with their values ----------------------------------------------
+def test_incompatible_path_is_reported_as_such(biped, gait):
+    c = np.array(gait.coefficients)
+    c[:, -2] += np.array([0.3, -0.2, 0.1, 0.4, -0.3, 0.2])  # changes q_d'(0) only
+    bad = Gait(coefficients=c, zmp_start=gait.zmp_start, zmp_end=gait.zmp_end)
+    a = analyse(biped, bad, samples=21)
+    cond = a.condition("impact_compatible")
+    assert not cond.holds and cond.value == pytest.approx(a.impact_residual) and cond.value > 1e-3
+    assert not a.exists and not a.stable and not a.admissible
+
+
+def test_zmp_at_the_toe_gives_no_periodic_orbit_and_says_so(biped, gait):
+    toe = biped.description.toe_x
+    bad = Gait(coefficients=gait.coefficients, zmp_start=toe, zmp_end=toe)
+    a = analyse(biped, bad, samples=21)
+    failed = {c.name for c in a.failed}
+    assert "fixed_point_positive" in failed or "w_positive_along_step" in failed
+    assert a.condition("fixed_point_positive").value == pytest.approx(a.w_star) or math.isnan(a.w_star)
+    assert not a.exists and math.isnan(a.sdot_before_impact) == (a.w_star <= 0)

@@ -1,0 +1,602 @@
+"""Analytic return map of a path-following ZMP gait (DESIGN.md "Zero dynamics and the return map").
+
+On the path (e = 0) the joints are q = q_d(s), q̇ = q_d' ṡ, q̈ = q_d' s̈ + q_d'' ṡ², and the ZMP row
+a(q)·q̈ + b(q, q̇) = 0 held at l = l_d(s) (eq. 10, corrected; `SingleSupport.zmp_row`) reduces to the
+zero dynamics (seed eqs. 30-31)
+
+    s̈ = α(s) ṡ² + β(s),   α = -(a·q_d'' + b_c) / (a·q_d'),   β = -b_g / (a·q_d'),
+
+with b = b_g + b_c ṡ² split into its gravity part b_g = b(q, 0) and its part quadratic in velocity
+b_c = b(q, q_d') - b(q, 0). With w = ṡ², dw/ds = 2(α w + β) is linear in w, so
+
+    w(1) = Φ w(0) + Ψ,   Φ = exp(∫₀¹ 2α ds),   Ψ = ∫₀¹ 2β(r) exp(∫_r¹ 2α ds) dr.
+
+The flat-foot impact at s = 1 is linear in velocity: the joint velocity after it, in the swapped roles,
+is Δ q_d'(1) ṡ⁻, and the least-squares fit of q_d'(0) ṡ⁺ to it (seed eq. 32) gives ṡ⁺ = δ ṡ⁻ with
+δ = q_d'(0)ᵀ Δ q_d'(1) / |q_d'(0)|². The return map on w⁻ = (ṡ⁻)² is affine,
+w⁻_{k+1} = λ w⁻_k + Ψ with λ = δ² Φ; its fixed point w* = Ψ / (1 - λ) is a periodic walking motion
+when w* > 0 and w(s) > 0 along the step, exponentially stable when 0 <= λ < 1.
+
+The integrals use Chebyshev-Lobatto nodes on [0, 1] with spectral cumulative integration (exact for
+polynomials of degree below the node count; α, β are smooth along a regular path, so the error falls
+geometrically with the node count). Everything that the dynamics make affine in w on the path
+(torques, ground wrench, s̈) is kept as a pair (coefficient of w, constant) so that the orbit, the
+designer's constraints and the cost come from one evaluation per node.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import pinocchio as pin
+from numpy.polynomial import chebyshev as cheb
+
+from .description import N_JOINTS, other_side
+from .gait import Gait
+from .model import Biped
+
+#: Chebyshev-Lobatto nodes of the return map. 25 nodes integrate the zero dynamics of the shipped gait
+#: to ~1e-8 relative in Φ, Ψ, w* (17 nodes: ~1e-5); tests/test_analysis.py checks against solve_ivp.
+DEFAULT_NODES = 25
+#: Uniformly spaced samples for the along-orbit checks (ground reaction, clearance, torques).
+DEFAULT_SAMPLES = 401
+#: Coulomb friction coefficient between sole and ground [-].
+DEFAULT_MU = 0.7
+#: An impact-compatible path has q_d'(0) parallel to Δ q_d'(1); residual below this counts as exact [-].
+IMPACT_RESIDUAL_TOL = 1e-6
+#: The swing sole must land flat at s = 1: height and pitch within this [m, rad].
+LANDING_TOL = 1e-6
+#: Interior of the step on which the swing foot must be strictly above the ground [-].
+CLEARANCE_INTERIOR = (0.05, 0.95)
+
+
+# --------------------------------------------------------------------------------------------------
+# Spectral quadrature on [0, 1]
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SpectralGrid:
+    """Chebyshev-Lobatto nodes s_j = (1 - cos(π j / (n-1))) / 2 on [0, 1], ascending.
+
+    `cumulative @ f` gives ∫₀^{s_j} f ds at the nodes for f sampled at the nodes (integral of the
+    interpolating polynomial); its last row is the Clenshaw-Curtis rule. `to_coefficients @ f` gives
+    the Chebyshev coefficients of the interpolant in x = 2s - 1.
+    """
+
+    s: np.ndarray
+    cumulative: np.ndarray
+    to_coefficients: np.ndarray
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Clenshaw-Curtis weights: ∫₀¹ f ds ≈ weights @ f."""
+        return self.cumulative[-1]
+
+    def interpolate(self, values: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """The node interpolant of `values` (first axis over nodes) evaluated at `s`."""
+        coef = self.to_coefficients @ values
+        return cheb.chebval(2.0 * np.asarray(s, dtype=float) - 1.0, coef)
+
+
+@lru_cache(maxsize=16)
+def spectral_grid(n: int) -> SpectralGrid:
+    """The `SpectralGrid` with n >= 3 nodes (cached: the matrices depend on n only)."""
+    if n < 3:
+        raise ValueError(f"a spectral grid needs at least 3 nodes, got {n}")
+    x = -np.cos(np.pi * np.arange(n) / (n - 1))
+    V = cheb.chebvander(x, n - 1)
+    Vinv = np.linalg.inv(V)
+    # ∫_{-1}^{x} T_k dx for every k, evaluated at the nodes; ds = dx / 2.
+    Vint = np.column_stack([cheb.chebval(x, cheb.chebint(np.eye(n)[k], lbnd=-1.0)) for k in range(n)])
+    C = 0.5 * Vint @ Vinv
+    s = 0.5 * (x + 1.0)
+    for arr in (s, C, Vinv):
+        arr.setflags(write=False)
+    return SpectralGrid(s=s, cumulative=C, to_coefficients=Vinv)
+
+
+# --------------------------------------------------------------------------------------------------
+# Zero dynamics on the path
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PathDynamics:
+    """The robot held on the path at parameters `s` (first axis), with ṡ² = w left free.
+
+    s̈ = α w + β; joint torques τ = tau_w w + tau_0 (eq. 29 with e = 0); ground wrench on the stance
+    foot (F_x, F_z, M_y) at the sole origin = wrench_w w + wrench_0; `denominator` = a·q_d' (the
+    denominator of eq. 28, which must keep one sign). Swing sole pose (x, z, pitch) and its
+    s-derivative d(pose)/ds (the velocity per unit ṡ) relative to the stance sole.
+    """
+
+    s: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    zmp: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    denominator: np.ndarray
+    tau_w: np.ndarray
+    tau_0: np.ndarray
+    wrench_w: np.ndarray
+    wrench_0: np.ndarray
+    swing_pose: np.ndarray
+    swing_rate: np.ndarray
+    torso_pitch: np.ndarray
+
+    def torques(self, w: np.ndarray) -> np.ndarray:
+        """τ(s) [N·m] for ṡ² = w(s) at the samples."""
+        return self.tau_w * w[:, None] + self.tau_0
+
+    def wrench(self, w: np.ndarray) -> np.ndarray:
+        """Ground wrench (F_x, F_z, M_y) [N, N, N·m] for ṡ² = w(s) at the samples."""
+        return self.wrench_w * w[:, None] + self.wrench_0
+
+    def sddot(self, w: np.ndarray) -> np.ndarray:
+        """s̈ = α w + β [1/s²]."""
+        return self.alpha * w + self.beta
+
+
+def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | None = None) -> PathDynamics:
+    """Evaluate the zero dynamics and the w-affine quantities of `gait` at the parameters `s`.
+
+    One `Biped.support` call per sample at (q_d, q_d') gives M, h, W, w with the velocity part; the
+    gravity part is the static one: h(q, 0) = Tᵀ g_f(q_f) and the static ground wrench
+    (0, m g, -m g x_G) (the ZMP of a robot at rest is below its centre of mass).
+    """
+    s = spectral_grid(DEFAULT_NODES).s if s is None else np.asarray(s, dtype=float)
+    q, dq, ddq = gait.path_grid(s)
+    zmp = np.asarray(gait.zmp(s), dtype=float)
+    n = len(s)
+    model, data = biped.model, biped.data
+    m, g = biped.mass, biped.gravity
+    alpha = np.empty(n)
+    beta = np.empty(n)
+    den = np.empty(n)
+    tau_w = np.empty((n, N_JOINTS))
+    tau_0 = np.empty((n, N_JOINTS))
+    wr_w = np.empty((n, 3))
+    wr_0 = np.empty((n, 3))
+    sw_pose = np.empty((n, 3))
+    sw_rate = np.empty((n, 3))
+    torso = np.empty(n)
+    for i in range(n):
+        sup = biped.support(side, q[i], dq[i])
+        g_f = pin.computeGeneralizedGravity(model, data, sup.q_f)
+        x_g = pin.centerOfMass(model, data, sup.q_f)[0]
+        h_g = sup.T.T @ g_f
+        w_g = np.array([0.0, m * g, -m * g * x_g])
+        l = zmp[i]
+        a = sup.W[2] + l * sup.W[1]
+        b_g = w_g[2] + l * w_g[1]
+        b_c = sup.w[2] + l * sup.w[1] - b_g
+        d = a @ dq[i]
+        al = -(a @ ddq[i] + b_c) / d
+        be = -b_g / d
+        acc_w = dq[i] * al + ddq[i]
+        acc_0 = dq[i] * be
+        alpha[i], beta[i], den[i] = al, be, d
+        tau_w[i] = sup.M @ acc_w + sup.h - h_g
+        tau_0[i] = sup.M @ acc_0 + h_g
+        wr_w[i] = sup.W @ acc_w + sup.w - w_g
+        wr_0[i] = sup.W @ acc_0 + w_g
+        sw_pose[i] = sup.swing_pose
+        sw_rate[i] = sup.swing_velocity
+        torso[i] = sup.q_f[2]
+    return PathDynamics(s=s, q=q, dq=dq, ddq=ddq, zmp=zmp, alpha=alpha, beta=beta, denominator=den,
+                        tau_w=tau_w, tau_0=tau_0, wrench_w=wr_w, wrench_0=wr_0,
+                        swing_pose=sw_pose, swing_rate=sw_rate, torso_pitch=torso)
+
+
+# --------------------------------------------------------------------------------------------------
+# Flat-foot impact, linear in velocity
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ImpactMap:
+    """Rigid flat-foot impact of the swing sole at joint posture q (roles before impact), per unit q̇⁻.
+
+    KKT system (DESIGN.md "Impact and leg swap"), old stance released, landing sole stopped:
+    [M_f  -J_2ᵀ; J_2  0] [q̇_f⁺; Λ] = [M_f q̇_f⁻; 0],  q̇_f⁻ = T q̇⁻.
+    `Delta` maps q̇⁻ (old roles) to the joint velocity after impact in the new, swapped roles;
+    `impulse` maps q̇⁻ to Λ = (Λ_x, Λ_z, Λ_My) on the landing foot at its sole origin [N·s, N·m·s];
+    `base` maps q̇⁻ to the floating velocity after impact; `old_stance_rate` to the old stance sole's
+    (ẋ, ż, ω) after impact, `landing_rate` to the landing sole's (ẋ, ż, ω) before impact.
+    """
+
+    side: str
+    q: np.ndarray
+    q_f: np.ndarray
+    Delta: np.ndarray
+    impulse: np.ndarray
+    velocity: np.ndarray
+    old_stance_rate: np.ndarray
+    landing_rate: np.ndarray
+    M_f: np.ndarray
+    T: np.ndarray
+
+
+def impact_map(biped: Biped, side: str, q: np.ndarray) -> ImpactMap:
+    """The linear impact map at posture q (stance `side` before impact, swing sole landing)."""
+    model, data = biped.model, biped.data
+    q = np.asarray(q, dtype=float)
+    q_f = biped.configuration(side, q)
+    T = biped.velocity_map(side, q_f)
+    J1 = biped.sole_jacobian(side, q_f)
+    J2 = biped.sole_jacobian(other_side(side), q_f)
+    Mf = pin.crba(model, data, q_f)
+    nv = model.nv
+    K = np.zeros((nv + 3, nv + 3))
+    K[:nv, :nv] = Mf
+    K[:nv, nv:] = -J2.T
+    K[nv:, :nv] = J2
+    rhs = np.zeros((nv + 3, N_JOINTS))
+    rhs[:nv] = Mf @ T
+    sol = np.linalg.solve(K, rhs)
+    vel = sol[:nv]
+    Delta = vel[biped.joint_indices(other_side(side))]
+    return ImpactMap(side=side, q=q, q_f=q_f, Delta=Delta, impulse=sol[nv:], velocity=vel,
+                     old_stance_rate=J1 @ vel, landing_rate=J2 @ T, M_f=Mf, T=T)
+
+
+def impact_factor(impact: ImpactMap, dq_end: np.ndarray, dq_start: np.ndarray) -> tuple[float, float]:
+    """δ = q_d'(0)ᵀ Δ q_d'(1) / |q_d'(0)|² (seed eq. 32) and the compatibility residual
+    |Δ q_d'(1) - δ q_d'(0)| / |Δ q_d'(1)|."""
+    post = impact.Delta @ dq_end
+    delta = float(dq_start @ post / (dq_start @ dq_start))
+    residual = float(np.linalg.norm(post - delta * dq_start) / np.linalg.norm(post))
+    return delta, residual
+
+
+# --------------------------------------------------------------------------------------------------
+# Return map
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ReturnMap:
+    """w⁻_{k+1} = λ w⁻_k + Ψ from the zero dynamics at spectral nodes and the impact at s = 1.
+
+    `A` = ∫₀^s 2α and `I` = ∫₀^s 2β e^{-A} at the nodes, so w(s) = e^{A(s)} (w(0) + I(s)).
+    `w_star` is the pre-impact fixed point, nan when λ >= 1 (no fixed point of the affine map).
+    """
+
+    grid: SpectralGrid
+    dynamics: PathDynamics
+    impact: ImpactMap
+    A: np.ndarray
+    I: np.ndarray
+    Phi: float
+    Psi: float
+    delta: float
+    impact_residual: float
+    eigenvalue: float
+    w_star: float
+
+    def w_from(self, w0: float) -> np.ndarray:
+        """w(s) at the nodes for w(0) = w0 (the exact solution of dw/ds = 2(α w + β))."""
+        return np.exp(self.A) * (w0 + self.I)
+
+    def next_w(self, w_minus: float) -> float:
+        """One step of the return map on w⁻ = (ṡ⁻)²."""
+        return self.eigenvalue * w_minus + self.Psi
+
+    def orbit_w(self) -> np.ndarray:
+        """w(s) at the nodes on the periodic orbit (w(0) = δ² w*)."""
+        return self.w_from(self.delta ** 2 * self.w_star)
+
+
+def return_map(biped: Biped, gait: Gait, side: str = "left", nodes: int = DEFAULT_NODES) -> ReturnMap:
+    """Φ, Ψ, δ, λ = δ²Φ and w* = Ψ / (1 - λ) of a gait (the hot part of `analyse`)."""
+    grid = spectral_grid(nodes)
+    dyn = path_dynamics(biped, gait, side, grid.s)
+    A = grid.cumulative @ (2.0 * dyn.alpha)
+    with np.errstate(over="ignore", invalid="ignore"):
+        I = grid.cumulative @ (2.0 * dyn.beta * np.exp(-A))
+    with np.errstate(over="ignore", invalid="ignore"):
+        # a path whose denominator a·q_d' nearly vanishes overflows here: Φ = inf reports it.
+        Phi = float(np.exp(A[-1]))
+        Psi = float(Phi * I[-1])
+    imp = impact_map(biped, side, dyn.q[-1])
+    delta, residual = impact_factor(imp, dyn.dq[-1], dyn.dq[0])
+    lam = delta ** 2 * Phi
+    w_star = Psi / (1.0 - lam) if lam < 1.0 else math.nan
+    return ReturnMap(grid=grid, dynamics=dyn, impact=imp, A=A, I=I, Phi=Phi, Psi=Psi, delta=delta,
+                     impact_residual=residual, eigenvalue=lam, w_star=w_star)
+
+
+# --------------------------------------------------------------------------------------------------
+# Orbit analysis
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Condition:
+    """One checked condition: `value` compared with `bound` by `relation` ('<', '<=', '>', '>=')."""
+
+    name: str
+    holds: bool
+    value: float
+    bound: float
+    relation: str
+
+    def __str__(self) -> str:
+        mark = "ok  " if self.holds else "FAIL"
+        return f"[{mark}] {self.name}: {self.value:.6g} {self.relation} {self.bound:.6g}"
+
+
+def _condition(name: str, value: float, relation: str, bound: float) -> Condition:
+    ops = {"<": value < bound, "<=": value <= bound, ">": value > bound, ">=": value >= bound}
+    return Condition(name=name, holds=bool(ops[relation]) and math.isfinite(value),
+                     value=float(value), bound=float(bound), relation=relation)
+
+
+@dataclass(frozen=True)
+class OrbitSamples:
+    """The periodic orbit sampled at s (uniform): time, ṡ, joints, ZMP, ground reaction, swing foot.
+
+    Clearances are heights of the swing heel and toe above the ground [m]; `friction_ratio` = |R_x|/R_z.
+    """
+
+    s: np.ndarray
+    t: np.ndarray
+    w: np.ndarray
+    sdot: np.ndarray
+    sddot: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    zmp: np.ndarray
+    zmp_check: np.ndarray
+    R_x: np.ndarray
+    R_z: np.ndarray
+    friction_ratio: np.ndarray
+    heel_clearance: np.ndarray
+    toe_clearance: np.ndarray
+    torques: np.ndarray
+    torso_pitch: np.ndarray
+    denominator: np.ndarray
+
+
+@dataclass(frozen=True)
+class ImpactAtOrbit:
+    """The impact on the periodic orbit (ṡ⁻ = ṡ⁻*), with its admissibility (DESIGN.md).
+
+    `impulse` = (Λ_x, Λ_z, Λ_My) on the landing foot [N·s, N·s, N·m·s]; `impulse_cop` = -Λ_My/Λ_z [m]
+    from the landing ankle; lift-off and landing heel/toe velocities (ẋ, ż) [m/s];
+    `energy_loss` = fraction of the kinetic energy the impact takes.
+    """
+
+    impulse: np.ndarray
+    impulse_cop: float
+    friction_ratio: float
+    liftoff_heel_velocity: np.ndarray
+    liftoff_toe_velocity: np.ndarray
+    landing_heel_velocity: np.ndarray
+    landing_toe_velocity: np.ndarray
+    energy_loss: float
+    conditions: tuple[Condition, ...]
+
+    @property
+    def admissible(self) -> bool:
+        """Λ_z > 0, friction cone, impulse centre of pressure on the sole, old stance foot lifting off."""
+        return all(c.holds for c in self.conditions)
+
+
+_EXISTENCE = ("impact_compatible", "impact_factor_positive", "zmp_denominator_keeps_sign",
+              "fixed_point_positive", "w_positive_along_step")
+
+
+@dataclass(frozen=True)
+class OrbitAnalysis:
+    """Analytic periodic orbit of a gait and its checks (DESIGN.md, seed eqs. 30-32).
+
+    `sdot_before_impact` = √w*, `sdot_after_impact` = δ √w*; `eigenvalue` = λ; `step_duration` T =
+    ∫₀¹ ds/√w [s]; `step_length` [m] is the landing sole's x; `speed` = step_length / T [m/s].
+    `conditions` are the analytic conditions (existence, uniqueness, stability) followed by the
+    admissibility of the orbit (ground reaction, friction, ZMP, clearance, limits, impact).
+    """
+
+    side: str
+    Phi: float
+    Psi: float
+    delta: float
+    impact_residual: float
+    eigenvalue: float
+    w_star: float
+    sdot_before_impact: float
+    sdot_after_impact: float
+    w_min: float
+    step_duration: float
+    step_length: float
+    speed: float
+    min_normal_force: float
+    max_friction_ratio: float
+    min_heel_clearance: float
+    min_toe_clearance: float
+    max_torque: float
+    conditions: tuple[Condition, ...]
+    orbit: OrbitSamples
+    impact: ImpactAtOrbit
+    return_map: ReturnMap
+
+    def condition(self, name: str) -> Condition:
+        """The condition called `name` (KeyError if there is none)."""
+        for c in self.conditions:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    @property
+    def exists(self) -> bool:
+        """A periodic motion exists: compatible impact, δ > 0, a·q_d' one-signed, w* > 0, w(s) > 0."""
+        return all(self.condition(n).holds for n in _EXISTENCE)
+
+    @property
+    def unique(self) -> bool:
+        """The affine return map has exactly one fixed point (λ != 1) and it is a motion."""
+        return self.exists and self.eigenvalue != 1.0
+
+    @property
+    def stable(self) -> bool:
+        """The periodic motion is exponentially stable: 0 <= λ < 1."""
+        return self.exists and self.condition("eigenvalue_in_unit_interval").holds
+
+    @property
+    def admissible(self) -> bool:
+        """Every condition holds (analytic and physical)."""
+        return all(c.holds for c in self.conditions)
+
+    @property
+    def failed(self) -> tuple[Condition, ...]:
+        """The conditions that do not hold."""
+        return tuple(c for c in self.conditions if not c.holds)
+
+    def predict_sdot_before_impact(self, sdot0_minus: float, steps: int) -> np.ndarray:
+        """ṡ⁻ over `steps` impacts of the return map from ṡ⁻_0 (nan once w⁻ <= 0)."""
+        w = np.empty(steps + 1)
+        w[0] = sdot0_minus ** 2
+        for k in range(steps):
+            w[k + 1] = self.return_map.next_w(w[k])
+        with np.errstate(invalid="ignore"):
+            return np.where(w > 0.0, np.sqrt(np.abs(w)), np.nan)
+
+    def summary(self) -> str:
+        """A few lines: the fixed point, the timing and every condition."""
+        lines = [
+            f"Phi={self.Phi:.6g} Psi={self.Psi:.6g} delta={self.delta:.6g} lambda={self.eigenvalue:.6g} "
+            f"w*={self.w_star:.6g}",
+            f"sdot-={self.sdot_before_impact:.6g} 1/s sdot+={self.sdot_after_impact:.6g} 1/s "
+            f"T={self.step_duration:.4f} s L={self.step_length:.4f} m v={self.speed:.4f} m/s",
+        ]
+        lines += [str(c) for c in self.conditions]
+        return "\n".join(lines)
+
+
+def _heel_toe_heights(biped: Biped, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Heights of the heel and toe of soles with planar poses (x, z, pitch) (rows)."""
+    d = biped.description
+    z, th = pose[:, 1], pose[:, 2]
+    # R_y(pitch) (d, 0, 0) has z-component -sin(pitch) d (as Biped.foot_points)
+    return z - np.sin(th) * d.heel_x, z - np.sin(th) * d.toe_x
+
+
+def _joint_limits(biped: Biped, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    idx = biped.joint_indices(side)
+    model = biped.model
+    return model.lowerPositionLimit[idx], model.upperPositionLimit[idx], model.effortLimit[idx]
+
+
+def impact_at_orbit(biped: Biped, rmap: ReturnMap, mu: float) -> ImpactAtOrbit:
+    """The impact on the orbit and its admissibility conditions."""
+    imp = rmap.impact
+    d = biped.description
+    sdm = math.sqrt(rmap.w_star) if rmap.w_star > 0 else math.nan
+    dq_end = rmap.dynamics.dq[-1] * sdm
+    lam = imp.impulse @ dq_end
+    after = imp.old_stance_rate @ dq_end
+    before = imp.landing_rate @ dq_end
+    old_pose = biped.sole_pose(imp.side, imp.q_f)
+    land_pose = biped.sole_pose(other_side(imp.side), imp.q_f)
+    lift = biped.foot_points(old_pose, after)
+    land = biped.foot_points(land_pose, before)
+    v_minus = imp.T @ dq_end
+    v_plus = imp.velocity @ dq_end
+    e_minus = 0.5 * v_minus @ imp.M_f @ v_minus
+    e_plus = 0.5 * v_plus @ imp.M_f @ v_plus
+    cop = -lam[2] / lam[1]
+    fr = abs(lam[0]) / lam[1] if lam[1] > 0 else math.inf
+    conds = (
+        _condition("impact_normal_impulse_positive", lam[1], ">", 0.0),
+        _condition("impact_friction", fr, "<=", mu),
+        _condition("impact_cop_behind_toe", cop, "<=", d.toe_x),
+        _condition("impact_cop_ahead_of_heel", cop, ">=", d.heel_x),
+        _condition("old_stance_heel_lifts_off", lift.heel_velocity[1], ">", 0.0),
+        _condition("old_stance_toe_lifts_off", lift.toe_velocity[1], ">", 0.0),
+    )
+    return ImpactAtOrbit(impulse=lam, impulse_cop=float(cop), friction_ratio=float(fr),
+                         liftoff_heel_velocity=lift.heel_velocity, liftoff_toe_velocity=lift.toe_velocity,
+                         landing_heel_velocity=land.heel_velocity, landing_toe_velocity=land.toe_velocity,
+                         energy_loss=float(1.0 - e_plus / e_minus), conditions=conds)
+
+
+def orbit_samples(biped: Biped, gait: Gait, rmap: ReturnMap, side: str, samples: int) -> OrbitSamples:
+    """The orbit at `samples` uniform s: dynamics evaluated there, w from the spectral solution."""
+    s = np.linspace(0.0, 1.0, samples)
+    dyn = path_dynamics(biped, gait, side, s)
+    grid = rmap.grid
+    w0 = rmap.delta ** 2 * rmap.w_star
+    A = grid.interpolate(rmap.A, s)
+    I = grid.interpolate(rmap.I, s)
+    w = np.exp(A) * (w0 + I)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv_sdot_nodes = 1.0 / np.sqrt(rmap.w_from(w0))
+        t = grid.interpolate(grid.cumulative @ inv_sdot_nodes, s)
+        sdot = np.sqrt(w)
+    wrench = dyn.wrench(w)
+    heel, toe = _heel_toe_heights(biped, dyn.swing_pose)
+    sddot = dyn.sddot(w)
+    zmp_check = -wrench[:, 2] / wrench[:, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fr = np.abs(wrench[:, 0]) / wrench[:, 1]
+    return OrbitSamples(s=s, t=t, w=w, sdot=sdot, sddot=sddot, q=dyn.q, dq=dyn.dq * sdot[:, None],
+                        zmp=dyn.zmp, zmp_check=zmp_check, R_x=wrench[:, 0], R_z=wrench[:, 1],
+                        friction_ratio=fr, heel_clearance=heel, toe_clearance=toe,
+                        torques=dyn.torques(w), torso_pitch=dyn.torso_pitch, denominator=dyn.denominator)
+
+
+def analyse(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT_MU,
+            nodes: int = DEFAULT_NODES, samples: int = DEFAULT_SAMPLES) -> OrbitAnalysis:
+    """The analytic return map of `gait` with stance `side`, its fixed point and every check.
+
+    Analytic conditions (DESIGN.md): impact compatibility, δ > 0, a·q_d' of one sign, w* > 0,
+    w(s) > 0 on the step (existence and uniqueness), 0 <= λ < 1 (stability). Admissibility along the
+    orbit on `samples` uniform points: landing flat, R_z > 0, |R_x| <= μ R_z, ZMP on the sole, swing
+    heel and toe above the ground inside the step, joint and torque limits of the URDF, and the impact
+    (`ImpactAtOrbit`).
+    """
+    rmap = return_map(biped, gait, side, nodes)
+    orbit = orbit_samples(biped, gait, rmap, side, samples)
+    imp = impact_at_orbit(biped, rmap, mu)
+    d = biped.description
+    w_star = rmap.w_star
+    sdm = math.sqrt(w_star) if w_star > 0 else math.nan
+    w_nodes = rmap.orbit_w()
+    w_min = float(min(np.min(w_nodes), np.min(orbit.w)))
+    duration = float(orbit.t[-1])
+    land = rmap.dynamics.swing_pose[-1]
+    step_length = float(land[0])
+    den = orbit.denominator
+    den_sign = float(np.min(den * np.sign(den[0])) / np.max(np.abs(den)))
+    inner = (orbit.s >= CLEARANCE_INTERIOR[0]) & (orbit.s <= CLEARANCE_INTERIOR[1])
+    lo, hi, effort = _joint_limits(biped, side)
+    joint_margin = float(np.min(np.minimum(orbit.q - lo, hi - orbit.q)))
+    torque_margin = float(np.min(effort - np.abs(orbit.torques)))
+    zmp_err = float(np.max(np.abs(orbit.zmp_check - orbit.zmp)))
+    conds = (
+        _condition("impact_compatible", rmap.impact_residual, "<=", IMPACT_RESIDUAL_TOL),
+        _condition("impact_factor_positive", rmap.delta, ">", 0.0),
+        _condition("zmp_denominator_keeps_sign", den_sign, ">", 0.0),
+        _condition("fixed_point_positive", w_star, ">", 0.0),
+        _condition("w_positive_along_step", w_min, ">", 0.0),
+        _condition("eigenvalue_in_unit_interval", rmap.eigenvalue, "<", 1.0),
+        _condition("eigenvalue_nonnegative", rmap.eigenvalue, ">=", 0.0),
+        _condition("landing_height", abs(land[1]), "<=", LANDING_TOL),
+        _condition("landing_pitch", abs(land[2]), "<=", LANDING_TOL),
+        _condition("normal_force_positive", float(np.min(orbit.R_z)), ">", 0.0),
+        _condition("friction", float(np.max(orbit.friction_ratio)), "<=", mu),
+        _condition("zmp_ahead_of_heel", float(min(gait.zmp_start, gait.zmp_end)), ">=", d.heel_x),
+        _condition("zmp_behind_toe", float(max(gait.zmp_start, gait.zmp_end)), "<=", d.toe_x),
+        _condition("zmp_tracks_path", zmp_err, "<=", 1e-9),
+        _condition("swing_heel_clearance", float(np.min(orbit.heel_clearance[inner])), ">", 0.0),
+        _condition("swing_toe_clearance", float(np.min(orbit.toe_clearance[inner])), ">", 0.0),
+        _condition("swing_foot_above_ground",
+                   float(np.min(np.minimum(orbit.heel_clearance, orbit.toe_clearance))), ">=", -LANDING_TOL),
+        _condition("joint_limits", joint_margin, ">=", 0.0),
+        _condition("torque_limits", torque_margin, ">=", 0.0),
+    ) + imp.conditions
+    return OrbitAnalysis(
+        side=side, Phi=rmap.Phi, Psi=rmap.Psi, delta=rmap.delta, impact_residual=rmap.impact_residual,
+        eigenvalue=rmap.eigenvalue, w_star=w_star, sdot_before_impact=sdm,
+        sdot_after_impact=rmap.delta * sdm, w_min=w_min, step_duration=duration, step_length=step_length,
+        speed=step_length / duration, min_normal_force=float(np.min(orbit.R_z)),
+        max_friction_ratio=float(np.max(orbit.friction_ratio)),
+        min_heel_clearance=float(np.min(orbit.heel_clearance[inner])),
+        min_toe_clearance=float(np.min(orbit.toe_clearance[inner])),
+        max_torque=float(np.max(np.abs(orbit.torques))), conditions=conds, orbit=orbit, impact=imp,
+        return_map=rmap)
