@@ -244,7 +244,7 @@ def test_each_failure_reason_is_produced_by_a_constructed_case(tmp_path, plant, 
 def test_simulated_impacts_follow_the_analytic_return_map(plant, controller):
     """On the path (no initial error, impact-compatible gait) ṡ⁻ of each step is the return map's, and the
     difference shrinks with dt (it is the integrator's, not the model's)."""
-    analysis = pytest.importorskip("zmp_pathfollow.analysis")
+    analysis = pytest.importorskip("zmp_pathfollow.analysis")  # until analysis.py is committed
     result = analysis.analyse(Biped(), controller.gait)
     sdot0 = 1.2
     # the return map acts on ṡ⁻; the first step starts at s = 0 with ṡ⁺ = 1.2, i.e. after an impact
@@ -259,3 +259,25 @@ def test_simulated_impacts_follow_the_analytic_return_map(plant, controller):
                                    result.delta, rtol=1e-4)  # the pre-impact state is on the path to ~1e-5
     assert errors[1] < 1e-5
     assert errors[1] < errors[0] / 4
+
+
+def test_sdot_before_impact_converges_to_the_analytic_fixed_point_on_the_default_gait():
+    """The shipped gait's return map w⁻_{k+1} = λ w⁻_k + Ψ (analysis) against the simulated walk, from a
+    start 10 % slow: every simulated impact follows the affine map, and ṡ⁻ closes in on √w*."""
+    from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+
+    analysis = pytest.importorskip("zmp_pathfollow.analysis")  # until analysis.py is committed
+    gait = load_gait(DEFAULT_GAIT)
+    orbit = analysis.analyse(Biped(), gait)
+    assert orbit.stable and 0.0 < orbit.eigenvalue < 1.0
+    run = simulate(Biped(), Controller(Biped(), gait),
+                   initial_state_on_path(gait, sdot=0.9 * orbit.sdot_after_impact), steps=6)
+    assert run.status == "walking", run.failure
+    w = run.sdot_before_impact ** 2
+    w_star, lam = orbit.w_star, orbit.eigenvalue
+    np.testing.assert_allclose(w[1:], lam * w[:-1] + orbit.Psi, rtol=0, atol=1e-4 * w_star)
+    deviation = np.abs(w - w_star)
+    assert np.all(np.diff(deviation) < 0)  # monotone approach (0 < λ < 1)
+    assert deviation[-1] <= lam ** 5 * deviation[0] + 1e-4 * w_star
+    assert abs(run.sdot_before_impact[-1] - orbit.sdot_before_impact) < abs(
+        run.sdot_before_impact[0] - orbit.sdot_before_impact)
