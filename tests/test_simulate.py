@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from helpers_gait import ik_gait
+from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.controller import Controller
 from zmp_pathfollow.description import DEFAULT_URDF, RobotDescription
 from zmp_pathfollow.errors import OptionError
-from zmp_pathfollow.gait import Gait
+from zmp_pathfollow.gait import DEFAULT_GAIT, Gait, load_gait
 from zmp_pathfollow.model import Biped
 from zmp_pathfollow.simulate import FAILURE_REASONS, InitialState, initial_state_on_path, simulate, solve_spd
 
@@ -244,8 +245,7 @@ def test_each_failure_reason_is_produced_by_a_constructed_case(tmp_path, plant, 
 def test_simulated_impacts_follow_the_analytic_return_map(plant, controller):
     """On the path (no initial error, impact-compatible gait) ṡ⁻ of each step is the return map's, and the
     difference shrinks with dt (it is the integrator's, not the model's)."""
-    analysis = pytest.importorskip("zmp_pathfollow.analysis")  # until analysis.py is committed
-    result = analysis.analyse(Biped(), controller.gait)
+    result = analyse(Biped(), controller.gait)
     sdot0 = 1.2
     # the return map acts on ṡ⁻; the first step starts at s = 0 with ṡ⁺ = 1.2, i.e. after an impact
     # from ṡ⁻ = 1.2 / δ
@@ -264,11 +264,8 @@ def test_simulated_impacts_follow_the_analytic_return_map(plant, controller):
 def test_sdot_before_impact_converges_to_the_analytic_fixed_point_on_the_default_gait():
     """The shipped gait's return map w⁻_{k+1} = λ w⁻_k + Ψ (analysis) against the simulated walk, from a
     start 10 % slow: every simulated impact follows the affine map, and ṡ⁻ closes in on √w*."""
-    from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
-
-    analysis = pytest.importorskip("zmp_pathfollow.analysis")  # until analysis.py is committed
     gait = load_gait(DEFAULT_GAIT)
-    orbit = analysis.analyse(Biped(), gait)
+    orbit = analyse(Biped(), gait)
     assert orbit.stable and 0.0 < orbit.eigenvalue < 1.0
     run = simulate(Biped(), Controller(Biped(), gait),
                    initial_state_on_path(gait, sdot=0.9 * orbit.sdot_after_impact), steps=6)
