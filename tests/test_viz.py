@@ -95,7 +95,7 @@ def test_live_replay_paces_frames_in_real_time_and_stops_its_server(biped, motio
     assert proc.poll() is not None
 
 
-def _colour_masks(png) -> tuple[np.ndarray, np.ndarray]:
+def colour_masks(png) -> tuple[np.ndarray, np.ndarray]:
     """Pixels of the left leg's blue (0.12 0.38 0.85) and the right leg's orange (0.93 0.45 0.10),
     allowing for shading; the background, the ground, the pale footprints and the red ZMP disc fail
     both tests."""
@@ -118,7 +118,7 @@ def test_exported_page_is_self_contained_and_chromium_draws_the_robot(biped, mot
     # no server and no network: nothing is fetched from anywhere
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
     png = screenshot(page.path, tmp_path / "walk.png", chromium=chromium, budget_ms=2500)
-    blue, orange = _colour_masks(png)
+    blue, orange = colour_masks(png)
     assert blue.sum() > 300, f"left leg (blue) not drawn: {blue.sum()} pixels"
     assert orange.sum() > 300, f"right leg (orange) not drawn: {orange.sum()} pixels"
     # the side camera follows the torso: the legs are near the middle of the picture

@@ -1,0 +1,90 @@
+"""Walk a gait under the ZMP path-following controller and report it against the analytic return map.
+
+    python -m scripts.walk [--gait FILE] [--steps N] [--json FILE] [--plots DIR] [--html FILE] [--viz]
+
+Exit status: 0 the robot walked every step, 1 it fell (the JSON and figures keep what was computed),
+2 bad input (one-line message on stderr, nothing simulated).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from zmp_pathfollow.description import DEFAULT_URDF
+from zmp_pathfollow.errors import ZmpPathfollowError
+from zmp_pathfollow.gait import DEFAULT_GAIT
+from zmp_pathfollow import walk
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the package's one-line error format (`error: ...`, exit status 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"error: {message} (see --help)\n")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="python -m scripts.walk",
+        description="Walk the planar biped under the ZMP path-following controller from a perturbed "
+                    "start and compare the walk with the gait's analytic periodic orbit.")
+    p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE",
+                   help="gait file (zmp-pathfollow-gait/1); default: the shipped gait")
+    p.add_argument("--urdf", type=Path, default=DEFAULT_URDF, metavar="FILE",
+                   help="robot URDF; default: models/biped_planar.urdf")
+    p.add_argument("--steps", type=int, default=walk.DEFAULT_STEPS, metavar="N",
+                   help=f"steps to walk (default {walk.DEFAULT_STEPS})")
+    p.add_argument("--dt", type=float, default=walk.DEFAULT_DT, metavar="SECONDS",
+                   help=f"integration step of the plant [s] (default {walk.DEFAULT_DT})")
+    p.add_argument("--control-rate", type=float, default=None, metavar="HZ",
+                   help="run the controller at this fixed rate, torques held between samples "
+                        "(sampled-data mode); default: every integration step")
+    p.add_argument("--initial-error", type=float, default=walk.DEFAULT_INITIAL_ERROR, metavar="RAD",
+                   help="every joint starts this far off the path [rad], signs chosen to keep the swing foot "
+                        f"clear and the start within friction (default {walk.DEFAULT_INITIAL_ERROR})")
+    p.add_argument("--sdot0", type=float, default=None, metavar="PER_SECOND",
+                   help="initial path rate ds/dt [1/s] (default: up to 12%% off the analytic orbit's rate "
+                        "after impact, as far as the first step keeps half the orbit's margins)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the JSON report here")
+    p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG figures here")
+    p.add_argument("--html", type=Path, default=None, metavar="FILE",
+                   help="write a self-contained HTML animation of the walk (plays offline)")
+    p.add_argument("--viz", action="store_true",
+                   help="replay the walk in a live meshcat viewer (prints its URL)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines and no summary")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    options = walk.WalkOptions(
+        gait=args.gait, urdf=args.urdf, steps=args.steps, dt=args.dt, control_rate=args.control_rate,
+        initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,
+        html_path=args.html)
+
+    def say(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    try:
+        outcome = walk.run_walk(options, progress=None if args.quiet else say)
+        walk.write_outputs(outcome, options)
+        if not args.quiet:
+            print(walk.format_summary(outcome.report), flush=True)
+        if args.viz:
+            walk.live_view(outcome, announce=say)
+    except ZmpPathfollowError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    if outcome.fell:
+        f = outcome.report.failure
+        say(f"the robot fell: {f.reason}: {f.message}" if f else f"walk stopped: {outcome.report.status}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""`python -m scripts.walk` end to end: a short walk writes the JSON report, the figures and the HTML;
+every bad input ends with one line naming the problem and exit status 2, without a traceback."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from zmp_pathfollow.gait import DEFAULT_GAIT, Gait
+from zmp_pathfollow.viz import find_chromium, screenshot
+
+from test_viz import colour_masks
+
+ROOT = Path(__file__).resolve().parents[1]
+STEPS = 2
+
+
+def run_cli(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "scripts.walk", *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def assert_bad_input(proc: subprocess.CompletedProcess, *words: str) -> None:
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error: ")
+    for word in words:
+        assert word in lines[0], f"{word!r} not in {lines[0]!r}"
+
+
+@pytest.fixture(scope="module")
+def gait_dict() -> dict:
+    """A well-formed gait file's content (any valid path: it is refused before it is walked)."""
+    coefficients = np.zeros((6, 3))
+    coefficients[:, 1] = 0.1
+    return Gait(coefficients=coefficients, zmp_start=-0.02, zmp_end=0.12).to_dict()
+
+
+# -- bad input ----------------------------------------------------------------------------------------
+def test_missing_gait_file_is_named(tmp_path):
+    missing = tmp_path / "nope.json"
+    assert_bad_input(run_cli("--gait", str(missing)), str(missing), "not found")
+
+
+def test_malformed_gait_file_is_named_with_the_parse_error(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "zmp-pathfollow-gait/1", ')
+    assert_bad_input(run_cli("--gait", str(bad)), str(bad), "not valid JSON")
+
+
+def test_gait_whose_zmp_leaves_the_sole_is_refused(tmp_path, gait_dict):
+    off = dict(gait_dict, zmp_path={"start": -0.02, "end": 0.35})
+    path = tmp_path / "off_sole.json"
+    path.write_text(json.dumps(off))
+    assert_bad_input(run_cli("--gait", str(path)), str(path), "zmp_path.end", "leaves the sole")
+
+
+def test_missing_urdf_is_named(tmp_path):
+    missing = tmp_path / "robot.urdf"
+    assert_bad_input(run_cli("--urdf", str(missing)), str(missing))
+
+
+def test_malformed_urdf_is_named(tmp_path):
+    bad = tmp_path / "robot.urdf"
+    bad.write_text("<robot name='x'><link name='torso'>")
+    assert_bad_input(run_cli("--urdf", str(bad)), str(bad))
+
+
+@pytest.mark.parametrize("option,value", [("--steps", "0"), ("--steps", "-3"), ("--dt", "0"), ("--dt", "-1e-3")])
+def test_non_positive_steps_or_dt_are_refused(option, value):
+    assert_bad_input(run_cli(f"{option}={value}"), option, "positive")
+
+
+def test_unwritable_outputs_are_refused_before_walking(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert_bad_input(run_cli("--json", str(tmp_path / "no_dir" / "r.json")), "--json", "does not exist")
+    assert_bad_input(run_cli("--html", str(tmp_path)), "--html", "is a directory")
+    assert_bad_input(run_cli("--plots", str(blocker / "figs")), "--plots", str(blocker))
+
+
+def test_unparsable_option_values_get_the_same_one_line_error():
+    assert_bad_input(run_cli("--steps", "two"), "--steps", "invalid int value")
+
+
+# -- walks --------------------------------------------------------------------------------------------
+REQUIRED_STEP_KEYS = {"index", "stance_side", "duration", "length", "sdot_before_impact", "sdot_after_impact",
+                      "max_zmp_error", "min_normal_force", "max_friction_ratio", "impact_admissible"}
+REQUIRED_ORBIT_KEYS = {"sdot_before_impact", "eigenvalue", "step_duration", "step_length", "speed"}
+FIGURES = {"fig3_ground_reaction", "fig5_joint_path", "fig6_zmp", "fig7_phase_plane", "joint_torques",
+           "tracking_errors"}
+WALK_GAIT = DEFAULT_GAIT
+
+
+@pytest.fixture(scope="module")
+def short_walk(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
+    out = tmp_path_factory.mktemp("walk")
+    proc = run_cli("--gait", str(WALK_GAIT), "--steps", str(STEPS), "--json", str(out / "report.json"),
+                   "--plots", str(out / "figs"), "--html", str(out / "walk.html"))
+    return proc, out
+
+
+def test_short_walk_writes_the_report_with_every_required_key(short_walk):
+    proc, out = short_walk
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "walking" and report["failure"] is None
+    assert report["gait"] == str(WALK_GAIT)
+    assert len(report["steps"]) == STEPS
+    for k, step in enumerate(report["steps"]):
+        assert REQUIRED_STEP_KEYS <= set(step)
+        assert step["index"] == k and step["stance_side"] == ("left", "right")[k % 2]
+        assert step["impact_admissible"] is True
+        assert step["duration"] > 0 and step["length"] > 0 and step["min_normal_force"] > 0
+        assert 0 < step["sdot_after_impact"] < step["sdot_before_impact"]
+        assert step["max_zmp_error"] < 1e-9  # exact model: the ZMP sits on l_d(s) to round-off
+    orbit = report["orbit"]
+    assert REQUIRED_ORBIT_KEYS <= set(orbit)
+    assert 0.0 <= orbit["eigenvalue"] < 1.0
+    assert orbit["speed"] == pytest.approx(orbit["step_length"] / orbit["step_duration"])
+    # the walk obeys the analytic return map: ṡ⁻ of step 1 predicted from step 0
+    s0, s1 = (step["sdot_before_impact"] for step in report["steps"][:2])
+    w1 = orbit["eigenvalue"] * s0 ** 2 + (1 - orbit["eigenvalue"]) * orbit["sdot_before_impact"] ** 2
+    assert s1 == pytest.approx(math.sqrt(w1), rel=1e-3)
+    # and converges towards the fixed point from the perturbed start
+    assert abs(s1 - orbit["sdot_before_impact"]) < abs(s0 - orbit["sdot_before_impact"])
+
+
+def test_short_walk_prints_progress_and_the_summary(short_walk):
+    proc, _ = short_walk
+    progress = [line for line in proc.stderr.splitlines() if line.startswith("step ")]
+    assert len(progress) == STEPS
+    for word in ("status: walking", "speed:", "step length:", "period:", "sdot before impact", "lambda",
+                 "max ZMP error", "min normal force"):
+        assert word in proc.stdout
+
+
+def test_short_walk_writes_the_figures_and_an_offline_animation_chromium_renders(short_walk):
+    _, out = short_walk
+    written = {p.stem: p for p in (out / "figs").glob("*.png")}
+    assert FIGURES <= set(written)
+    assert all(p.stat().st_size > 10_000 for p in written.values())
+    html = (out / "walk.html").read_text()
+    assert len(html) > 100_000
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)  # nothing fetched: works offline
+    chromium = find_chromium()
+    if chromium is None:
+        if os.environ.get("CI"):
+            pytest.fail("Chromium is not installed (CI installs the Debian package 'chromium')")
+        pytest.skip("Chromium is not installed (apt-get install chromium)")
+    png = screenshot(out / "walk.html", out / "walk.png", chromium=chromium, budget_ms=2500)
+    blue, orange = colour_masks(png)
+    assert blue.sum() > 300 and orange.sum() > 300, (blue.sum(), orange.sum())
+
+
+def test_a_fall_exits_1_and_keeps_the_report_and_figures(tmp_path):
+    # far too slow a start: the robot cannot get over its stance foot and falls back
+    proc = run_cli("--gait", str(WALK_GAIT), "--steps", "2", "--sdot0", "0.05", "--quiet",
+                   "--json", str(tmp_path / "r.json"), "--plots", str(tmp_path / "figs"))
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr and "fell" in proc.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["status"] == "fell"
+    assert set(report["failure"]) >= {"reason", "message", "time", "step"}
+    assert report["failure"]["reason"] == "fell_back" and report["failure"]["step"] == 0
+    assert FIGURES <= {p.stem for p in (tmp_path / "figs").glob("*.png")}
+
+
+def test_live_viewer_prints_its_url_and_replays(tmp_path):
+    proc = run_cli("--gait", str(WALK_GAIT), "--steps", "1", "--quiet", "--viz")
+    assert proc.returncode == 0, proc.stderr
+    assert "meshcat viewer: http://127.0.0.1:" in proc.stderr
+    assert "replayed" in proc.stderr

@@ -1,0 +1,531 @@
+"""The main job: walk a gait from a perturbed start, report it against the analytic return map, write it.
+
+`run_walk(options)` loads the robot and the gait, analyses the gait's periodic orbit (the analytic
+return map), starts on the path at s = 0 with joint errors and a ṡ off the orbit's, simulates, and
+returns a `WalkOutcome` whose `report` is the JSON object of `--json` (frozen dataclasses,
+`to_dict()`). `write_outputs` writes the JSON, the figures and the HTML animation. A walk that falls
+is a result, not an error: its report says why, and everything computed up to the fall is written.
+Bad input (files, options, output paths) raises a `ZmpPathfollowError` before anything is simulated.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from . import analysis
+from .analysis import OrbitAnalysis, analyse
+from .controller import Controller, ControllerParams
+from .description import DEFAULT_URDF, ROLES, SIDES, other_side
+from .errors import GaitError, OptionError
+from .gait import DEFAULT_GAIT, Gait, load_gait
+from .model import Biped
+from . import simulate as sim
+
+#: Steps walked by default [-].
+DEFAULT_STEPS = 10
+#: Integration step of the plant [s].
+DEFAULT_DT = 1e-3
+#: Initial joint error [rad]: every joint starts this far off the path (signs: `initial_joint_error`).
+DEFAULT_INITIAL_ERROR = 0.03
+#: Offsets of the default initial ṡ from the orbit's ṡ after impact, tried in this order [-]: large
+#: enough that the convergence of ṡ⁻ to the fixed point shows over the first steps (`default_sdot0`).
+SDOT_OFFSETS = (0.12, -0.12, 0.06, -0.06, 0.03, -0.03)
+#: Samples along s of the analytic first-step check [-].
+MARGIN_SAMPLES = 201
+#: Coulomb friction coefficient sole/ground [-].
+DEFAULT_MU = analysis.DEFAULT_MU
+
+Progress = Callable[[str], None]
+
+
+def _finite(x: float | None) -> float | None:
+    """A JSON-safe float: NaN and infinities become null."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _check_output_file(path: Path | None, option: str) -> None:
+    """`OptionError` unless `path` can be written as a file (checked before a long walk)."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise OptionError(f"'{path}' is a directory, expected a file path", option=option, value=str(path))
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise OptionError(f"cannot write '{path}': directory '{parent}' does not exist", option=option,
+                          value=str(path))
+    if (path.exists() and not os.access(path, os.W_OK)) or not os.access(parent, os.W_OK):
+        raise OptionError(f"cannot write '{path}': permission denied", option=option, value=str(path))
+
+
+def _check_output_dir(path: Path | None, option: str) -> None:
+    """`OptionError` unless `path` is, or can be made, a writable directory (created now)."""
+    if path is None:
+        return
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise OptionError(f"cannot use '{path}' as a directory: a file is in the way", option=option,
+                          value=str(path)) from None
+    except OSError as exc:
+        raise OptionError(f"cannot create directory '{path}' ({exc.strerror})", option=option,
+                          value=str(path)) from None
+    if not os.access(path, os.W_OK):
+        raise OptionError(f"cannot write into '{path}': permission denied", option=option, value=str(path))
+
+
+@dataclass(frozen=True)
+class WalkOptions:
+    """Everything a walk needs; the command line maps one option to one field.
+
+    `steps` [-] and `dt` [s] must be positive; `control_rate` [Hz] (None: the controller acts at every
+    integration step) turns on the sampled-data mode; `initial_error` [rad] is the magnitude of the
+    initial joint errors; `sdot0` [1/s] the initial ṡ (None: `default_sdot0`, a few percent off the
+    orbit's ṡ after impact); `mu` [-] the friction coefficient. Output paths are optional.
+    """
+
+    gait: Path = DEFAULT_GAIT
+    urdf: Path = DEFAULT_URDF
+    steps: int = DEFAULT_STEPS
+    dt: float = DEFAULT_DT
+    control_rate: float | None = None
+    initial_error: float = DEFAULT_INITIAL_ERROR
+    sdot0: float | None = None
+    mu: float = DEFAULT_MU
+    side: str = "left"
+    json_path: Path | None = None
+    plots_dir: Path | None = None
+    html_path: Path | None = None
+
+    def validate(self) -> None:
+        """Raise `OptionError` naming the first unusable option; prepares the output directory."""
+        if not (isinstance(self.steps, int) and self.steps > 0):
+            raise OptionError(f"must be a positive integer, got {self.steps}", option="--steps", value=self.steps)
+        if not (math.isfinite(self.dt) and self.dt > 0.0):
+            raise OptionError(f"must be a positive time step in seconds, got {self.dt}", option="--dt",
+                              value=self.dt)
+        if self.dt > 0.02:
+            raise OptionError(f"{self.dt} s is too coarse to integrate a step (at most 0.02 s)", option="--dt",
+                              value=self.dt)
+        if self.control_rate is not None and not (math.isfinite(self.control_rate) and self.control_rate > 0.0):
+            raise OptionError(f"must be a positive rate in Hz, got {self.control_rate}", option="--control-rate",
+                              value=self.control_rate)
+        if not (math.isfinite(self.initial_error) and self.initial_error >= 0.0):
+            raise OptionError(f"must be a non-negative angle in radians, got {self.initial_error}",
+                              option="--initial-error", value=self.initial_error)
+        if self.sdot0 is not None and not (math.isfinite(self.sdot0) and self.sdot0 > 0.0):
+            raise OptionError(f"must be a positive path rate in 1/s, got {self.sdot0}", option="--sdot0",
+                              value=self.sdot0)
+        if not (math.isfinite(self.mu) and self.mu > 0.0):
+            raise OptionError(f"must be positive, got {self.mu}", option="--mu", value=self.mu)
+        if self.side not in SIDES:
+            raise OptionError(f"must be one of {SIDES}, got {self.side!r}", option="--side", value=self.side)
+        _check_output_file(self.json_path, "--json")
+        _check_output_file(self.html_path, "--html")
+        _check_output_dir(self.plots_dir, "--plots")
+
+
+# ------------------------------------------------------------------------------------------------
+# The report (the `--json` object)
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FailureReport:
+    """Why a walk stopped: `reason` (a short code), `message`, `time` [s], `step` (index)."""
+
+    reason: str
+    message: str
+    time: float
+    step: int
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """One walked step, SI units: duration [s], length [m], ṡ at impact [1/s], ZMP error [m], forces [N]."""
+
+    index: int
+    stance_side: str
+    t_start: float
+    duration: float
+    length: float
+    sdot_before_impact: float | None
+    sdot_after_impact: float | None
+    max_zmp_error: float
+    min_normal_force: float
+    max_friction_ratio: float
+    impact_admissible: bool
+    predicted_sdot_before_impact: float | None = None
+
+
+@dataclass(frozen=True)
+class OrbitReport:
+    """The gait's periodic orbit from the analytic return map (DESIGN.md), SI units."""
+
+    sdot_before_impact: float | None
+    sdot_after_impact: float | None
+    eigenvalue: float
+    step_duration: float | None
+    step_length: float
+    speed: float | None
+    exists: bool
+    stable: bool
+    admissible: bool
+    failed_conditions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class WalkSummary:
+    """Measured over the walked steps: mean speed [m/s] over the whole walk (transient included) and
+    the last step's speed, length [m] and period [s]; the worst ZMP error [m] and the smallest normal
+    force [N] over the whole walk; the gap between the last ṡ⁻ and the fixed point [1/s]."""
+
+    steps_walked: int
+    distance: float
+    walk_time: float
+    mean_speed: float | None
+    speed: float | None
+    step_length: float | None
+    step_period: float | None
+    max_zmp_error: float | None
+    min_normal_force: float | None
+    sdot_gap_to_fixed_point: float | None
+
+
+@dataclass(frozen=True)
+class WalkReport:
+    """The `--json` object: status, failure, steps, analytic orbit, gait path, and the run's settings."""
+
+    status: str
+    failure: FailureReport | None
+    steps: tuple[StepReport, ...]
+    orbit: OrbitReport
+    gait: str
+    urdf: str
+    summary: WalkSummary
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (non-finite numbers become null)."""
+        def clean(x: Any) -> Any:
+            if isinstance(x, float):
+                return _finite(x)
+            if isinstance(x, dict):
+                return {k: clean(v) for k, v in x.items()}
+            if isinstance(x, (list, tuple)):
+                return [clean(v) for v in x]
+            return x
+        return clean(asdict(self))
+
+    def to_json(self) -> str:
+        """The report as indented JSON text."""
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+
+def orbit_report(orbit: OrbitAnalysis) -> OrbitReport:
+    """The analytic orbit's numbers for the report."""
+    return OrbitReport(
+        sdot_before_impact=_finite(orbit.sdot_before_impact), sdot_after_impact=_finite(orbit.sdot_after_impact),
+        eigenvalue=float(orbit.eigenvalue), step_duration=_finite(orbit.step_duration),
+        step_length=float(orbit.step_length), speed=_finite(orbit.speed), exists=bool(orbit.exists),
+        stable=bool(orbit.stable), admissible=bool(orbit.admissible),
+        failed_conditions=tuple(c.name for c in orbit.failed))
+
+
+def step_reports(steps: tuple[sim.StepRecord, ...], orbit: OrbitAnalysis) -> tuple[StepReport, ...]:
+    """Step records of the simulation, with the return map's prediction of ṡ⁻ from the first step."""
+    pred: np.ndarray | None = None
+    if steps and steps[0].sdot_before_impact is not None and math.isfinite(steps[0].sdot_before_impact):
+        pred = orbit.predict_sdot_before_impact(float(steps[0].sdot_before_impact), len(steps) - 1)
+    out = []
+    for k, st in enumerate(steps):
+        out.append(StepReport(
+            index=int(st.index), stance_side=str(st.stance_side), t_start=float(st.t_start), duration=float(st.duration),
+            length=float(st.length), sdot_before_impact=_finite(st.sdot_before_impact),
+            sdot_after_impact=_finite(st.sdot_after_impact), max_zmp_error=float(st.max_zmp_error),
+            min_normal_force=float(st.min_normal_force), max_friction_ratio=float(st.max_friction_ratio),
+            impact_admissible=bool(st.impact_admissible),
+            predicted_sdot_before_impact=None if pred is None else _finite(pred[k])))
+    return tuple(out)
+
+
+def walk_summary(steps: tuple[StepReport, ...], log: sim.SimulationLog, orbit: OrbitAnalysis) -> WalkSummary:
+    """Measured numbers of the walk (mean speed over the completed steps, the last step's timing)."""
+    done = [s for s in steps if s.sdot_before_impact is not None]
+    distance = float(sum(s.length for s in done))
+    walk_time = float(sum(s.duration for s in done))
+    n = len(np.asarray(log.t))
+    zmp_err = float(np.max(np.abs(np.asarray(log.zmp) - np.asarray(log.zmp_desired)))) if n else None
+    fz = float(np.min(np.asarray(log.reaction)[:, 1])) if n else None
+    gap = None
+    if done and math.isfinite(orbit.sdot_before_impact):
+        gap = float(done[-1].sdot_before_impact - orbit.sdot_before_impact)
+    return WalkSummary(
+        steps_walked=len(done), distance=distance, walk_time=walk_time,
+        mean_speed=distance / walk_time if walk_time > 0 else None,
+        speed=done[-1].length / done[-1].duration if done and done[-1].duration > 0 else None,
+        step_length=done[-1].length if done else None, step_period=done[-1].duration if done else None,
+        max_zmp_error=zmp_err, min_normal_force=fz, sdot_gap_to_fixed_point=gap)
+
+
+# ------------------------------------------------------------------------------------------------
+# Running
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class WalkOutcome:
+    """A finished (or fallen) walk: the report, and what it was computed from."""
+
+    report: WalkReport
+    result: sim.SimulationResult
+    gait: Gait
+    orbit: OrbitAnalysis
+    biped: Biped
+    initial: sim.InitialState
+
+    @property
+    def fell(self) -> bool:
+        """Whether the robot fell (or the walk stopped early for another stated reason)."""
+        return self.report.status != "walking"
+
+
+def _swing_foot_heights(biped: Biped, side: str, q: np.ndarray) -> np.ndarray:
+    """Heights of the swing heel and toe above the ground [m] with the `side` sole flat at x = 0."""
+    q_f = biped.configuration(side, q)
+    pts = biped.foot_points(biped.sole_pose(other_side(side), q_f), np.zeros(3))
+    return np.array([pts.heel[1], pts.toe[1]])
+
+
+def initial_joint_error(controller: Controller, side: str, magnitude: float, sdot0: float) -> np.ndarray:
+    """Joint errors e = q_d(0) - q of the start [rad]: every joint off the path by `magnitude`.
+
+    The signs matter. At s = 0 the swing foot still rests on the ground, so half the perturbations
+    push it into the floor; and the finite-time feedback answers a start error with a burst of joint
+    acceleration whose horizontal ground reaction can exceed friction at once. Of the 2⁶ sign
+    patterns, take the one that keeps the swing heel and toe no lower than on the path and needs the
+    least friction |R_x|/R_z at the first instant (control law on the controller's model, ZMP on
+    l_d). `GaitError` if none keeps the foot clear.
+    """
+    n = len(ROLES)
+    if magnitude == 0.0:
+        return np.zeros(n)
+    biped = controller.biped
+    q0, dq0, _ = controller.gait.path(0.0)
+    floor = float(np.min(_swing_foot_heights(biped, side, q0))) - 1e-12
+    best: tuple[float, np.ndarray] | None = None
+    for code in range(2 ** n):
+        error = magnitude * np.array([1.0 if code >> i & 1 else -1.0 for i in range(n)])
+        q = q0 - error
+        if np.min(_swing_foot_heights(biped, side, q)) < floor:
+            continue
+        out = controller.compute(side, q, dq0 * sdot0, 0.0, sdot0)
+        r_x, r_z = out.support.wrench(out.ddq)[:2]
+        ratio = abs(r_x) / r_z if r_z > 0.0 else math.inf
+        if best is None or ratio < best[0]:
+            best = (ratio, error)
+    if best is None:
+        raise GaitError(f"no joint error of {magnitude} rad keeps the swing foot above the ground at s = 0; "
+                        "lower --initial-error", path=controller.gait.source, key="joint_path")
+    return best[1]
+
+
+@dataclass(frozen=True)
+class StepMargins:
+    """The zero dynamics (joints on the path) over one step from ṡ(0): smallest ṡ² [1/s²], smallest
+    normal force R_z [N] and largest friction ratio |R_x|/R_z [-] along it."""
+
+    w_min: float
+    normal_force_min: float
+    friction_max: float
+
+
+def step_margins(biped: Biped, gait: Gait, orbit: OrbitAnalysis, sdot0: float,
+                 samples: int = MARGIN_SAMPLES) -> StepMargins:
+    """`StepMargins` of the step that starts at s = 0 with ṡ = sdot0, from the analytic solution.
+
+    On the path, w = ṡ² solves dw/ds = 2(α w + β) exactly: w(s) = e^{A(s)} (w(0) + I(s)), and the
+    ground wrench is affine in w (`analysis.PathDynamics`), so no time integration is needed.
+    """
+    s = np.linspace(0.0, 1.0, samples)
+    rmap = orbit.return_map
+    w = np.exp(rmap.grid.interpolate(rmap.A, s)) * (sdot0 ** 2 + rmap.grid.interpolate(rmap.I, s))
+    wrench = analysis.path_dynamics(biped, gait, orbit.side, s).wrench(w)
+    r_x, r_z = wrench[:, 0], wrench[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(r_z > 0.0, np.abs(r_x) / r_z, np.inf)
+    return StepMargins(w_min=float(np.min(w)), normal_force_min=float(np.min(r_z)),
+                       friction_max=float(np.max(ratio)))
+
+
+def default_sdot0(biped: Biped, gait: Gait, orbit: OrbitAnalysis, mu: float) -> float:
+    """ṡ at the start when none is given: off the orbit's ṡ after impact by the first of
+    `SDOT_OFFSETS` whose first step keeps at least half of the orbit's own margins.
+
+    Half the margins of ṡ², R_z and friction, judged on the zero dynamics (`step_margins`). The
+    constraints are affine in w at each s and the return map moves w⁻ monotonically to the fixed point
+    (0 <= λ < 1), so every later step lies between the first and the orbit and keeps them too.
+    `GaitError` if the gait has no periodic motion or no offset keeps the margins.
+    """
+    if not (orbit.exists and math.isfinite(orbit.sdot_after_impact) and orbit.sdot_after_impact > 0):
+        failed = ", ".join(c.name for c in orbit.failed) or "none"
+        raise GaitError(f"the gait has no periodic walking motion to start near (failed: {failed}); "
+                        "give --sdot0 to walk it anyway", path=gait.source, key="joint_path")
+    ref = step_margins(biped, gait, orbit, orbit.sdot_after_impact)
+    for offset in SDOT_OFFSETS:
+        sdot0 = (1.0 + offset) * orbit.sdot_after_impact
+        m = step_margins(biped, gait, orbit, sdot0)
+        if (m.w_min >= 0.5 * ref.w_min and m.normal_force_min >= 0.5 * ref.normal_force_min
+                and m.friction_max <= mu - 0.5 * (mu - ref.friction_max)):
+            return float(sdot0)
+    raise GaitError(f"no start within {max(abs(o) for o in SDOT_OFFSETS):.0%} of the orbit's sdot+ = "
+                    f"{orbit.sdot_after_impact:.4g} 1/s keeps half of its margins; give --sdot0",
+                    path=gait.source, key="joint_path")
+
+
+def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, options: WalkOptions,
+              progress: Progress | None) -> sim.SimulationResult:
+    """`simulate.simulate` with the walk's options; one progress line per step as it lands."""
+    on_step = None if progress is None else (lambda record: progress(format_step(record)))
+    return sim.simulate(plant, controller, initial, steps=options.steps, dt=options.dt,
+                        control_rate=options.control_rate, mu=options.mu, on_step=on_step)
+
+
+def format_step(st: sim.StepRecord) -> str:
+    """One progress line for a walked step."""
+    side = st.stance_side
+    sdm = st.sdot_before_impact
+    sdm_txt = f"{sdm:.4f} 1/s" if sdm is not None and math.isfinite(sdm) else "-"
+    return (f"step {st.index:2d} ({side:5s} stance): T = {st.duration:.3f} s, L = {st.length:.3f} m, "
+            f"sdot- = {sdm_txt}, max |ZMP err| = {st.max_zmp_error:.1e} m, "
+            f"min Fz = {st.min_normal_force:.0f} N, impact {'ok' if st.impact_admissible else 'NOT admissible'}")
+
+
+def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutcome:
+    """Validate, load, analyse, simulate and report one walk (nothing is written here)."""
+    options.validate()
+    biped = Biped(options.urdf)
+    gait = load_gait(options.gait, biped.description)
+    orbit = analyse(biped, gait, side=options.side, mu=options.mu)
+    sdot0 = options.sdot0 if options.sdot0 is not None else default_sdot0(biped, gait, orbit, options.mu)
+    # The plant and the controller are separate model instances (DESIGN.md: the simulator is honest).
+    plant = Biped(options.urdf)
+    controller = Controller(Biped(options.urdf), gait, ControllerParams())
+    error = initial_joint_error(controller, options.side, options.initial_error, sdot0)
+    initial = sim.initial_state_on_path(gait, options.side, sdot=sdot0, joint_error=error)
+    if progress is not None:
+        progress(f"gait {options.gait}: orbit sdot- = {orbit.sdot_before_impact:.4f} 1/s, "
+                 f"lambda = {orbit.eigenvalue:.4f}; start sdot = {sdot0:.4f} 1/s, "
+                 f"joint errors {options.initial_error:g} rad")
+    result = _simulate(plant, controller, initial, options, progress)
+    steps = step_reports(tuple(result.steps), orbit)
+    failure = None
+    if result.failure is not None:
+        f = result.failure
+        failure = FailureReport(reason=str(f.reason), message=str(f.message), time=float(f.time), step=int(f.step))
+    report = WalkReport(
+        status=str(result.status), failure=failure, steps=steps, orbit=orbit_report(orbit),
+        gait=str(options.gait), urdf=str(options.urdf), summary=walk_summary(steps, result.log, orbit),
+        settings={"steps": options.steps, "dt": options.dt, "control_rate": options.control_rate,
+                  "initial_error": options.initial_error, "sdot0": sdot0, "mu": options.mu,
+                  "side": options.side, "roles": list(ROLES),
+                  "initial_joint_error": [float(v) for v in error]})
+    return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial)
+
+
+@dataclass(frozen=True)
+class WrittenOutputs:
+    """Files a walk wrote (None where not asked for)."""
+
+    json: Path | None
+    figures: tuple[Path, ...]
+    html: Path | None
+
+
+def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
+    """Write the JSON report, the figures and the HTML animation that `options` ask for."""
+    json_path = None
+    if options.json_path is not None:
+        options.json_path.write_text(outcome.report.to_json())
+        json_path = options.json_path
+    figures: tuple[Path, ...] = ()
+    log = outcome.result.log
+    if options.plots_dir is not None and len(np.asarray(log.t)) > 1:
+        from .plots import write_figures
+
+        figures = tuple(write_figures(options.plots_dir, log, tuple(outcome.result.steps), outcome.gait,
+                                      outcome.biped.description, outcome.orbit))
+    html = None
+    if options.html_path is not None and len(np.asarray(log.t)) > 0:
+        from .viz import export_html, motion_from_log
+
+        export_html(outcome.biped, motion_from_log(log), options.html_path)
+        html = options.html_path
+    return WrittenOutputs(json=json_path, figures=figures, html=html)
+
+
+def format_summary(report: WalkReport) -> str:
+    """The end-of-run summary: status, timing, ṡ⁻ per step against the fixed point, λ, ZMP, force."""
+    o, s = report.orbit, report.summary
+
+    def num(x: float | None, fmt: str) -> str:
+        return "-" if x is None else format(x, fmt)
+
+    lines = [f"status: {report.status}" + (f" ({report.failure.reason}: {report.failure.message}, "
+                                              f"t = {report.failure.time:.3f} s, step {report.failure.step})"
+                                              if report.failure else "")]
+    lines.append(f"steps: {s.steps_walked} walked, {s.distance:.3f} m in {s.walk_time:.3f} s")
+    lines.append(f"speed: {num(s.speed, '.4f')} m/s over the last step, {num(s.mean_speed, '.4f')} m/s mean "
+                 f"(orbit {num(o.speed, '.4f')} m/s)")
+    lines.append(f"step length: {num(s.step_length, '.4f')} m (orbit {o.step_length:.4f} m)")
+    lines.append(f"period: {num(s.step_period, '.4f')} s (orbit {num(o.step_duration, '.4f')} s)")
+    lines.append(f"sdot before impact per step [1/s] (analytic fixed point {num(o.sdot_before_impact, '.5f')}, "
+                 "return-map prediction in brackets):")
+    for st in report.steps:
+        lines.append(f"  step {st.index:2d}: {num(st.sdot_before_impact, '.5f')}  "
+                     f"[{num(st.predicted_sdot_before_impact, '.5f')}]")
+    lines.append(f"lambda (return-map eigenvalue): {o.eigenvalue:.5f}"
+                 + ("" if o.stable else "  (NOT in [0, 1): no stable orbit)"))
+    lines.append(f"max ZMP error: {num(s.max_zmp_error, '.2e')} m")
+    lines.append(f"min normal force: {num(s.min_normal_force, '.1f')} N")
+    return "\n".join(lines)
+
+
+def live_view(outcome: WalkOutcome, announce: Progress, speed: float = 1.0,
+              interactive: bool | None = None) -> int:
+    """Replay the walk in a live meshcat viewer at `speed` times real time; returns the frames sent.
+
+    From a terminal (`interactive`, default: stdin is a TTY) it waits for a browser to connect first and
+    keeps the viewer up until Ctrl-C; otherwise it replays once and stops the server.
+    """
+    from .viz import WalkScene, motion_from_log, replay_live
+
+    log = outcome.result.log
+    if len(np.asarray(log.t)) == 0:
+        announce("nothing to show: the walk has no samples")
+        return 0
+    interactive = sys.stdin is not None and sys.stdin.isatty() if interactive is None else interactive
+    motion = motion_from_log(log)
+    frames = 0
+    with WalkScene(outcome.biped) as scene:
+        announce(f"meshcat viewer: {scene.url}")
+        try:
+            if interactive:
+                announce("open that URL in a browser; waiting for it to connect (Ctrl-C to quit) ...")
+                scene.vis.wait()
+            frames = replay_live(scene, motion, speed=speed)
+            announce(f"replayed {motion.duration:.2f} s of walking ({frames} frames); "
+                     "the viewer's 'Animations' controls play it again")
+            if interactive:
+                announce("Ctrl-C to quit")
+                while True:
+                    time.sleep(3600.0)
+        except KeyboardInterrupt:
+            pass
+    return frames
