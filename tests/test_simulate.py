@@ -50,7 +50,7 @@ def _state_at(log, i: int) -> InitialState:
 def test_zmp_equals_ld_at_every_sample_during_the_transient(transient):
     assert transient.status == "walking", transient.failure
     log = transient.log
-    assert len(log) == int(round(transient.steps[0].duration / 1e-3)) + 2  # every grid sample + touchdown
+    assert len(log) == int(np.floor(transient.steps[0].duration / 1e-3)) + 2  # every grid sample + touchdown
     np.testing.assert_allclose(log.zmp, log.zmp_desired, rtol=0, atol=1e-8)
     np.testing.assert_allclose(log.zmp_desired, transient.steps[0].duration * 0 + ik_gait().zmp(log.s))
     assert transient.steps[0].max_zmp_error < 1e-8
@@ -91,6 +91,22 @@ def test_log_and_step_record_are_complete_and_consistent(transient):
     assert final.stance_x == pytest.approx(rec.impact.stance_x)
     with pytest.raises(ValueError):
         log.q[0, 0] = 1.0  # the log is read-only
+
+
+def test_thinned_log_keeps_every_nth_sample_and_the_touchdown(plant, controller, transient):
+    """log_every = 10 logs the same samples as the full log (same run), plus the touchdown row; a first step
+    longer than the initial buffer (about 1 s per step) grows the buffers without losing rows."""
+    init = initial_state_on_path(controller.gait, sdot=1.5, joint_error=KNEE_ERROR)
+    thin = simulate(plant, controller, init, steps=1, log_every=10)
+    full = transient.log
+    np.testing.assert_array_equal(thin.log.t[:-1], full.t[:-1][::10])
+    np.testing.assert_array_equal(thin.log.q[:-1], full.q[:-1][::10])
+    assert thin.log.t[-1] == full.t[-1] and thin.steps[0].duration == transient.steps[0].duration
+    assert thin.steps[0].max_zmp_error == transient.steps[0].max_zmp_error  # stats use every sample
+    slow = simulate(plant, controller, initial_state_on_path(controller.gait, sdot=0.8), steps=1)
+    assert slow.status == "walking" and slow.steps[0].duration > 1.2
+    assert len(slow.log) == int(np.floor(slow.steps[0].duration / 1e-3)) + 2
+    assert np.all(np.diff(slow.log.t) > 0) and np.all(np.isfinite(slow.log.q_f))
 
 
 def test_touchdown_time_matches_a_refined_integration(plant, controller, transient):
@@ -148,7 +164,8 @@ def test_sampled_data_mode_holds_torques_and_still_walks(plant, controller):
     run = simulate(plant, controller, init, steps=1, dt=1e-3, control_rate=250.0)
     assert run.status == "walking", run.failure
     tau = run.log.tau[:-1]  # the touchdown row is mid-period
-    held = tau.reshape(-1, 4, 6)[: len(tau) // 4] if len(tau) % 4 == 0 else tau[: len(tau) // 4 * 4].reshape(-1, 4, 6)
+    periods = len(tau) // 4
+    held = tau[: 4 * periods].reshape(periods, 4, 6)
     np.testing.assert_array_equal(held, np.repeat(held[:, :1], 4, axis=1))  # zero-order hold over 4 ms
     assert not np.array_equal(held[0, 0], held[1, 0])
     # the held torque lets the ZMP drift off l_d between samples, but it stays close

@@ -202,24 +202,28 @@ def solve_spd(M: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 class _Log:
-    """Preallocated log buffers (rows bounded by the run's options)."""
+    """Preallocated log buffers, one row per logged sample; doubled when full (rarely: the first
+    allocation covers `steps` steps of about a second)."""
+
+    _SHAPES = {"t": (), "q": (6,), "dq": (6,), "s": (), "ds": (), "tau": (6,), "zmp": (), "zmp_desired": (),
+               "reaction": (2,), "swing_pose": (3,), "stance_side": (), "stance_x": (), "step": (), "q_f": (9,)}
+    _INT = ("stance_side", "step")
 
     def __init__(self, rows: int):
         self.n = 0
-        self.t = np.empty(rows)
-        self.q = np.empty((rows, 6))
-        self.dq = np.empty((rows, 6))
-        self.s = np.empty(rows)
-        self.ds = np.empty(rows)
-        self.tau = np.empty((rows, 6))
-        self.zmp = np.empty(rows)
-        self.zmp_desired = np.empty(rows)
-        self.reaction = np.empty((rows, 2))
-        self.swing_pose = np.empty((rows, 3))
-        self.stance_side = np.empty(rows, dtype=int)
-        self.stance_x = np.empty(rows)
-        self.step = np.empty(rows, dtype=int)
-        self.q_f = np.empty((rows, 9))
+        self.capacity = rows
+        for name, shape in self._SHAPES.items():
+            setattr(self, name, np.empty((rows,) + shape, dtype=int if name in self._INT else float))
+
+    def grow(self) -> None:
+        """Double the capacity, keeping the rows written so far."""
+        rows = 2 * self.capacity
+        for name, shape in self._SHAPES.items():
+            old = getattr(self, name)
+            new = np.empty((rows,) + shape, dtype=old.dtype)
+            new[: self.n] = old[: self.n]
+            setattr(self, name, new)
+        self.capacity = rows
 
     def freeze(self) -> SimulationLog:
         n = self.n
@@ -315,6 +319,8 @@ class _Run:
                wrench: np.ndarray, stance_x: float) -> None:
         lg = self.log
         i = lg.n
+        if i == lg.capacity:
+            lg.grow()
         lg.t[i] = self.t
         lg.q[i] = x[:6]
         lg.dq[i] = x[6:12]
@@ -482,7 +488,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
             raise OptionError(f"the control period 1/{control_rate} s is not an integer multiple of dt = {dt} s "
                               f"(ratio {ratio:.9g}); choose dt dividing the period", option="control_rate",
                               value=control_rate)
-    rows = steps * (int(math.ceil(max_step_time / dt / log_every)) + 4) + 4
+    rows = steps * (int(math.ceil(1.0 / dt / log_every)) + 4) + 4
     run = _Run(plant, controller, dt, n_hold, mu, max_step_time, log_every, lift_height, scuff_tolerance,
                touchdown_window, rows)
     x = np.concatenate((initial.q, initial.dq, (initial.s, initial.ds)))
