@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from zmp_pathfollow import walk
 from zmp_pathfollow.gait import DEFAULT_GAIT, Gait
+from zmp_pathfollow.model import Biped
 from zmp_pathfollow.viz import find_chromium, screenshot
 
 from test_viz import colour_masks
@@ -181,3 +183,56 @@ def test_live_viewer_prints_its_url_and_replays(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "meshcat viewer: http://127.0.0.1:" in proc.stderr
     assert "replayed" in proc.stderr
+
+
+# -- the start ----------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def default_setup(biped):
+    from zmp_pathfollow.analysis import analyse
+    from zmp_pathfollow.controller import Controller
+    from zmp_pathfollow.gait import load_gait
+
+    gait = load_gait(DEFAULT_GAIT, biped.description)
+    return gait, analyse(biped, gait), Controller(biped, gait)
+
+
+def test_start_is_off_the_path_by_the_error_asked_with_the_swing_foot_clear(biped, default_setup):
+    gait, orbit, controller = default_setup
+    error = walk.initial_joint_error(controller, "left", 0.03, orbit.sdot_after_impact)
+    assert np.abs(error) == pytest.approx(np.full(6, 0.03))
+    q0 = gait.path(0.0)[0]
+    on_path = walk._swing_foot_heights(biped, "left", q0)
+    assert np.min(walk._swing_foot_heights(biped, "left", q0 - error)) >= np.min(on_path) - 1e-12
+    assert np.all(walk.initial_joint_error(controller, "left", 0.0, 1.0) == 0.0)
+
+
+def test_default_start_keeps_half_the_orbit_margins_on_every_step_to_the_orbit(biped, default_setup):
+    gait, orbit, _ = default_setup
+    sdot0 = walk.default_sdot0(biped, gait, orbit, mu=walk.DEFAULT_MU)
+    assert sdot0 != pytest.approx(orbit.sdot_after_impact, rel=0.02)  # visibly off the orbit
+    ref = walk.step_margins(biped, gait, orbit, orbit.sdot_after_impact)
+    # the constraints are affine in w = sdot², so every start between the default and the orbit's
+    # (where the return map takes the walk) keeps the margins too
+    for sdot in np.linspace(sdot0, orbit.sdot_after_impact, 4):
+        m = walk.step_margins(biped, gait, orbit, float(sdot))
+        assert m.w_min >= 0.5 * ref.w_min - 1e-9 and m.normal_force_min >= 0.5 * ref.normal_force_min - 1e-9
+        assert m.friction_max <= walk.DEFAULT_MU - 0.5 * (walk.DEFAULT_MU - ref.friction_max) + 1e-9
+
+
+def test_analytic_first_step_check_agrees_with_the_simulator(biped, default_setup):
+    """Two routes to the same step: the zero dynamics' closed-form w(s) and the simulated closed loop."""
+    from zmp_pathfollow.simulate import initial_state_on_path, simulate
+
+    gait, orbit, controller = default_setup
+    grid = orbit.sdot_after_impact * (1.0 + np.arange(-0.1, 0.6, 0.02))
+    margins = [walk.step_margins(biped, gait, orbit, float(s)) for s in grid]
+    fine = next(s for s, m in zip(grid, margins) if m.friction_max < 0.9 * walk.DEFAULT_MU and m.w_min > 0.5)
+    predicted = walk.step_margins(biped, gait, orbit, float(fine))
+    result = simulate(Biped(), controller, initial_state_on_path(gait, "left", sdot=float(fine)), steps=1)
+    assert result.status == "walking", result.failure
+    record = result.steps[0]
+    assert record.max_friction_ratio == pytest.approx(predicted.friction_max, rel=5e-3)
+    assert record.min_normal_force == pytest.approx(predicted.normal_force_min, rel=5e-3)
+    slipping = next(s for s, m in zip(grid, margins) if m.friction_max > 1.1 * walk.DEFAULT_MU)
+    result = simulate(Biped(), controller, initial_state_on_path(gait, "left", sdot=float(slipping)), steps=1)
+    assert result.status == "fell" and result.failure.reason == "slip", result.failure
