@@ -70,6 +70,22 @@ def test_joint_errors_vanish_in_finite_time_within_the_first_step(transient):
     assert t_settle < 0.6 * duration
 
 
+def test_settled_joint_error_is_the_integrators_and_shrinks_with_dt(plant, controller, transient):
+    """After settling, what is left (~1e-7 rad at 1 ms) comes from RK4's inner stages leaving the path by
+    O(dt²) and the non-Lipschitz ψ answering them; it falls with dt, so the continuous loop has e = 0."""
+    gait = controller.gait
+
+    def floor(run):
+        err = np.abs(gait.path_grid(run.log.s)[0] - run.log.q).max(axis=1)
+        settled = run.log.t > 0.3  # 0.23 s settling at the default gains (test above)
+        return err[settled].max()
+
+    init = initial_state_on_path(gait, sdot=1.5, joint_error=KNEE_ERROR)
+    coarse = simulate(plant, controller, init, steps=1, dt=2e-3)
+    assert floor(transient) < 1e-6
+    assert floor(transient) < floor(coarse) / 3
+
+
 def test_log_and_step_record_are_complete_and_consistent(transient):
     log, rec = transient.log, transient.steps[0]
     n = len(log)
