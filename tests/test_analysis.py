@@ -108,16 +108,17 @@ def test_phi_psi_and_step_duration_match_time_integration_of_the_zero_dynamics(b
     rmap = orbit.return_map
     for w0 in (orbit.delta ** 2 * orbit.w_star, 5.0):
         sdot1, duration = _sdot_at_end(biped, gait, math.sqrt(w0))
-        assert sdot1 ** 2 == pytest.approx(rmap.Phi * w0 + rmap.Psi, rel=1e-7)
+        tol = analysis.QUADRATURE_RTOL
+        assert sdot1 ** 2 == pytest.approx(rmap.Phi * w0 + rmap.Psi, rel=tol)
         if w0 != 5.0:
-            assert sdot1 == pytest.approx(orbit.sdot_before_impact, rel=1e-7)
-            assert duration == pytest.approx(orbit.step_duration, rel=1e-7)
+            assert sdot1 == pytest.approx(orbit.sdot_before_impact, rel=tol)
+            assert duration == pytest.approx(orbit.step_duration, rel=tol)
 
 
 def test_quadrature_has_converged_at_the_default_node_count(biped, gait):
     a, b = return_map(biped, gait, nodes=analysis.DEFAULT_NODES), return_map(biped, gait, nodes=41)
     for name in ("Phi", "Psi", "w_star", "eigenvalue"):
-        assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-7), name
+        assert getattr(a, name) == pytest.approx(getattr(b, name), rel=analysis.QUADRATURE_RTOL), name
 
 
 def test_fixed_point_and_contraction_of_the_affine_return_map(orbit):
