@@ -2,10 +2,14 @@
 headless Chromium renders with the robot's URDF colours."""
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import re
+import threading
 from types import SimpleNamespace
 
+import meshcat
 import numpy as np
 import pytest
 from PIL import Image
@@ -106,21 +110,56 @@ def colour_masks(png) -> tuple[np.ndarray, np.ndarray]:
     return blue, orange
 
 
-def test_exported_page_is_self_contained_and_chromium_draws_the_robot(biped, motion, tmp_path):
+def _chromium_or_skip() -> str:
     chromium = find_chromium()
     if chromium is None:
         if os.environ.get("CI"):
             pytest.fail("Chromium is not installed (CI installs the Debian package 'chromium')")
         pytest.skip("Chromium is not installed (apt-get install chromium)")
+    return chromium
+
+
+def test_exported_page_is_self_contained_and_chromium_draws_the_robot_walking(biped, motion, tmp_path):
+    chromium = _chromium_or_skip()
     page = export_html(biped, motion, tmp_path / "walk.html", fps=30.0)
     html = page.path.read_text()
     assert page.frames == len(motion.frame_indices(30.0)) and page.size > 100_000
     # no server and no network: nothing is fetched from anywhere
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)
-    png = screenshot(page.path, tmp_path / "walk.png", chromium=chromium, budget_ms=2500)
-    blue, orange = colour_masks(png)
-    assert blue.sum() > 300, f"left leg (blue) not drawn: {blue.sum()} pixels"
-    assert orange.sum() > 300, f"right leg (orange) not drawn: {orange.sum()} pixels"
-    # the side camera follows the torso: the legs are near the middle of the picture
-    cols = np.flatnonzero((blue | orange).any(axis=0))
-    assert 200 < cols.mean() < 600
+    early = screenshot(page.path, tmp_path / "early.png", chromium=chromium, budget_ms=700)
+    late = screenshot(page.path, tmp_path / "late.png", chromium=chromium, budget_ms=2000)
+    masks = []
+    for png in (early, late):
+        blue, orange = colour_masks(png)
+        assert blue.sum() > 300, f"left leg (blue) not drawn in {png.name}: {blue.sum()} pixels"
+        assert orange.sum() > 300, f"right leg (orange) not drawn in {png.name}: {orange.sum()} pixels"
+        # the side camera follows the torso: the legs stay near the middle of the picture
+        cols = np.flatnonzero((blue | orange).any(axis=0))
+        assert 200 < cols.mean() < 600
+        masks.append(blue | orange)
+    # the animation plays: the legs are not where they were
+    assert (masks[0] ^ masks[1]).sum() > 200
+
+
+def test_live_viewer_serves_the_robot_to_a_browser_that_connects(biped, motion, tmp_path):
+    chromium = _chromium_or_skip()
+    scene = WalkScene(biped)
+    try:
+        connected = threading.Event()
+        # a zmq REQ socket is not thread-safe: wait for the browser on a second connection
+        with contextlib.redirect_stdout(io.StringIO()):
+            probe = meshcat.Visualizer(zmq_url=scene.vis.window.zmq_url)
+        waiter = threading.Thread(target=lambda: (probe.wait(), connected.set()), daemon=True)
+        waiter.start()
+        shot: dict = {}
+        browser = threading.Thread(target=lambda: shot.update(png=screenshot(
+            scene.url, tmp_path / "live.png", chromium=chromium, budget_ms=2500)), daemon=True)
+        browser.start()
+        assert connected.wait(timeout=60), "no browser connected to the meshcat server"
+        frames = replay_live(scene, motion, speed=4.0)
+        browser.join(timeout=90)
+    finally:
+        scene.close()
+    assert frames > 0
+    blue, orange = colour_masks(shot["png"])
+    assert blue.sum() > 300 and orange.sum() > 300, (blue.sum(), orange.sum())

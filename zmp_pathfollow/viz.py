@@ -330,7 +330,7 @@ def find_chromium() -> str | None:
 
 def screenshot(html: str | Path, png: str | Path, *, size: tuple[int, int] = (800, 600),
                budget_ms: int = 4000, chromium: str | None = None, timeout: float = 90.0) -> Path:
-    """Render an HTML page in headless Chromium (software WebGL) and save a PNG screenshot.
+    """Render an HTML file (or a live viewer's http URL) in headless Chromium and save a PNG screenshot.
 
     Raises `FileNotFoundError` without Chromium and `RuntimeError` if no image was written.
     """
@@ -338,12 +338,13 @@ def screenshot(html: str | Path, png: str | Path, *, size: tuple[int, int] = (80
     if exe is None:
         raise FileNotFoundError("no Chromium executable found (install the Debian package 'chromium')")
     png = Path(png).resolve()
+    target = html if str(html).startswith(("http://", "https://")) else Path(html).resolve().as_uri()
     with tempfile.TemporaryDirectory(prefix="zmp-chromium-") as profile:
         # --enable-unsafe-swiftshader gives WebGL without a GPU; --use-gl=swiftshader renders blank.
         cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
                "--disable-background-networking", "--no-first-run", f"--user-data-dir={profile}",
                f"--screenshot={png}", f"--window-size={size[0]},{size[1]}",
-               f"--virtual-time-budget={budget_ms}", Path(html).resolve().as_uri()]
+               f"--virtual-time-budget={budget_ms}", str(target)]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if not png.is_file() or png.stat().st_size == 0:
         raise RuntimeError(f"Chromium wrote no screenshot (exit {proc.returncode}): {proc.stderr[-400:]}")
