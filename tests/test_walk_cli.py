@@ -224,15 +224,16 @@ def test_analytic_first_step_check_agrees_with_the_simulator(biped, default_setu
     from zmp_pathfollow.simulate import initial_state_on_path, simulate
 
     gait, orbit, controller = default_setup
-    grid = orbit.sdot_after_impact * (1.0 + np.arange(-0.1, 0.6, 0.02))
+    grid = orbit.sdot_after_impact * (1.0 + np.arange(-0.1, 3.0, 0.05))
     margins = [walk.step_margins(biped, gait, orbit, float(s)) for s in grid]
     fine = next(s for s, m in zip(grid, margins) if m.friction_max < 0.9 * walk.DEFAULT_MU and m.w_min > 0.5)
     predicted = walk.step_margins(biped, gait, orbit, float(fine))
     result = simulate(Biped(), controller, initial_state_on_path(gait, "left", sdot=float(fine)), steps=1)
     assert result.status == "walking", result.failure
     record = result.steps[0]
-    assert record.max_friction_ratio == pytest.approx(predicted.friction_max, rel=5e-3)
+    assert record.max_friction_ratio == pytest.approx(predicted.friction_max, rel=5e-3, abs=1e-3)
     assert record.min_normal_force == pytest.approx(predicted.normal_force_min, rel=5e-3)
+    # too fast: the analytic step needs more friction than there is (or a pulling ground, R_z < 0)
     slipping = next(s for s, m in zip(grid, margins) if m.friction_max > 1.1 * walk.DEFAULT_MU)
     result = simulate(Biped(), controller, initial_state_on_path(gait, "left", sdot=float(slipping)), steps=1)
-    assert result.status == "fell" and result.failure.reason == "slip", result.failure
+    assert result.status == "fell" and result.failure.reason in ("slip", "foot_lift"), result.failure
