@@ -40,3 +40,16 @@ class OptionError(ZmpPathfollowError):
         self.option = option
         self.value = value
         super().__init__(f"{option}: {message}" if option else message)
+
+
+class DesignError(ZmpPathfollowError):
+    """A gait design request that cannot be served: names the setting and its value."""
+
+    def __init__(self, message: str, *, setting: str | None = None, value: object = None):
+        self.setting = setting
+        self.value = value
+        super().__init__(message)
+
+
+class DesignFailure(DesignError):
+    """The optimiser ended without a usable gait (the request itself was valid)."""

@@ -1,0 +1,727 @@
+"""Gait design: polynomial joint paths and a ZMP path of minimal torque effort per metre walked.
+
+Cost (issue 4): J = (1/L) ∫ τᵀτ dt over one step on the analytic periodic orbit, dt = ds / ṡ, i.e.
+J = (1/L) ∫₀¹ τ(s)ᵀτ(s) / √w(s) ds with τ = tau_w w + tau_0 from `analysis.path_dynamics`.
+
+Parametrisation (DESIGN.md "Gait design"): each joint's polynomial of degree d >= 3 is fixed by its
+posture at s = 1, its posture at d - 3 interior points s_j = j / (d - 2), its velocity at s = 1 and
+the two conditions at s = 0 that make the path impact-compatible by construction:
+q_d(0) = swap(q_d(1)) and q_d'(0) = κ Δ(q_d(1)) q_d'(1), κ > 0 (Δ the impact map, so δ = 1/κ).
+The ZMP end points (l_d(0), l_d(1)) are free within the sole margins; in speed mode the step length
+is free too. SLSQP (scipy) with forward-difference gradients of one cached evaluation of cost and
+constraints on Chebyshev nodes; the result is then checked on a fine uniform grid (`analysis.analyse`).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import minimize
+
+from . import analysis
+from .analysis import OrbitAnalysis, ReturnMap, spectral_grid
+from .description import N_JOINTS, other_side
+from .errors import DesignError, DesignFailure
+from .gait import Gait
+from .model import Biped, swap_roles
+
+# -- default bounds (units in the names) -------------------------------------------------------------
+#: Joint torque bound of the design [N·m] (the URDF allows 400; a gait should not need it).
+TORQUE_LIMIT_NM = 150.0
+#: Friction coefficient [-] and the fraction of it the design may use (margin against slipping).
+MU = analysis.DEFAULT_MU
+FRICTION_USE = 0.9
+#: Smallest normal ground reaction along the step [N].
+NORMAL_FORCE_MIN_N = 50.0
+#: ZMP kept this far inside heel and toe [m]; also the margin of the impulse's centre of pressure.
+ZMP_MARGIN_M = 0.02
+#: Swing heel and toe above the ground by at least CLEARANCE_M * (4 s (1 - s))² [m] (peak at mid-step).
+CLEARANCE_M = 0.02
+#: Knees never hyperextend: knee angle >= this [rad] (positive flexes the knee forward).
+KNEE_MIN_RAD = 0.02
+#: Torso pitch within ± this [rad].
+TORSO_PITCH_MAX_RAD = 0.15
+#: Joint ranges of the design, per joint (hip, knee, ankle) of either leg [rad], intersected with the
+#: URDF's limits: a human-like range keeps the optimiser from folding the swing foot away.
+JOINT_RANGE_RAD = ((-1.2, 1.2), (0.0, 2.2), (-0.8, 0.8))
+#: ṡ² on the orbit never below this [1/s²] (w > 0 with margin).
+W_MIN = 0.25
+#: Eigenvalue of the return map at most this [-] (0 <= λ < 1 with margin).
+EIGENVALUE_MAX = 0.9
+#: Heel and toe speed of the landing sole at impact at most this [m/s] (a gentle landing).
+LANDING_SPEED_MAX_MPS = 0.6
+#: Heel and toe of the landing sole move down at impact at least this fast [m/s].
+LANDING_DESCENT_MIN_MPS = 0.02
+#: Heel and toe of the old stance sole move up after the impact at least this fast [m/s].
+LIFTOFF_SPEED_MIN_MPS = 0.002
+#: Bounds of κ = 1/δ [-] and of the end velocities q_d'(1) [rad per unit s].
+KAPPA_BOUNDS = (0.25, 4.0)
+VELOCITY_BOUND = 12.0
+#: Largest speed a request may ask for [m/s].
+SPEED_MAX_MPS = 1.5
+#: Step length bounds (requests, and the free step length in speed mode) [m].
+STEP_LENGTH_BOUNDS_M = (0.08, 0.8)
+#: Cost scale for the optimiser [N²·m²·s / m]; the refinement rounds (denser nodes, warm start) use
+#: REFINE_COST_SCALE, so that SLSQP's first steps (identity Hessian) restore feasibility and stay close.
+COST_SCALE = 1e4
+REFINE_COST_SCALE = 1e6
+#: Largest scaled constraint violation counted as feasible by the optimiser's restarts [-].
+FEASIBILITY_TOL = 1e-6
+#: A constraint whose margin is below this fraction of its scale is reported active.
+ACTIVE_TOL = 1e-4
+#: Chebyshev nodes of the optimiser's evaluation (cost, constraints); the result is re-analysed with
+#: `analysis.DEFAULT_NODES` nodes and on a fine uniform grid.
+DEFAULT_NODES = 17
+DEFAULT_FINE_SAMPLES = 801
+#: Uniform samples of the kinematic constraints during optimisation (added to the Chebyshev nodes).
+KINEMATIC_SAMPLES = 61
+
+
+@dataclass(frozen=True)
+class DesignSettings:
+    """Bounds of the design problem (defaults: the module constants)."""
+
+    torque_limit: float = TORQUE_LIMIT_NM
+    mu: float = MU
+    friction_use: float = FRICTION_USE
+    normal_force_min: float = NORMAL_FORCE_MIN_N
+    zmp_margin: float = ZMP_MARGIN_M
+    clearance: float = CLEARANCE_M
+    knee_min: float = KNEE_MIN_RAD
+    torso_pitch_max: float = TORSO_PITCH_MAX_RAD
+    w_min: float = W_MIN
+    eigenvalue_max: float = EIGENVALUE_MAX
+    landing_speed_max: float = LANDING_SPEED_MAX_MPS
+    landing_descent_min: float = LANDING_DESCENT_MIN_MPS
+    liftoff_speed_min: float = LIFTOFF_SPEED_MIN_MPS
+    zmp_travel_min: float = 0.0
+    joint_range: tuple[tuple[float, float], ...] = JOINT_RANGE_RAD
+    zmp_start: float | None = None
+    zmp_end: float | None = None
+
+
+@dataclass(frozen=True)
+class ConstraintReport:
+    """One constraint family: smallest margin (>= 0 feasible, equality: |residual|) on the optimiser's
+    nodes and on the fine grid, in `unit`; `active` when the coarse margin is within tolerance of 0."""
+
+    name: str
+    unit: str
+    coarse_margin: float
+    fine_margin: float
+    active: bool
+    equality: bool = False
+
+    def __str__(self) -> str:
+        kind = "eq " if self.equality else "ineq"
+        flag = "ACTIVE" if self.active else ""
+        return (f"{self.name:<24s} {kind} coarse {self.coarse_margin:+.4e} fine {self.fine_margin:+.4e} "
+                f"{self.unit:<7s} {flag}")
+
+
+@dataclass(frozen=True)
+class DesignProgress:
+    """One optimiser iteration, as handed to the progress callback."""
+
+    iteration: int
+    cost: float
+    max_violation: float
+    elapsed: float
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """A designed gait and how it was obtained.
+
+    `cost` = (1/L) ∫ τᵀτ dt [N²·m²·s/m] on the fine orbit; `constraints` the margins per family.
+    """
+
+    gait: Gait
+    analysis: OrbitAnalysis
+    cost: float
+    iterations: int
+    evaluations: int
+    wall_time: float
+    success: bool
+    message: str
+    constraints: tuple[ConstraintReport, ...]
+    x: np.ndarray = field(repr=False)
+
+    @property
+    def feasible(self) -> bool:
+        """Every constraint has a non-negative margin on the fine grid (equalities below 1e-6)."""
+        return all((c.fine_margin <= 1e-6) if c.equality else (c.fine_margin >= -1e-9) for c in self.constraints)
+
+    @property
+    def active(self) -> tuple[str, ...]:
+        """Names of the active constraint families."""
+        return tuple(c.name for c in self.constraints if c.active)
+
+    def summary(self) -> str:
+        a = self.analysis
+        lines = [
+            f"step length {a.step_length:.4f} m, period {a.step_duration:.4f} s, speed {a.speed:.4f} m/s, "
+            f"cost {self.cost:.6g} N^2 m^2 s/m",
+            f"lambda {a.eigenvalue:.5f}, delta {a.delta:.5f}, Phi {a.Phi:.5f}, Psi {a.Psi:.5f}, "
+            f"sdot- {a.sdot_before_impact:.5f} 1/s, sdot+ {a.sdot_after_impact:.5f} 1/s",
+            f"ZMP {self.gait.zmp_start:+.4f} -> {self.gait.zmp_end:+.4f} m, impact energy loss "
+            f"{100 * a.impact.energy_loss:.1f} %, max |tau| {a.max_torque:.1f} N m",
+            f"exists {a.exists}, unique {a.unique}, stable {a.stable}, admissible {a.admissible}; "
+            f"optimiser: {self.message} ({self.iterations} iterations, {self.evaluations} evaluations, "
+            f"{self.wall_time:.1f} s)",
+            "constraints (margin >= 0 feasible):",
+        ]
+        lines += ["  " + str(c) for c in self.constraints]
+        return "\n".join(lines)
+
+
+# -- parametrisation -------------------------------------------------------------------------------
+def _interior_points(degree: int) -> np.ndarray:
+    return np.arange(1, degree - 2) / (degree - 2)
+
+
+#: The ZMP end points enter the decision vector in this unit [m], which puts them on the scale of
+#: the joint angles [rad] for SLSQP's quasi-Newton steps.
+ZMP_UNIT_M = 0.1
+
+
+@dataclass(frozen=True)
+class Parametrisation:
+    """Decision vector x ↔ gait, for one degree, stance side and step length.
+
+    x = [stance leg at s = 1 (3), q_d(s_j) at the d-3 interior s_j (6 each), q_d'(1) (6), κ,
+    l_d(0)/ZMP_UNIT_M, l_d(1)/ZMP_UNIT_M] and, in speed mode (`step_length` None), the step length L [m].
+    The swing leg at s = 1 follows from the stance leg by inverse kinematics (`landing_leg`): the
+    swing sole is flat on the ground at x = L, exactly. The 6 x (d+1) coefficients solve the
+    Hermite-type system p(0), p'(0), p(s_j), p(1), p'(1) (one matrix for every joint).
+    """
+
+    degree: int
+    step_length: float | None
+    interp_inverse: np.ndarray
+
+    @classmethod
+    def create(cls, degree: int, step_length: float | None) -> "Parametrisation":
+        if degree < 3:
+            raise DesignError(f"degree must be >= 3 for an impact-compatible path (4 end conditions), got {degree}",
+                              setting="degree", value=degree)
+        pw = np.arange(degree, -1, -1, dtype=float)
+
+        def val(s: float) -> np.ndarray:
+            return s ** pw
+
+        def der(s: float) -> np.ndarray:
+            return np.where(pw > 0, pw * s ** np.maximum(pw - 1, 0), 0.0)
+
+        rows = [val(0.0), der(0.0)] + [val(s) for s in _interior_points(degree)] + [val(1.0), der(1.0)]
+        return cls(degree=degree, step_length=step_length, interp_inverse=np.linalg.inv(np.array(rows)))
+
+    @property
+    def free_length(self) -> bool:
+        return self.step_length is None
+
+    @property
+    def n_interior(self) -> int:
+        return self.degree - 3
+
+    @property
+    def size(self) -> int:
+        return 3 + 6 * (1 + self.n_interior) + 3 + int(self.free_length)
+
+    def length(self, x: np.ndarray) -> float:
+        return float(x[-1]) if self.free_length else float(self.step_length)
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+        k = self.n_interior
+        stance1 = x[:3]
+        qi = x[3:3 + 6 * k].reshape(k, 6)
+        dq1 = x[3 + 6 * k:9 + 6 * k]
+        kappa, z0, z1 = x[9 + 6 * k:12 + 6 * k]
+        return stance1, qi, dq1, float(kappa), float(z0) * ZMP_UNIT_M, float(z1) * ZMP_UNIT_M
+
+    def coefficients(self, q1: np.ndarray, qi: np.ndarray, dq1: np.ndarray, dq0: np.ndarray) -> np.ndarray:
+        values = np.vstack([swap_roles(q1), dq0, *qi, q1, dq1])  # (d+1) x 6
+        return (self.interp_inverse @ values).T
+
+    def gait(self, biped: Biped, x: np.ndarray, side: str, description: str = "") -> tuple[Gait, float]:
+        """The gait for x (and κ)."""
+        stance1, qi, dq1, kappa, l0, l1 = self.split(x)
+        q1 = np.concatenate([stance1, landing_leg(biped, side, stance1, self.length(x))])
+        Delta = analysis.impact_map(biped, side, q1).Delta
+        dq0 = kappa * (Delta @ dq1)
+        return Gait(coefficients=self.coefficients(q1, qi, dq1, dq0), zmp_start=l0, zmp_end=l1,
+                    description=description), kappa
+
+    def from_gait(self, biped: Biped, gait: Gait, side: str) -> np.ndarray:
+        """Decision vector of an existing gait (κ from the least-squares fit of q_d'(0); in speed
+        mode L from its landing)."""
+        q1, dq1, _ = gait.path(1.0)
+        _, dq0, _ = gait.path(0.0)
+        qi = [gait.path(s)[0] for s in _interior_points(self.degree)]
+        u = analysis.impact_map(biped, side, q1).Delta @ dq1
+        kappa = float(dq0 @ u / (u @ u))
+        x = np.concatenate([q1[:3], *qi, dq1, [kappa, gait.zmp_start / ZMP_UNIT_M, gait.zmp_end / ZMP_UNIT_M]])
+        if self.free_length:
+            q_f = biped.configuration(side, q1)
+            x = np.append(x, biped.sole_pose(other_side(side), q_f)[0])
+        return x
+
+
+def landing_leg(biped: Biped, side: str, stance: np.ndarray, step_length: float,
+                tol: float = 1e-13, max_newton: int = 4) -> np.ndarray:
+    """Swing leg (hip, knee, ankle) that puts the swing sole flat on the ground at x = step_length,
+    knee bent forward, for the stance leg angles `stance`.
+
+    Closed-form two-link inverse kinematics (`leg_ik`) on the model's segment lengths, then Newton
+    steps on the Pinocchio sole pose (swing joints only move the swing sole) to round-off.
+    """
+    geom = _leg_geometry(biped)
+    model, data = biped.model, biped.data
+    q = np.concatenate([stance, np.zeros(3)])
+    q_f = biped.configuration(side, q)
+    pin.forwardKinematics(model, data, q_f)
+    hip_id = model.getJointId(biped.description.joints(other_side(side))[0])
+    hip = data.oMi[hip_id].translation[[0, 2]]
+    q[3:] = leg_ik(geom, hip, np.array([step_length, geom.ankle_height]), torso_pitch=q_f[2])
+    target = np.array([step_length, 0.0, 0.0])
+    idx = biped.joint_indices(side)[3:]
+    for _ in range(max_newton):
+        q_f = biped.configuration(side, q)
+        r = biped.sole_pose(other_side(side), q_f) - target
+        if np.max(np.abs(r)) < tol:
+            break
+        J = biped.sole_jacobian(other_side(side), q_f)[:, idx]
+        q[3:] -= np.linalg.solve(J, r)
+    return q[3:]
+
+
+# -- initial guess ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _LegGeometry:
+    femur: float
+    tibia: float
+    ankle_height: float
+
+
+def _leg_geometry(biped: Biped) -> _LegGeometry:
+    """Femur and tibia lengths and ankle height from the model (joint and sole frame placements)."""
+    model = biped.fixed_model
+    names = biped.description.joints("left")
+    knee = model.jointPlacements[model.getJointId(names[1])].translation
+    ankle = model.jointPlacements[model.getJointId(names[2])].translation
+    sole = model.frames[model.getFrameId(biped.description.sole("left"))].placement.translation
+    if max(abs(knee[0]), abs(ankle[0]), abs(sole[0])) > 1e-12:
+        raise DesignError("the designer's inverse kinematics needs knee, ankle and sole directly below "
+                          f"hip, knee and ankle at q = 0 (x offsets {knee[0]}, {ankle[0]}, {sole[0]} m)")
+    return _LegGeometry(femur=float(np.linalg.norm(knee)), tibia=float(np.linalg.norm(ankle)),
+                        ankle_height=float(-sole[2]))
+
+
+def leg_ik(geom: _LegGeometry, hip: np.ndarray, ankle: np.ndarray, torso_pitch: float = 0.0,
+           foot_pitch: float = 0.0) -> np.ndarray:
+    """(hip, knee, ankle) angles putting the ankle at `ankle` from the hip, knee bent forward.
+
+    A segment of pitch θ hanging from point p ends at p + ℓ (-sin θ, -cos θ) (DESIGN.md conventions);
+    femur pitch = torso + q_hip, tibia = femur + q_knee, foot = tibia + q_ankle.
+    """
+    d = np.asarray(ankle, float) - np.asarray(hip, float)
+    r = float(np.linalg.norm(d))
+    l1, l2 = geom.femur, geom.tibia
+    r = min(r, 0.999 * (l1 + l2))
+    theta = math.atan2(-d[0], -d[1])
+    g1 = math.acos(np.clip((l1 ** 2 + r ** 2 - l2 ** 2) / (2 * l1 * r), -1, 1))
+    g2 = math.acos(np.clip((l2 ** 2 + r ** 2 - l1 ** 2) / (2 * l2 * r), -1, 1))
+    femur, tibia = theta - g1, theta + g2
+    return np.array([femur - torso_pitch, tibia - femur, foot_pitch - tibia])
+
+
+def _ik_posture(geom: _LegGeometry, s: float, L: float, hip_z: float, lift: float) -> np.ndarray:
+    """Role-ordered posture of a simple Cartesian gait at s: the hip moves from -L/2 to L/2 over the
+    stance ankle at constant height, torso upright, the swing ankle from -L to L along
+    x = -L + 2L (3s² - 2s³), z = h + 4 lift s (1 - s), both feet flat."""
+    ha = geom.ankle_height
+    hip = np.array([L * (s - 0.5), hip_z])
+    swing = np.array([-L + 2 * L * (3 * s ** 2 - 2 * s ** 3), ha + 4 * lift * s * (1 - s)])
+    return np.concatenate([leg_ik(geom, hip, [0.0, ha]), leg_ik(geom, hip, swing)])
+
+
+def initial_guess(biped: Biped, step_length: float, degree: int, zmp: tuple[float, float],
+                  side: str = "left") -> np.ndarray:
+    """Decision vector of a simple Cartesian gait (`_ik_posture`): its postures at s = 1 and the
+    interior points, its derivative at s = 1, and κ from the least-squares fit of its derivative at
+    s = 0 to the impact map's image of the one at s = 1."""
+    geom = _leg_geometry(biped)
+    L = step_length
+    reach = geom.femur + geom.tibia
+    hip_z = geom.ankle_height + 0.97 * math.sqrt(max(reach ** 2 - (0.5 * L) ** 2, 0.25 * reach ** 2))
+    lift = 0.06
+
+    def posture(s: float) -> np.ndarray:
+        return _ik_posture(geom, s, L, hip_z, lift)
+
+    h = 1e-6
+    q1 = posture(1.0)
+    qi = [posture(s) for s in _interior_points(degree)]
+    dq1 = (posture(1.0) - posture(1.0 - h)) / h
+    dq0 = (posture(h) - posture(0.0)) / h
+    u = analysis.impact_map(biped, side, q1).Delta @ dq1
+    kappa = float(np.clip(np.linalg.norm(dq0) / np.linalg.norm(u), *KAPPA_BOUNDS))
+    return np.concatenate([q1[:3], *qi, dq1, [kappa, zmp[0] / ZMP_UNIT_M, zmp[1] / ZMP_UNIT_M]])
+
+
+# -- evaluation ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Family:
+    name: str
+    unit: str
+    scale: float
+    equality: bool = False
+
+
+def _kinematics(biped: Biped, gait: Gait, side: str, s: np.ndarray) -> dict[str, np.ndarray]:
+    """Joint angles, torso pitch and swing heel / toe heights at s (kinematics only, no dynamics)."""
+    q = gait.path_grid(s)[0]
+    pose = np.empty((len(s), 3))
+    torso = np.empty(len(s))
+    swing = other_side(side)
+    for i, qi in enumerate(q):
+        q_f = biped.configuration(side, qi)
+        pose[i] = biped.sole_pose(swing, q_f)
+        torso[i] = q_f[2]
+    heel, toe = analysis._heel_toe_heights(biped, pose)
+    return dict(ks=s, kq=q, ktorso=torso, kheel=heel, ktoe=toe)
+
+
+def _orbit_arrays(biped: Biped, rmap: ReturnMap, gait: Gait | None = None, side: str = "left",
+                  kinematic_samples: int = 0) -> dict[str, np.ndarray]:
+    """Orbit quantities at the return map's nodes (the coarse grid); the kinematic constraints
+    (clearance, knees, torso, joint ranges) also on `kinematic_samples` uniform points, where they cost
+    a forward kinematics each instead of a dynamics evaluation."""
+    dyn = rmap.dynamics
+    lam = rmap.eigenvalue
+    w_star = rmap.Psi / max(1.0 - lam, 1e-3)
+    w = rmap.w_from(rmap.delta ** 2 * w_star)
+    wrench = dyn.wrench(w)
+    heel, toe = analysis._heel_toe_heights(biped, dyn.swing_pose)
+    duration = float(rmap.grid.weights @ (1.0 / np.sqrt(np.maximum(w, 1e-6))))
+    arr = dict(s=dyn.s, w=w, w_star=np.array(w_star), duration=np.array(duration), q=dyn.q, tau=dyn.torques(w),
+               R_x=wrench[:, 0], R_z=wrench[:, 1], den=dyn.denominator,
+               ks=dyn.s, kq=dyn.q, ktorso=dyn.torso_pitch, kheel=heel, ktoe=toe)
+    if kinematic_samples and gait is not None:
+        extra = _kinematics(biped, gait, side, np.linspace(0.0, 1.0, kinematic_samples)[1:-1])
+        for key, value in extra.items():
+            arr[key] = np.concatenate([arr[key], value])
+    return arr
+
+
+def _margins(biped: Biped, side: str, st: DesignSettings, gait: Gait, arr: dict, rmap: ReturnMap,
+             L: float, speed: float | None, den_sign: float) -> dict[str, np.ndarray]:
+    """Every constraint as margins (>= 0 feasible; equalities: residual), physical units."""
+    s = arr["ks"]
+    inner = (s > 1e-9) & (s < 1 - 1e-9)
+    # (4 s (1 - s))² peaks at mid-step and is flat at both ends, where the foot leaves and meets the
+    # ground: a linear start would demand a lift-off speed the impact cannot give.
+    shape = st.clearance * (4 * s[inner] * (1 - s[inner])) ** 2
+    lo, hi = _design_limits(biped, side, st)
+    muz = st.mu * st.friction_use * arr["R_z"]
+    w_star = float(arr["w_star"])
+    sdm = math.sqrt(max(w_star, st.w_min))
+    dyn = rmap.dynamics
+    imp = rmap.impact
+    lam_imp = imp.impulse @ dyn.dq[-1]  # per unit ṡ⁻ (> 0): signs and ratios as on the orbit
+    heel_x, toe_x = biped.description.heel_x, biped.description.toe_x
+    land_pose = dyn.swing_pose[-1]
+    old_pose = np.zeros(3)
+    lift = biped.foot_points(old_pose, imp.old_stance_rate @ dyn.dq[-1] * sdm)
+    land = biped.foot_points(land_pose, dyn.swing_rate[-1] * sdm)
+    knees = arr["kq"][:, [1, 4]]
+    cop_lo, cop_hi = heel_x + st.zmp_margin, toe_x - st.zmp_margin
+    m = {
+        "landing_pose": np.array([land_pose[0] - L, land_pose[1], land_pose[2]]),
+        "w_min": arr["w"] - st.w_min,
+        "eigenvalue": np.array([st.eigenvalue_max - rmap.eigenvalue]),
+        "zmp_denominator": den_sign * arr["den"] / np.max(np.abs(arr["den"])) - 0.05,
+        "normal_force": arr["R_z"] - st.normal_force_min,
+        "friction": np.concatenate([muz - arr["R_x"], muz + arr["R_x"]]),
+        "heel_clearance": arr["kheel"][inner] - shape,
+        "toe_clearance": arr["ktoe"][inner] - shape,
+        "knee_bending": (knees - st.knee_min).ravel(),
+        "torso_upright": np.concatenate([st.torso_pitch_max - arr["ktorso"], st.torso_pitch_max + arr["ktorso"]]),
+        "joint_limits": np.concatenate([(arr["kq"] - lo).ravel(), (hi - arr["kq"]).ravel()]),
+        "torque_limits": np.concatenate([(st.torque_limit - arr["tau"]).ravel(),
+                                         (st.torque_limit + arr["tau"]).ravel()]),
+        "zmp_on_sole": np.array([gait.zmp_start - cop_lo, cop_hi - gait.zmp_start,
+                                 gait.zmp_end - cop_lo, cop_hi - gait.zmp_end]),
+        "zmp_travel": np.array([gait.zmp_end - gait.zmp_start - st.zmp_travel_min]),
+        "impact_normal": np.array([lam_imp[1]]),
+        "impact_friction": np.array([st.mu * st.friction_use * lam_imp[1] - lam_imp[0],
+                                     st.mu * st.friction_use * lam_imp[1] + lam_imp[0]]),
+        "impact_cop": np.array([-lam_imp[2] - cop_lo * lam_imp[1], cop_hi * lam_imp[1] + lam_imp[2]]),
+        "liftoff": np.array([lift.heel_velocity[1], lift.toe_velocity[1]]) - st.liftoff_speed_min,
+        "landing_descent": -np.array([land.heel_velocity[1], land.toe_velocity[1]]) - st.landing_descent_min,
+        "landing_speed": st.landing_speed_max ** 2 - np.array([land.heel_velocity @ land.heel_velocity,
+                                                               land.toe_velocity @ land.toe_velocity]),
+    }
+    if speed is not None:
+        m["speed"] = np.array([L - speed * float(arr["duration"])])
+    return m
+
+
+_FAMILIES = {
+    "landing_pose": _Family("landing_pose", "m, rad", 0.1, equality=True),
+    "speed": _Family("speed", "m", 0.1, equality=True),
+    "w_min": _Family("w_min", "1/s^2", 1.0),
+    "eigenvalue": _Family("eigenvalue", "-", 0.1),
+    "zmp_denominator": _Family("zmp_denominator", "-", 0.1),
+    "normal_force": _Family("normal_force", "N", 100.0),
+    "friction": _Family("friction", "N", 100.0),
+    "heel_clearance": _Family("heel_clearance", "m", 0.01),
+    "toe_clearance": _Family("toe_clearance", "m", 0.01),
+    "knee_bending": _Family("knee_bending", "rad", 0.1),
+    "torso_upright": _Family("torso_upright", "rad", 0.1),
+    "joint_limits": _Family("joint_limits", "rad", 1.0),
+    "torque_limits": _Family("torque_limits", "N m", 50.0),
+    "zmp_on_sole": _Family("zmp_on_sole", "m", 0.01),
+    "zmp_travel": _Family("zmp_travel", "m", 0.01),
+    "impact_normal": _Family("impact_normal", "N s/(1/s)", 10.0),
+    "impact_friction": _Family("impact_friction", "N s/(1/s)", 10.0),
+    "impact_cop": _Family("impact_cop", "N m s/(1/s)", 1.0),
+    "liftoff": _Family("liftoff", "m/s", 0.1),
+    "landing_descent": _Family("landing_descent", "m/s", 0.1),
+    "landing_speed": _Family("landing_speed", "m^2/s^2", 0.1),
+}
+
+
+def _cost(rmap: ReturnMap, arr: dict, L: float) -> float:
+    """(1/L) ∫₀¹ τᵀτ / √w ds on the node grid."""
+    integrand = np.sum(arr["tau"] ** 2, axis=1) / np.sqrt(np.maximum(arr["w"], 1e-6))
+    return float(rmap.grid.weights @ integrand) / L
+
+
+class _Problem:
+    """Cost and constraints of one design request, with one cached evaluation per x."""
+
+    def __init__(self, biped: Biped, param: Parametrisation, side: str, settings: DesignSettings,
+                 step_length: float | None, speed: float | None, nodes: int, den_sign: float):
+        self.biped, self.param, self.side, self.st = biped, param, side, settings
+        self.step_length, self.speed, self.nodes, self.den_sign = step_length, speed, nodes, den_sign
+        self.evaluations = 0
+        #: Tightening of inequality families (same units as the margins) found by the fine check.
+        self.offsets: dict[str, float] = {}
+        self.cost_scale = COST_SCALE
+        self.kinematic_samples = KINEMATIC_SAMPLES
+        self._x = None
+        self._val = None
+        self._jx = None
+        self._jac = None
+        self.eq_names = [n for n in ("landing_pose", "speed") if n != "speed" or speed is not None]
+
+    def length(self, x: np.ndarray) -> float:
+        return self.param.length(x)
+
+    def evaluate_raw(self, x: np.ndarray) -> tuple[float, dict[str, np.ndarray], Gait, ReturnMap]:
+        self.evaluations += 1
+        gait, _ = self.param.gait(self.biped, x, self.side)
+        rmap = analysis.return_map(self.biped, gait, self.side, self.nodes)
+        arr = _orbit_arrays(self.biped, rmap, gait, self.side, self.kinematic_samples)
+        L = self.length(x)
+        margins = _margins(self.biped, self.side, self.st, gait, arr, rmap, L, self.speed, self.den_sign)
+        return _cost(rmap, arr, L), margins, gait, rmap
+
+    def _vector(self, x: np.ndarray) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            cost, margins, _, _ = self.evaluate_raw(x)
+        eq = [margins[n] / _FAMILIES[n].scale for n in self.eq_names]
+        ineq = [(margins[n] - self.offsets.get(n, 0.0)) / _FAMILIES[n].scale
+                for n in margins if n not in self.eq_names]
+        v = np.concatenate([[cost / self.cost_scale], *eq, *ineq])
+        # A trial point with a singular path (a·q_d' ~ 0 overflows the integrals): large but finite
+        # values keep SLSQP's line search stepping back.
+        return np.nan_to_num(v, nan=-1e3, posinf=1e3, neginf=-1e3)
+
+    def forget(self) -> None:
+        """Drop the cached evaluation (after the offsets change)."""
+        self._x = self._jx = None
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        if self._x is None or not np.array_equal(x, self._x):
+            self._val = self._vector(x)
+            self._x = x.copy()
+        return self._val
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        if self._jx is None or not np.array_equal(x, self._jx):
+            f0 = self.value(x)
+            J = np.empty((len(f0), len(x)))
+            for k in range(len(x)):
+                h = 1e-6 * max(1.0, abs(x[k]))
+                xk = x.copy()
+                xk[k] += h
+                J[:, k] = (self._vector(xk) - f0) / h
+            self._jac = J
+            self._jx = x.copy()
+        return self._jac
+
+    @property
+    def n_eq(self) -> int:
+        return 3 + int(self.speed is not None)
+
+
+def _design_limits(biped: Biped, side: str, st: DesignSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Joint range of the design in role order: the URDF's limits cut to `st.joint_range`."""
+    lo, hi, _ = analysis._joint_limits(biped, side)
+    rng = np.array(st.joint_range * 2)
+    return np.maximum(lo, rng[:, 0]), np.minimum(hi, rng[:, 1])
+
+
+def _bounds(biped: Biped, param: Parametrisation, side: str, st: DesignSettings) -> list[tuple[float, float]]:
+    lo, hi = _design_limits(biped, side, st)
+    d = biped.description
+    zmp_lo, zmp_hi = d.heel_x + st.zmp_margin, d.toe_x - st.zmp_margin
+    b = [(float(a), float(c)) for a, c in zip(lo[:3], hi[:3])]
+    b += [(float(a), float(c)) for a, c in zip(lo, hi)] * param.n_interior
+    b += [(-VELOCITY_BOUND, VELOCITY_BOUND)] * 6 + [KAPPA_BOUNDS]
+    u = ZMP_UNIT_M
+    b += [(st.zmp_start / u, st.zmp_start / u) if st.zmp_start is not None else (zmp_lo / u, zmp_hi / u)]
+    b += [(st.zmp_end / u, st.zmp_end / u) if st.zmp_end is not None else (zmp_lo / u, zmp_hi / u)]
+    if param.free_length:
+        b.append(STEP_LENGTH_BOUNDS_M)
+    return b
+
+
+def constraint_report(biped: Biped, side: str, st: DesignSettings, gait: Gait, rmap: ReturnMap,
+                      fine: OrbitAnalysis, L: float, speed: float | None,
+                      kinematic_samples: int = KINEMATIC_SAMPLES) -> tuple[ConstraintReport, ...]:
+    """Margins of every constraint family on the optimiser's nodes and on the fine orbit grid."""
+    sign = float(np.sign(rmap.dynamics.denominator[0]))
+    coarse = _margins(biped, side, st, gait, _orbit_arrays(biped, rmap, gait, side, kinematic_samples),
+                      rmap, L, speed, sign)
+    o = fine.orbit
+    fine_arr = dict(s=o.s, w=o.w, w_star=np.array(fine.w_star), duration=np.array(fine.step_duration), q=o.q, tau=o.torques, R_x=o.R_x, R_z=o.R_z,
+                    den=o.denominator, ks=o.s, kq=o.q, kheel=o.heel_clearance, ktoe=o.toe_clearance,
+                    ktorso=o.torso_pitch)
+    fine_m = _margins(biped, side, st, gait, fine_arr, rmap, L, speed, sign)
+    out = []
+    for name, values in coarse.items():
+        fam = _FAMILIES[name]
+        if fam.equality:
+            cm, fm = float(np.max(np.abs(values))), float(np.max(np.abs(fine_m[name])))
+            active = True
+        else:
+            cm, fm = float(np.min(values)), float(np.min(fine_m[name]))
+            active = cm <= ACTIVE_TOL * fam.scale
+        out.append(ConstraintReport(name=name, unit=fam.unit, coarse_margin=cm, fine_margin=fm,
+                                    active=active, equality=fam.equality))
+    return tuple(out)
+
+
+def check_request(step_length: float | None, speed: float | None, degree: int) -> None:
+    """Raise `DesignError` naming the setting for a request the designer cannot serve."""
+    if (step_length is None) == (speed is None):
+        raise DesignError("give exactly one of step length and speed", setting="step_length/speed",
+                          value=(step_length, speed))
+    lo, hi = STEP_LENGTH_BOUNDS_M
+    if step_length is not None and not (math.isfinite(step_length) and lo <= step_length <= hi):
+        raise DesignError(f"step length {step_length} m is outside [{lo}, {hi}] m", setting="step_length",
+                          value=step_length)
+    if speed is not None and not (math.isfinite(speed) and 0.0 < speed <= SPEED_MAX_MPS):
+        raise DesignError(f"speed {speed} m/s is outside (0, {SPEED_MAX_MPS}] m/s", setting="speed", value=speed)
+    if degree < 3:
+        raise DesignError(f"degree must be >= 3 for an impact-compatible path (4 end conditions), got {degree}",
+                          setting="degree", value=degree)
+
+
+def design_gait(biped: Biped, step_length: float | None = None, speed: float | None = None, degree: int = 4,
+                side: str = "left", settings: DesignSettings | None = None, nodes: int = DEFAULT_NODES,
+                max_iterations: int = 200, tolerance: float = 1e-7, warm_start: Gait | None = None,
+                fine_samples: int = DEFAULT_FINE_SAMPLES, refinements: int = 2, restarts: int = 3,
+                description: str = "",
+                progress: Callable[[DesignProgress], None] | None = None) -> DesignResult:
+    """Optimise a gait of the requested step length [m] or speed [m/s] (exactly one of them).
+
+    Minimises (1/L) ∫ τᵀτ dt subject to the constraints of `DesignSettings` (module docstring);
+    the result is re-analysed on `fine_samples` uniform points and every constraint reported.
+    """
+    check_request(step_length, speed, degree)
+    st = settings or DesignSettings()
+    param = Parametrisation.create(degree, step_length)
+    L0 = step_length if step_length is not None else float(np.clip(speed * 0.8, 0.2, 0.5))
+    zmp0 = (st.zmp_start if st.zmp_start is not None else 0.0,
+            st.zmp_end if st.zmp_end is not None else max(0.04, st.zmp_travel_min))
+    if warm_start is not None:
+        x0 = param.from_gait(biped, warm_start, side)
+    else:
+        x0 = initial_guess(biped, L0, degree, zmp0, side)
+        if param.free_length:
+            x0 = np.append(x0, L0)
+    bounds = _bounds(biped, param, side, st)
+    x0 = np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
+    gait0, _ = param.gait(biped, x0, side)
+    den_sign = float(np.sign(analysis.return_map(biped, gait0, side, nodes).dynamics.denominator[0])) or 1.0
+    prob = _Problem(biped, param, side, st, step_length, speed, nodes, den_sign)
+    ne = prob.n_eq
+    t0 = time.perf_counter()
+    iteration = [0]
+
+    best: dict = {"key": (math.inf, math.inf), "x": x0}
+
+    def violation(v: np.ndarray) -> float:
+        return max(float(np.max(np.abs(v[1:1 + ne]))), float(-np.min(np.append(v[1 + ne:], 0.0))))
+
+    def callback(xk: np.ndarray) -> None:
+        iteration[0] += 1
+        v = prob.value(xk)
+        viol = violation(v)
+        # The best iterate: feasible (to FEASIBILITY_TOL, scaled units) with the least cost, else the least violation.
+        key = (0.0, float(v[0])) if viol <= FEASIBILITY_TOL else (viol, float(v[0]))
+        if key < best["key"]:
+            best["key"], best["x"] = key, xk.copy()
+        if progress is not None:
+            progress(DesignProgress(iteration=iteration[0], cost=float(v[0] * prob.cost_scale),
+                                    max_violation=viol, elapsed=time.perf_counter() - t0))
+
+    constraints = [{"type": "eq", "fun": lambda x: prob.value(x)[1:1 + ne],
+                    "jac": lambda x: prob.jacobian(x)[1:1 + ne]},
+                   {"type": "ineq", "fun": lambda x: prob.value(x)[1 + ne:],
+                    "jac": lambda x: prob.jacobian(x)[1 + ne:]}]
+    x = x0
+    for round_ in range(refinements + 1):
+        for _ in range(restarts + 1):
+            res = minimize(lambda x: prob.value(x)[0], x, jac=lambda x: prob.jacobian(x)[0], method="SLSQP",
+                           bounds=bounds, constraints=constraints,
+                           options={"maxiter": max_iterations, "ftol": tolerance}, callback=callback)
+            callback_free = prob.value(res.x)
+            if res.success and violation(callback_free) <= FEASIBILITY_TOL:
+                x = res.x
+                break
+            # SLSQP without a trust region can leave a good region; restart from the best iterate
+            # with a fresh quasi-Newton Hessian.
+            x = best["x"]
+        L = prob.length(x)
+        gait, _ = param.gait(biped, x, side, description=description)
+        try:
+            fine = analysis.analyse(biped, gait, side, mu=st.mu, samples=fine_samples)
+        except (FloatingPointError, ValueError, OverflowError, np.linalg.LinAlgError) as exc:
+            raise DesignFailure(f"the optimiser's gait cannot be analysed ({exc}); "
+                              f"optimiser said: {res.message}") from None
+        rmap = analysis.return_map(biped, gait, side, prob.nodes)
+        report = constraint_report(biped, side, st, gait, rmap, fine, L, speed, prob.kinematic_samples)
+        # Violations between the nodes: re-solve warm on denser grids (nodes + 8, kinematic samples
+        # doubled, per round).
+        short = [c for c in report if not c.equality and c.fine_margin < 0.0]
+        if not short or round_ == refinements:
+            break
+        prob.nodes += 8
+        prob.kinematic_samples = 2 * prob.kinematic_samples - 1
+        prob.cost_scale = REFINE_COST_SCALE
+        prob.forget()
+        best["key"] = (math.inf, math.inf)
+    wall = time.perf_counter() - t0
+    cost = _cost(fine.return_map, _orbit_arrays(biped, fine.return_map), fine.step_length)
+    return DesignResult(gait=gait, analysis=fine, cost=cost, iterations=iteration[0], evaluations=prob.evaluations,
+                        wall_time=wall, success=bool(res.success), message=str(res.message), constraints=report,
+                        x=x)
