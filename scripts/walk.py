@@ -8,6 +8,7 @@ Exit status: 0 the robot walked every step, 1 it fell (the JSON and figures keep
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -56,8 +57,14 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminate(signum: int, frame: object) -> None:
+    # SystemExit unwinds the `with` blocks, so a live viewer's meshcat server is stopped too
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)
     options = walk.WalkOptions(
         gait=args.gait, urdf=args.urdf, steps=args.steps, dt=args.dt, control_rate=args.control_rate,
         initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,

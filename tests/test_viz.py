@@ -2,22 +2,19 @@
 headless Chromium renders with the robot's URDF colours."""
 from __future__ import annotations
 
-import contextlib
-import io
 import os
 import re
 import threading
 from types import SimpleNamespace
 
-import meshcat
 import numpy as np
 import pytest
 from PIL import Image
 
 from zmp_pathfollow.gait import Gait
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.viz import (Motion, WalkScene, export_html, find_chromium, motion_from_log, replay_live,
-                                screenshot)
+from zmp_pathfollow.viz import (Motion, WalkScene, export_html, find_chromium, motion_from_log, prepare_live,
+                                replay_live, screenshot)
 
 STEP_TIME = 0.5  # [s] of the kinematic test walk
 
@@ -141,22 +138,16 @@ def test_exported_page_is_self_contained_and_chromium_draws_the_robot_walking(bi
     assert (masks[0] ^ masks[1]).sum() > 200
 
 
-def test_live_viewer_serves_the_robot_to_a_browser_that_connects(biped, motion, tmp_path):
+def test_live_viewer_serves_the_robot_to_a_browser_during_the_replay(biped, motion, tmp_path):
     chromium = _chromium_or_skip()
     scene = WalkScene(biped)
     try:
-        connected = threading.Event()
-        # a zmq REQ socket is not thread-safe: wait for the browser on a second connection
-        with contextlib.redirect_stdout(io.StringIO()):
-            probe = meshcat.Visualizer(zmq_url=scene.vis.window.zmq_url)
-        waiter = threading.Thread(target=lambda: (probe.wait(), connected.set()), daemon=True)
-        waiter.start()
+        prepare_live(scene, motion)
         shot: dict = {}
         browser = threading.Thread(target=lambda: shot.update(png=screenshot(
             scene.url, tmp_path / "live.png", chromium=chromium, budget_ms=2500)), daemon=True)
         browser.start()
-        assert connected.wait(timeout=60), "no browser connected to the meshcat server"
-        frames = replay_live(scene, motion, speed=4.0)
+        frames = replay_live(scene, motion)
         browser.join(timeout=90)
     finally:
         scene.close()

@@ -299,16 +299,18 @@ def export_html(biped: Biped, motion: Motion, path: str | Path, fps: float = DEF
                       duration=motion.duration)
 
 
+def prepare_live(scene: WalkScene, motion: Motion, fps: float = DEFAULT_FPS) -> None:
+    """Set the live scene up for `motion`: ground to size, first frame shown, and the whole walk
+    loaded as an animation that meshcat's "Animations" controls play."""
+    scene.fit_ground(motion)
+    scene.vis.set_animation(scene.animation(motion, fps), play=False)
+    scene.show(motion, 0)
+
+
 def replay_live(scene: WalkScene, motion: Motion, speed: float = 1.0, fps: float = DEFAULT_FPS,
                 clock: Callable[[], float] = time.monotonic,
                 sleep: Callable[[float], None] = time.sleep) -> int:
-    """Replay the motion in the live viewer at `speed` times real time; returns the frames sent.
-
-    Also loads the whole walk as an animation, so a browser that connects later can play it again
-    from meshcat's "Animations" controls.
-    """
-    scene.fit_ground(motion)
-    scene.vis.set_animation(scene.animation(motion, fps), play=False)
+    """Replay the motion in the live viewer at `speed` times real time; returns the frames sent."""
     start = clock()
     indices = motion.frame_indices(fps)
     for idx in indices:

@@ -498,13 +498,15 @@ def format_summary(report: WalkReport) -> str:
 
 
 def live_view(outcome: WalkOutcome, announce: Progress, speed: float = 1.0,
-              interactive: bool | None = None) -> int:
+              interactive: bool | None = None, pause: float = 1.0) -> int:
     """Replay the walk in a live meshcat viewer at `speed` times real time; returns the frames sent.
 
-    From a terminal (`interactive`, default: stdin is a TTY) it waits for a browser to connect first and
-    keeps the viewer up until Ctrl-C; otherwise it replays once and stops the server.
+    From a terminal (`interactive`, default: stdin is a TTY) the replay repeats, `pause` seconds
+    apart, until Ctrl-C, so a browser opened at any time sees the walk; otherwise it replays once
+    and stops the server. (meshcat 0.3.2's `wait()` for a browser leaves its server deaf to the
+    commands that follow, so the viewer never waits for one.)
     """
-    from .viz import WalkScene, motion_from_log, replay_live
+    from .viz import WalkScene, motion_from_log, prepare_live, replay_live
 
     log = outcome.result.log
     if len(np.asarray(log.t)) == 0:
@@ -514,18 +516,18 @@ def live_view(outcome: WalkOutcome, announce: Progress, speed: float = 1.0,
     motion = motion_from_log(log)
     frames = 0
     with WalkScene(outcome.biped) as scene:
+        prepare_live(scene, motion)
         announce(f"meshcat viewer: {scene.url}")
+        if interactive:
+            announce("open that URL in a browser: the walk replays in real time until Ctrl-C")
         try:
-            if interactive:
-                announce("open that URL in a browser; waiting for it to connect (Ctrl-C to quit) ...")
-                scene.vis.wait()
-            frames = replay_live(scene, motion, speed=speed)
-            announce(f"replayed {motion.duration:.2f} s of walking ({frames} frames); "
-                     "the viewer's 'Animations' controls play it again")
-            if interactive:
-                announce("Ctrl-C to quit")
-                while True:
-                    time.sleep(3600.0)
+            while True:
+                frames += replay_live(scene, motion, speed=speed)
+                if not interactive:
+                    announce(f"replayed {motion.duration:.2f} s of walking; the viewer's 'Animations' "
+                             "controls play it again while the server runs")
+                    break
+                time.sleep(pause)
         except KeyboardInterrupt:
             pass
     return frames
