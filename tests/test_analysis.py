@@ -222,3 +222,19 @@ def test_zmp_at_the_toe_gives_no_periodic_orbit_and_says_so(biped, gait):
     assert "fixed_point_positive" in failed or "w_positive_along_step" in failed
     assert a.condition("fixed_point_positive").value == pytest.approx(a.w_star) or math.isnan(a.w_star)
     assert not a.exists and math.isnan(a.sdot_before_impact) == (a.w_star <= 0)
+
+
+def test_gravity_part_is_the_static_wrench_and_torso_pitch_is_the_floating_base_pitch(biped, gait, rng):
+    """At rest the ground carries m g under the centre of mass: w(q, 0) = (0, m g, -m g x_G); the
+    torso pitch used by the designer equals the floating model's base pitch."""
+    for s in rng.uniform(0.0, 1.0, 3):
+        q = gait.path(float(s))[0]
+        _, h_g, _, w_g = biped.stance_model("left").terms(q, np.zeros(6))
+        q_f = biped.configuration("left", q)
+        x_g = pin.centerOfMass(biped.model, biped.data, q_f)[0]
+        np.testing.assert_allclose(w_g, [0.0, biped.mass * biped.gravity, -biped.mass * biped.gravity * x_g],
+                                   atol=1e-10)
+        sup = biped.support("left", q, np.zeros(6))
+        np.testing.assert_allclose(h_g, sup.h, atol=1e-12)
+        dyn = path_dynamics(biped, gait, "left", np.array([s]))
+        assert dyn.torso_pitch[0] == pytest.approx(q_f[2], abs=1e-14)

@@ -144,15 +144,16 @@ def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | 
     """Evaluate the zero dynamics and the w-affine quantities of `gait` at the parameters `s`.
 
     One `Biped.support` call per sample at (q_d, q_d') gives M, h, W, w with the velocity part; the
-    gravity part is the static one: h(q, 0) = Tᵀ g_f(q_f) and the static ground wrench
-    (0, m g, -m g x_G) (the ZMP of a robot at rest is below its centre of mass).
+    stance model's terms at (q_d, 0) give the gravity part h(q, 0), w(q, 0) (which is the static
+    wrench (0, m g, -m g x_G): tests/test_analysis.py checks it). The torso pitch is minus the sum of
+    the stance leg's angles (unrotated joint frames, `model.validate_urdf`).
     """
     s = spectral_grid(DEFAULT_NODES).s if s is None else np.asarray(s, dtype=float)
     q, dq, ddq = gait.path_grid(s)
     zmp = np.asarray(gait.zmp(s), dtype=float)
     n = len(s)
-    model, data = biped.model, biped.data
-    m, g = biped.mass, biped.gravity
+    stance = biped.stance_model(side)
+    zero = np.zeros(N_JOINTS)
     alpha = np.empty(n)
     beta = np.empty(n)
     den = np.empty(n)
@@ -162,13 +163,9 @@ def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | 
     wr_0 = np.empty((n, 3))
     sw_pose = np.empty((n, 3))
     sw_rate = np.empty((n, 3))
-    torso = np.empty(n)
     for i in range(n):
         sup = biped.support(side, q[i], dq[i])
-        g_f = pin.computeGeneralizedGravity(model, data, sup.q_f)
-        x_g = pin.centerOfMass(model, data, sup.q_f)[0]
-        h_g = sup.T.T @ g_f
-        w_g = np.array([0.0, m * g, -m * g * x_g])
+        _, h_g, _, w_g = stance.terms(q[i], zero)
         l = zmp[i]
         a = sup.W[2] + l * sup.W[1]
         b_g = w_g[2] + l * w_g[1]
@@ -185,7 +182,7 @@ def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | 
         wr_0[i] = sup.W @ acc_0 + w_g
         sw_pose[i] = sup.swing_pose
         sw_rate[i] = sup.swing_velocity
-        torso[i] = sup.q_f[2]
+    torso = -np.sum(q[:, :3], axis=1)
     return PathDynamics(s=s, q=q, dq=dq, ddq=ddq, zmp=zmp, alpha=alpha, beta=beta, denominator=den,
                         tau_w=tau_w, tau_0=tau_0, wrench_w=wr_w, wrench_0=wr_0,
                         swing_pose=sw_pose, swing_rate=sw_rate, torso_pitch=torso)

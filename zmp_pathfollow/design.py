@@ -385,13 +385,10 @@ class _Family:
 def _kinematics(biped: Biped, gait: Gait, side: str, s: np.ndarray) -> dict[str, np.ndarray]:
     """Joint angles, torso pitch and swing heel / toe heights at s (kinematics only, no dynamics)."""
     q = gait.path_grid(s)[0]
-    pose = np.empty((len(s), 3))
-    torso = np.empty(len(s))
-    swing = other_side(side)
-    for i, qi in enumerate(q):
-        q_f = biped.configuration(side, qi)
-        pose[i] = biped.sole_pose(swing, q_f)
-        torso[i] = q_f[2]
+    stance = biped.stance_model(side)
+    zero = np.zeros(N_JOINTS)
+    pose = np.array([stance.swing_sole(qi, zero)[0] for qi in q])
+    torso = -np.sum(q[:, :3], axis=1)  # as analysis.path_dynamics
     heel, toe = analysis._heel_toe_heights(biped, pose)
     return dict(ks=s, kq=q, ktorso=torso, kheel=heel, ktoe=toe)
 
@@ -637,7 +634,7 @@ def check_request(step_length: float | None, speed: float | None, degree: int) -
 
 def design_gait(biped: Biped, step_length: float | None = None, speed: float | None = None, degree: int = 4,
                 side: str = "left", settings: DesignSettings | None = None, nodes: int = DEFAULT_NODES,
-                max_iterations: int = 200, tolerance: float = 1e-7, warm_start: Gait | None = None,
+                max_iterations: int = 200, tolerance: float = 1e-9, warm_start: Gait | None = None,
                 fine_samples: int = DEFAULT_FINE_SAMPLES, refinements: int = 2, restarts: int = 3,
                 description: str = "",
                 progress: Callable[[DesignProgress], None] | None = None) -> DesignResult:
