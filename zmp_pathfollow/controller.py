@@ -18,10 +18,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
+from . import kernels
 from .errors import ControlError
 from .gait import Gait
-from .model import Biped, SingleSupport
+from .model import Biped, SingleSupport, StanceModel
 
 #: Finite-time exponent ν of the Bhat-Bernstein feedback (dimensionless, 0 < ν < 1).
 DEFAULT_NU = 0.7
@@ -99,6 +101,14 @@ class Controller:
         self.biped = biped
         self.gait = gait
         self.params = params or ControllerParams()
+        self._native: dict[str, NativeLaw] = {}
+
+    def native(self, side: str) -> "NativeLaw":
+        """The same law in the native coordinates of the `side` stance model (the simulator's hot loop)."""
+        law = self._native.get(side)
+        if law is None:
+            law = self._native[side] = NativeLaw(self, side)
+        return law
 
     def _law(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float, M: np.ndarray, h: np.ndarray,
              W: np.ndarray, w: np.ndarray):
@@ -141,6 +151,60 @@ class Controller:
     def sdot_after_impact(self, dq_plus: np.ndarray) -> float:
         """ṡ⁺ = q_d'(0)ᵀ q̇⁺ / |q_d'(0)|², the least-squares fit of q̇⁺ = q_d'(0) ṡ⁺ (eq. 32)."""
         return path_sdot(self.gait, dq_plus)
+
+
+def native_path_stack(gait: Gait) -> np.ndarray:
+    """Rows of y_d = S q_d, y_d' = S q_d', y_d'' = S q_d'' (18 x (d+1), highest power first).
+
+    S is the stance model's signed permutation (`StanceModel.to_native`), applied once to the
+    coefficients instead of at every evaluation.
+    """
+    c = gait.coefficients
+    blocks = [c]
+    for _ in range(2):
+        d = blocks[-1]
+        powers = np.arange(d.shape[1] - 1, 0, -1, dtype=float)
+        nxt = np.zeros_like(d)
+        nxt[:, 1:] = d[:, :-1] * powers
+        blocks.append(nxt)
+    stack = np.vstack([StanceModel.to_native(b.T).T for b in blocks])
+    return np.ascontiguousarray(stack)
+
+
+class NativeLaw:
+    """`Controller.command` for one stance side, in the controller model's native coordinates.
+
+    The state is the kernels' native vector x = (q9, v9, s, ṡ) (`kernels`), q9 = (0, 0, 0, y),
+    y = S q; the output is τ_y = S τ. One `crba` and one `nonLinearEffects` on the re-rooted model give
+    M_f and h_f; `kernels.control_law` does eqs. 17-29 on them (ZMP row a = M_f[2, 3:] + l_d M_f[1, 3:],
+    b = h_f[2] + l_d h_f[1]) with no permutation or sign flip.
+    """
+
+    def __init__(self, controller: Controller, side: str):
+        stance = controller.biped.stance_model(side)
+        self.side = side
+        self.model, self.data = stance.model, stance.data
+        self.stack = native_path_stack(controller.gait)
+        p = controller.params
+        self.nu, self.epsilon, self.singular_tol = float(p.nu), float(p.epsilon), float(p.singular_tol)
+        self.zmp_start = float(controller.gait.zmp_start)
+        self.zmp_slope = float(controller.gait.zmp_end - controller.gait.zmp_start)
+        self.tau = np.zeros(6)
+
+    def command(self, x: np.ndarray, tau: np.ndarray) -> float:
+        """Writes τ_y into `tau` and returns s̈; `ControlError` as `Controller.compute` if eq. 28 is singular."""
+        q9 = x[:9]
+        Mf = pin.crba(self.model, self.data, q9)
+        hf = pin.nonLinearEffects(self.model, self.data, q9, x[9:18])
+        sddot, den, scale = kernels.control_law(self.stack, x, Mf, hf, self.zmp_start, self.zmp_slope,
+                                                self.nu, self.epsilon, tau)
+        if not abs(den) > self.singular_tol * scale:
+            s = float(x[kernels.S_IDX])
+            raise ControlError(
+                f"eq. 28 denominator (N_0 + l_d N_L) q_d' = {den:.3e} vanishes at s = {s:.6f} "
+                f"(relative {abs(den) / scale if scale > 0 else 0.0:.2e} <= {self.singular_tol:.1e})",
+                s=s, value=den)
+        return sddot
 
 
 def path_sdot(gait: Gait, dq: np.ndarray, s: float = 0.0) -> float:

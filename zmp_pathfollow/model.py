@@ -247,6 +247,48 @@ class SingleSupport:
         return self.M @ ddq + self.h
 
 
+def _reversed_tree(fixed: pin.Model, description: RobotDescription, side: str,
+                   floating: bool) -> tuple[pin.Model, int]:
+    """The URDF tree re-rooted at the `side` sole, and the frame id of the other (swing) sole.
+
+    `floating`: a planar root joint (PX, PZ, RY) sits at the stance sole; otherwise the stance foot is
+    welded to the universe (its inertia then lies in `model.inertias[0]`, out of every algorithm), so the
+    model's 6 coordinates are the joints alone. After the root come the stance ankle, knee and hip in
+    reverse (each reversed joint's angle is minus the URDF angle), the torso, and the swing leg as in
+    the URDF.
+    """
+    ids = [fixed.getJointId(n) for n in description.joints(side)]
+    swing_ids = [fixed.getJointId(n) for n in description.joints(other_side(side))]
+    hip, knee, ankle = ids
+    sole = fixed.frames[fixed.getFrameId(description.sole(side))]
+    if sole.parentJoint != ankle:
+        raise ModelError(f"sole frame '{sole.name}' is not attached to joint "
+                         f"'{description.joints(side)[2]}'", element=sole.name)
+    place = fixed.jointPlacements
+    model = pin.Model()
+    model.name = f"{fixed.name}_{side}_stance" + ("" if floating else "_welded")
+    model.gravity = fixed.gravity
+    # each body's inertia is re-expressed in the frame of the reversed joint that now carries it
+    root = model.addJoint(0, planar_root_joint(), pin.SE3.Identity(), "stance_sole_root") if floating else 0
+    sole_inv = sole.placement.inverse()
+    model.appendBodyToJoint(root, sole_inv.act(fixed.inertias[ankle]), pin.SE3.Identity())
+    j_ankle = model.addJoint(root, pin.JointModelRY(), sole_inv, "reversed_" + fixed.names[ankle])
+    model.appendBodyToJoint(j_ankle, place[ankle].inverse().act(fixed.inertias[knee]), pin.SE3.Identity())
+    j_knee = model.addJoint(j_ankle, pin.JointModelRY(), place[ankle].inverse(), "reversed_" + fixed.names[knee])
+    model.appendBodyToJoint(j_knee, place[knee].inverse().act(fixed.inertias[hip]), pin.SE3.Identity())
+    j_hip = model.addJoint(j_knee, pin.JointModelRY(), place[knee].inverse(), "reversed_" + fixed.names[hip])
+    torso_parent = fixed.parents[hip]
+    model.appendBodyToJoint(j_hip, place[hip].inverse().act(fixed.inertias[torso_parent]), pin.SE3.Identity())
+    parent, offset = j_hip, place[hip].inverse()
+    for jid in swing_ids:
+        parent = model.addJoint(parent, pin.JointModelRY(), offset * place[jid], fixed.names[jid])
+        model.appendBodyToJoint(parent, fixed.inertias[jid], pin.SE3.Identity())
+        offset = pin.SE3.Identity()
+    swing_sole = fixed.frames[fixed.getFrameId(description.sole(other_side(side)))]
+    frame = model.addFrame(pin.Frame(swing_sole.name, parent, swing_sole.placement, pin.FrameType.OP_FRAME))
+    return model, frame
+
+
 class StanceModel:
     """The biped re-rooted at one stance sole, so that single support needs no constraint projection.
 
@@ -260,6 +302,13 @@ class StanceModel:
 
     i.e. the same M, h, W, w as the projection of the floating model (tests check round-off
     agreement), at a fraction of the cost. Requires unrotated joint frames (`validate_urdf`).
+
+    Native coordinates. The model's own joint coordinates are y = S q, with S the signed permutation
+    y[ORDER[i]] = SIGN[i] q[i] (an involution: S = Sᵀ = S⁻¹). In them the dynamics are
+    M_y ÿ + h_y = τ_y with M_y = S M S, h_y = S h, τ_y = S τ, and λ = M_f[:3, 3:] ÿ + h_f[:3]: the
+    `native_*` methods work there with no sign flip or permutation, for the simulator's hot loop.
+    `welded` is the same tree with the stance foot fixed to the universe (6 coordinates y), whose ABA
+    returns ÿ = M_y⁻¹ (τ_y - h_y) in one call.
     """
 
     #: reversed-model joint index of each role: stance ankle, knee, hip come first, reversed
@@ -268,42 +317,14 @@ class StanceModel:
 
     def __init__(self, fixed: pin.Model, description: RobotDescription, side: str):
         self.side = side
-        ids = [fixed.getJointId(n) for n in description.joints(side)]
-        swing_ids = [fixed.getJointId(n) for n in description.joints(other_side(side))]
-        hip, knee, ankle = ids
-        sole = fixed.frames[fixed.getFrameId(description.sole(side))]
-        if sole.parentJoint != ankle:
-            raise ModelError(f"sole frame '{sole.name}' is not attached to joint "
-                             f"'{description.joints(side)[2]}'", element=sole.name)
-        place = fixed.jointPlacements
-        model = pin.Model()
-        model.name = f"{fixed.name}_{side}_stance"
-        model.gravity = fixed.gravity
-        # inertia of a body re-expressed in a frame whose pose in the body's frame is `M_child`
-        root = model.addJoint(0, planar_root_joint(), pin.SE3.Identity(), "stance_sole_root")
-        sole_inv = sole.placement.inverse()
-        model.appendBodyToJoint(root, sole_inv.act(fixed.inertias[ankle]), pin.SE3.Identity())
-        j_ankle = model.addJoint(root, pin.JointModelRY(), sole_inv, "reversed_" + fixed.names[ankle])
-        model.appendBodyToJoint(j_ankle, place[ankle].inverse().act(fixed.inertias[knee]), pin.SE3.Identity())
-        j_knee = model.addJoint(j_ankle, pin.JointModelRY(), place[ankle].inverse(), "reversed_" + fixed.names[knee])
-        model.appendBodyToJoint(j_knee, place[knee].inverse().act(fixed.inertias[hip]), pin.SE3.Identity())
-        j_hip = model.addJoint(j_knee, pin.JointModelRY(), place[knee].inverse(), "reversed_" + fixed.names[hip])
-        torso_parent = fixed.parents[hip]
-        model.appendBodyToJoint(j_hip, place[hip].inverse().act(fixed.inertias[torso_parent]), pin.SE3.Identity())
-        parent, offset = j_hip, place[hip].inverse()
-        for jid in swing_ids:
-            parent = model.addJoint(parent, pin.JointModelRY(), offset * place[jid], fixed.names[jid])
-            model.appendBodyToJoint(parent, fixed.inertias[jid], pin.SE3.Identity())
-            offset = pin.SE3.Identity()
-        swing_sole = fixed.frames[fixed.getFrameId(description.sole(other_side(side)))]
-        self.swing_sole_id = model.addFrame(pin.Frame(swing_sole.name, parent, swing_sole.placement,
-                                                      pin.FrameType.OP_FRAME))
-        self.model = model
-        self.data = model.createData()
-        self._q = np.zeros(model.nq)
-        self._v = np.zeros(model.nv)
+        self.model, self.swing_sole_id = _reversed_tree(fixed, description, side, floating=True)
+        self.data = self.model.createData()
+        self.welded, self.welded_swing_sole_id = _reversed_tree(fixed, description, side, floating=False)
+        self.welded_data = self.welded.createData()
+        self._q = np.zeros(self.model.nq)
+        self._v = np.zeros(self.model.nv)
         self._sel = 3 + self.ORDER
-        nv = model.nv
+        nv = self.model.nv
         # flat indices into M_f for the role-ordered blocks (np.take beats fancy 2-D indexing)
         self._m_idx = self._sel[:, None] * nv + self._sel[None, :]
         self._w_idx = np.arange(3)[:, None] * nv + self._sel[None, :]
@@ -327,6 +348,40 @@ class StanceModel:
         pose = planar_pose(pin.updateFramePlacement(self.model, self.data, self.swing_sole_id))
         vel = pin.getFrameVelocity(self.model, self.data, self.swing_sole_id, _LWA)
         return pose, np.array([vel.linear[0], vel.linear[2], vel.angular[1]])
+
+    # -- native coordinates (the simulator's hot loop) ----------------------------------------
+    @classmethod
+    def to_native(cls, q: np.ndarray) -> np.ndarray:
+        """y = S q along the last axis (role order to the model's own coordinates)."""
+        q = np.asarray(q, dtype=float)
+        y = np.empty_like(q)
+        y[..., cls.ORDER] = cls.SIGN * q
+        return y
+
+    @classmethod
+    def from_native(cls, y: np.ndarray) -> np.ndarray:
+        """q = S y along the last axis (S is an involution)."""
+        return cls.SIGN * np.asarray(y, dtype=float)[..., cls.ORDER]
+
+    def native_terms(self, q9: np.ndarray, v9: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M_f, h_f) of the re-rooted floating model at q9 = (0, 0, 0, y), v9 = (0, 0, 0, ẏ).
+
+        M_y = M_f[3:, 3:], h_y = h_f[3:]; the ground wrench is λ = M_f[:3, 3:] ÿ + h_f[:3].
+        """
+        return pin.crba(self.model, self.data, q9), pin.nonLinearEffects(self.model, self.data, q9, v9)
+
+    def native_wrench(self, q9: np.ndarray, v9: np.ndarray, a9: np.ndarray) -> np.ndarray:
+        """RNEA on the floating model with the root at rest: (λ, τ_y) = M_f a9 + h_f, with a9 = (0, 0, 0, ÿ)."""
+        return pin.rnea(self.model, self.data, q9, v9, a9)
+
+    def native_forward_dynamics(self, y: np.ndarray, dy: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """ÿ = M_y⁻¹ (τ_y - h_y) by Pinocchio's ABA on the welded model (stance foot fixed)."""
+        return pin.aba(self.welded, self.welded_data, y, dy, tau)
+
+    def native_swing_pose(self, y: np.ndarray) -> np.ndarray:
+        """Swing sole (x, z, pitch) relative to the stance sole at native coordinates y."""
+        pin.forwardKinematics(self.welded, self.welded_data, y)
+        return planar_pose(pin.updateFramePlacement(self.welded, self.welded_data, self.welded_swing_sole_id))
 
 
 @dataclass(frozen=True)
@@ -403,6 +458,23 @@ class Biped:
             raise ModelError(f"the URDF has {self.fixed_model.nq} joint coordinates; a sagittal biped "
                              f"of this package has exactly {N_JOINTS}", path=str(self.urdf_path))
         self._stance = {side: StanceModel(self.fixed_model, self.description, side) for side in SIDES}
+        self._stance_chain = {side: self._planar_chain(side) for side in SIDES}
+
+    def _planar_chain(self, side: str) -> tuple[tuple[float, float, float], ...] | None:
+        """(x, z, pitch) of the hip, knee and ankle placements and the sole frame's, on the fixed model;
+        None if one of them is rotated about another axis than y (then `configurations` goes row by row)."""
+        fm = self.fixed_model
+        ids = [fm.getJointId(n) for n in self.description.joints(side)]
+        placements = [fm.jointPlacements[j] for j in ids] + [fm.frames[self._fixed_sole_id[side]].placement]
+        chain = []
+        for pl in placements:
+            pose = planar_pose(pl)
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            # the lateral offset (legs at y = ±0.1 m) does not enter the sagittal pose
+            if not np.allclose(pl.rotation, [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], rtol=0.0, atol=1e-12):
+                return None
+            chain.append((float(pose[0]), float(pose[1]), float(pose[2])))
+        return tuple(chain)
 
     # -- role map -----------------------------------------------------------------------------
     def _role_names(self, side: str) -> tuple[str, ...]:
@@ -443,6 +515,37 @@ class Biped:
         q_f[1] = -(-s * rel[0] + c * rel[1])
         q_f[2] = th
         q_f[self._v_idx[side]] = q
+        return q_f
+
+    def configurations(self, side: str, q: np.ndarray, stance_x: np.ndarray | float = 0.0) -> np.ndarray:
+        """`configuration` for every row of q (N x 6, role order) and stance_x (N), vectorised over rows.
+
+        The stance sole's pose relative to the torso is the planar chain
+        rel = P_hip R(q_hip) P_knee R(q_knee) P_ankle R(q_ankle) P_sole of the fixed model's placements
+        (unrotated joint frames, `validate_urdf`), composed as (p, θ)(p', θ') = (p + R_y(θ) p', θ + θ')
+        with R_y(θ)(x, z) = (c x + s z, -s x + c z); then the base as in `configuration`.
+        """
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        n = q.shape[0]
+        stance_x = np.broadcast_to(np.asarray(stance_x, dtype=float), (n,))
+        chain = self._stance_chain.get(side)
+        if chain is None:  # a sole frame rotated off the sagittal plane: no planar chain, row by row
+            return np.array([self.configuration(side, row, sx) for row, sx in zip(q, stance_x)]).reshape(n, -1)
+        x, z, th = np.zeros(n), np.zeros(n), np.zeros(n)
+        for k, (px, pz, p_th) in enumerate(chain):
+            c, s = np.cos(th), np.sin(th)
+            x, z = x + c * px + s * pz, z - s * px + c * pz
+            th = th + p_th
+            if k < 3:
+                th = th + q[:, k]
+        rel_th = np.arctan2(np.sin(th), np.cos(th))
+        base_th = -rel_th
+        c, s = np.cos(base_th), np.sin(base_th)
+        q_f = np.empty((n, self.model.nq))
+        q_f[:, 0] = stance_x - (c * x + s * z)
+        q_f[:, 1] = -(-s * x + c * z)
+        q_f[:, 2] = base_th
+        q_f[:, self._v_idx[side]] = q
         return q_f
 
     def sole_jacobian(self, side: str, q_f: np.ndarray) -> np.ndarray:

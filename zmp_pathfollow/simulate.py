@@ -42,15 +42,17 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+import pinocchio as pin
 from scipy.linalg.lapack import dposv as _dposv
 from scipy.optimize import brentq
 
+from . import kernels
 from .controller import Controller
 from .description import SIDES
 from .errors import ControlError, OptionError
 from .gait import Gait
 from .impact import DEFAULT_MU, ImpactResult, impact
-from .model import Biped
+from .model import Biped, StanceModel
 
 FAILURE_REASONS: tuple[str, ...] = (
     "zmp_off_sole", "foot_lift", "slip", "fell_back", "scuffing", "no_touchdown", "non_finite",
@@ -66,6 +68,8 @@ DEFAULT_LIFT_HEIGHT = 5e-3
 DEFAULT_SCUFF_TOLERANCE = 1e-3
 #: A touchdown counts as the planned one for |s - 1| <= this [-].
 DEFAULT_TOUCHDOWN_WINDOW = 0.1
+#: Integration routes of `simulate`: compiled native coordinates (default) and the numpy reference.
+ROUTES: tuple[str, ...] = ("native", "reference")
 #: Absolute tolerance of the touchdown time [s].
 TOUCHDOWN_XTOL = 1e-14
 
@@ -202,34 +206,50 @@ def solve_spd(M: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 class _Log:
-    """Preallocated log buffers, one row per logged sample; doubled when full (rarely: the first
-    allocation covers `steps` steps of about a second)."""
+    """Log buffers in the run's own layout, one row per logged sample: the integrated state x, τ as the
+    right-hand side has it, the swing sole pose, the scalars (t, ZMP, l_d, R_x, R_z, stance x) and the
+    integers (stance side, step). `freeze` converts them to the `SimulationLog` fields at once (role
+    order, floating configurations), so that a logged sample costs a few row copies. Doubled when full
+    (rarely: the first allocation covers `steps` steps of about a second)."""
 
-    _SHAPES = {"t": (), "q": (6,), "dq": (6,), "s": (), "ds": (), "tau": (6,), "zmp": (), "zmp_desired": (),
-               "reaction": (2,), "swing_pose": (3,), "stance_side": (), "stance_x": (), "step": (), "q_f": (9,)}
-    _INT = ("stance_side", "step")
+    _SCALARS = ("t", "zmp", "zmp_desired", "reaction_x", "reaction_z", "stance_x")
 
-    def __init__(self, rows: int):
+    def __init__(self, rows: int, width: int):
         self.n = 0
         self.capacity = rows
-        for name, shape in self._SHAPES.items():
-            setattr(self, name, np.empty((rows,) + shape, dtype=int if name in self._INT else float))
+        self.x = np.empty((rows, width))
+        self.tau = np.empty((rows, 6))
+        self.pose = np.empty((rows, 3))
+        self.scalars = np.empty((rows, len(self._SCALARS)))
+        self.ints = np.empty((rows, 2), dtype=int)
 
     def grow(self) -> None:
         """Double the capacity, keeping the rows written so far."""
         rows = 2 * self.capacity
-        for name, shape in self._SHAPES.items():
+        for name in ("x", "tau", "pose", "scalars", "ints"):
             old = getattr(self, name)
-            new = np.empty((rows,) + shape, dtype=old.dtype)
+            new = np.empty((rows,) + old.shape[1:], dtype=old.dtype)
             new[: self.n] = old[: self.n]
             setattr(self, name, new)
         self.capacity = rows
 
-    def freeze(self) -> SimulationLog:
+    def freeze(self, run: "_Run") -> SimulationLog:
         n = self.n
-        fields = {}
-        for name in SimulationLog.__dataclass_fields__:
-            arr = getattr(self, name)[:n].copy()
+        x = self.x[:n]
+        q, dq = run.roles_rows(x)
+        sc = self.scalars[:n]
+        side_idx, step = self.ints[:n, 0].copy(), self.ints[:n, 1].copy()
+        q_f = np.empty((n, run.plant.model.nq))
+        for i, side in enumerate(SIDES):
+            rows = side_idx == i
+            if rows.any():
+                q_f[rows] = run.plant.configurations(side, q[rows], sc[rows, 5])
+        si = run.S_INDEX
+        fields = dict(t=sc[:, 0], q=q, dq=dq, s=x[:, si], ds=x[:, si + 1], tau=run.roles_tau(self.tau[:n]),
+                      zmp=sc[:, 1], zmp_desired=sc[:, 2], reaction=sc[:, 3:5], swing_pose=self.pose[:n],
+                      stance_side=side_idx, stance_x=sc[:, 5], step=step, q_f=q_f)
+        for name, arr in fields.items():
+            arr = np.array(arr)
             arr.setflags(write=False)
             fields[name] = arr
         return SimulationLog(**fields)
@@ -241,7 +261,16 @@ class _Failed(Exception):
 
 
 class _Run:
-    """One simulation run. Holds the options and the preallocated log; `stage` is the right-hand side."""
+    """One simulation run on the reference route: role-ordered state x = (q, q̇, s, ṡ) (14), the
+    controller's `command` and the plant's `support` / Cholesky forward dynamics at every stage.
+
+    `single_support` (the hybrid logic: checks, statistics, logging, touchdown) is shared with
+    `_NativeRun`, which overrides the state layout and the right-hand side only.
+    """
+
+    #: index of s in the state (ṡ follows), and the state's size
+    S_INDEX = 12
+    STATE_WIDTH = 14
 
     def __init__(self, plant: Biped, controller: Controller, dt: float, n_hold: int | None, mu: float,
                  max_step_time: float, log_every: int, lift_height: float, scuff_tolerance: float,
@@ -259,10 +288,27 @@ class _Run:
         self.touchdown_window = touchdown_window
         self.heel_x = plant.description.heel_x
         self.toe_x = plant.description.toe_x
-        self.log = _Log(rows)
+        self.log = _Log(rows, self.STATE_WIDTH)
         self.evaluations = 0
         self.step = 0
         self.t = 0.0
+
+    # -- state layout -------------------------------------------------------------------------
+    def enter(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
+        """The integrated state of a step starting at (q, q̇, s, ṡ) in role order."""
+        return np.concatenate((q, dq, (s, ds)))
+
+    def roles(self, side: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇) in role order at the integrated state x."""
+        return x[:6], x[6:12]
+
+    def roles_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇) in role order for rows of integrated states."""
+        return x[:, :6], x[:, 6:12]
+
+    def roles_tau(self, tau: np.ndarray) -> np.ndarray:
+        """τ in role order from the right-hand side's τ (rows or one vector)."""
+        return tau
 
     # -- dynamics -----------------------------------------------------------------------------
     def stage(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None, full: bool = False,
@@ -296,12 +342,19 @@ class _Run:
         dx[13] = sddot
         return dx, tau, support, ddq
 
-    def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> np.ndarray:
-        """One classical RK4 step of length h from x, with k1 = ẋ(x) already known."""
+    def sample(self, side: str, x: np.ndarray, hold, stance_x: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """At a grid sample: (ẋ, τ, swing sole world pose (x, z, pitch), plant ground wrench λ)."""
+        k1, tau, support, ddq = self.stage(side, x, hold, True, stance_x)
+        return k1, tau, support.swing_pose, support.wrench(ddq)
+
+    def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> tuple[np.ndarray, bool]:
+        """One classical RK4 step of length h from x, with k1 = ẋ(x) already known; and whether it is finite."""
         k2 = self.stage(side, x + (0.5 * h) * k1, hold)[0]
         k3 = self.stage(side, x + (0.5 * h) * k2, hold)[0]
         k4 = self.stage(side, x + h * k3, hold)[0]
-        return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        x_new = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        return x_new, bool(np.all(np.isfinite(x_new)))
 
     def control(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
         """(τ, s̈) at a control instant of the sampled-data mode."""
@@ -315,27 +368,17 @@ class _Run:
         return float(self.plant.stance_model(side).swing_sole(x[:6], x[6:12])[0][1])
 
     # -- logging ------------------------------------------------------------------------------
-    def record(self, side: str, x: np.ndarray, tau: np.ndarray, support, zmp: float, l_d: float,
+    def record(self, side: str, x: np.ndarray, tau: np.ndarray, pose: np.ndarray, zmp: float, l_d: float,
                wrench: np.ndarray, stance_x: float) -> None:
         lg = self.log
         i = lg.n
         if i == lg.capacity:
             lg.grow()
-        lg.t[i] = self.t
-        lg.q[i] = x[:6]
-        lg.dq[i] = x[6:12]
-        lg.s[i] = x[12]
-        lg.ds[i] = x[13]
+        lg.x[i] = x
         lg.tau[i] = tau
-        lg.zmp[i] = zmp
-        lg.zmp_desired[i] = l_d
-        lg.reaction[i, 0] = wrench[0]
-        lg.reaction[i, 1] = wrench[1]
-        lg.swing_pose[i] = support.swing_pose
-        lg.stance_side[i] = SIDES.index(side)
-        lg.stance_x[i] = stance_x
-        lg.step[i] = self.step
-        lg.q_f[i] = self.plant.configuration(side, x[:6], stance_x)
+        lg.pose[i] = pose
+        lg.scalars[i] = (self.t, zmp, l_d, wrench[0], wrench[1], stance_x)
+        lg.ints[i] = (SIDES.index(side), self.step)
         lg.n = i + 1
 
     # -- one single-support phase and its impact ---------------------------------------------
@@ -345,6 +388,7 @@ class _Run:
         dt, gait, mu = self.dt, self.gait, self.mu
         heel_x, toe_x, scuff = self.heel_x, self.toe_x, self.scuff_tolerance
         s_high = 1.0 + self.touchdown_window
+        si = self.S_INDEX
         armed = False
         max_zmp_err, min_rz, max_fric = 0.0, math.inf, 0.0
         hold = None
@@ -354,26 +398,24 @@ class _Run:
             self.t = t_start + k * dt
             if self.n_hold is not None and k % self.n_hold == 0:
                 hold = self.control(side, x)
-            k1, tau, support, ddq = self.stage(side, x, hold, True, stance_x)
-            z = support.swing_pose[1]
+            k1, tau, pose, wrench = self.sample(side, x, hold, stance_x)
+            z = pose[1]
             if armed and z <= 0.0:
                 x_prev, k1_prev, hold_prev, t_prev = prev
                 h = self.locate_touchdown(side, x_prev, k1_prev, hold_prev)
-                x = self.rk4(side, x_prev, h, k1_prev, hold_prev) if h > 0.0 else x_prev
+                x = self.rk4(side, x_prev, h, k1_prev, hold_prev)[0] if h > 0.0 else x_prev
                 self.t = t_prev + h
-                k1, tau, support, ddq = self.stage(side, x, hold_prev, True, stance_x)
-                wrench = support.wrench(ddq)
+                k1, tau, pose, wrench = self.sample(side, x, hold_prev, stance_x)
                 zmp = -wrench[2] / wrench[1]
-                l_d = gait.zmp(x[12])
+                l_d = gait.zmp(x[si])
                 max_zmp_err = max(max_zmp_err, abs(zmp - l_d))
                 min_rz = min(min_rz, wrench[1])
                 max_fric = max(max_fric, abs(wrench[0]) / wrench[1] if wrench[1] > 0 else math.inf)
-                self.record(side, x, tau, support, zmp, l_d, wrench, stance_x)
-                return self.touchdown(side, x, support, stance_x, t_start, max_zmp_err, min_rz, max_fric)
-            wrench = support.wrench(ddq)
-            r_x, r_z = wrench[0], wrench[1]
-            zmp = -wrench[2] / r_z if r_z != 0.0 else math.nan
-            s, ds = x[12], x[13]
+                self.record(side, x, tau, pose, zmp, l_d, wrench, stance_x)
+                return self.touchdown(side, x, pose, stance_x, t_start, max_zmp_err, min_rz, max_fric)
+            r_x, r_z = float(wrench[0]), float(wrench[1])
+            zmp = -float(wrench[2]) / r_z if r_z != 0.0 else math.nan
+            s, ds = float(x[si]), float(x[si + 1])
             l_d = gait.zmp(s)
             err = abs(zmp - l_d)
             if err > max_zmp_err:
@@ -383,24 +425,24 @@ class _Run:
             ratio = abs(r_x) / r_z if r_z > 0.0 else math.inf
             if ratio > max_fric:
                 max_fric = ratio
-            failure = self.check(support, s, ds, r_x, r_z, zmp, ratio, t_start, heel_x, toe_x, scuff, s_high)
+            failure = self.check(pose, s, ds, r_x, r_z, zmp, ratio, t_start, heel_x, toe_x, scuff, s_high)
             if failure is not None or k % self.log_every == 0:
-                self.record(side, x, tau, support, zmp, l_d, wrench, stance_x)
+                self.record(side, x, tau, pose, zmp, l_d, wrench, stance_x)
             if failure is not None:
                 raise _Failed(failure)
             # Right after an impact (s = 0) the swing foot rests on the ground and must first lift; a
             # run started mid-step (s > 0) with the swing sole in the air is armed at once.
             if not armed and (z > self.lift_height or (k == 0 and s > 0.0 and z > 0.0)):
                 armed = True
-            x_new = self.rk4(side, x, dt, k1, hold)
-            if not np.all(np.isfinite(x_new)):
+            x_new, finite = self.rk4(side, x, dt, k1, hold)
+            if not finite:
                 raise _Failed(Failure("non_finite", f"non-finite state after the RK4 step from t = {self.t:.6f} s",
                                       self.t + dt, self.step))
             prev = (x, k1, hold, self.t)
             x = x_new
             k += 1
 
-    def check(self, support, s: float, ds: float, r_x: float, r_z: float, zmp: float, ratio: float,
+    def check(self, pose: np.ndarray, s: float, ds: float, r_x: float, r_z: float, zmp: float, ratio: float,
               t_start: float, heel_x: float, toe_x: float, scuff: float, s_high: float) -> Failure | None:
         """The single-support failure checks at one grid sample (module docstring, in that order)."""
         t, step = self.t, self.step
@@ -414,7 +456,7 @@ class _Run:
                            f"(R_x = {r_x:.4g} N, R_z = {r_z:.4g} N) at s = {s:.4f}", t, step)
         if not ds > 0.0:
             return Failure("fell_back", f"sdot = {ds:.4g} 1/s <= 0 at s = {s:.4f}", t, step)
-        z, pitch = support.swing_pose[1], support.swing_pose[2]
+        z, pitch = pose[1], pose[2]
         sn = math.sin(pitch)
         low = min(z - sn * heel_x, z - sn * toe_x)
         if low < -scuff:
@@ -431,32 +473,134 @@ class _Run:
         z0 = self.swing_height(side, x_prev)
         if z0 <= 0.0:
             return 0.0
-        return brentq(lambda h: self.swing_height(side, self.rk4(side, x_prev, h, k1_prev, hold)),
+        return brentq(lambda h: self.swing_height(side, self.rk4(side, x_prev, h, k1_prev, hold)[0]),
                       0.0, self.dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
 
-    def touchdown(self, side: str, x: np.ndarray, support, stance_x: float, t_start: float,
+    def touchdown(self, side: str, x: np.ndarray, pose: np.ndarray, stance_x: float, t_start: float,
                   max_zmp_err: float, min_rz: float, max_fric: float) -> tuple[StepRecord, np.ndarray]:
         t, step = self.t, self.step
-        s = x[12]
+        si = self.S_INDEX
+        s = x[si]
         if s < 1.0 - self.touchdown_window:
             raise _Failed(Failure("scuffing", f"swing sole reached the ground early, at s = {s:.4f} "
                                   f"< {1.0 - self.touchdown_window}", t, step))
-        pitch = support.swing_pose[2]
+        pitch = pose[2]
         sn = math.sin(pitch)
         low = min(-sn * self.heel_x, -sn * self.toe_x)
         if low < -self.scuff_tolerance:
             raise _Failed(Failure("scuffing", f"swing sole landed not flat: pitch {pitch:.4g} rad puts the "
                                   f"{'toe' if -sn * self.toe_x < -sn * self.heel_x else 'heel'} "
                                   f"{-low * 1e3:.3g} mm below the ground", t, step))
-        result = impact(self.plant, side, x[:6], x[6:12], stance_x, mu=self.mu, gait=self.gait)
+        q, dq = self.roles(side, x)
+        result = impact(self.plant, side, q, dq, stance_x, mu=self.mu, gait=self.gait)
         record = StepRecord(
             index=step, stance_side=side, t_start=t_start, duration=t - t_start,
-            length=result.stance_x - stance_x, s_at_touchdown=float(s), sdot_before_impact=float(x[13]),
+            length=result.stance_x - stance_x, s_at_touchdown=float(s), sdot_before_impact=float(x[si + 1]),
             sdot_after_impact=float(result.sdot), max_zmp_error=float(max_zmp_err),
             min_normal_force=float(min_rz), max_friction_ratio=float(max_fric), impulse=result.impulse,
             impact_admissible=result.admissible, impact=result)
-        x_new = np.concatenate((result.q, result.dq, (0.0, result.sdot)))
-        return record, x_new
+        return record, self.enter(result.new_side, result.q, result.dq, 0.0, float(result.sdot))
+
+
+class _NativeRun(_Run):
+    """The fast route: the same hybrid logic on the native state of the re-rooted stance models.
+
+    x = (q9, v9, s, ṡ) with q9 = (0, 0, 0, y), y = S q (`kernels`, `StanceModel`); the controller's
+    `NativeLaw` (crba + nonLinearEffects on its own model) gives τ_y and s̈, the plant's ABA on its
+    own welded stance model gives ÿ, and at grid samples the plant's RNEA gives its ground wrench and
+    its kinematics the swing sole. Conversion to role order happens only when logging and at impacts.
+    Plant and controller share the native coordinates because S depends only on the joint layout
+    (`StanceModel.ORDER`, `SIGN`), not on the masses.
+    """
+
+    S_INDEX = kernels.S_IDX
+    STATE_WIDTH = kernels.STATE_SIZE
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._stance = {side: self.plant.stance_model(side) for side in SIDES}
+        self._law = {side: self.controller.native(side) for side in SIDES}
+        self._xs = np.zeros(kernels.STATE_SIZE)
+        self._k = [np.zeros(kernels.STATE_SIZE) for _ in range(3)]
+        self._tau = np.zeros(6)
+        self._a9 = np.zeros(9)
+
+    def enter(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
+        x = np.zeros(kernels.STATE_SIZE)
+        x[kernels.Y0:kernels.Y0 + 6] = StanceModel.to_native(q)
+        x[kernels.DY0:kernels.DY0 + 6] = StanceModel.to_native(dq)
+        x[kernels.S_IDX] = s
+        x[kernels.DS_IDX] = ds
+        return x
+
+    def roles(self, side: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (StanceModel.from_native(x[kernels.Y0:kernels.Y0 + 6]),
+                StanceModel.from_native(x[kernels.DY0:kernels.DY0 + 6]))
+
+    def roles_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (StanceModel.from_native(x[:, kernels.Y0:kernels.Y0 + 6]),
+                StanceModel.from_native(x[:, kernels.DY0:kernels.DY0 + 6]))
+
+    def roles_tau(self, tau: np.ndarray) -> np.ndarray:
+        return StanceModel.from_native(tau)
+
+    def _command(self, side: str, x: np.ndarray, tau: np.ndarray) -> float:
+        try:
+            return self._law[side].command(x, tau)
+        except ControlError as exc:
+            raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
+
+    def control(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
+        tau = np.empty(6)
+        return tau, self._command(side, x, tau)
+
+    def sample(self, side: str, x: np.ndarray, hold, stance_x: float):
+        stance = self._stance[side]
+        if hold is None:
+            tau = np.empty(6)
+            sddot = self._command(side, x, tau)
+        else:
+            tau, sddot = hold
+        ddy = stance.native_forward_dynamics(x[3:9], x[12:18], tau)
+        self.evaluations += 1
+        k1 = np.zeros(kernels.STATE_SIZE)
+        kernels.derivative(x, ddy, sddot, k1)
+        a9 = self._a9
+        a9[3:] = ddy
+        wrench = stance.native_wrench(x[:9], x[9:18], a9)[:3]
+        pose = stance.native_swing_pose(x[3:9])
+        pose[0] += stance_x
+        return k1, tau, pose, wrench
+
+    def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> tuple[np.ndarray, bool]:
+        stance, law = self._stance[side], self._law[side]
+        fd = stance.welded, stance.welded_data
+        xs, (k2, k3, k4), tau = self._xs, self._k, self._tau
+        out = np.empty(kernels.STATE_SIZE)
+        kernels.axpy(x, 0.5 * h, k1, xs)
+        if hold is not None:
+            tau, sddot = hold
+        for k, c in ((k2, 0.5 * h), (k3, h)):
+            if hold is None:
+                try:
+                    sddot = law.command(xs, tau)
+                except ControlError as exc:
+                    raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
+            ddy = pin.aba(fd[0], fd[1], xs[3:9], xs[12:18], tau)
+            kernels.derivative_and_stage(xs, ddy, sddot, k, x, c, xs)
+        if hold is None:
+            try:
+                sddot = law.command(xs, tau)
+            except ControlError as exc:
+                raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
+        ddy = pin.aba(fd[0], fd[1], xs[3:9], xs[12:18], tau)
+        kernels.derivative(xs, ddy, sddot, k4)
+        self.evaluations += 3
+        finite = kernels.rk4_finish(x, h, k1, k2, k3, k4, out)
+        return out, finite
+
+    def swing_height(self, side: str, x: np.ndarray) -> float:
+        return float(self._stance[side].native_swing_pose(x[3:9])[1])
 
 
 def simulate(plant: Biped, controller: Controller, initial: InitialState, steps: int = 10,
@@ -464,10 +608,15 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
              max_step_time: float = DEFAULT_MAX_STEP_TIME, log_every: int = 1, *,
              lift_height: float = DEFAULT_LIFT_HEIGHT, scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE,
              touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW,
-             on_step: Callable[[StepRecord], None] | None = None) -> SimulationResult:
+             on_step: Callable[[StepRecord], None] | None = None, route: str = "native") -> SimulationResult:
     """Walk `steps` steps of the controller's gait on `plant` from `initial` (module docstring).
 
     `on_step`, if given, is called with each `StepRecord` as soon as its impact is computed (progress).
+
+    `route` (`ROUTES`): "native" (default) integrates in the stance models' native coordinates with
+    compiled glue between the Pinocchio calls; "reference" in role order through `Controller.command`
+    and `Biped.support` with numpy. Both integrate the same equations; tests check that they agree to
+    round-off.
 
     `control_rate` [Hz]: None for the continuous controller; otherwise the sampled-data mode, whose
     period must be an integer multiple of `dt` (`OptionError` otherwise).
@@ -488,10 +637,12 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
             raise OptionError(f"the control period 1/{control_rate} s is not an integer multiple of dt = {dt} s "
                               f"(ratio {ratio:.9g}); choose dt dividing the period", option="control_rate",
                               value=control_rate)
+    if route not in ROUTES:
+        raise OptionError(f"must be one of {ROUTES}, got {route!r}", option="route", value=route)
     rows = steps * (int(math.ceil(1.0 / dt / log_every)) + 4) + 4
-    run = _Run(plant, controller, dt, n_hold, mu, max_step_time, log_every, lift_height, scuff_tolerance,
+    run = (_NativeRun if route == "native" else _Run)(plant, controller, dt, n_hold, mu, max_step_time, log_every, lift_height, scuff_tolerance,
                touchdown_window, rows)
-    x = np.concatenate((initial.q, initial.dq, (initial.s, initial.ds)))
+    x = run.enter(initial.side, initial.q, initial.dq, initial.s, initial.ds)
     side, stance_x, t = initial.side, float(initial.stance_x), 0.0
     records: list[StepRecord] = []
     failure = None
@@ -499,7 +650,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
     wall = time.perf_counter()
     try:
         if not (np.all(np.isfinite(x)) and math.isfinite(stance_x)):
-            raise _Failed(Failure("non_finite", f"non-finite initial state {x.tolist()}", 0.0, 0))
+            state = np.concatenate((initial.q, initial.dq, (initial.s, initial.ds)))
+            raise _Failed(Failure("non_finite", f"non-finite initial state {state.tolist()}", 0.0, 0))
         for index in range(steps):
             run.step = index
             record, x = run.single_support(side, x, stance_x, t)
@@ -513,16 +665,18 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
             side, stance_x = record.impact.new_side, record.impact.stance_x
             if not np.all(np.isfinite(x)):
                 raise _Failed(Failure("non_finite", "non-finite state after the impact", t, index))
-        final = InitialState(side=side, q=x[:6], dq=x[6:12], s=float(x[12]), ds=float(x[13]), stance_x=stance_x)
+        q, dq = run.roles(side, x)
+        si = run.S_INDEX
+        final = InitialState(side=side, q=q, dq=dq, s=float(x[si]), ds=float(x[si + 1]), stance_x=stance_x)
     except _Failed as exc:
         failure = exc.failure
     wall = time.perf_counter() - wall
     return SimulationResult(status="walking" if failure is None else "fell", failure=failure,
-                            log=run.log.freeze(), steps=tuple(records), final=final, dt=dt,
+                            log=run.log.freeze(run), steps=tuple(records), final=final, dt=dt,
                             control_rate=control_rate, wall_time=wall, rhs_evaluations=run.evaluations)
 
 
 __all__ = [
-    "FAILURE_REASONS", "Failure", "InitialState", "SimulationLog", "SimulationResult", "StepRecord",
+    "FAILURE_REASONS", "ROUTES", "Failure", "InitialState", "SimulationLog", "SimulationResult", "StepRecord",
     "initial_state_on_path", "simulate",
 ]

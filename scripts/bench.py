@@ -1,0 +1,75 @@
+"""Benchmark the walking simulation against its Pinocchio floor and MuJoCo, and the analysis.
+
+    python -m scripts.bench [--json FILE] [--repeats N] [--design-repeats N] [--no-design] [--steps N]
+
+Prints the machine, the library versions and the table of `zmp_pathfollow.bench`; `--json` also writes
+the figures. Run it on an idle core (`OMP_NUM_THREADS=1`). Exit status 0, or 2 on bad input.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from zmp_pathfollow import bench
+from zmp_pathfollow.errors import ZmpPathfollowError
+from zmp_pathfollow.gait import DEFAULT_GAIT
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the package's one-line error format (`error: ...`, exit status 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"error: {message} (see --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m scripts.bench",
+                description="Time the walking simulation (continuous and sampled-data), its Pinocchio floor, "
+                            "MuJoCo's PD loop on the same URDF, the analytic return map, a gait design and a "
+                            "full-order Poincare step; medians over repeated runs.")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the figures here")
+    p.add_argument("--repeats", type=_positive_int, default=5, metavar="N", help="runs per figure (default 5)")
+    p.add_argument("--design-repeats", type=_positive_int, default=1, metavar="N",
+                   help="gait designs to time (default 1: one takes seconds)")
+    p.add_argument("--no-design", action="store_true", help="skip the gait design timing")
+    p.add_argument("--steps", type=_positive_int, default=bench.WALK_STEPS, metavar="N",
+                   help=f"steps per benchmark walk (default {bench.WALK_STEPS})")
+    p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE", help="gait file (default: shipped)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+
+    def say(line: str) -> None:
+        print(f"bench: {line}", file=sys.stderr, flush=True)
+
+    try:
+        if args.json is not None:
+            bench.check_output(args.json)
+        result = bench.run_benchmark(repeats=args.repeats, gait_path=args.gait, design_repeats=args.design_repeats,
+                                     with_design=not args.no_design, steps=args.steps,
+                                     progress=None if args.quiet else say)
+        print(result.table(), flush=True)
+        if args.json is not None:
+            bench.write_json(result, args.json)
+    except ZmpPathfollowError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
