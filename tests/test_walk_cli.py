@@ -67,6 +67,13 @@ def test_gait_whose_zmp_leaves_the_sole_is_refused(tmp_path, gait_dict):
     assert_bad_input(run_cli("--gait", str(path)), str(path), "zmp_path.end", "leaves the sole")
 
 
+def test_well_formed_gait_without_a_periodic_motion_is_refused(tmp_path):
+    standing = Gait(coefficients=np.zeros((6, 2)), zmp_start=0.0, zmp_end=0.05)  # q_d(s) = 0: no step
+    path = tmp_path / "standing.json"
+    path.write_text(json.dumps(standing.to_dict()))
+    assert_bad_input(run_cli("--gait", str(path)), str(path), "no periodic walking motion", "--sdot0")
+
+
 def test_missing_urdf_is_named(tmp_path):
     missing = tmp_path / "robot.urdf"
     assert_bad_input(run_cli("--urdf", str(missing)), str(missing))

@@ -374,7 +374,8 @@ def default_sdot0(biped: Biped, gait: Gait, orbit: OrbitAnalysis, mu: float) -> 
     `GaitError` if the gait has no periodic motion or no offset keeps the margins.
     """
     if not (orbit.exists and math.isfinite(orbit.sdot_after_impact) and orbit.sdot_after_impact > 0):
-        failed = ", ".join(c.name for c in orbit.failed) or "none"
+        names = [c.name for c in orbit.failed]
+        failed = ", ".join(names[:4]) + (f" and {len(names) - 4} more" if len(names) > 4 else "") or "none"
         raise GaitError(f"the gait has no periodic walking motion to start near (failed: {failed}); "
                         "give --sdot0 to walk it anyway", path=gait.source, key="joint_path")
     ref = step_margins(biped, gait, orbit, orbit.sdot_after_impact)
@@ -412,7 +413,9 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
     options.validate()
     biped = Biped(options.urdf)
     gait = load_gait(options.gait, biped.description)
-    orbit = analyse(biped, gait, side=options.side, mu=options.mu)
+    # A gait far from walking makes the analysis divide by zero; its conditions report that, once.
+    with np.errstate(all="ignore"):
+        orbit = analyse(biped, gait, side=options.side, mu=options.mu)
     sdot0 = options.sdot0 if options.sdot0 is not None else default_sdot0(biped, gait, orbit, options.mu)
     # The plant and the controller are separate model instances (DESIGN.md: the simulator is honest).
     plant = Biped(options.urdf)
