@@ -29,7 +29,9 @@ def parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="python -m scripts.walk",
         description="Walk the planar biped under the ZMP path-following controller from a perturbed "
-                    "start and compare the walk with the gait's analytic periodic orbit.")
+                    "start and compare the walk with the gait's analytic periodic orbit.",
+        epilog="Exit status: 0 the robot walked every step; 1 it fell (the reason is printed, and the "
+               "JSON, figures and HTML keep what was computed); 2 bad input (one line on stderr).")
     p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE",
                    help="gait file (zmp-pathfollow-gait/1); default: the shipped gait")
     p.add_argument("--urdf", type=Path, default=DEFAULT_URDF, metavar="FILE",

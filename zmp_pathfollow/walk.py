@@ -452,24 +452,35 @@ class WrittenOutputs:
 
 
 def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
-    """Write the JSON report, the figures and the HTML animation that `options` ask for."""
-    json_path = None
-    if options.json_path is not None:
-        options.json_path.write_text(outcome.report.to_json())
-        json_path = options.json_path
-    figures: tuple[Path, ...] = ()
+    """Write the JSON report, the figures and the HTML animation that `options` ask for.
+
+    The JSON goes first, so that it survives if a later output fails; an `OSError` while writing
+    becomes an `OptionError` naming the option and the file.
+    """
     log = outcome.result.log
-    if options.plots_dir is not None and len(np.asarray(log.t)) > 1:
-        from .plots import write_figures
+    n = len(np.asarray(log.t))
+    json_path = html = None
+    figures: tuple[Path, ...] = ()
+    option, target = "--json", options.json_path
+    try:
+        if options.json_path is not None:
+            options.json_path.write_text(outcome.report.to_json())
+            json_path = options.json_path
+        option, target = "--plots", options.plots_dir
+        if options.plots_dir is not None and n > 1:
+            from .plots import write_figures
 
-        figures = tuple(write_figures(options.plots_dir, log, tuple(outcome.result.steps), outcome.gait,
-                                      outcome.biped.description, outcome.orbit))
-    html = None
-    if options.html_path is not None and len(np.asarray(log.t)) > 0:
-        from .viz import export_html, motion_from_log
+            figures = tuple(write_figures(options.plots_dir, log, tuple(outcome.result.steps), outcome.gait,
+                                          outcome.biped.description, outcome.orbit))
+        option, target = "--html", options.html_path
+        if options.html_path is not None and n > 0:
+            from .viz import export_html, motion_from_log
 
-        export_html(outcome.biped, motion_from_log(log), options.html_path)
-        html = options.html_path
+            export_html(outcome.biped, motion_from_log(log), options.html_path)
+            html = options.html_path
+    except OSError as exc:
+        raise OptionError(f"cannot write '{target}' ({exc.strerror or exc})", option=option,
+                          value=str(target)) from None
     return WrittenOutputs(json=json_path, figures=figures, html=html)
 
 
