@@ -299,8 +299,7 @@ def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: i
 def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTiming, sampled: bool,
               repeats: int, side: str = "left") -> Breakdown:
     """Parts of one native-route step, each timed alone at a mid-step state (module docstring)."""
-    run = _NativeRun(plant, controller, DT, 1 if sampled else None, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1,
-                     4 * int(_MICRO_CALLS * max(repeats, 3)) + 16)
+    run = _NativeRun(plant, controller, DT, 1 if sampled else None, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1)
     qd, dqd, _ = gait.path(0.5)
     x = run.enter(side, qd, dqd * 1.2, 0.5, 1.2)
     law = controller.native(side)
@@ -342,7 +341,7 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
         run.record(side, x, tau, pose, zmp, l_d, wrench, 0.0)
 
     logging = _median_call_us(record, repeats)
-    log.n = 0
+    log.rows.clear()
     n_ctrl = 1 if sampled else 4
     return Breakdown(controller=n_ctrl * ctrl, dynamics=4 * dyn, integration=integ, event_handling=ev,
                      logging=logging, measured=measured.us_per_step)

@@ -185,19 +185,20 @@ class NativeLaw:
         self.side = side
         self.model, self.data = stance.model, stance.data
         self.stack = native_path_stack(controller.gait)
-        p = controller.params
-        self.nu, self.epsilon, self.singular_tol = float(p.nu), float(p.epsilon), float(p.singular_tol)
-        self.zmp_start = float(controller.gait.zmp_start)
-        self.zmp_slope = float(controller.gait.zmp_end - controller.gait.zmp_start)
-        self.tau = np.zeros(6)
+        p, gait = controller.params, controller.gait
+        #: (l_d(0) [m], dl_d/ds [m], ν, ε [s]) as the kernel takes them
+        self.params = np.array([gait.zmp_start, gait.zmp_end - gait.zmp_start, p.nu, p.epsilon], dtype=float)
+        self.singular_tol = float(p.singular_tol)
 
     def command(self, x: np.ndarray, tau: np.ndarray) -> float:
         """Writes τ_y into `tau` and returns s̈; `ControlError` as `Controller.compute` if eq. 28 is singular."""
-        q9 = x[:9]
+        return self.command_views(x, x[:9], x[9:18], tau)
+
+    def command_views(self, x: np.ndarray, q9: np.ndarray, v9: np.ndarray, tau: np.ndarray) -> float:
+        """`command` with the views q9 = x[:9], v9 = x[9:18] made once by the caller (hot loop)."""
         Mf = pin.crba(self.model, self.data, q9)
-        hf = pin.nonLinearEffects(self.model, self.data, q9, x[9:18])
-        sddot, den, scale = kernels.control_law(self.stack, x, Mf, hf, self.zmp_start, self.zmp_slope,
-                                                self.nu, self.epsilon, tau)
+        hf = pin.nonLinearEffects(self.model, self.data, q9, v9)
+        sddot, den, scale = kernels.control_law(self.stack, x, Mf, hf, self.params, tau)
         if not abs(den) > self.singular_tol * scale:
             s = float(x[kernels.S_IDX])
             raise ControlError(

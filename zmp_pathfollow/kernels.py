@@ -29,15 +29,18 @@ def _sign(v: float) -> float:
 
 
 @njit(cache=True)
-def control_law(stack: np.ndarray, x: np.ndarray, Mf: np.ndarray, hf: np.ndarray, zmp_start: float,
-                zmp_slope: float, nu: float, epsilon: float, tau: np.ndarray) -> tuple[float, float, float]:
+def control_law(stack: np.ndarray, x: np.ndarray, Mf: np.ndarray, hf: np.ndarray, params: np.ndarray,
+                tau: np.ndarray) -> tuple[float, float, float]:
     """Eqs. 17-29 in native coordinates; writes τ_y into `tau`, returns (s̈, den, |a| |y_d'|).
+
+    `params` = (l_d(0) [m], dl_d/ds [m], ν, ε [s]) (one array: each argument costs a dispatch check).
 
     `stack` (18 x (d+1), highest power first) holds y_d, y_d', y_d'' = S q_d, S q_d', S q_d''.
     e = y_d(s) - y, ė = y_d' ṡ - ẏ, v = y_d'' ṡ² + ψ(e, ė) (ψ is odd per joint: ψ(S e) = S ψ(e)),
     a = M_f[2, 3:] + l_d M_f[1, 3:], b = h_f[2] + l_d h_f[1] (M_y + l_d F_z = a ÿ + b),
     s̈ = -(a·v + b) / (a·y_d'), τ_y = M_f[3:, 3:] (y_d' s̈ + v) + h_f[3:].
     """
+    zmp_start, zmp_slope, nu, epsilon = params[0], params[1], params[2], params[3]
     s = x[S_IDX]
     ds = x[DS_IDX]
     ncol = stack.shape[1]

@@ -205,49 +205,44 @@ def solve_spd(M: np.ndarray, r: np.ndarray) -> np.ndarray:
     return x
 
 
+_SIDE_INDEX = {side: i for i, side in enumerate(SIDES)}
+
+
 class _Log:
-    """Log buffers in the run's own layout, one row per logged sample: the integrated state x, τ as the
-    right-hand side has it, the swing sole pose, the scalars (t, ZMP, l_d, R_x, R_z, stance x) and the
-    integers (stance side, step). `freeze` converts them to the `SimulationLog` fields at once (role
-    order, floating configurations), so that a logged sample costs a few row copies. Doubled when full
-    (rarely: the first allocation covers `steps` steps of about a second)."""
+    """The logged samples as they come, one tuple per sample: the integrated state x in the run's own
+    layout, τ as the right-hand side has it, the swing sole pose, t, ZMP, l_d, R_x, R_z, the stance x,
+    side and step. Every x, τ and pose the run logs is a fresh object it never writes again, so a
+    sample costs one list append; `freeze` converts them to the `SimulationLog` arrays at once (role
+    order, floating configurations)."""
 
-    _SCALARS = ("t", "zmp", "zmp_desired", "reaction_x", "reaction_z", "stance_x")
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
 
-    def __init__(self, rows: int, width: int):
-        self.n = 0
-        self.capacity = rows
-        self.x = np.empty((rows, width))
-        self.tau = np.empty((rows, 6))
-        self.pose = np.empty((rows, 3))
-        self.scalars = np.empty((rows, len(self._SCALARS)))
-        self.ints = np.empty((rows, 2), dtype=int)
-
-    def grow(self) -> None:
-        """Double the capacity, keeping the rows written so far."""
-        rows = 2 * self.capacity
-        for name in ("x", "tau", "pose", "scalars", "ints"):
-            old = getattr(self, name)
-            new = np.empty((rows,) + old.shape[1:], dtype=old.dtype)
-            new[: self.n] = old[: self.n]
-            setattr(self, name, new)
-        self.capacity = rows
+    def __len__(self) -> int:
+        return len(self.rows)
 
     def freeze(self, run: "_Run") -> SimulationLog:
-        n = self.n
-        x = self.x[:n]
+        n = len(self.rows)
+        width = run.STATE_WIDTH
+        if n:
+            xs, taus, poses, *scalars = zip(*self.rows)
+            x, tau, pose = np.array(xs, dtype=float), np.array(taus, dtype=float), np.array(poses, dtype=float)
+            t, zmp, l_d, r_x, r_z, stance_x = (np.array(v, dtype=float) for v in scalars[:6])
+            side_idx, step = (np.array(v, dtype=int) for v in scalars[6:])
+        else:
+            x, tau, pose = np.empty((0, width)), np.empty((0, 6)), np.empty((0, 3))
+            t = zmp = l_d = r_x = r_z = stance_x = np.empty(0)
+            side_idx = step = np.empty(0, dtype=int)
         q, dq = run.roles_rows(x)
-        sc = self.scalars[:n]
-        side_idx, step = self.ints[:n, 0].copy(), self.ints[:n, 1].copy()
         q_f = np.empty((n, run.plant.model.nq))
         for i, side in enumerate(SIDES):
             rows = side_idx == i
             if rows.any():
-                q_f[rows] = run.plant.configurations(side, q[rows], sc[rows, 5])
+                q_f[rows] = run.plant.configurations(side, q[rows], stance_x[rows])
         si = run.S_INDEX
-        fields = dict(t=sc[:, 0], q=q, dq=dq, s=x[:, si], ds=x[:, si + 1], tau=run.roles_tau(self.tau[:n]),
-                      zmp=sc[:, 1], zmp_desired=sc[:, 2], reaction=sc[:, 3:5], swing_pose=self.pose[:n],
-                      stance_side=side_idx, stance_x=sc[:, 5], step=step, q_f=q_f)
+        fields = dict(t=t, q=q, dq=dq, s=x[:, si], ds=x[:, si + 1], tau=run.roles_tau(tau), zmp=zmp,
+                      zmp_desired=l_d, reaction=np.column_stack((r_x, r_z)), swing_pose=pose,
+                      stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f)
         for name, arr in fields.items():
             arr = np.array(arr)
             arr.setflags(write=False)
@@ -274,7 +269,7 @@ class _Run:
 
     def __init__(self, plant: Biped, controller: Controller, dt: float, n_hold: int | None, mu: float,
                  max_step_time: float, log_every: int, lift_height: float, scuff_tolerance: float,
-                 touchdown_window: float, rows: int):
+                 touchdown_window: float):
         self.plant = plant
         self.controller = controller
         self.gait = controller.gait
@@ -288,7 +283,7 @@ class _Run:
         self.touchdown_window = touchdown_window
         self.heel_x = plant.description.heel_x
         self.toe_x = plant.description.toe_x
-        self.log = _Log(rows, self.STATE_WIDTH)
+        self.log = _Log()
         self.evaluations = 0
         self.step = 0
         self.t = 0.0
@@ -368,18 +363,10 @@ class _Run:
         return float(self.plant.stance_model(side).swing_sole(x[:6], x[6:12])[0][1])
 
     # -- logging ------------------------------------------------------------------------------
-    def record(self, side: str, x: np.ndarray, tau: np.ndarray, pose: np.ndarray, zmp: float, l_d: float,
-               wrench: np.ndarray, stance_x: float) -> None:
-        lg = self.log
-        i = lg.n
-        if i == lg.capacity:
-            lg.grow()
-        lg.x[i] = x
-        lg.tau[i] = tau
-        lg.pose[i] = pose
-        lg.scalars[i] = (self.t, zmp, l_d, wrench[0], wrench[1], stance_x)
-        lg.ints[i] = (SIDES.index(side), self.step)
-        lg.n = i + 1
+    def record(self, side: str, x: np.ndarray, tau: np.ndarray, pose, zmp: float, l_d: float,
+               wrench, stance_x: float) -> None:
+        self.log.rows.append((x, tau, pose, self.t, zmp, l_d, wrench[0], wrench[1], stance_x,
+                              _SIDE_INDEX[side], self.step))
 
     # -- one single-support phase and its impact ---------------------------------------------
     def single_support(self, side: str, x: np.ndarray, stance_x: float, t_start: float
@@ -519,11 +506,17 @@ class _NativeRun(_Run):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._stance = {side: self.plant.stance_model(side) for side in SIDES}
-        self._law = {side: self.controller.native(side) for side in SIDES}
-        self._xs = np.zeros(kernels.STATE_SIZE)
+        # per side: the controller's law and the plant's welded and floating models, bound once
+        self._ctx = {}
+        for side in SIDES:
+            st = self._stance[side]
+            self._ctx[side] = (self.controller.native(side).command_views, st.welded, st.welded_data,
+                               st.model, st.data, st.welded_swing_sole_id)
+        xs = self._xs = np.zeros(kernels.STATE_SIZE)
+        # views of the stage buffer, made once: slicing per call costs as much as a small kernel
+        self._xs_views = (xs[:9], xs[9:18], xs[kernels.Y0:kernels.Y0 + 6], xs[kernels.DY0:kernels.DY0 + 6])
         self._k = [np.zeros(kernels.STATE_SIZE) for _ in range(3)]
         self._tau = np.zeros(6)
-        self._a9 = np.zeros(9)
 
     def enter(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
         x = np.zeros(kernels.STATE_SIZE)
@@ -544,63 +537,68 @@ class _NativeRun(_Run):
     def roles_tau(self, tau: np.ndarray) -> np.ndarray:
         return StanceModel.from_native(tau)
 
-    def _command(self, side: str, x: np.ndarray, tau: np.ndarray) -> float:
-        try:
-            return self._law[side].command(x, tau)
-        except ControlError as exc:
-            raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
+    def _singular(self, exc: ControlError) -> _Failed:
+        return _Failed(Failure("control_singular", str(exc), self.t, self.step))
 
     def control(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
         tau = np.empty(6)
-        return tau, self._command(side, x, tau)
+        try:
+            return tau, self._ctx[side][0](x, x[:9], x[9:18], tau)
+        except ControlError as exc:
+            raise self._singular(exc) from None
 
     def sample(self, side: str, x: np.ndarray, hold, stance_x: float):
-        stance = self._stance[side]
+        command, wm, wd, pm, pd, sole = self._ctx[side]
+        q9, v9, y = x[:9], x[9:18], x[kernels.Y0:kernels.Y0 + 6]
         if hold is None:
             tau = np.empty(6)
-            sddot = self._command(side, x, tau)
+            try:
+                sddot = command(x, q9, v9, tau)
+            except ControlError as exc:
+                raise self._singular(exc) from None
         else:
             tau, sddot = hold
-        ddy = stance.native_forward_dynamics(x[3:9], x[12:18], tau)
+        ddy = pin.aba(wm, wd, y, x[kernels.DY0:kernels.DY0 + 6], tau)
         self.evaluations += 1
         k1 = np.zeros(kernels.STATE_SIZE)
         kernels.derivative(x, ddy, sddot, k1)
-        a9 = self._a9
-        a9[3:] = ddy
-        wrench = stance.native_wrench(x[:9], x[9:18], a9)[:3]
-        pose = stance.native_swing_pose(x[3:9])
-        pose[0] += stance_x
-        return k1, tau, pose, wrench
+        # k1[9:18] = (0, 0, 0, ÿ): the root at rest, the plant's own accelerations
+        f_x, f_z, m_y = pin.rnea(pm, pd, q9, v9, k1[9:18])[:3].tolist()
+        pin.forwardKinematics(wm, wd, y)
+        h = pin.updateFramePlacement(wm, wd, sole).homogeneous
+        pose = (float(h[0, 3]) + stance_x, float(h[2, 3]), math.atan2(h[0, 2], h[0, 0]))
+        return k1, tau, pose, (f_x, f_z, m_y)
 
     def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> tuple[np.ndarray, bool]:
-        stance, law = self._stance[side], self._law[side]
-        fd = stance.welded, stance.welded_data
-        xs, (k2, k3, k4), tau = self._xs, self._k, self._tau
+        command, wm, wd = self._ctx[side][:3]
+        xs = self._xs
+        q9, v9, y, dy = self._xs_views
+        k2, k3, k4 = self._k
+        aba, stage = pin.aba, kernels.derivative_and_stage
         out = np.empty(kernels.STATE_SIZE)
         kernels.axpy(x, 0.5 * h, k1, xs)
-        if hold is not None:
-            tau, sddot = hold
-        for k, c in ((k2, 0.5 * h), (k3, h)):
-            if hold is None:
-                try:
-                    sddot = law.command(xs, tau)
-                except ControlError as exc:
-                    raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
-            ddy = pin.aba(fd[0], fd[1], xs[3:9], xs[12:18], tau)
-            kernels.derivative_and_stage(xs, ddy, sddot, k, x, c, xs)
-        if hold is None:
-            try:
-                sddot = law.command(xs, tau)
-            except ControlError as exc:
-                raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
-        ddy = pin.aba(fd[0], fd[1], xs[3:9], xs[12:18], tau)
-        kernels.derivative(xs, ddy, sddot, k4)
         self.evaluations += 3
+        if hold is None:
+            tau = self._tau
+            try:
+                sddot = command(xs, q9, v9, tau)
+                stage(xs, aba(wm, wd, y, dy, tau), sddot, k2, x, 0.5 * h, xs)
+                sddot = command(xs, q9, v9, tau)
+                stage(xs, aba(wm, wd, y, dy, tau), sddot, k3, x, h, xs)
+                sddot = command(xs, q9, v9, tau)
+            except ControlError as exc:
+                raise self._singular(exc) from None
+            kernels.derivative(xs, aba(wm, wd, y, dy, tau), sddot, k4)
+        else:
+            tau, sddot = hold
+            stage(xs, aba(wm, wd, y, dy, tau), sddot, k2, x, 0.5 * h, xs)
+            stage(xs, aba(wm, wd, y, dy, tau), sddot, k3, x, h, xs)
+            kernels.derivative(xs, aba(wm, wd, y, dy, tau), sddot, k4)
         finite = kernels.rk4_finish(x, h, k1, k2, k3, k4, out)
         return out, finite
 
     def swing_height(self, side: str, x: np.ndarray) -> float:
-        return float(self._stance[side].native_swing_pose(x[3:9])[1])
+        return float(self._stance[side].native_swing_pose(x[kernels.Y0:kernels.Y0 + 6])[1])
 
 
 def simulate(plant: Biped, controller: Controller, initial: InitialState, steps: int = 10,
@@ -639,9 +637,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
                               value=control_rate)
     if route not in ROUTES:
         raise OptionError(f"must be one of {ROUTES}, got {route!r}", option="route", value=route)
-    rows = steps * (int(math.ceil(1.0 / dt / log_every)) + 4) + 4
     run = (_NativeRun if route == "native" else _Run)(plant, controller, dt, n_hold, mu, max_step_time, log_every, lift_height, scuff_tolerance,
-               touchdown_window, rows)
+               touchdown_window)
     x = run.enter(initial.side, initial.q, initial.dq, initial.s, initial.ds)
     side, stance_x, t = initial.side, float(initial.stance_x), 0.0
     records: list[StepRecord] = []

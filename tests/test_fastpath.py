@@ -1,0 +1,232 @@
+"""The fast path equals the reference path to round-off: native terms, three forward dynamics (welded
+ABA, Cholesky, floating KKT), the compiled control law against `Controller.compute`, the vectorised
+configurations, and whole simulated steps (native route against the reference route)."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from helpers_gait import ik_gait
+from zmp_pathfollow import kernels
+from zmp_pathfollow.controller import Controller, native_path_stack
+from zmp_pathfollow.errors import ControlError, OptionError
+from zmp_pathfollow.gait import Gait
+from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel
+from zmp_pathfollow.simulate import initial_state_on_path, simulate, solve_spd
+
+SIDES = ("left", "right")
+KNEE_ERROR = np.array([0.0, 0.05, 0.0, 0.0, 0.05, 0.0])
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def _state(rng: np.random.Generator):
+    return rng.normal(size=6) * 0.3, rng.normal(size=6), rng.normal(size=6) * 30.0
+
+
+def _native9(v: np.ndarray) -> np.ndarray:
+    return np.concatenate((np.zeros(3), StanceModel.to_native(v)))
+
+
+def _native_state(q, dq, s, ds) -> np.ndarray:
+    x = np.zeros(kernels.STATE_SIZE)
+    x[kernels.Y0:kernels.Y0 + 6] = StanceModel.to_native(q)
+    x[kernels.DY0:kernels.DY0 + 6] = StanceModel.to_native(dq)
+    x[kernels.S_IDX], x[kernels.DS_IDX] = s, ds
+    return x
+
+
+def test_native_map_is_a_signed_permutation_and_an_involution(rng):
+    q = rng.normal(size=(4, 6))
+    S = StanceModel.to_native(np.eye(6))
+    np.testing.assert_array_equal(S, S.T)
+    np.testing.assert_array_equal(S @ S, np.eye(6))
+    np.testing.assert_array_equal(StanceModel.from_native(StanceModel.to_native(q)), q)
+    np.testing.assert_array_equal(StanceModel.to_native(q), q @ S.T)
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_native_terms_are_the_projected_floating_dynamics_in_native_coordinates(biped, rng, side):
+    """M_f[3:, 3:] = S M S, h_f[3:] = S h, M_f[:3, 3:] = W S, h_f[:3] = w against `support_floating`."""
+    stance = biped.stance_model(side)
+    S = StanceModel.to_native(np.eye(6))
+    for _ in range(3):
+        q, dq, _ = _state(rng)
+        ref = biped.support_floating(side, q, dq)
+        Mf, hf = stance.native_terms(_native9(q), _native9(dq))
+        np.testing.assert_allclose(Mf[3:, 3:], S @ ref.M @ S, rtol=1e-11, atol=1e-11)
+        np.testing.assert_allclose(hf[3:], S @ ref.h, rtol=1e-11, atol=1e-10)
+        np.testing.assert_allclose(Mf[:3, 3:], ref.W @ S, rtol=1e-11, atol=1e-11)
+        np.testing.assert_allclose(hf[:3], ref.w, rtol=1e-11, atol=1e-10)
+
+
+def _floating_kkt(biped: Biped, side: str, q, dq, tau) -> tuple[np.ndarray, np.ndarray]:
+    """q̈ (role order) and λ from the floating model's KKT system with the stance sole as a bilateral contact:
+    [M_f J_cᵀ; J_c 0] [q̈_f; -λ] = [Sᵀτ - h_f; -J̇_c q̇_f]."""
+    model, data = biped.model, biped.data
+    fs = biped.floating_state(side, q, dq)
+    Mf = pin.crba(model, data, fs.q_f).copy()
+    hf = pin.nonLinearEffects(model, data, fs.q_f, fs.v_f).copy()
+    J = biped.sole_jacobian(side, fs.q_f)
+    pin.forwardKinematics(model, data, fs.q_f, fs.v_f, np.zeros(model.nv))
+    acc = pin.getFrameClassicalAcceleration(model, data, biped.sole_frame_id(side), _LWA)
+    gamma = np.array([acc.linear[0], acc.linear[2], acc.angular[1]])
+    idx = biped.joint_indices(side)
+    tau_f = np.zeros(model.nv)
+    tau_f[idx] = tau
+    K = np.block([[Mf, J.T], [J, np.zeros((3, 3))]])
+    sol = np.linalg.solve(K, np.concatenate((tau_f - hf, -gamma)))
+    # J_cᵀ λ acts on the base; λ at the sole origin in world axes is the contact wrench
+    return sol[:model.nv][idx], -sol[model.nv:]
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_welded_aba_equals_cholesky_and_floating_kkt(biped, rng, side):
+    stance = biped.stance_model(side)
+    for _ in range(3):
+        q, dq, tau = _state(rng)
+        ddy = stance.native_forward_dynamics(StanceModel.to_native(q), StanceModel.to_native(dq),
+                                             StanceModel.to_native(tau))
+        ddq_aba = StanceModel.from_native(ddy)
+        support = biped.support(side, q, dq)
+        ddq_chol = solve_spd(support.M, tau - support.h)
+        ddq_kkt, lam_kkt = _floating_kkt(biped, side, q, dq, tau)
+        np.testing.assert_allclose(ddq_aba, ddq_chol, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(ddq_aba, ddq_kkt, rtol=1e-9, atol=1e-8)
+        # the plant's ground wrench by RNEA at its own q̈ equals the KKT multiplier and W q̈ + w
+        lam = stance.native_wrench(_native9(q), _native9(dq), np.concatenate((np.zeros(3), ddy)))[:3]
+        np.testing.assert_allclose(lam, support.wrench(ddq_chol), rtol=1e-10, atol=1e-8)
+        np.testing.assert_allclose(lam, lam_kkt, rtol=1e-9, atol=1e-7)
+        # planar rows of the sole Jacobian are x, z, pitch: the KKT route is a real third route
+        assert PLANAR_ROWS == (0, 2, 4)
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_native_swing_pose_equals_the_floating_models(biped, rng, side):
+    q, dq, _ = _state(rng)
+    np.testing.assert_allclose(biped.stance_model(side).native_swing_pose(StanceModel.to_native(q)),
+                               biped.support_floating(side, q, dq).swing_pose, rtol=0, atol=1e-12)
+
+
+def test_vectorised_configurations_equal_row_by_row(biped, rng):
+    for side in SIDES:
+        q = rng.normal(size=(40, 6))
+        sx = rng.normal(size=40)
+        ref = np.array([biped.configuration(side, row, x) for row, x in zip(q, sx)])
+        np.testing.assert_allclose(biped.configurations(side, q, sx), ref, rtol=0, atol=1e-13)
+
+
+def test_native_path_stack_is_the_signed_path_and_its_derivatives(rng):
+    gait = ik_gait()
+    stack = native_path_stack(gait)
+    for s in rng.uniform(0.0, 1.0, size=5):
+        powers = s ** np.arange(gait.degree, -1, -1, dtype=float)
+        for block, ref in zip(np.split(stack @ powers, 3), gait.path(s)):
+            np.testing.assert_allclose(block, StanceModel.to_native(ref), rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_native_law_equals_controller_compute(biped, rng, side):
+    gait = ik_gait()
+    ctrl = Controller(biped, gait)
+    law = ctrl.native(side)
+    for s, ds in ((0.0, 1.2), (0.37, 1.5), (0.9, 0.8)):
+        qd, dqd, _ = gait.path(s)
+        q, dq = qd + rng.normal(size=6) * 0.03, dqd * ds + rng.normal(size=6) * 0.3
+        ref = ctrl.compute(side, q, dq, s, ds)
+        tau = np.zeros(6)
+        sddot = law.command(_native_state(q, dq, s, ds), tau)
+        assert sddot == pytest.approx(ref.sddot, rel=1e-12, abs=1e-11)
+        np.testing.assert_allclose(StanceModel.from_native(tau), ref.tau, rtol=1e-12, atol=1e-10)
+
+
+def test_compiled_kernel_equals_its_interpreted_source(biped, rng):
+    """numba's machine code against the same function run by the Python interpreter."""
+    gait = ik_gait()
+    law = Controller(biped, gait).native("left")
+    qd, dqd, _ = gait.path(0.4)
+    x = _native_state(qd + rng.normal(size=6) * 0.03, dqd * 1.3 + rng.normal(size=6) * 0.3, 0.4, 1.3)
+    Mf, hf = biped.stance_model("left").native_terms(x[:9], x[9:18])
+    t_jit, t_py = np.zeros(6), np.zeros(6)
+    out_jit = kernels.control_law(law.stack, x, Mf, hf, law.params, t_jit)
+    out_py = kernels.control_law.py_func(law.stack, x, Mf, hf, law.params, t_py)
+    np.testing.assert_allclose(out_jit, out_py, rtol=1e-13)
+    np.testing.assert_allclose(t_jit, t_py, rtol=1e-13, atol=1e-12)
+    k = [rng.normal(size=kernels.STATE_SIZE) for _ in range(4)]
+    a, b = np.zeros(kernels.STATE_SIZE), np.zeros(kernels.STATE_SIZE)
+    assert kernels.rk4_finish(x, 1e-3, *k, a) and kernels.rk4_finish.py_func(x, 1e-3, *k, b)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(a, x + 1e-3 / 6 * (k[0] + 2 * k[1] + 2 * k[2] + k[3]), rtol=1e-15, atol=1e-15)
+    k[2][5] = np.nan
+    assert not kernels.rk4_finish(x, 1e-3, *k, a)
+
+
+def test_native_law_raises_where_compute_raises(biped):
+    base = ik_gait()
+    q = base.path(0.0)[0]
+    a, _ = biped.support("left", q, np.zeros(6)).zmp_row(base.zmp(0.0))
+    tangent = np.ones(6) - a * (a @ np.ones(6)) / (a @ a)  # ⟂ the ZMP row at this state
+    for gait in (Gait(coefficients=np.column_stack((tangent, q)), zmp_start=base.zmp_start, zmp_end=base.zmp_end),
+                 Gait(coefficients=np.column_stack((np.zeros(6), q)), zmp_start=0.0, zmp_end=0.0)):
+        ctrl = Controller(biped, gait)
+        with pytest.raises(ControlError) as ref:
+            ctrl.compute("left", q, np.zeros(6), 0.0, 1.0)
+        with pytest.raises(ControlError) as fast:
+            ctrl.native("left").command(_native_state(q, np.zeros(6), 0.0, 1.0), np.zeros(6))
+        assert fast.value.s == ref.value.s == 0.0
+        assert abs(fast.value.value) < 1e-9 and "denominator" in str(fast.value)
+
+
+@pytest.mark.parametrize("control_rate", [None, 250.0])
+def test_simulated_steps_native_equal_reference(biped, control_rate):
+    """Two steps with the impact between, from 0.05 rad knee errors (every term of ψ active). Round-off
+    differences of the two routes (1e-15) stay at round-off in q; τ and the wrench (about 1e2) agree to
+    ~1e-8, the finite-time feedback's amplification of round-off near e = 0."""
+    gait = ik_gait()
+    ctrl = Controller(Biped(), gait)
+    init = initial_state_on_path(gait, sdot=1.5, joint_error=KNEE_ERROR)
+    fast = simulate(biped, ctrl, init, steps=2, control_rate=control_rate)
+    ref = simulate(biped, ctrl, init, steps=2, control_rate=control_rate, route="reference")
+    assert fast.status == ref.status == "walking", (fast.failure, ref.failure)
+    assert len(fast.log) == len(ref.log)
+    # the same right-hand side evaluations, up to a Brent iteration of a touchdown (3 stages each) that
+    # round-off may add or save
+    assert abs(fast.rhs_evaluations - ref.rhs_evaluations) <= 6
+    lf, lr = fast.log, ref.log
+    np.testing.assert_array_equal(lf.stance_side, lr.stance_side)
+    np.testing.assert_array_equal(lf.step, lr.step)
+    for name, atol in (("t", 1e-13), ("q", 1e-12), ("s", 1e-12), ("swing_pose", 1e-12), ("q_f", 1e-12),
+                       ("zmp", 1e-12), ("zmp_desired", 1e-12), ("stance_x", 1e-12), ("dq", 1e-9),
+                       ("ds", 1e-9), ("tau", 1e-6), ("reaction", 1e-6)):
+        np.testing.assert_allclose(getattr(lf, name), getattr(lr, name), rtol=0, atol=atol, err_msg=name)
+    for a, b in zip(fast.steps, ref.steps):
+        assert a.duration == pytest.approx(b.duration, abs=1e-13)
+        assert a.sdot_before_impact == pytest.approx(b.sdot_before_impact, abs=1e-11)
+        assert a.sdot_after_impact == pytest.approx(b.sdot_after_impact, abs=1e-11)
+        np.testing.assert_allclose(a.impulse, b.impulse, rtol=0, atol=1e-10)
+        assert a.max_zmp_error == pytest.approx(b.max_zmp_error, abs=1e-12)
+    np.testing.assert_allclose(fast.final.q, ref.final.q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.final.dq, ref.final.dq, rtol=0, atol=1e-9)
+
+
+def test_plant_with_other_masses_runs_the_same_on_both_routes(tmp_path):
+    """The plant's own welded model carries its own masses: a 20 kg torso under the 17 kg controller model."""
+    from zmp_pathfollow.description import DEFAULT_URDF
+    text = DEFAULT_URDF.read_text()
+    path = tmp_path / "heavy.urdf"
+    path.write_text(text.replace('<mass value="17.0"/>', '<mass value="20.0"/>'))
+    heavy, gait = Biped(path), ik_gait()
+    ctrl = Controller(Biped(), gait)
+    init = initial_state_on_path(gait, sdot=1.5)
+    fast = simulate(heavy, ctrl, init, steps=1)
+    ref = simulate(heavy, ctrl, init, steps=1, route="reference")
+    assert fast.status == ref.status == "walking"
+    assert fast.steps[0].max_zmp_error > 1e-4  # the model error is there...
+    assert fast.steps[0].max_zmp_error == pytest.approx(ref.steps[0].max_zmp_error, rel=1e-9)  # ...on both
+    np.testing.assert_allclose(fast.log.q, ref.log.q, rtol=0, atol=1e-12)
+
+
+def test_unknown_route_is_refused(biped):
+    gait = ik_gait()
+    with pytest.raises(OptionError, match="route"):
+        simulate(biped, Controller(biped, gait), initial_state_on_path(gait, sdot=1.5), steps=1, route="fast")
