@@ -244,3 +244,14 @@ def test_analytic_first_step_check_agrees_with_the_simulator(biped, default_setu
     slipping = next(s for s, m in zip(grid, margins) if m.friction_max > 1.1 * walk.DEFAULT_MU)
     result = simulate(Biped(), controller, initial_state_on_path(gait, "left", sdot=float(slipping)), steps=1)
     assert result.status == "fell" and result.failure.reason in ("slip", "foot_lift"), result.failure
+
+
+def test_control_rate_runs_the_sampled_data_controller(tmp_path):
+    """Torques held between 500 Hz samples: the ZMP leaves l_d(s) by far more than round-off, and still
+    stays on the sole; a rate whose period is not a multiple of dt is refused."""
+    proc = run_cli("--steps", "1", "--quiet", "--control-rate", "500", "--json", str(tmp_path / "r.json"))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["settings"]["control_rate"] == 500.0
+    assert 1e-6 < report["steps"][0]["max_zmp_error"] < 0.01
+    assert_bad_input(run_cli("--control-rate", "300"), "--control-rate", "multiple of dt")

@@ -117,9 +117,16 @@ class WalkOptions:
         if self.dt > 0.02:
             raise OptionError(f"{self.dt} s is too coarse to integrate a step (at most 0.02 s)", option="--dt",
                               value=self.dt)
-        if self.control_rate is not None and not (math.isfinite(self.control_rate) and self.control_rate > 0.0):
-            raise OptionError(f"must be a positive rate in Hz, got {self.control_rate}", option="--control-rate",
-                              value=self.control_rate)
+        if self.control_rate is not None:
+            if not (math.isfinite(self.control_rate) and self.control_rate > 0.0):
+                raise OptionError(f"must be a positive rate in Hz, got {self.control_rate}",
+                                  option="--control-rate", value=self.control_rate)
+            # the simulator holds the torques over whole integration steps (simulate.simulate)
+            ratio = 1.0 / (self.control_rate * self.dt)
+            if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+                raise OptionError(f"the control period 1/{self.control_rate:g} s is not a multiple of dt = "
+                                  f"{self.dt:g} s; choose a rate or --dt so that it is", option="--control-rate",
+                                  value=self.control_rate)
         if not (math.isfinite(self.initial_error) and self.initial_error >= 0.0):
             raise OptionError(f"must be a non-negative angle in radians, got {self.initial_error}",
                               option="--initial-error", value=self.initial_error)
