@@ -325,10 +325,14 @@ class StanceModel:
         self._v = np.zeros(self.model.nv)
         self._sel = 3 + self.ORDER
         nv = self.model.nv
-        # flat indices into M_f for the role-ordered blocks (np.take beats fancy 2-D indexing)
-        self._m_idx = self._sel[:, None] * nv + self._sel[None, :]
-        self._w_idx = np.arange(3)[:, None] * nv + self._sel[None, :]
-        self._m_sign = np.outer(self.SIGN, self.SIGN)
+        # flat indices into M_f of the role-ordered blocks M (6x6) then W (3x6), and into h_f of h then
+        # w, with their signs: one np.take and one product per matrix (np.take beats fancy indexing)
+        m_idx = self._sel[:, None] * nv + self._sel[None, :]
+        w_idx = np.arange(3)[:, None] * nv + self._sel[None, :]
+        self._mw_idx = np.concatenate((m_idx.ravel(), w_idx.ravel()))
+        self._mw_sign = np.concatenate((np.outer(self.SIGN, self.SIGN).ravel(), np.tile(self.SIGN, 3)))
+        self._hw_idx = np.concatenate((self._sel, np.arange(3)))
+        self._hw_sign = np.concatenate((self.SIGN, np.ones(3)))
 
     def terms(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(M, h, W, w) in role order at (q, q̇): M q̈ + h = τ and λ = W q̈ + w."""
@@ -337,8 +341,9 @@ class StanceModel:
         self._v[sel] = sign * dq
         Mf = pin.crba(self.model, self.data, self._q)
         hf = pin.nonLinearEffects(self.model, self.data, self._q, self._v)
-        return (Mf.take(self._m_idx) * self._m_sign, hf.take(sel) * sign,
-                Mf.take(self._w_idx) * sign, hf[:3].copy())
+        mw = Mf.take(self._mw_idx) * self._mw_sign
+        hw = hf.take(self._hw_idx) * self._hw_sign
+        return mw[:36].reshape(6, 6), hw[:6], mw[36:].reshape(3, 6), hw[6:]
 
     def swing_sole(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Swing sole (x, z, pitch) relative to the stance sole, and its (ẋ, ż, ω_y)."""

@@ -13,6 +13,14 @@ the plant still integrated by RK4 at `dt`; the control clock restarts at each to
 switch triggers the controller). Ground reaction, ZMP and the failure checks are evaluated at the
 grid samples from the plant's own wrench at its own q̈.
 
+Routes (`route`): "native" (the default) integrates the same equations in the native coordinates of
+the stance models re-rooted at the stance sole (`StanceModel`): x = (0, 0, 0, y, 0, 0, 0, ẏ, s, ṡ)
+with y = S q, the controller's `NativeLaw` (crba + nonLinearEffects, eqs. 17-29 compiled by numba),
+the plant's ÿ by ABA on its own welded stance model, at grid samples the plant's ground wrench by RNEA
+and its swing sole by forward kinematics; role order only in the log (converted once, at the end)
+and at impacts. "reference" is the role-ordered numpy route (`Controller.command`, `Biped.support`,
+Cholesky). `tests/test_fastpath.py` shows the two agree to round-off, step by step.
+
 Touchdown: the swing sole origin's height z (flat landing: z is the sole's height) crosses 0 while
 descending, once the swing sole has risen above `lift_height` (or at once for a start with s > 0 and
 the swing sole above the ground). It is located inside the RK4 step by
