@@ -45,6 +45,9 @@ def parser() -> argparse.ArgumentParser:
                    help=f"joint torque bound [N m] (default {design.TORQUE_LIMIT_NM})")
     p.add_argument("--landing-speed", type=float, default=design.LANDING_SPEED_MAX_MPS, metavar="MPS",
                    help=f"heel and toe speed bound at landing [m/s] (default {design.LANDING_SPEED_MAX_MPS})")
+    p.add_argument("--eigenvalue-max", type=float, default=design.EIGENVALUE_MAX, metavar="LAMBDA",
+                   help=f"bound on the return map's eigenvalue, in (0, 1) (default {design.EIGENVALUE_MAX}); "
+                        "lower converges to the periodic orbit in fewer steps")
     p.add_argument("--max-iter", type=int, default=200, metavar="N", help="SLSQP iterations per round (default 200)")
     p.add_argument("--warm-start", type=Path, default=None, metavar="FILE", help="start from this gait file")
     p.add_argument("--description", default=None, help="description string written into the gait file")
@@ -54,6 +57,7 @@ def parser() -> argparse.ArgumentParser:
 
 def _settings(args: argparse.Namespace) -> design.DesignSettings:
     return design.DesignSettings(torque_limit=args.torque_limit, landing_speed_max=args.landing_speed,
+                                 eigenvalue_max=args.eigenvalue_max,
                                  zmp_travel_min=args.zmp_travel, zmp_start=args.zmp_start, zmp_end=args.zmp_end)
 
 
@@ -81,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.max_iter < 1:
             raise design.DesignError(f"--max-iter must be >= 1, got {args.max_iter}")
+        if not 0.0 < args.eigenvalue_max < 1.0:
+            raise design.DesignError(f"--eigenvalue-max must be in (0, 1), got {args.eigenvalue_max}")
         for value in ((args.sweep or [args.step_length]) if args.speed is None else []):
             design.check_request(value, None, args.degree)
         if args.speed is not None:

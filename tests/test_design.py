@@ -13,6 +13,7 @@ import pytest
 from zmp_pathfollow import analysis, design
 from zmp_pathfollow.errors import DesignError
 from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+from zmp_pathfollow.description import other_side
 from zmp_pathfollow.model import swap_roles
 
 REPO = Path(__file__).resolve().parents[1]
@@ -124,6 +125,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize("args", [
     ("--step-length", "abc"), ("--step-length", "-0.2"), ("--speed", "5"), ("--step-length", "0.4", "--degree", "2"),
     ("--step-length", "0.4", "--speed", "0.5"), (), ("--step-length", "0.4", "--warm-start", "/nonexistent.json"),
+    ("--step-length", "0.4", "--eigenvalue-max", "1.0"),
 ])
 def test_cli_bad_input_is_one_line_with_exit_status_2(args):
     p = _cli(*args)
@@ -150,3 +152,13 @@ def test_cli_designs_a_feasible_gait_from_inverse_kinematics_and_writes_it(biped
     cost = design._cost(fine.return_map, design._orbit_arrays(biped, fine.return_map), fine.step_length)
     assert cost == pytest.approx(_cost_in_time(fine), rel=1e-3), "spectral cost in s = trapezoid in t"
     assert f"cost {cost:.6g}"[:10] in p.stdout
+
+
+def test_closed_form_swing_sole_matches_pinocchio_kinematics(biped, rng):
+    geom = design._leg_geometry(biped)
+    q = rng.uniform(-0.8, 0.8, (6, 6))
+    pose = design.planar_swing_sole(geom, q)
+    for side in ("left", "right"):
+        for qi, p in zip(q, pose):
+            np.testing.assert_allclose(biped.sole_pose(other_side(side), biped.configuration(side, qi)), p,
+                                       atol=1e-14)

@@ -37,11 +37,11 @@ from .description import N_JOINTS, other_side
 from .gait import Gait
 from .model import Biped
 
-#: Chebyshev-Lobatto nodes of the return map. 25 nodes integrate the zero dynamics of the shipped gait
-#: to ~1e-7 relative in Φ, Ψ, w* (17 nodes: ~3e-5, 33 nodes: ~3e-10); the package states 1e-6
-#: (QUADRATURE_RTOL), which tests/test_analysis.py checks against solve_ivp and against 41 nodes.
-DEFAULT_NODES = 25
-QUADRATURE_RTOL = 1e-6
+#: Chebyshev-Lobatto nodes of the return map: 33 nodes integrate the zero dynamics of the shipped gait
+#: to ~1e-10 relative in Φ, Ψ, w*, λ (25 nodes: ~1e-8, 17 nodes: ~3e-6) in ~4 ms; the package states
+#: QUADRATURE_RTOL, which tests/test_analysis.py checks against solve_ivp and against 41 nodes.
+DEFAULT_NODES = 33
+QUADRATURE_RTOL = 1e-8
 #: Uniformly spaced samples for the along-orbit checks (ground reaction, clearance, torques).
 DEFAULT_SAMPLES = 401
 #: Coulomb friction coefficient between sole and ground [-].

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -78,7 +78,7 @@ ACTIVE_TOL = 1e-4
 DEFAULT_NODES = 17
 DEFAULT_FINE_SAMPLES = 801
 #: Uniform samples of the kinematic constraints during optimisation (added to the Chebyshev nodes).
-KINEMATIC_SAMPLES = 61
+KINEMATIC_SAMPLES = 201
 
 
 @dataclass(frozen=True)
@@ -382,12 +382,33 @@ class _Family:
     equality: bool = False
 
 
+def planar_swing_sole(geom: _LegGeometry, q: np.ndarray) -> np.ndarray:
+    """Swing sole (x, z, pitch) relative to the stance sole for role-ordered postures q (rows),
+    in closed form for a collinear planar chain (the geometry `_leg_geometry` accepts).
+
+    Absolute pitches: stance tibia -q_sa, stance femur -q_sa - q_sk, torso -(q_sa + q_sk + q_sh),
+    then down the swing leg adding q_wh, q_wk, q_wa. Going up a segment of pitch θ adds
+    ℓ (sin θ, cos θ), going down subtracts it (DESIGN.md conventions); the sole sits h below the
+    ankle along the foot's -z: -h (sin θ_foot, cos θ_foot).
+    """
+    q = np.atleast_2d(q)
+    tib_s = -q[:, 2]
+    fem_s = tib_s - q[:, 1]
+    torso = fem_s - q[:, 0]
+    fem_w = torso + q[:, 3]
+    tib_w = fem_w + q[:, 4]
+    foot_w = tib_w + q[:, 5]
+    lt, lf, h = geom.tibia, geom.femur, geom.ankle_height
+    x = lt * (np.sin(tib_s) - np.sin(tib_w)) + lf * (np.sin(fem_s) - np.sin(fem_w)) - h * np.sin(foot_w)
+    z = h + lt * (np.cos(tib_s) - np.cos(tib_w)) + lf * (np.cos(fem_s) - np.cos(fem_w)) - h * np.cos(foot_w)
+    return np.column_stack([x, z, foot_w])
+
+
 def _kinematics(biped: Biped, gait: Gait, side: str, s: np.ndarray) -> dict[str, np.ndarray]:
-    """Joint angles, torso pitch and swing heel / toe heights at s (kinematics only, no dynamics)."""
+    """Joint angles, torso pitch and swing heel / toe heights at s (closed-form kinematics, checked
+    against Pinocchio in tests/test_design.py)."""
     q = gait.path_grid(s)[0]
-    stance = biped.stance_model(side)
-    zero = np.zeros(N_JOINTS)
-    pose = np.array([stance.swing_sole(qi, zero)[0] for qi in q])
+    pose = planar_swing_sole(_leg_geometry(biped), q)
     torso = -np.sum(q[:, :3], axis=1)  # as analysis.path_dynamics
     heel, toe = analysis._heel_toe_heights(biped, pose)
     return dict(ks=s, kq=q, ktorso=torso, kheel=heel, ktoe=toe)
@@ -636,15 +657,31 @@ def design_gait(biped: Biped, step_length: float | None = None, speed: float | N
                 side: str = "left", settings: DesignSettings | None = None, nodes: int = DEFAULT_NODES,
                 max_iterations: int = 200, tolerance: float = 1e-9, warm_start: Gait | None = None,
                 fine_samples: int = DEFAULT_FINE_SAMPLES, refinements: int = 2, restarts: int = 3,
-                description: str = "",
+                description: str = "", continuation: bool = True,
                 progress: Callable[[DesignProgress], None] | None = None) -> DesignResult:
     """Optimise a gait of the requested step length [m] or speed [m/s] (exactly one of them).
 
     Minimises (1/L) ∫ τᵀτ dt subject to the constraints of `DesignSettings` (module docstring);
     the result is re-analysed on `fine_samples` uniform points and every constraint reported.
+    With `continuation` and no warm start, a request that constrains the ZMP path (travel or fixed
+    end points) is solved first with the ZMP free, and that gait is the warm start: from the
+    inverse-kinematics postures directly SLSQP stalls far more often (default_gait.md).
     """
     check_request(step_length, speed, degree)
     st = settings or DesignSettings()
+    zmp_constrained = st.zmp_travel_min > 0.0 or st.zmp_start is not None or st.zmp_end is not None
+    if continuation and warm_start is None and zmp_constrained:
+        free = replace(st, zmp_travel_min=0.0, zmp_start=None, zmp_end=None)
+        first = design_gait(biped, step_length, speed, degree, side, free, nodes, max_iterations, tolerance,
+                            None, fine_samples, refinements, restarts, description, False, progress)
+        second = design_gait(biped, step_length, speed, degree, side, st, nodes, max_iterations, tolerance,
+                             first.gait, fine_samples, refinements, restarts, description, False,
+                             None if progress is None else
+                             lambda p: progress(replace(p, iteration=p.iteration + first.iterations,
+                                                        elapsed=p.elapsed + first.wall_time)))
+        return replace(second, iterations=first.iterations + second.iterations,
+                       evaluations=first.evaluations + second.evaluations,
+                       wall_time=first.wall_time + second.wall_time)
     param = Parametrisation.create(degree, step_length)
     L0 = step_length if step_length is not None else float(np.clip(speed * 0.8, 0.2, 0.5))
     zmp0 = (st.zmp_start if st.zmp_start is not None else 0.0,
