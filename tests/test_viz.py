@@ -118,8 +118,9 @@ def _chromium_or_skip() -> str:
 
 def test_exported_page_is_self_contained_and_chromium_draws_the_robot_walking(biped, motion, tmp_path):
     chromium = _chromium_or_skip()
-    page = export_html(biped, motion, tmp_path / "walk.html", fps=30.0)
+    page = export_html(biped, motion, tmp_path / "walk.html", fps=30.0, title="kinematic <test> walk")
     html = page.path.read_text()
+    assert "<title>kinematic &lt;test&gt; walk</title>" in html and "red disc: ZMP" in html  # caption, escaped
     assert page.frames == len(motion.frame_indices(30.0)) and page.size > 100_000
     # no server and no network: nothing is fetched from anywhere
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)

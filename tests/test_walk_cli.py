@@ -160,7 +160,7 @@ def test_short_walk_writes_the_figures_and_an_offline_animation_chromium_renders
     assert FIGURES <= set(written)
     assert all(p.stat().st_size > 10_000 for p in written.values())
     html = (out / "walk.html").read_text()
-    assert len(html) > 100_000
+    assert len(html) > 100_000 and f"{WALK_GAIT.name}, {STEPS} steps, walking" in html
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html)  # nothing fetched: works offline
     chromium = find_chromium()
     if chromium is None:

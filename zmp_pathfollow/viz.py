@@ -12,6 +12,7 @@ sole from the side, as in the paper's Fig. 6.
 from __future__ import annotations
 
 import contextlib
+import html as html_lib
 import io
 import math
 import shutil
@@ -285,7 +286,23 @@ class HtmlExport:
     duration: float
 
 
-def export_html(biped: Biped, motion: Motion, path: str | Path, fps: float = DEFAULT_FPS) -> HtmlExport:
+#: Legend drawn over the exported page (the scene's markers are not self-explanatory).
+LEGEND = ("red disc: ZMP &middot; dark bar: stance sole, heel to toe &middot; "
+          "pale soles: footprints &middot; blue: left leg, orange: right leg")
+_CAPTION_STYLE = ("position:absolute;left:10px;bottom:8px;z-index:10;font:13px sans-serif;color:#333;"
+                  "background:rgba(255,255,255,0.75);padding:4px 8px;border-radius:3px")
+
+
+def _with_caption(page: str, title: str) -> str:
+    """The static page with a title and a legend over the scene (plain HTML, nothing fetched)."""
+    text = html_lib.escape(title)
+    page = page.replace("<title>MeshCat</title>", f"<title>{text}</title>", 1)
+    caption = f'<div style="{_CAPTION_STYLE}"><b>{text}</b><br>{LEGEND}</div>'
+    return page.replace("<body>", "<body>" + caption, 1)
+
+
+def export_html(biped: Biped, motion: Motion, path: str | Path, fps: float = DEFAULT_FPS,
+                title: str = "zmp_pathfollow walk") -> HtmlExport:
     """Write a self-contained HTML page that plays the walk offline (no server, no network)."""
     path = Path(path)
     with WalkScene(biped) as scene:
@@ -293,9 +310,9 @@ def export_html(biped: Biped, motion: Motion, path: str | Path, fps: float = DEF
         anim = scene.animation(motion, fps)
         scene.show(motion, 0)
         scene.vis.set_animation(anim, play=True, repetitions=1000)
-        html = scene.vis.static_html()
-    path.write_text(html)
-    return HtmlExport(path=path, size=len(html.encode()), frames=len(motion.frame_indices(fps)),
+        page = _with_caption(scene.vis.static_html(), title)
+    path.write_text(page)
+    return HtmlExport(path=path, size=len(page.encode()), frames=len(motion.frame_indices(fps)),
                       duration=motion.duration)
 
 

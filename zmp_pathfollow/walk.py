@@ -483,7 +483,10 @@ def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
         if options.html_path is not None and n > 0:
             from .viz import export_html, motion_from_log
 
-            export_html(outcome.biped, motion_from_log(log), options.html_path)
+            r = outcome.report
+            title = (f"zmp_pathfollow: {Path(r.gait).name}, {r.summary.steps_walked} steps, {r.status}"
+                     + (f" ({r.failure.reason})" if r.failure else ""))
+            export_html(outcome.biped, motion_from_log(log), options.html_path, title=title)
             html = options.html_path
     except OSError as exc:
         raise OptionError(f"cannot write '{target}' ({exc.strerror or exc})", option=option,
