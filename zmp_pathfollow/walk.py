@@ -14,7 +14,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -208,6 +208,23 @@ class WalkSummary:
 
 
 @dataclass(frozen=True)
+class RunSettings:
+    """What the walk was run with: steps, dt [s], control rate [Hz] (None: continuous), initial joint
+    error magnitude [rad] and the errors applied (e = q_d(0) - q, role order) [rad], initial ṡ [1/s],
+    friction coefficient [-], first stance side, and the role order of every 6-vector."""
+
+    steps: int
+    dt: float
+    control_rate: float | None
+    initial_error: float
+    initial_joint_error: tuple[float, ...]
+    sdot0: float
+    mu: float
+    side: str
+    roles: tuple[str, ...] = ROLES
+
+
+@dataclass(frozen=True)
 class WalkReport:
     """The `--json` object: status, failure, steps, analytic orbit, gait path, and the run's settings."""
 
@@ -218,7 +235,7 @@ class WalkReport:
     gait: str
     urdf: str
     summary: WalkSummary
-    settings: dict[str, Any] = field(default_factory=dict)
+    settings: RunSettings
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (non-finite numbers become null)."""
@@ -442,10 +459,10 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
     report = WalkReport(
         status=str(result.status), failure=failure, steps=steps, orbit=orbit_report(orbit),
         gait=str(options.gait), urdf=str(options.urdf), summary=walk_summary(steps, result.log, orbit),
-        settings={"steps": options.steps, "dt": options.dt, "control_rate": options.control_rate,
-                  "initial_error": options.initial_error, "sdot0": sdot0, "mu": options.mu,
-                  "side": options.side, "roles": list(ROLES),
-                  "initial_joint_error": [float(v) for v in error]})
+        settings=RunSettings(steps=options.steps, dt=options.dt, control_rate=options.control_rate,
+                             initial_error=options.initial_error,
+                             initial_joint_error=tuple(float(v) for v in error), sdot0=float(sdot0),
+                             mu=options.mu, side=options.side))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial)
 
 
