@@ -84,6 +84,11 @@ class WalkTiming:
     real_time_factor: float
     samples: tuple[float, ...]
 
+    @property
+    def best_real_time_factor(self) -> float:
+        """Simulated time over the fastest run's wall time (the least disturbed on a shared machine)."""
+        return self.simulated_time / min(self.samples)
+
 
 @dataclass(frozen=True)
 class Breakdown:
@@ -163,7 +168,8 @@ class BenchResult:
             "machine": asdict(self.machine),
             "versions": self.versions,
             "repeats": self.repeats,
-            "walk": {"continuous": asdict(self.continuous), "sampled": asdict(self.sampled)},
+            "walk": {mode: {**asdict(w), "best_real_time_factor": w.best_real_time_factor}
+                     for mode, w in (("continuous", self.continuous), ("sampled", self.sampled))},
             "breakdown_us": {
                 mode: {**asdict(b), "loop": b.loop}
                 for mode, b in (("continuous", self.breakdown_continuous), ("sampled", self.breakdown_sampled))},
@@ -188,6 +194,7 @@ class BenchResult:
             f"{'wall time [s]':34s}{c.wall_time:14.3f}{s.wall_time:16.3f}",
             f"{'us per control step':34s}{c.us_per_step:14.1f}{s.us_per_step:16.1f}",
             f"{'real-time factor':34s}{c.real_time_factor:14.1f}{s.real_time_factor:16.1f}",
+            f"{'  (fastest run)':34s}{c.best_real_time_factor:14.1f}{s.best_real_time_factor:16.1f}",
             f"{'  controller [us/step]':34s}{bc.controller:14.1f}{bs.controller:16.1f}",
             f"{'  plant dynamics (ABA)':34s}{bc.dynamics:14.1f}{bs.dynamics:16.1f}",
             f"{'  integration (RK4 glue)':34s}{bc.integration:14.1f}{bs.integration:16.1f}",
@@ -309,10 +316,8 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
     ddy = stance.native_forward_dynamics(x[3:9], x[12:18], tau)
     k = [np.zeros(kernels.STATE_SIZE) for _ in range(4)]
     xs, out = np.zeros(kernels.STATE_SIZE), np.zeros(kernels.STATE_SIZE)
-    a9 = np.zeros(9)
-    a9[3:] = ddy
     ctrl = _median_call_us(lambda: law.command(x, tau), repeats)
-    dyn = _median_call_us(lambda: stance.native_forward_dynamics(x[3:9], x[12:18], tau), repeats)
+    dyn = _median_call_us(lambda: pin.aba(stance.welded, stance.welded_data, x[3:9], x[12:18], tau), repeats)
 
     def integration() -> None:
         kernels.derivative(x, ddy, sddot, k[0])
@@ -325,11 +330,13 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
     integ = _median_call_us(integration, repeats)
     l_d = gait.zmp(0.5)
 
-    def events() -> None:
-        wrench = stance.native_wrench(x[:9], x[9:18], a9)[:3]
-        pose = stance.native_swing_pose(x[3:9])
-        r_x, r_z = float(wrench[0]), float(wrench[1])
-        zmp = -float(wrench[2]) / r_z
+    k1 = np.zeros(kernels.STATE_SIZE)
+    kernels.derivative(x, ddy, sddot, k1)
+
+    def events():
+        pose, wrench = run.events(side, x, k1, 0.0)
+        r_x, r_z = wrench[0], wrench[1]
+        zmp = -wrench[2] / r_z
         run.check(pose, 0.5, 1.2, r_x, r_z, zmp, abs(r_x) / r_z, 0.0, run.heel_x, run.toe_x, 1e-3, 1.1)
         return pose, wrench, zmp
 

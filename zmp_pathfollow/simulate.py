@@ -384,6 +384,7 @@ class _Run:
         heel_x, toe_x, scuff = self.heel_x, self.toe_x, self.scuff_tolerance
         s_high = 1.0 + self.touchdown_window
         si = self.S_INDEX
+        zmp_start, zmp_slope = gait.zmp_start, gait.zmp_end - gait.zmp_start  # l_d(s), `Gait.zmp`
         armed = False
         max_zmp_err, min_rz, max_fric = 0.0, math.inf, 0.0
         hold = None
@@ -411,7 +412,7 @@ class _Run:
             r_x, r_z = float(wrench[0]), float(wrench[1])
             zmp = -float(wrench[2]) / r_z if r_z != 0.0 else math.nan
             s, ds = float(x[si]), float(x[si + 1])
-            l_d = gait.zmp(s)
+            l_d = zmp_start + zmp_slope * s
             err = abs(zmp - l_d)
             if err > max_zmp_err:
                 max_zmp_err = err
@@ -556,26 +557,32 @@ class _NativeRun(_Run):
             raise self._singular(exc) from None
 
     def sample(self, side: str, x: np.ndarray, hold, stance_x: float):
-        command, wm, wd, pm, pd, sole = self._ctx[side]
-        q9, v9, y = x[:9], x[9:18], x[kernels.Y0:kernels.Y0 + 6]
+        command, wm, wd = self._ctx[side][:3]
         if hold is None:
             tau = np.empty(6)
             try:
-                sddot = command(x, q9, v9, tau)
+                sddot = command(x, x[:9], x[9:18], tau)
             except ControlError as exc:
                 raise self._singular(exc) from None
         else:
             tau, sddot = hold
-        ddy = pin.aba(wm, wd, y, x[kernels.DY0:kernels.DY0 + 6], tau)
+        ddy = pin.aba(wm, wd, x[kernels.Y0:kernels.Y0 + 6], x[kernels.DY0:kernels.DY0 + 6], tau)
         self.evaluations += 1
         k1 = np.zeros(kernels.STATE_SIZE)
         kernels.derivative(x, ddy, sddot, k1)
+        pose, wrench = self.events(side, x, k1, stance_x)
+        return k1, tau, pose, wrench
+
+    def events(self, side: str, x: np.ndarray, k1: np.ndarray, stance_x: float
+               ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """What the grid sample's checks need: the swing sole's world pose (x, z, pitch) by the plant's
+        forward kinematics and the plant's ground wrench (F_x, F_z, M_y) by RNEA at its own ÿ."""
+        _, wm, wd, pm, pd, sole = self._ctx[side]
         # k1[9:18] = (0, 0, 0, ÿ): the root at rest, the plant's own accelerations
-        f_x, f_z, m_y = pin.rnea(pm, pd, q9, v9, k1[9:18])[:3].tolist()
-        pin.forwardKinematics(wm, wd, y)
+        f_x, f_z, m_y = pin.rnea(pm, pd, x[:9], x[9:18], k1[9:18])[:3].tolist()
+        pin.forwardKinematics(wm, wd, x[kernels.Y0:kernels.Y0 + 6])
         h = pin.updateFramePlacement(wm, wd, sole).homogeneous
-        pose = (float(h[0, 3]) + stance_x, float(h[2, 3]), math.atan2(h[0, 2], h[0, 0]))
-        return k1, tau, pose, (f_x, f_z, m_y)
+        return (float(h[0, 3]) + stance_x, float(h[2, 3]), math.atan2(h[0, 2], h[0, 0])), (f_x, f_z, m_y)
 
     def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> tuple[np.ndarray, bool]:
         command, wm, wd = self._ctx[side][:3]
