@@ -7,9 +7,16 @@ Parametrisation (DESIGN.md "Gait design"): each joint's polynomial of degree d >
 posture at s = 1, its posture at d - 3 interior points s_j = j / (d - 2), its velocity at s = 1 and
 the two conditions at s = 0 that make the path impact-compatible by construction:
 q_d(0) = swap(q_d(1)) and q_d'(0) = κ Δ(q_d(1)) q_d'(1), κ > 0 (Δ the impact map, so δ = 1/κ).
-The ZMP end points (l_d(0), l_d(1)) are free within the sole margins; in speed mode the step length
-is free too. SLSQP (scipy) with forward-difference gradients of one cached evaluation of cost and
-constraints on Chebyshev nodes; the result is then checked on a fine uniform grid (`analysis.analyse`).
+The swing leg at s = 1 follows from the stance leg by inverse kinematics, so the swing sole lands
+flat at the step length exactly. The ZMP end points are free within the sole margins; in speed
+mode the step length is free too.
+
+Solver: SLSQP (scipy) with forward-difference gradients of one cached evaluation of cost and
+constraints. Dynamic constraints (ground reaction, friction, torques, ṡ²) are evaluated on
+Chebyshev nodes, kinematic ones (clearance, knees, torso, joint ranges) in closed form on a uniform
+grid. The result is checked on a fine uniform grid (`analysis.analyse`); a violation there triggers
+a warm re-solve on denser grids. SLSQP has no trust region: when it stalls it restarts from its
+best iterate, and a request that constrains the ZMP path starts from the ZMP-free optimum.
 """
 from __future__ import annotations
 
@@ -115,6 +122,13 @@ class ConstraintReport:
     fine_margin: float
     active: bool
     equality: bool = False
+    tolerance: float = 0.0
+
+    @property
+    def holds(self) -> bool:
+        """On the fine grid: margin >= -tolerance, or |residual| <= tolerance for an equality
+        (`tolerance` = FEASIBILITY_TOL x the family's scale, SLSQP's own feasibility)."""
+        return abs(self.fine_margin) <= self.tolerance if self.equality else self.fine_margin >= -self.tolerance
 
     def __str__(self) -> str:
         kind = "eq " if self.equality else "ineq"
@@ -153,8 +167,8 @@ class DesignResult:
 
     @property
     def feasible(self) -> bool:
-        """Every constraint has a non-negative margin on the fine grid (equalities below 1e-6)."""
-        return all((c.fine_margin <= 1e-6) if c.equality else (c.fine_margin >= -1e-9) for c in self.constraints)
+        """Every constraint family holds on the fine grid (`ConstraintReport.holds`)."""
+        return all(c.holds for c in self.constraints)
 
     @property
     def active(self) -> tuple[str, ...]:
@@ -528,8 +542,6 @@ class _Problem:
         self.biped, self.param, self.side, self.st = biped, param, side, settings
         self.step_length, self.speed, self.nodes, self.den_sign = step_length, speed, nodes, den_sign
         self.evaluations = 0
-        #: Tightening of inequality families (same units as the margins) found by the fine check.
-        self.offsets: dict[str, float] = {}
         self.cost_scale = COST_SCALE
         self.kinematic_samples = KINEMATIC_SAMPLES
         self._x = None
@@ -554,7 +566,7 @@ class _Problem:
         with np.errstate(all="ignore"):
             cost, margins, _, _ = self.evaluate_raw(x)
         eq = [margins[n] / _FAMILIES[n].scale for n in self.eq_names]
-        ineq = [(margins[n] - self.offsets.get(n, 0.0)) / _FAMILIES[n].scale
+        ineq = [margins[n] / _FAMILIES[n].scale
                 for n in margins if n not in self.eq_names]
         v = np.concatenate([[cost / self.cost_scale], *eq, *ineq])
         # A trial point with a singular path (a·q_d' ~ 0 overflows the integrals): large but finite
@@ -562,7 +574,7 @@ class _Problem:
         return np.nan_to_num(v, nan=-1e3, posinf=1e3, neginf=-1e3)
 
     def forget(self) -> None:
-        """Drop the cached evaluation (after the offsets change)."""
+        """Drop the cached evaluation (after the grids or the cost scale change)."""
         self._x = self._jx = None
 
     def value(self, x: np.ndarray) -> np.ndarray:
@@ -633,7 +645,7 @@ def constraint_report(biped: Biped, side: str, st: DesignSettings, gait: Gait, r
             cm, fm = float(np.min(values)), float(np.min(fine_m[name]))
             active = cm <= ACTIVE_TOL * fam.scale
         out.append(ConstraintReport(name=name, unit=fam.unit, coarse_margin=cm, fine_margin=fm,
-                                    active=active, equality=fam.equality))
+                                    active=active, equality=fam.equality, tolerance=FEASIBILITY_TOL * fam.scale))
     return tuple(out)
 
 
