@@ -53,7 +53,8 @@ def test_table_names_every_figure(quick):
     table = quick.table()
     for label in ("real-time factor", "us per control step", "Pinocchio floor", "gap to the floor",
                   "MuJoCo RK4", "MuJoCo Euler", "controller", "plant dynamics", "integration",
-                  "event handling", "logging", "return map", "gait design", "Poincare", "versions: "):
+                  "event handling", "logging", "bare Python loop", "return map", "gait design", "Poincare",
+                  "versions: "):
         assert label in table, label
 
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import math
 import os
 import platform
 import statistics
@@ -92,7 +91,12 @@ class WalkTiming:
 
 @dataclass(frozen=True)
 class Breakdown:
-    """Cost of one native-route control step [µs] by part (count per step x per-call median)."""
+    """Cost of one native-route control step [µs] by part (count per step x per-call median).
+
+    `bare_loop`: a straight-line Python loop making only the calls one step needs (the Pinocchio calls
+    and the compiled kernels, no checks, statistics, logging or touchdown search): the best a Python
+    loop around these calls does; `measured` minus it is the hybrid simulator's bookkeeping.
+    """
 
     controller: float
     dynamics: float
@@ -100,6 +104,7 @@ class Breakdown:
     event_handling: float
     logging: float
     measured: float
+    bare_loop: float
 
     @property
     def loop(self) -> float:
@@ -201,6 +206,7 @@ class BenchResult:
             f"{'  event handling (wrench, sole)':34s}{bc.event_handling:14.1f}{bs.event_handling:16.1f}",
             f"{'  logging':34s}{bc.logging:14.1f}{bs.logging:16.1f}",
             f"{'  Python loop (rest)':34s}{bc.loop:14.1f}{bs.loop:16.1f}",
+            f"{'bare Python loop, same calls':34s}{bc.bare_loop:14.1f}{bs.bare_loop:16.1f}",
             f"{'Pinocchio floor [us/step]':34s}{f.continuous:14.1f}{f.sampled:16.1f}",
             f"{'gap to the floor':34s}{c.us_per_step / f.continuous:13.2f}x{s.us_per_step / f.sampled:15.2f}x",
             f"{'MuJoCo RK4 PD loop [us/step]':34s}{m4.us_per_step:14.1f}",
@@ -303,6 +309,57 @@ def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: i
                  sampled=(crba + nle) + 4 * aba + sample)
 
 
+def bare_loop_us(plant: Biped, controller: Controller, gait: Gait, sampled: bool, repeats: int,
+                 side: str = "left", steps: int = 500) -> float:
+    """Median cost of one step of a straight-line loop with only the calls a step needs [µs] (`Breakdown`).
+
+    From the post-impact state on the path, `steps` RK4 steps at dt: the controller at every stage
+    (continuous) or once per step (sampled), ABA at every stage, at each grid sample the RNEA wrench
+    and the swing sole's forward kinematics and placement.
+    """
+    law, stance = controller.native(side), plant.stance_model(side)
+    cm, cd, stack, params = law.model, law.data, law.stack, law.params
+    wm, wd, pm, pd, fid = stance.welded, stance.welded_data, stance.model, stance.data, stance.welded_swing_sole_id
+    crba, nle, aba, rnea = pin.crba, pin.nonLinearEffects, pin.aba, pin.rnea
+    fk, ufp = pin.forwardKinematics, pin.updateFramePlacement
+    control, stage, deriv, finish, axpy = (kernels.control_law, kernels.derivative_and_stage, kernels.derivative,
+                                           kernels.rk4_finish, kernels.axpy)
+    qd, dqd, _ = gait.path(0.0)
+    xs = np.zeros(kernels.STATE_SIZE)
+    q9, v9, y, dy = xs[:9], xs[9:18], xs[3:9], xs[12:18]
+    k2, k3, k4 = (np.zeros(kernels.STATE_SIZE) for _ in range(3))
+    tau = np.zeros(6)
+    h = DT
+
+    def run() -> None:
+        x = np.zeros(kernels.STATE_SIZE)
+        x[3:9], x[12:18], x[kernels.DS_IDX] = StanceModel.to_native(qd), StanceModel.to_native(dqd), 1.0
+        for _ in range(steps):
+            xq9, xv9 = x[:9], x[9:18]
+            sdd = control(stack, x, crba(cm, cd, xq9), nle(cm, cd, xq9, xv9), params, tau)[0]
+            k1 = np.zeros(kernels.STATE_SIZE)
+            deriv(x, aba(wm, wd, x[3:9], x[12:18], tau), sdd, k1)
+            rnea(pm, pd, xq9, xv9, k1[9:18])[:3].tolist()
+            fk(wm, wd, x[3:9])
+            ufp(wm, wd, fid).homogeneous
+            axpy(x, 0.5 * h, k1, xs)
+            if not sampled:
+                sdd = control(stack, xs, crba(cm, cd, q9), nle(cm, cd, q9, v9), params, tau)[0]
+            stage(xs, aba(wm, wd, y, dy, tau), sdd, k2, x, 0.5 * h, xs)
+            if not sampled:
+                sdd = control(stack, xs, crba(cm, cd, q9), nle(cm, cd, q9, v9), params, tau)[0]
+            stage(xs, aba(wm, wd, y, dy, tau), sdd, k3, x, h, xs)
+            if not sampled:
+                sdd = control(stack, xs, crba(cm, cd, q9), nle(cm, cd, q9, v9), params, tau)[0]
+            deriv(xs, aba(wm, wd, y, dy, tau), sdd, k4)
+            out = np.empty(kernels.STATE_SIZE)
+            finish(x, h, k1, k2, k3, k4, out)
+            x = out
+
+    run()
+    return statistics.median(timeit.repeat(run, number=1, repeat=max(repeats, 3))) / steps * 1e6
+
+
 def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTiming, sampled: bool,
               repeats: int, side: str = "left") -> Breakdown:
     """Parts of one native-route step, each timed alone at a mid-step state (module docstring)."""
@@ -351,7 +408,8 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
     log.rows.clear()
     n_ctrl = 1 if sampled else 4
     return Breakdown(controller=n_ctrl * ctrl, dynamics=4 * dyn, integration=integ, event_handling=ev,
-                     logging=logging, measured=measured.us_per_step)
+                     logging=logging, measured=measured.us_per_step,
+                     bare_loop=bare_loop_us(plant, controller, gait, sampled, repeats, side))
 
 
 def return_map_ms(biped: Biped, gait: Gait, repeats: int) -> float:

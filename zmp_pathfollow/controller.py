@@ -15,6 +15,7 @@ route. Everything is evaluated at the actual state with the controller's own `Bi
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -189,23 +190,35 @@ class NativeLaw:
         #: (l_d(0) [m], dl_d/ds [m], ν, ε [s]) as the kernel takes them
         self.params = np.array([gait.zmp_start, gait.zmp_end - gait.zmp_start, p.nu, p.epsilon], dtype=float)
         self.singular_tol = float(p.singular_tol)
+        self.command_views = _bound_command(self)
 
     def command(self, x: np.ndarray, tau: np.ndarray) -> float:
         """Writes τ_y into `tau` and returns s̈; `ControlError` as `Controller.compute` if eq. 28 is singular."""
         return self.command_views(x, x[:9], x[9:18], tau)
 
-    def command_views(self, x: np.ndarray, q9: np.ndarray, v9: np.ndarray, tau: np.ndarray) -> float:
-        """`command` with the views q9 = x[:9], v9 = x[9:18] made once by the caller (hot loop)."""
-        Mf = pin.crba(self.model, self.data, q9)
-        hf = pin.nonLinearEffects(self.model, self.data, q9, v9)
-        sddot, den, scale = kernels.control_law(self.stack, x, Mf, hf, self.params, tau)
-        if not abs(den) > self.singular_tol * scale:
-            s = float(x[kernels.S_IDX])
-            raise ControlError(
-                f"eq. 28 denominator (N_0 + l_d N_L) q_d' = {den:.3e} vanishes at s = {s:.6f} "
-                f"(relative {abs(den) / scale if scale > 0 else 0.0:.2e} <= {self.singular_tol:.1e})",
-                s=s, value=den)
+    def singular(self, x: np.ndarray, den: float, scale: float) -> ControlError:
+        """The error `Controller.compute` raises when eq. 28's denominator vanishes at the state x."""
+        s = float(x[kernels.S_IDX])
+        return ControlError(
+            f"eq. 28 denominator (N_0 + l_d N_L) q_d' = {den:.3e} vanishes at s = {s:.6f} "
+            f"(relative {abs(den) / scale if scale > 0 else 0.0:.2e} <= {self.singular_tol:.1e})",
+            s=s, value=den)
+
+
+def _bound_command(law: NativeLaw) -> Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], float]:
+    """`NativeLaw.command` with the views q9 = x[:9], v9 = x[9:18] made once by the caller, and every
+    model, array and routine bound in a closure: the simulator calls it four times per RK4 step, where
+    attribute look-ups cost as much as the arithmetic."""
+    model, data, stack, params, tol = law.model, law.data, law.stack, law.params, law.singular_tol
+    crba, nle, control_law = pin.crba, pin.nonLinearEffects, kernels.control_law
+
+    def command_views(x: np.ndarray, q9: np.ndarray, v9: np.ndarray, tau: np.ndarray) -> float:
+        sddot, den, scale = control_law(stack, x, crba(model, data, q9), nle(model, data, q9, v9), params, tau)
+        if not abs(den) > tol * scale:
+            raise law.singular(x, den, scale)
         return sddot
+
+    return command_views
 
 
 def path_sdot(gait: Gait, dq: np.ndarray, s: float = 0.0) -> float:

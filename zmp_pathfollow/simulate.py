@@ -47,7 +47,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -380,7 +379,7 @@ class _Run:
     def single_support(self, side: str, x: np.ndarray, stance_x: float, t_start: float
                        ) -> tuple[StepRecord, np.ndarray]:
         """Integrate from x until touchdown; apply the impact. Returns the record and the new x."""
-        dt, gait, mu = self.dt, self.gait, self.mu
+        dt, gait = self.dt, self.gait
         heel_x, toe_x, scuff = self.heel_x, self.toe_x, self.scuff_tolerance
         s_high = 1.0 + self.touchdown_window
         si = self.S_INDEX
