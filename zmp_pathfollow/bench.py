@@ -179,7 +179,8 @@ class BenchResult:
                 mode: {**asdict(b), "loop": b.loop}
                 for mode, b in (("continuous", self.breakdown_continuous), ("sampled", self.breakdown_sampled))},
             "floor_us": asdict(self.floor),
-            "mujoco": {"rk4": asdict(self.mujoco_rk4), "euler": asdict(self.mujoco_euler)},
+            "mujoco": {name: {**asdict(p), "fell": p.fell}
+                       for name, p in (("rk4", self.mujoco_rk4), ("euler", self.mujoco_euler))},
         }
 
     def table(self) -> str:
@@ -209,7 +210,8 @@ class BenchResult:
             f"{'bare Python loop, same calls':34s}{bc.bare_loop:14.1f}{bs.bare_loop:16.1f}",
             f"{'Pinocchio floor [us/step]':34s}{f.continuous:14.1f}{f.sampled:16.1f}",
             f"{'gap to the floor':34s}{c.us_per_step / f.continuous:13.2f}x{s.us_per_step / f.sampled:15.2f}x",
-            f"{'MuJoCo RK4 PD loop [us/step]':34s}{m4.us_per_step:14.1f}",
+            f"{'MuJoCo RK4 PD loop [us/step]':34s}{m4.us_per_step:14.1f}"
+            f"   (its robot {'falls' if m4.fell else 'stays up'}: a joint PD loop does not balance it)",
             f"{'  ratio ours / MuJoCo RK4':34s}{c.us_per_step / m4.us_per_step:13.2f}x"
             f"{s.us_per_step / m4.us_per_step:15.2f}x",
             f"{'MuJoCo Euler PD loop [us/step]':34s}{me.us_per_step:14.1f}",

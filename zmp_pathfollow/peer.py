@@ -4,7 +4,9 @@ MuJoCo (the optional `bench` extra) loads the package's URDF as it is, with a pl
 slide z, hinge y) added to the torso, a ground plane, and the feet's collision boxes. A PD controller
 in Python follows the same joint motion as the walking simulation, q_d(s(t)) with s advancing at the
 gait's analytic rate and the legs swapping roles every step, so that the cost compared is that of a
-user's loop: control law + `mj_step`, per simulated second.
+user's loop: control law + `mj_step`, per simulated second. A joint PD loop does not balance the
+biped: the robot falls within the first steps (`PeerTiming.fell`) and goes on with 2 to 6 foot
+contacts; what is compared is the cost of the loop, not the walk.
 """
 from __future__ import annotations
 
@@ -27,13 +29,20 @@ _MUJOCO_COMPILER = ('<mujoco><compiler discardvisual="false" fusestatic="false" 
 
 @dataclass(frozen=True)
 class PeerTiming:
-    """Cost of the MuJoCo PD loop: wall time per step [µs], steps, simulated time [s], integrator."""
+    """Cost of the MuJoCo PD loop: wall time per step [µs], steps, simulated time [s], integrator;
+    the torso's height at the start and the end [m] and whether it fell below half its start height."""
 
     us_per_step: float
     steps: int
     simulated_time: float
     integrator: str
     version: str
+    start_height: float
+    final_height: float
+
+    @property
+    def fell(self) -> bool:
+        return self.final_height < 0.5 * self.start_height
 
 
 def mujoco_model(urdf: str | Path, dt: float, integrator: str = "RK4"):
@@ -77,6 +86,7 @@ def mujoco_pd_walk(gait: Gait, step_duration: float, urdf: str | Path | None = N
     data.qpos[:3] = q_f[:3]
     data.qpos[adr["left"]] = q0
     mujoco.mj_forward(model, data)
+    start_height = float(data.qpos[1])
     rate = 1.0 / step_duration  # ds/dt on average
     n = int(round(steps * step_duration / dt))
     t0 = time.perf_counter()
@@ -90,4 +100,4 @@ def mujoco_pd_walk(gait: Gait, step_duration: float, urdf: str | Path | None = N
         mujoco.mj_step(model, data)
     wall = time.perf_counter() - t0
     return PeerTiming(us_per_step=wall / n * 1e6, steps=n, simulated_time=n * dt, integrator=integrator,
-                      version=mujoco.__version__)
+                      version=mujoco.__version__, start_height=start_height, final_height=float(data.qpos[1]))
