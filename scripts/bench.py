@@ -1,6 +1,6 @@
 """Benchmark the walking simulation against its Pinocchio floor and MuJoCo, and the analysis.
 
-    python -m scripts.bench [--json FILE] [--repeats N] [--design-repeats N] [--no-design] [--steps N]
+    python -m scripts.bench [--json FILE] [--repeats N] [--design-repeats N] [--no-design] [--reference] [--steps N]
 
 Prints the machine, the library versions and the table of `zmp_pathfollow.bench`; `--json` also writes
 the figures. Run it on an idle core (`OMP_NUM_THREADS=1`). Exit status 0, or 2 on bad input.
@@ -43,6 +43,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--design-repeats", type=_positive_int, default=1, metavar="N",
                    help="gait designs to time (default 1: one takes seconds)")
     p.add_argument("--no-design", action="store_true", help="skip the gait design timing")
+    p.add_argument("--reference", action="store_true",
+                   help="also time the role-ordered numpy reference route (about 6 s per walk)")
     p.add_argument("--steps", type=_positive_int, default=bench.WALK_STEPS, metavar="N",
                    help=f"steps per benchmark walk (default {bench.WALK_STEPS})")
     p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE", help="gait file (default: shipped)")
@@ -61,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
             bench.check_output(args.json)
         result = bench.run_benchmark(repeats=args.repeats, gait_path=args.gait, design_repeats=args.design_repeats,
                                      with_design=not args.no_design, steps=args.steps,
+                                     with_reference=args.reference,
                                      progress=None if args.quiet else say)
         print(result.table(), flush=True)
         if args.json is not None:

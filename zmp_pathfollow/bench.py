@@ -146,6 +146,7 @@ class BenchResult:
     design_status: str
     poincare_step_ms: float
     jit_warmup_s: float
+    reference: tuple[WalkTiming, WalkTiming] | None = None
 
     @property
     def mujoco_ratio(self) -> float:
@@ -179,6 +180,8 @@ class BenchResult:
                 mode: {**asdict(b), "loop": b.loop}
                 for mode, b in (("continuous", self.breakdown_continuous), ("sampled", self.breakdown_sampled))},
             "floor_us": asdict(self.floor),
+            "reference_route": None if self.reference is None else {
+                "continuous": asdict(self.reference[0]), "sampled": asdict(self.reference[1])},
             "mujoco": {name: {**asdict(p), "fell": p.fell}
                        for name, p in (("rk4", self.mujoco_rk4), ("euler", self.mujoco_euler))},
         }
@@ -208,6 +211,9 @@ class BenchResult:
             f"{'  logging':34s}{bc.logging:14.1f}{bs.logging:16.1f}",
             f"{'  Python loop (rest)':34s}{bc.loop:14.1f}{bs.loop:16.1f}",
             f"{'bare Python loop, same calls':34s}{bc.bare_loop:14.1f}{bs.bare_loop:16.1f}",
+            *([] if self.reference is None else [
+                f"{'reference route [us/step]':34s}{self.reference[0].us_per_step:14.1f}"
+                f"{self.reference[1].us_per_step:16.1f}"]),
             f"{'Pinocchio floor [us/step]':34s}{f.continuous:14.1f}{f.sampled:16.1f}",
             f"{'gap to the floor':34s}{c.us_per_step / f.continuous:13.2f}x{s.us_per_step / f.sampled:15.2f}x",
             f"{'MuJoCo RK4 PD loop [us/step]':34s}{m4.us_per_step:14.1f}"
@@ -273,13 +279,15 @@ def _simulated_time(result: SimulationResult) -> float:
 
 
 def walk_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, control_rate: float | None,
-                repeats: int, steps: int = WALK_STEPS) -> WalkTiming:
+                repeats: int, steps: int = WALK_STEPS, route: str = "native") -> WalkTiming:
     """Median wall time of `simulate` over `repeats` walks (default logging: every grid sample)."""
     init = initial_state_on_path(gait, sdot=sdot)
     wall, samples, result = _median_wall(
-        lambda: simulate(plant, controller, init, steps=steps, dt=DT, control_rate=control_rate), repeats)
+        lambda: simulate(plant, controller, init, steps=steps, dt=DT, control_rate=control_rate, route=route),
+        repeats)
     sim_t = _simulated_time(result)
-    return WalkTiming(mode="continuous" if control_rate is None else f"sampled {control_rate:g} Hz",
+    mode = "continuous" if control_rate is None else f"sampled {control_rate:g} Hz"
+    return WalkTiming(mode=mode if route == "native" else f"{mode}, {route} route",
                       status=result.status, steps=len(result.steps), simulated_time=sim_t, wall_time=wall,
                       us_per_step=wall / (sim_t / DT) * 1e6, real_time_factor=sim_t / wall, samples=samples)
 
@@ -441,9 +449,10 @@ def poincare_step_ms(plant: Biped, controller: Controller, gait: Gait, sdot: flo
 
 
 def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design_repeats: int = 1,
-                  with_design: bool = True, steps: int = WALK_STEPS,
+                  with_design: bool = True, steps: int = WALK_STEPS, with_reference: bool = False,
                   progress: Callable[[str], None] | None = None) -> BenchResult:
-    """Measure every figure of the module docstring in one process."""
+    """Measure every figure of the module docstring in one process; `with_reference` also times the
+    role-ordered numpy route (`simulate(..., route="reference")`), seven times slower."""
     if repeats < 1:
         raise OptionError(f"must be >= 1, got {repeats}", option="repeats", value=repeats)
     if design_repeats < 1:
@@ -474,6 +483,11 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     say("return map and Poincaré step")
     rmap = return_map_ms(plant, gait, repeats)
     pstep = poincare_step_ms(plant, controller, gait, sdot, repeats)
+    reference = None
+    if with_reference:
+        say("reference route")
+        reference = (walk_timing(plant, controller, gait, sdot, None, repeats, steps, "reference"),
+                     walk_timing(plant, controller, gait, sdot, CONTROL_RATE, repeats, steps, "reference"))
     design_s, design_status = None, "skipped"
     if with_design:
         say("gait design")
@@ -481,7 +495,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     return BenchResult(machine=machine(), versions=versions(), repeats=repeats, continuous=cont, sampled=samp,
                        breakdown_continuous=bc, breakdown_sampled=bs, floor=floor, mujoco_rk4=m4,
                        mujoco_euler=me, return_map_ms=rmap, design_s=design_s, design_status=design_status,
-                       poincare_step_ms=pstep, jit_warmup_s=jit)
+                       poincare_step_ms=pstep, jit_warmup_s=jit, reference=reference)
 
 
 def median_peer(gait: Gait, step_duration: float, steps: int, integrator: str, repeats: int) -> peer.PeerTiming:
