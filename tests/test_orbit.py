@@ -84,6 +84,19 @@ def test_simulated_step_durations_match_the_zero_dynamics(converging_walk, orbit
     np.testing.assert_allclose([r.length for r in converging_walk.steps], orbit.step_length, atol=1e-6)
 
 
+@pytest.mark.parametrize("factor, walks", [(1.01, True), (0.99, False)])
+def test_slow_edge_of_the_basin_is_where_the_simulated_robot_stops_falling_back(gait, orbit, factor, walks):
+    """Just above the analytic slowest ṡ⁺ the step completes; just below, ṡ reaches 0 and it falls back."""
+    slowest = orbit.slowest_sdot_after_impact
+    assert 0.0 < slowest < orbit.sdot_after_impact
+    start = initial_state_on_path(gait, sdot=factor * slowest)
+    run = simulate(Biped(), Controller(Biped(), gait), start, steps=1, dt=1e-3, log_every=20)
+    if walks:
+        assert run.status == "walking", run.failure
+    else:
+        assert run.status == "fell" and run.failure.reason == "fell_back", run.failure
+
+
 def test_impact_factor_of_the_analysis_equals_the_impact_solver_on_the_orbit(gait, orbit):
     """δ from the analysis' linear impact map against impact.py's impulse solve at s = 1 on the orbit."""
     biped = Biped()

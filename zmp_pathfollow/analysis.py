@@ -282,6 +282,17 @@ class ReturnMap:
         """w(s) at the nodes on the periodic orbit (w(0) = δ² w*)."""
         return self.w_from(self.delta ** 2 * self.w_star)
 
+    def slowest_start(self, samples: int = 2001) -> float:
+        """The smallest w(0) = ṡ⁺² from which the step is completed on the path [1/s²].
+
+        w(s) = e^{A(s)} (w(0) + I(s)) stays positive on (0, 1] iff w(0) > max_s -I(s) (evaluated on
+        the interpolant of I, `samples` uniform points). The return map is increasing and contracts
+        towards w*, so every on-path start above this bound (and below the orbit's ṡ⁺*) walks on and
+        converges: it is the slow edge of the orbit's basin on the path.
+        """
+        s = np.linspace(0.0, 1.0, samples)
+        return max(0.0, float(np.max(-self.grid.interpolate(self.I, s))))
+
 
 def return_map(biped: Biped, gait: Gait, side: str = "left", nodes: int = DEFAULT_NODES) -> ReturnMap:
     """Φ, Ψ, δ, λ = δ²Φ and w* = Ψ / (1 - λ) of a gait (the hot part of `analyse`)."""
@@ -414,6 +425,11 @@ class OrbitAnalysis:
     impact: ImpactAtOrbit
     return_map: ReturnMap
 
+    @property
+    def slowest_sdot_after_impact(self) -> float:
+        """The smallest ṡ⁺ from which an on-path step is completed (`ReturnMap.slowest_start`) [1/s]."""
+        return math.sqrt(self.return_map.slowest_start())
+
     def condition(self, name: str) -> Condition:
         """The condition called `name` (KeyError if there is none)."""
         for c in self.conditions:
@@ -463,6 +479,9 @@ class OrbitAnalysis:
             f"sdot-={self.sdot_before_impact:.6g} 1/s sdot+={self.sdot_after_impact:.6g} 1/s "
             f"T={self.step_duration:.4f} s L={self.step_length:.4f} m v={self.speed:.4f} m/s",
         ]
+        if self.exists and self.stable:
+            lines.append(f"basin on the path: every start with sdot+ > {self.slowest_sdot_after_impact:.6g} 1/s "
+                         "walks on and converges")
         lines += [str(c) for c in self.conditions]
         return "\n".join(lines)
 
