@@ -9,7 +9,7 @@ import pytest
 
 from helpers_gait import ik_gait
 from zmp_pathfollow import kernels
-from zmp_pathfollow.controller import Controller, native_path_stack
+from zmp_pathfollow.controller import Controller, ControllerParams, native_path_stack
 from zmp_pathfollow.errors import ControlError, OptionError
 from zmp_pathfollow.gait import Gait
 from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel
@@ -230,3 +230,21 @@ def test_unknown_route_is_refused(biped):
     gait = ik_gait()
     with pytest.raises(OptionError, match="route"):
         simulate(biped, Controller(biped, gait), initial_state_on_path(gait, sdot=1.5), steps=1, route="fast")
+
+
+def test_native_law_follows_a_replaced_gait_or_gains(biped, rng):
+    gait = ik_gait()
+    ctrl = Controller(biped, gait)
+    first = ctrl.native("left")
+    assert ctrl.native("left") is first
+    ctrl.params = ControllerParams(nu=0.5, epsilon=0.2)
+    ctrl.gait = ik_gait(zmp_start=-0.02, zmp_end=0.03)
+    law = ctrl.native("left")
+    assert law is not first
+    qd, dqd, _ = ctrl.gait.path(0.4)
+    q, dq = qd + rng.normal(size=6) * 0.03, dqd * 1.3 + rng.normal(size=6) * 0.3
+    tau = np.zeros(6)
+    sddot = law.command(_native_state(q, dq, 0.4, 1.3), tau)
+    ref = ctrl.compute("left", q, dq, 0.4, 1.3)
+    assert sddot == pytest.approx(ref.sddot, rel=1e-12, abs=1e-11)
+    np.testing.assert_allclose(StanceModel.from_native(tau), ref.tau, rtol=1e-12, atol=1e-10)

@@ -105,9 +105,12 @@ class Controller:
         self._native: dict[str, NativeLaw] = {}
 
     def native(self, side: str) -> "NativeLaw":
-        """The same law in the native coordinates of the `side` stance model (the simulator's hot loop)."""
+        """The same law in the native coordinates of the `side` stance model (the simulator's hot loop).
+
+        Cached per side, and rebuilt when `biped`, `gait` or `params` have been replaced since.
+        """
         law = self._native.get(side)
-        if law is None:
+        if law is None or any(a is not b for a, b in zip(law.source, (self.biped, self.gait, self.params))):
             law = self._native[side] = NativeLaw(self, side)
         return law
 
@@ -184,6 +187,8 @@ class NativeLaw:
     def __init__(self, controller: Controller, side: str):
         stance = controller.biped.stance_model(side)
         self.side = side
+        #: what the law was built from (`Controller.native` rebuilds it when one is replaced)
+        self.source = (controller.biped, controller.gait, controller.params)
         self.model, self.data = stance.model, stance.data
         self.stack = native_path_stack(controller.gait)
         p, gait = controller.params, controller.gait
