@@ -13,6 +13,7 @@ import pytest
 
 from scripts import bench as cli
 from zmp_pathfollow import bench
+from zmp_pathfollow.errors import OptionError
 
 ROOT = Path(__file__).resolve().parents[1]
 ISSUE_KEYS = {"rtf_continuous", "rtf_sampled", "us_per_step_continuous", "us_per_step_sampled",
@@ -63,6 +64,7 @@ def test_table_names_every_figure(quick):
     (["--steps", "x"], "is not an integer"),
     (["--bogus"], "unrecognized arguments"),
     (["--json", "/nonexistent-folder/bench.json"], "does not exist"),
+    (["--gait", "/nonexistent-gait.json", "--no-design"], "gait file not found"),
 ])
 def test_bad_input_is_a_one_line_error_with_status_2(argv, message):
     proc = subprocess.run([sys.executable, "-m", "scripts.bench", *argv], cwd=ROOT, capture_output=True,
@@ -76,3 +78,9 @@ def test_bad_input_is_a_one_line_error_with_status_2(argv, message):
 def test_parser_defaults_are_the_issues_benchmark():
     args = cli.parser().parse_args([])
     assert args.steps == 10 and args.repeats >= 3 and not args.no_design and args.json is None
+
+
+def test_missing_mujoco_is_a_one_line_error_naming_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # makes `import mujoco` raise ImportError
+    with pytest.raises(OptionError, match=r"zmp_pathfollow\[bench\]"):
+        bench.run_benchmark(repeats=1, with_design=False, steps=1)

@@ -8,9 +8,12 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
 - breakdown: each part of one native-route step timed alone on a mid-step state (controller, plant
   dynamics, RK4 combinations, event handling = the grid sample's wrench, swing sole and checks,
   logging), times its count per step; the rest of the measured step is the Python loop around them;
+- bare loop: a straight-line Python loop making only the calls one step needs (Pinocchio and the
+  compiled kernels, no checks or logging): what the simulator's bookkeeping costs on top of it;
 - floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA
   per plant evaluation, RNEA + forward kinematics + frame placement per grid sample), each timed alone
   and summed: what a Python loop around Pinocchio cannot beat;
+- optionally (`with_reference`) the role-ordered numpy route, `simulate(..., route="reference")`;
 - peer: MuJoCo stepping the same URDF at 1 kHz under a Python PD loop (`peer.mujoco_pd_walk`), RK4
   (like for like: `mujoco_ratio`) and its default Euler; ratio = our cost per simulated second over
   MuJoCo's (both at 1 kHz, so the ratio of µs per step);
@@ -460,6 +463,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     if steps < 1:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
     say = progress or (lambda _msg: None)
+    peer.require_mujoco()
     gait = load_gait(gait_path)
     plant, controller = Biped(), Controller(Biped(), gait)
     orbit = analysis.analyse(plant, gait)

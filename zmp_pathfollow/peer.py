@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .description import RobotDescription, other_side
+from .errors import OptionError
 from .gait import Gait
 from .model import Biped
 
@@ -45,9 +46,19 @@ class PeerTiming:
         return self.final_height < 0.5 * self.start_height
 
 
+def require_mujoco():
+    """The `mujoco` module; `OptionError` naming the `bench` extra if it is not installed."""
+    try:
+        import mujoco
+    except ImportError:
+        raise OptionError("the MuJoCo peer needs the 'mujoco' package: pip install zmp_pathfollow[bench]",
+                          option="peer") from None
+    return mujoco
+
+
 def mujoco_model(urdf: str | Path, dt: float, integrator: str = "RK4"):
     """Compile the URDF in MuJoCo with a planar root joint on the torso and a ground plane."""
-    import mujoco
+    mujoco = require_mujoco()
 
     text = Path(urdf).read_text()
     # MuJoCo reads its compiler options from a <mujoco> element inside <robot>
@@ -68,7 +79,7 @@ def mujoco_pd_walk(gait: Gait, step_duration: float, urdf: str | Path | None = N
                    description: RobotDescription | None = None, steps: int = 10, dt: float = 1e-3,
                    integrator: str = "RK4") -> PeerTiming:
     """Time MuJoCo stepping the biped at 1/dt Hz under a PD loop that follows the gait's joint path."""
-    import mujoco
+    mujoco = require_mujoco()
 
     biped = Biped(urdf, description) if urdf is not None else Biped(description=description)
     model = mujoco_model(biped.urdf_path, dt, integrator)
