@@ -311,3 +311,20 @@ def test_sdot_before_impact_converges_to_the_analytic_fixed_point_on_the_default
     assert deviation[-1] <= lam ** 5 * deviation[0] + 1e-4 * w_star
     assert abs(run.sdot_before_impact[-1] - orbit.sdot_before_impact) < abs(
         run.sdot_before_impact[0] - orbit.sdot_before_impact)
+
+
+@pytest.mark.parametrize("route", ["native", "reference"])
+def test_the_touchdown_instant_is_checked_like_every_other_sample(plant, controller, route):
+    """The friction cone is checked at the located touchdown too, not only on the grid: with μ between
+    the last grid sample's friction ratio and the touchdown's, the step slips at the touchdown time."""
+    init = initial_state_on_path(controller.gait, sdot=1.5)
+    ok = simulate(plant, controller, init, steps=1, route=route)
+    assert ok.status == "walking", ok.failure
+    ratio = np.abs(ok.log.reaction[:, 0]) / ok.log.reaction[:, 1]
+    if not ratio[-1] > ratio[:-1].max():
+        pytest.fail("the test gait's largest friction ratio is not at touchdown; construct another case")
+    mu = 0.5 * (ratio[:-1].max() + ratio[-1])
+    run = simulate(plant, controller, init, steps=1, mu=mu, route=route)
+    assert run.status == "fell" and run.failure.reason == "slip", run.failure
+    assert run.failure.time == pytest.approx(ok.log.t[-1], abs=1e-12)
+    assert all(r.max_friction_ratio <= mu for r in run.steps)

@@ -405,8 +405,14 @@ class _Run:
                 l_d = gait.zmp(x[si])
                 max_zmp_err = max(max_zmp_err, abs(zmp - l_d))
                 min_rz = min(min_rz, wrench[1])
-                max_fric = max(max_fric, abs(wrench[0]) / wrench[1] if wrench[1] > 0 else math.inf)
+                ratio = abs(wrench[0]) / wrench[1] if wrench[1] > 0 else math.inf
+                max_fric = max(max_fric, ratio)
                 self.record(side, x, tau, pose, zmp, l_d, wrench, stance_x)
+                # the touchdown instant is the step's last single-support sample: the contact must hold there too
+                failure = self.check_contact(float(x[si]), float(x[si + 1]), float(wrench[0]), float(wrench[1]),
+                                             zmp, ratio, heel_x, toe_x)
+                if failure is not None:
+                    raise _Failed(failure)
                 return self.touchdown(side, x, pose, stance_x, t_start, max_zmp_err, min_rz, max_fric)
             r_x, r_z = float(wrench[0]), float(wrench[1])
             zmp = -float(wrench[2]) / r_z if r_z != 0.0 else math.nan
@@ -440,6 +446,25 @@ class _Run:
     def check(self, pose: np.ndarray, s: float, ds: float, r_x: float, r_z: float, zmp: float, ratio: float,
               t_start: float, heel_x: float, toe_x: float, scuff: float, s_high: float) -> Failure | None:
         """The single-support failure checks at one grid sample (module docstring, in that order)."""
+        failure = self.check_contact(s, ds, r_x, r_z, zmp, ratio, heel_x, toe_x)
+        if failure is not None:
+            return failure
+        t, step = self.t, self.step
+        z, pitch = pose[1], pose[2]
+        sn = math.sin(pitch)
+        low = min(z - sn * heel_x, z - sn * toe_x)
+        if low < -scuff:
+            return Failure("scuffing", f"swing foot {(-low) * 1e3:.3g} mm below the ground before touchdown "
+                           f"at s = {s:.4f}", t, step)
+        if t - t_start > self.max_step_time:
+            return Failure("no_touchdown", f"no touchdown within {self.max_step_time} s (s = {s:.4f})", t, step)
+        if s > s_high:
+            return Failure("no_touchdown", f"s = {s:.4f} > {s_high} without touchdown", t, step)
+        return None
+
+    def check_contact(self, s: float, ds: float, r_x: float, r_z: float, zmp: float, ratio: float,
+                      heel_x: float, toe_x: float) -> Failure | None:
+        """The stance foot's contact (R_z > 0, ZMP on the sole, friction cone) and ṡ > 0 at one sample."""
         t, step = self.t, self.step
         if not r_z > 0.0:
             return Failure("foot_lift", f"normal force R_z = {r_z:.4g} N <= 0 at s = {s:.4f}", t, step)
@@ -451,16 +476,6 @@ class _Run:
                            f"(R_x = {r_x:.4g} N, R_z = {r_z:.4g} N) at s = {s:.4f}", t, step)
         if not ds > 0.0:
             return Failure("fell_back", f"sdot = {ds:.4g} 1/s <= 0 at s = {s:.4f}", t, step)
-        z, pitch = pose[1], pose[2]
-        sn = math.sin(pitch)
-        low = min(z - sn * heel_x, z - sn * toe_x)
-        if low < -scuff:
-            return Failure("scuffing", f"swing foot {(-low) * 1e3:.3g} mm below the ground before touchdown "
-                           f"at s = {s:.4f}", t, step)
-        if t - t_start > self.max_step_time:
-            return Failure("no_touchdown", f"no touchdown within {self.max_step_time} s (s = {s:.4f})", t, step)
-        if s > s_high:
-            return Failure("no_touchdown", f"s = {s:.4f} > {s_high} without touchdown", t, step)
         return None
 
     def locate_touchdown(self, side: str, x_prev: np.ndarray, k1_prev: np.ndarray, hold) -> float:
