@@ -12,7 +12,6 @@ from scipy.integrate import solve_ivp
 
 from zmp_pathfollow import analysis
 from zmp_pathfollow.analysis import analyse, impact_map, path_dynamics, return_map, spectral_grid
-from zmp_pathfollow.description import other_side
 from zmp_pathfollow.gait import DEFAULT_GAIT, Gait, load_gait
 from zmp_pathfollow.model import swap_roles
 

@@ -2,7 +2,6 @@
 gait meets every design constraint on a fine grid, and SLSQP finds feasible gaits (step length and speed)."""
 from __future__ import annotations
 
-import math
 import subprocess
 import sys
 from pathlib import Path

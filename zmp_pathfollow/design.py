@@ -30,8 +30,8 @@ import pinocchio as pin
 from scipy.optimize import minimize
 
 from . import analysis
-from .analysis import OrbitAnalysis, ReturnMap, spectral_grid
-from .description import N_JOINTS, other_side
+from .analysis import OrbitAnalysis, ReturnMap
+from .description import other_side
 from .errors import DesignError, DesignFailure
 from .gait import Gait
 from .model import Biped, swap_roles

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Protocol, Sequence
+from typing import TYPE_CHECKING, Iterator, Sequence
 
 import numpy as np
 from matplotlib import colormaps
@@ -21,6 +21,10 @@ from matplotlib.figure import Figure
 
 from .description import ROLES, RobotDescription
 from .gait import Gait
+
+if TYPE_CHECKING:  # annotations only: the figures read these fields, duck-typed
+    from .analysis import OrbitAnalysis
+    from .simulate import SimulationLog, StepRecord
 
 #: Figure size [inch] and resolution [dot/inch] of the written PNGs.
 FIG_SIZE = (7.0, 4.2)
@@ -32,40 +36,6 @@ _ROLE_LABELS = tuple(r.replace("_", " ") for r in ROLES)
 _ROLE_STYLE = tuple((c, ls) for ls in ("-", "--") for c in ("C0", "C1", "C2"))
 
 
-class WalkLog(Protocol):
-    """What the figures read from a simulation log (engineer A's `SimulationLog`), role order."""
-
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    s: np.ndarray
-    ds: np.ndarray
-    tau: np.ndarray
-    zmp: np.ndarray
-    zmp_desired: np.ndarray
-    reaction: np.ndarray
-    step: np.ndarray
-
-
-class StepLike(Protocol):
-    """One walked step (engineer A's `StepRecord`)."""
-
-    index: int
-    t_start: float
-    duration: float
-    sdot_before_impact: float
-
-
-class OrbitLike(Protocol):
-    """The analytic periodic orbit (engineer B's `OrbitAnalysis`): fixed point and samples on it."""
-
-    sdot_before_impact: float
-    eigenvalue: float
-    orbit: object  # OrbitSamples: s, t, sdot, R_x, R_z
-
-    def predict_sdot_before_impact(self, sdot0_minus: float, steps: int) -> np.ndarray: ...
-
-
 def _figure(title: str, size: tuple[float, float] = FIG_SIZE) -> tuple[Figure, object]:
     fig = Figure(figsize=size, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
@@ -75,13 +45,13 @@ def _figure(title: str, size: tuple[float, float] = FIG_SIZE) -> tuple[Figure, o
     return fig, ax
 
 
-def _step_boundaries(ax: object, steps: Sequence[StepLike]) -> None:
+def _step_boundaries(ax: object, steps: Sequence[StepRecord]) -> None:
     """Thin vertical lines at each impact."""
     for st in steps:
         ax.axvline(st.t_start + st.duration, color="0.6", lw=0.6, zorder=0)
 
 
-def _broken_at_impacts(log: WalkLog, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _broken_at_impacts(log: SimulationLog, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(t, y) with a NaN between steps, so that a curve is not joined across an impact's jump."""
     t = np.asarray(log.t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -89,11 +59,11 @@ def _broken_at_impacts(log: WalkLog, y: np.ndarray) -> tuple[np.ndarray, np.ndar
     return np.insert(t, cut, np.nan), np.insert(y, cut, np.nan)
 
 
-def _step_mask(log: WalkLog, index: int) -> np.ndarray:
+def _step_mask(log: SimulationLog, index: int) -> np.ndarray:
     return np.asarray(log.step) == index
 
 
-def ground_reaction(log: WalkLog, steps: Sequence[StepLike], orbit: OrbitLike | None = None) -> Figure:
+def ground_reaction(log: SimulationLog, steps: Sequence[StepRecord], orbit: OrbitAnalysis | None = None) -> Figure:
     """Fig. 3: ground reaction (R_x, R_z) over the last walked step, against the periodic orbit's."""
     index = int(steps[-1].index) if steps else int(np.max(log.step))
     mask = _step_mask(log, index)
@@ -129,7 +99,7 @@ def joint_path(gait: Gait, samples: int = 201) -> Figure:
     return fig
 
 
-def zmp(log: WalkLog, steps: Sequence[StepLike], robot: RobotDescription) -> Figure:
+def zmp(log: SimulationLog, steps: Sequence[StepRecord], robot: RobotDescription) -> Figure:
     """Fig. 6: the ZMP along the stance sole, actual and desired, with the heel and toe."""
     fig, ax = _figure("Fig. 6 - ZMP along the stance sole")
     ax.axhspan(robot.heel_x, robot.toe_x, color="0.92", zorder=0)
@@ -146,7 +116,7 @@ def zmp(log: WalkLog, steps: Sequence[StepLike], robot: RobotDescription) -> Fig
     return fig
 
 
-def phase_plane(log: WalkLog, orbit: OrbitLike | None = None) -> Figure:
+def phase_plane(log: SimulationLog, orbit: OrbitAnalysis | None = None) -> Figure:
     """Fig. 7: (s, ṡ) of every step, converging to the analytic periodic orbit; impacts dotted."""
     s = np.asarray(log.s)
     ds = np.asarray(log.ds)
@@ -170,7 +140,7 @@ def phase_plane(log: WalkLog, orbit: OrbitLike | None = None) -> Figure:
     return fig
 
 
-def return_map(steps: Sequence[StepLike], orbit: OrbitLike) -> Figure:
+def return_map(steps: Sequence[StepRecord], orbit: OrbitAnalysis) -> Figure:
     """ṡ before each impact: simulated, predicted by the analytic return map from the first, fixed point."""
     k = np.array([st.index for st in steps], dtype=float)
     sim = np.array([st.sdot_before_impact for st in steps], dtype=float)
@@ -188,7 +158,7 @@ def return_map(steps: Sequence[StepLike], orbit: OrbitLike) -> Figure:
     return fig
 
 
-def torques(log: WalkLog, steps: Sequence[StepLike]) -> Figure:
+def torques(log: SimulationLog, steps: Sequence[StepRecord]) -> Figure:
     """Joint torques τ(t) in roles (stance/swing swap at each impact)."""
     tau = np.asarray(log.tau)
     fig, ax = _figure("Joint torques")
@@ -202,7 +172,7 @@ def torques(log: WalkLog, steps: Sequence[StepLike]) -> Figure:
     return fig
 
 
-def tracking_errors(log: WalkLog, gait: Gait, steps: Sequence[StepLike]) -> Figure:
+def tracking_errors(log: SimulationLog, gait: Gait, steps: Sequence[StepRecord]) -> Figure:
     """|q_d(s) - q| per joint on a log scale.
 
     Finite-time convergence shows as a plunge by orders of magnitude within a fraction of the first step
@@ -234,8 +204,8 @@ class Figures:
         return iter(self.paths.values())
 
 
-def write_figures(directory: str | Path, log: WalkLog, steps: Sequence[StepLike], gait: Gait,
-                  robot: RobotDescription, orbit: OrbitLike | None = None) -> Figures:
+def write_figures(directory: str | Path, log: SimulationLog, steps: Sequence[StepRecord], gait: Gait,
+                  robot: RobotDescription, orbit: OrbitAnalysis | None = None) -> Figures:
     """Draw every figure and save it as `<directory>/<name>.png` (directory created if needed)."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)

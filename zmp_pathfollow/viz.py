@@ -21,7 +21,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Protocol, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import meshcat
 import meshcat.geometry as mg
@@ -34,6 +34,9 @@ from pinocchio.visualize import MeshcatVisualizer
 from .description import SIDES
 from .errors import ModelError
 from .model import Biped, planar_root_joint
+
+if TYPE_CHECKING:
+    from .simulate import SimulationLog
 
 #: Frame rate of the exported animation [frames/s]: smooth enough, and keeps the page small.
 DEFAULT_FPS = 40.0
@@ -52,16 +55,6 @@ _GROUND_RGB = 0xD9D9D4
 _LANE_RGB = 0x3A3A3A
 _ZMP_RGB = 0xE0102F
 _FOOTPRINT_RGB = {"left": 0xB9CCF0, "right": 0xF6CDAE}  # pale tints of the legs' URDF colours
-
-
-class MotionLog(Protocol):
-    """What `motion_from_log` reads from a simulation log (engineer A's `SimulationLog`)."""
-
-    t: np.ndarray
-    q_f: np.ndarray
-    zmp: np.ndarray
-    stance_x: np.ndarray
-    stance_side: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -110,7 +103,7 @@ class Motion:
         return idx
 
 
-def motion_from_log(log: MotionLog) -> Motion:
+def motion_from_log(log: SimulationLog) -> Motion:
     """The viewer's motion from a simulation log: the world ZMP and a footprint per stance phase."""
     t = np.asarray(log.t, dtype=float)
     stance_x = np.asarray(log.stance_x, dtype=float)
