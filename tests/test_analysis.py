@@ -213,6 +213,23 @@ def test_incompatible_path_is_reported_as_such(biped, gait):
     assert not a.exists and not a.stable and not a.admissible
 
 
+def test_start_posture_that_is_not_the_swapped_end_posture_is_no_periodic_gait(biped, gait):
+    """0.03 (1 - s)² (1 + 2 s) moves q_d(0) only (q_d(1), q_d'(0), q_d'(1) unchanged): the velocities
+    still line up at the impact, but the next step would not start where this one ends."""
+    c = np.array(gait.coefficients)
+    c[0, -4:] += 0.03 * np.array([2.0, -3.0, 0.0, 1.0])
+    bad = Gait(coefficients=c, zmp_start=gait.zmp_start, zmp_end=gait.zmp_end)
+    np.testing.assert_allclose(bad.path(1.0)[0], gait.path(1.0)[0], atol=1e-14)
+    np.testing.assert_allclose(bad.path(1.0)[1], gait.path(1.0)[1], atol=1e-14)
+    np.testing.assert_allclose(bad.path(0.0)[1], gait.path(0.0)[1], atol=1e-14)
+    a = analyse(biped, bad, samples=21)
+    cond = a.condition("position_periodic")
+    assert not cond.holds and cond.value == pytest.approx(0.03, rel=1e-9)
+    assert a.condition("impact_compatible").holds
+    assert not a.exists and not a.admissible
+    assert analyse(biped, gait, samples=21).condition("position_periodic").value < 1e-12
+
+
 def test_zmp_at_the_toe_gives_no_periodic_orbit_and_says_so(biped, gait):
     toe = biped.description.toe_x
     bad = Gait(coefficients=gait.coefficients, zmp_start=toe, zmp_end=toe)

@@ -35,7 +35,7 @@ from numpy.polynomial import chebyshev as cheb
 
 from .description import N_JOINTS, other_side
 from .gait import Gait
-from .model import Biped
+from .model import Biped, swap_roles
 
 #: Chebyshev-Lobatto nodes of the return map: 33 nodes integrate the zero dynamics of the shipped gait
 #: to ~1e-10 relative in Φ, Ψ, w*, λ (25 nodes: ~1e-8, 17 nodes: ~3e-6) in ~4 ms; the package states
@@ -48,6 +48,8 @@ DEFAULT_SAMPLES = 401
 DEFAULT_MU = 0.7
 #: An impact-compatible path has q_d'(0) parallel to Δ q_d'(1); residual below this counts as exact [-].
 IMPACT_RESIDUAL_TOL = 1e-6
+#: Largest accepted |q_d(0) - swap(q_d(1))| [rad]: the next step starts where this one ends.
+POSITION_PERIODICITY_TOL = 1e-9
 #: The swing sole must land flat at s = 1: height and pitch within this [m, rad].
 LANDING_TOL = 1e-6
 #: Interior of the step on which the swing foot must be strictly above the ground [-].
@@ -388,7 +390,7 @@ class ImpactAtOrbit:
         return all(c.holds for c in self.conditions)
 
 
-_EXISTENCE = ("impact_compatible", "impact_factor_positive", "zmp_denominator_keeps_sign",
+_EXISTENCE = ("position_periodic", "impact_compatible", "impact_factor_positive", "zmp_denominator_keeps_sign",
               "fixed_point_positive", "w_positive_along_step")
 
 
@@ -586,7 +588,10 @@ def analyse(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT_MU
     joint_margin = float(np.min(np.minimum(orbit.q - lo, hi - orbit.q)))
     torque_margin = float(np.min(effort - np.abs(orbit.torques)))
     zmp_err = float(np.max(np.abs(orbit.zmp_check - orbit.zmp)))
+    q_start, q_end = gait.path(0.0)[0], gait.path(1.0)[0]
+    periodicity = float(np.max(np.abs(q_start - swap_roles(q_end))))
     conds = (
+        _condition("position_periodic", periodicity, "<=", POSITION_PERIODICITY_TOL),
         _condition("impact_compatible", rmap.impact_residual, "<=", IMPACT_RESIDUAL_TOL),
         _condition("impact_factor_positive", rmap.delta, ">", 0.0),
         _condition("zmp_denominator_keeps_sign", den_sign, ">", 0.0),
