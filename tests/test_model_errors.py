@@ -81,3 +81,33 @@ def test_non_positive_inertia(tmp_path):
     path = write(tmp_path, replace_once(GOOD, 'iyy="0.048"', 'iyy="-0.048"'))
     with pytest.raises(ModelError, match="link 'left_femur' inertia is not positive definite"):
         Biped(path)
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('<mass value="6.8"/>', '<mass value="abc"/>', "mass of 'left_tibia' is 'abc', not 1 finite number"),
+    ('ixx="0.048"', 'ixx="q"', "ixx of 'left_femur' is 'q'"),
+    ('<origin xyz="0 0.1 0" rpy="0 0 0"/>', '<origin xyz="0 0.1 0" rpy="x 0 0"/>',
+     "origin rpy of 'left_hip' is 'x 0 0'"),
+    ('<origin xyz="0 0 0.3125" rpy="0 0 0"/>\n      <mass', '<origin xyz="0 0 0.3125" rpy="a b"/>\n      <mass',
+     "inertial origin rpy of 'torso' is 'a b'"),
+])
+def test_unreadable_numbers_name_the_element_and_attribute(tmp_path, old, new, message):
+    path = write(tmp_path, replace_once(GOOD, old, new))
+    with pytest.raises(ModelError, match=re.escape(message)):
+        Biped(path)
+
+
+def test_a_model_lighter_than_its_urdf_is_refused(monkeypatch):
+    """urdfdom drops an element it cannot read with only a warning; the loaded mass then differs."""
+    import zmp_pathfollow.model as model
+
+    monkeypatch.setattr(model, "urdf_total_mass", lambda path: 40.0)
+    with pytest.raises(ModelError, match="Pinocchio loaded 39 kg of the URDF's 40 kg"):
+        Biped()
+    assert model.urdf_total_mass.__name__ == "<lambda>"
+
+
+def test_urdf_total_mass_sums_every_link():
+    from zmp_pathfollow.model import urdf_total_mass
+
+    assert urdf_total_mass(DEFAULT_URDF) == pytest.approx(39.0, rel=1e-15)

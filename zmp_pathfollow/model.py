@@ -51,6 +51,24 @@ def swap_roles(x: np.ndarray) -> np.ndarray:
     return np.concatenate((x[3:], x[:3]))
 
 
+def _numbers(text: str, count: int, what: str, spath: str, element: str) -> np.ndarray:
+    """`count` floats from a URDF attribute, or `ModelError` naming the element and the attribute."""
+    try:
+        values = np.array([float(v) for v in text.split()])
+    except ValueError:
+        values = np.array([])
+    if values.shape != (count,) or not np.all(np.isfinite(values)):
+        raise ModelError(f"{what} of '{element}' is '{text}', not {count} finite number(s)",
+                         path=spath, element=element)
+    return values
+
+
+def urdf_total_mass(path: Path) -> float:
+    """Sum of the <mass> of every link in a URDF [kg] (the reference for Pinocchio's total mass)."""
+    root = ET.parse(path).getroot()
+    return float(sum(float(m.get("value")) for m in root.findall("link/inertial/mass")))
+
+
 def validate_urdf(path: Path, description: RobotDescription) -> None:
     """Check the URDF file for what this package needs, before Pinocchio sees it.
 
@@ -78,18 +96,16 @@ def validate_urdf(path: Path, description: RobotDescription) -> None:
                                  path=spath, element=name)
             axis_el = joint.find("axis")
             axis_text = axis_el.get("xyz", "1 0 0") if axis_el is not None else "1 0 0"
-            try:
-                axis = np.array([float(v) for v in axis_text.split()])
-            except ValueError:
-                raise ModelError(f"joint '{name}' has an unreadable axis '{axis_text}'",
-                                 path=spath, element=name) from None
-            if axis.shape != (3,) or np.linalg.norm(axis - (0.0, 1.0, 0.0)) > _AXIS_TOL:
+            axis = _numbers(axis_text, 3, "axis", spath, name)
+            if np.linalg.norm(axis - (0.0, 1.0, 0.0)) > _AXIS_TOL:
                 raise ModelError(f"joint '{name}' axis is ({axis_text}), expected (0 1 0) (+y)",
                                  path=spath, element=name)
-            rpy = joint.find("origin")
-            if rpy is not None and any(abs(float(v)) > _AXIS_TOL for v in rpy.get("rpy", "0 0 0").split()):
-                raise ModelError(f"joint '{name}' origin is rotated (rpy={rpy.get('rpy')}); "
-                                 "the sagittal model needs unrotated joint frames", path=spath, element=name)
+            origin = joint.find("origin")
+            if origin is not None:
+                _numbers(origin.get("xyz", "0 0 0"), 3, "origin xyz", spath, name)
+                if np.any(np.abs(_numbers(origin.get("rpy", "0 0 0"), 3, "origin rpy", spath, name)) > _AXIS_TOL):
+                    raise ModelError(f"joint '{name}' origin is rotated (rpy={origin.get('rpy')}); "
+                                     "the sagittal model needs unrotated joint frames", path=spath, element=name)
         sole = description.sole(side)
         if sole not in links and sole not in joints:
             raise ModelError(f"sole frame '{sole}' is missing (no link or joint of that name)",
@@ -99,14 +115,21 @@ def validate_urdf(path: Path, description: RobotDescription) -> None:
         if inertial is None:
             continue
         mass_el = inertial.find("mass")
-        mass = float(mass_el.get("value", "nan")) if mass_el is not None else math.nan
+        if mass_el is None:
+            raise ModelError(f"link '{name}' has no <mass>", path=spath, element=name)
+        mass = float(_numbers(mass_el.get("value", ""), 1, "mass", spath, name)[0])
+        origin = inertial.find("origin")
+        if origin is not None:
+            _numbers(origin.get("xyz", "0 0 0"), 3, "inertial origin xyz", spath, name)
+            _numbers(origin.get("rpy", "0 0 0"), 3, "inertial origin rpy", spath, name)
         if not mass > 0.0:
             raise ModelError(f"link '{name}' has mass {mass}, which is not positive",
                              path=spath, element=name)
         inertia_el = inertial.find("inertia")
         if inertia_el is None:
             raise ModelError(f"link '{name}' has no <inertia>", path=spath, element=name)
-        c = {k: float(inertia_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        c = {k: float(_numbers(inertia_el.get(k, "0"), 1, k, spath, name)[0])
+             for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
         tensor = np.array([[c["ixx"], c["ixy"], c["ixz"]],
                            [c["ixy"], c["iyy"], c["iyz"]],
                            [c["ixz"], c["iyz"], c["izz"]]])
@@ -443,6 +466,11 @@ class Biped:
         self.data = self.model.createData()
         self.fixed_data = self.fixed_model.createData()
         self.mass = float(pin.computeTotalMass(self.model))
+        expected = urdf_total_mass(self.urdf_path)
+        if not abs(self.mass - expected) <= 1e-9 * max(1.0, expected):
+            # urdfdom drops what it cannot parse (it only prints a warning): never simulate that
+            raise ModelError(f"Pinocchio loaded {self.mass:.6g} kg of the URDF's {expected:.6g} kg "
+                             "(an element urdfdom could not read was dropped)", path=str(self.urdf_path))
         self.gravity = float(-self.model.gravity.linear[2])
         self._v_idx = {side: self._role_indices(side) for side in SIDES}
         self._sole_id = {}
