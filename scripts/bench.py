@@ -14,6 +14,7 @@ from pathlib import Path
 from zmp_pathfollow import bench
 from zmp_pathfollow.errors import ZmpPathfollowError
 from zmp_pathfollow.gait import DEFAULT_GAIT
+from zmp_pathfollow.walk import check_output_file
 
 
 class _Parser(argparse.ArgumentParser):
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         if args.json is not None:
-            bench.check_output(args.json)
+            check_output_file(Path(args.json), "--json")
         result = bench.run_benchmark(repeats=args.repeats, gait_path=args.gait, design_repeats=args.design_repeats,
                                      with_design=not args.no_design, steps=args.steps,
                                      with_reference=args.reference,

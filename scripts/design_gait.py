@@ -16,6 +16,7 @@ from zmp_pathfollow import design
 from zmp_pathfollow.errors import DesignFailure, ZmpPathfollowError
 from zmp_pathfollow.gait import load_gait, save_gait
 from zmp_pathfollow.model import Biped
+from zmp_pathfollow.walk import check_output_dir, check_output_file
 
 
 class _Parser(argparse.ArgumentParser):
@@ -91,24 +92,28 @@ def main(argv: list[str] | None = None) -> int:
             design.check_request(value, None, args.degree)
         if args.speed is not None:
             design.check_request(None, args.speed, args.degree)
+        # outputs are checked before a long optimisation, not after it
+        check_output_file(args.out, "--out")
+        check_output_dir(args.out_dir, "--out-dir")
         biped = Biped()
         warm = load_gait(args.warm_start) if args.warm_start is not None else None
         if args.sweep:
             return _sweep(biped, args, warm)
         result = _one(biped, args, args.step_length, args.speed, warm)
+        print(result.summary())
+        if not (result.feasible and result.analysis.admissible):
+            print("error: the optimiser found no gait satisfying every constraint; nothing written",
+                  file=sys.stderr)
+            return 1
+        if args.out is not None:
+            save_gait(result.gait, args.out)
+            print(f"wrote {args.out}")
     except DesignFailure as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except (ZmpPathfollowError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(result.summary())
-    if not (result.feasible and result.analysis.admissible):
-        print("error: the optimiser found no gait satisfying every constraint; nothing written", file=sys.stderr)
-        return 1
-    if args.out is not None:
-        save_gait(result.gait, args.out)
-        print(f"wrote {args.out}")
     return 0
 
 

@@ -14,6 +14,7 @@ import pytest
 from scripts import bench as cli
 from zmp_pathfollow import bench
 from zmp_pathfollow.errors import OptionError
+from zmp_pathfollow.gait import DEFAULT_GAIT
 
 ROOT = Path(__file__).resolve().parents[1]
 ISSUE_KEYS = {"rtf_continuous", "rtf_sampled", "us_per_step_continuous", "us_per_step_sampled",
@@ -84,3 +85,16 @@ def test_missing_mujoco_is_a_one_line_error_naming_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)  # makes `import mujoco` raise ImportError
     with pytest.raises(OptionError, match=r"zmp_pathfollow\[bench\]"):
         bench.run_benchmark(repeats=1, with_design=False, steps=1)
+
+
+def test_a_gait_without_a_periodic_orbit_is_a_one_line_error(tmp_path):
+    gait = json.loads(DEFAULT_GAIT.read_text())
+    gait["zmp_path"] = {"start": 0.2, "end": 0.2}  # on the sole, but no periodic motion exists
+    path = tmp_path / "no_orbit.json"
+    path.write_text(json.dumps(gait))
+    proc = subprocess.run([sys.executable, "-m", "scripts.bench", "--gait", str(path), "--no-design",
+                           "--repeats", "1", "--steps", "1"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no stable periodic orbit" in lines[0] and str(path) in lines[0], proc.stderr

@@ -124,7 +124,10 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize("args", [
     ("--step-length", "abc"), ("--step-length", "-0.2"), ("--speed", "5"), ("--step-length", "0.4", "--degree", "2"),
     ("--step-length", "0.4", "--speed", "0.5"), (), ("--step-length", "0.4", "--warm-start", "/nonexistent.json"),
-    ("--step-length", "0.4", "--eigenvalue-max", "1.0"),
+    ("--step-length", "0.4", "--eigenvalue-max", "1.0"), ("--step-length", "0.4", "--degree", "100"),
+    ("--step-length", "0.4", "--torque-limit", "-5"), ("--step-length", "0.4", "--landing-speed", "-1"),
+    ("--step-length", "0.4", "--zmp-start", "nan"), ("--step-length", "0.4", "--zmp-travel", "-1"),
+    ("--step-length", "0.4", "--out", "/nonexistent-folder/gait.json"),
 ])
 def test_cli_bad_input_is_one_line_with_exit_status_2(args):
     p = _cli(*args)

@@ -104,7 +104,6 @@ def test_a_model_lighter_than_its_urdf_is_refused(monkeypatch):
     monkeypatch.setattr(model, "urdf_total_mass", lambda path: 40.0)
     with pytest.raises(ModelError, match="Pinocchio loaded 39 kg of the URDF's 40 kg"):
         Biped()
-    assert model.urdf_total_mass.__name__ == "<lambda>"
 
 
 def test_urdf_total_mass_sums_every_link():

@@ -51,9 +51,9 @@ def test_zmp_equals_ld_at_every_sample_during_the_transient(transient):
     assert transient.status == "walking", transient.failure
     log = transient.log
     assert len(log) == int(np.floor(transient.steps[0].duration / 1e-3)) + 2  # every grid sample + touchdown
-    np.testing.assert_allclose(log.zmp, log.zmp_desired, rtol=0, atol=1e-8)
-    np.testing.assert_allclose(log.zmp_desired, transient.steps[0].duration * 0 + ik_gait().zmp(log.s))
-    assert transient.steps[0].max_zmp_error < 1e-8
+    # the issue asks for 1e-8 m; with the exact model it is round-off
+    np.testing.assert_allclose(log.zmp, ik_gait().zmp(log.s), rtol=0, atol=1e-12)
+    assert transient.steps[0].max_zmp_error < 1e-12
     # the plant's own ground reaction was used: it is not the static weight
     assert np.ptp(log.reaction[:, 1]) > 10.0
 

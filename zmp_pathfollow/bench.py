@@ -41,7 +41,7 @@ import pinocchio as pin
 
 from . import analysis, design, kernels, peer
 from .controller import Controller
-from .errors import OptionError
+from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, StanceModel
 from .simulate import SimulationResult, _NativeRun, initial_state_on_path, simulate
@@ -467,6 +467,11 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     gait = load_gait(gait_path)
     plant, controller = Biped(), Controller(Biped(), gait)
     orbit = analysis.analyse(plant, gait)
+    if not (orbit.exists and orbit.stable):
+        # the walks start on the periodic orbit: without one there is nothing to time
+        failed = ", ".join(c.name for c in orbit.failed) or "none"
+        raise GaitError(f"the gait has no stable periodic orbit to benchmark on (failed: {failed})",
+                        path=gait.source)
     sdot = orbit.sdot_after_impact
     t0 = time.perf_counter()
     warm = initial_state_on_path(gait, sdot=sdot)
@@ -515,12 +520,3 @@ def write_json(result: BenchResult, path: str | Path) -> None:
         Path(path).write_text(json.dumps(result.to_json(), indent=2) + "\n")
     except OSError as exc:
         raise OptionError(f"cannot write {path} ({exc.strerror})", option="json", value=str(path)) from None
-
-
-def check_output(path: str | Path) -> None:
-    """`OptionError` before a long run if the JSON file's folder does not exist or is not writable."""
-    folder = Path(path).resolve().parent
-    if not folder.is_dir():
-        raise OptionError(f"folder {folder} does not exist", option="json", value=str(path))
-    if not os.access(folder, os.W_OK):
-        raise OptionError(f"folder {folder} is not writable", option="json", value=str(path))

@@ -88,6 +88,10 @@ DEFAULT_FINE_SAMPLES = 801
 KINEMATIC_SAMPLES = 201
 
 
+#: Highest polynomial degree of q_d the designer accepts.
+DEGREE_MAX = 8
+
+
 @dataclass(frozen=True)
 class DesignSettings:
     """Bounds of the design problem (defaults: the module constants)."""
@@ -109,6 +113,27 @@ class DesignSettings:
     joint_range: tuple[tuple[float, float], ...] = JOINT_RANGE_RAD
     zmp_start: float | None = None
     zmp_end: float | None = None
+
+    def __post_init__(self) -> None:
+        positive = ("torque_limit", "mu", "friction_use", "torso_pitch_max", "w_min", "eigenvalue_max",
+                    "landing_speed_max")
+        non_negative = ("normal_force_min", "zmp_margin", "clearance", "landing_descent_min",
+                        "liftoff_speed_min", "zmp_travel_min")
+        for name in positive + non_negative + ("knee_min", "zmp_start", "zmp_end"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise DesignError(f"{name} = {value} is not a finite number", setting=name, value=value)
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise DesignError(f"{name} = {getattr(self, name)} must be positive", setting=name,
+                                  value=getattr(self, name))
+        for name in non_negative:
+            if getattr(self, name) < 0.0:
+                raise DesignError(f"{name} = {getattr(self, name)} must be >= 0", setting=name,
+                                  value=getattr(self, name))
+        if not (self.friction_use <= 1.0 and self.eigenvalue_max < 1.0):
+            raise DesignError(f"friction_use = {self.friction_use} must be <= 1 and eigenvalue_max = "
+                              f"{self.eigenvalue_max} < 1", setting="friction_use/eigenvalue_max")
 
 
 @dataclass(frozen=True)
@@ -663,6 +688,9 @@ def check_request(step_length: float | None, speed: float | None, degree: int) -
     if degree < 3:
         raise DesignError(f"degree must be >= 3 for an impact-compatible path (4 end conditions), got {degree}",
                           setting="degree", value=degree)
+    if degree > DEGREE_MAX:
+        # monomials past this degree make SLSQP ill-conditioned and slow, with nothing gained
+        raise DesignError(f"degree must be <= {DEGREE_MAX}, got {degree}", setting="degree", value=degree)
 
 
 def design_gait(biped: Biped, step_length: float | None = None, speed: float | None = None, degree: int = 4,

@@ -54,7 +54,7 @@ def _finite(x: float | None) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _check_output_file(path: Path | None, option: str) -> None:
+def check_output_file(path: Path | None, option: str) -> None:
     """`OptionError` unless `path` can be written as a file (checked before a long walk)."""
     if path is None:
         return
@@ -68,7 +68,7 @@ def _check_output_file(path: Path | None, option: str) -> None:
         raise OptionError(f"cannot write '{path}': permission denied", option=option, value=str(path))
 
 
-def _check_output_dir(path: Path | None, option: str) -> None:
+def check_output_dir(path: Path | None, option: str) -> None:
     """`OptionError` unless `path` is, or can be made, a writable directory (created now)."""
     if path is None:
         return
@@ -137,9 +137,9 @@ class WalkOptions:
             raise OptionError(f"must be positive, got {self.mu}", option="--mu", value=self.mu)
         if self.side not in SIDES:
             raise OptionError(f"must be one of {SIDES}, got {self.side!r}", option="--side", value=self.side)
-        _check_output_file(self.json_path, "--json")
-        _check_output_file(self.html_path, "--html")
-        _check_output_dir(self.plots_dir, "--plots")
+        check_output_file(self.json_path, "--json")
+        check_output_file(self.html_path, "--html")
+        check_output_dir(self.plots_dir, "--plots")
 
 
 # ------------------------------------------------------------------------------------------------
