@@ -35,6 +35,7 @@ from numpy.polynomial import chebyshev as cheb
 
 from .description import N_JOINTS, other_side
 from .gait import Gait
+from .impact import DEFAULT_MU  # one friction coefficient for the impact and the orbit's checks
 from .model import Biped, swap_roles
 
 #: Chebyshev-Lobatto nodes of the return map: 33 nodes integrate the zero dynamics of the shipped gait
@@ -44,8 +45,6 @@ DEFAULT_NODES = 33
 QUADRATURE_RTOL = 1e-8
 #: Uniformly spaced samples for the along-orbit checks (ground reaction, clearance, torques).
 DEFAULT_SAMPLES = 401
-#: Coulomb friction coefficient between sole and ground [-].
-DEFAULT_MU = 0.7
 #: An impact-compatible path has q_d'(0) parallel to Δ q_d'(1); residual below this counts as exact [-].
 IMPACT_RESIDUAL_TOL = 1e-6
 #: Largest accepted |q_d(0) - swap(q_d(1))| [rad]: the next step starts where this one ends.
