@@ -11,17 +11,11 @@ import argparse
 import sys
 from pathlib import Path
 
+from scripts._cli import OneLineParser
 from zmp_pathfollow import bench
 from zmp_pathfollow.errors import ZmpPathfollowError
 from zmp_pathfollow.gait import DEFAULT_GAIT
 from zmp_pathfollow.walk import check_output_file
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with the package's one-line error format (`error: ...`, exit status 2)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"error: {message} (see --help)\n")
 
 
 def _positive_int(text: str) -> int:
@@ -35,7 +29,7 @@ def _positive_int(text: str) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m scripts.bench",
+    p = OneLineParser(prog="python -m scripts.bench",
                 description="Time the walking simulation (continuous and sampled-data), its Pinocchio floor, "
                             "MuJoCo's PD loop on the same URDF, the analytic return map, a gait design and a "
                             "full-order Poincare step; medians over repeated runs.")

@@ -12,6 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from scripts._cli import OneLineParser
 from zmp_pathfollow import design
 from zmp_pathfollow.errors import DesignFailure, ZmpPathfollowError
 from zmp_pathfollow.gait import load_gait, save_gait
@@ -19,15 +20,8 @@ from zmp_pathfollow.model import Biped
 from zmp_pathfollow.walk import check_output_dir, check_output_file
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with the package's one-line error format (`error: ...`, exit status 2)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"error: {message} (see --help)\n")
-
-
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m scripts.design_gait",
+    p = OneLineParser(prog="python -m scripts.design_gait",
                 description="Optimise the joint path q_d(s) and the ZMP path l_d(s) of a periodic gait "
                             "(minimal integral of tau^T tau per metre) and write it as a gait file.")
     goal = p.add_mutually_exclusive_group(required=True)

@@ -12,21 +12,15 @@ import signal
 import sys
 from pathlib import Path
 
+from scripts._cli import OneLineParser
 from zmp_pathfollow.description import DEFAULT_URDF
 from zmp_pathfollow.errors import ZmpPathfollowError
 from zmp_pathfollow.gait import DEFAULT_GAIT
 from zmp_pathfollow import walk
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with the package's one-line error format (`error: ...`, exit status 2)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"error: {message} (see --help)\n")
-
-
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = OneLineParser(
         prog="python -m scripts.walk",
         description="Walk the planar biped under the ZMP path-following controller from a perturbed "
                     "start and compare the walk with the gait's analytic periodic orbit.",

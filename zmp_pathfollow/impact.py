@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .controller import path_sdot
 from .description import other_side
 from .gait import Gait
 from .model import Biped
@@ -138,10 +139,7 @@ def impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance_x: flo
     idx_new = biped.joint_indices(landing)
     new_q = q_f[idx_new].copy()
     new_dq = v_after[idx_new].copy()
-    sdot = None
-    if gait is not None:
-        tangent = gait.path(0.0)[1]
-        sdot = float(tangent @ new_dq) / float(tangent @ tangent)
+    sdot = path_sdot(gait, new_dq) if gait is not None else None
     desc = biped.description
     return ImpactResult(
         side=side, new_side=landing, q_f=q_f, v_f_before=v_before, v_f_after=v_after,
