@@ -44,16 +44,25 @@ def test_json_has_the_issues_keys_and_consistent_figures(quick, tmp_path):
     assert out["mujoco_ratio"] == pytest.approx(out["us_per_step_continuous"] / out["mujoco_us_per_step"])
     assert quick.mujoco_rk4.integrator == "RK4" and quick.mujoco_euler.integrator == "Euler"
     f = quick.floor
-    assert f.continuous == pytest.approx(4 * (f.crba + f.nonlinear_effects + f.aba) + f.rnea
-                                         + f.forward_kinematics + f.frame_placement)
-    assert f.sampled < f.continuous
-    assert out["versions"]["pin"] and out["versions"]["numba"] != "not installed"
+    assert out["pinocchio_floor_us_per_step"] == pytest.approx(4 * (f.crba + f.nonlinear_effects) + f.frame_placement)
+    assert out["pinocchio_floor_native_us_per_step"] == pytest.approx(
+        4 * (f.native_crba + f.native_nonlinear_effects) + f.native_frame_placement)
+    assert f.sampled == pytest.approx(f.native_crba + f.native_nonlinear_effects + 3 * f.native_aba
+                                      + f.native_frame_placement)
+    # every per-call figure was measured (a missing one would be 0 or NaN)
+    assert all(math.isfinite(v) and v > 0.0 for v in (f.crba, f.nonlinear_effects, f.aba, f.frame_placement,
+                                                      f.native_crba, f.native_nonlinear_effects, f.native_aba,
+                                                      f.native_frame_placement))
+    b = quick.breakdown_continuous
+    assert b.controller > 0.0 and b.dynamics > 0.0 and b.event_handling > 0.0 and b.logging > 0.0
+    assert out["versions"]["pin"] != "not installed"
     assert out["machine"]["logical_cpus"] >= 1
 
 
 def test_table_names_every_figure(quick):
     table = quick.table()
-    for label in ("real-time factor", "us per control step", "Pinocchio floor", "gap to the floor",
+    for label in ("real-time factor", "us per control step", "Pinocchio floor from Python", "Pinocchio floor in C++",
+                  "gap to it",
                   "MuJoCo RK4", "MuJoCo Euler", "controller", "plant dynamics", "integration",
                   "event handling", "logging", "bare Python loop", "return map", "gait design", "Poincare",
                   "versions: "):

@@ -1,6 +1,7 @@
 """The fast path equals the reference path to round-off: native terms, three forward dynamics (welded
-ABA, Cholesky, floating KKT), the compiled control law against `Controller.compute`, the vectorised
-configurations, and whole simulated steps (native route against the reference route)."""
+ABA, Cholesky, floating KKT), the extension's copies of the models against Pinocchio's Python ones,
+its control law against `Controller.compute`, its grid sample and RK4 step against the reference
+route's, the vectorised configurations, and whole simulated steps (native route against reference)."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,9 +9,9 @@ import pinocchio as pin
 import pytest
 
 from helpers_gait import ik_gait
-from zmp_pathfollow import kernels
+from zmp_pathfollow import native
 from zmp_pathfollow.controller import Controller, ControllerParams, native_path_stack
-from zmp_pathfollow.errors import ControlError, OptionError
+from zmp_pathfollow.errors import ControlError, ModelError, OptionError
 from zmp_pathfollow.gait import Gait
 from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel
 from zmp_pathfollow.simulate import initial_state_on_path, simulate, solve_spd
@@ -28,12 +29,7 @@ def _native9(v: np.ndarray) -> np.ndarray:
     return np.concatenate((np.zeros(3), StanceModel.to_native(v)))
 
 
-def _native_state(q, dq, s, ds) -> np.ndarray:
-    x = np.zeros(kernels.STATE_SIZE)
-    x[kernels.Y0:kernels.Y0 + 6] = StanceModel.to_native(q)
-    x[kernels.DY0:kernels.DY0 + 6] = StanceModel.to_native(dq)
-    x[kernels.S_IDX], x[kernels.DS_IDX] = s, ds
-    return x
+_native_state = native.native_state
 
 
 def test_native_map_is_a_signed_permutation_and_an_involution(rng):
@@ -134,31 +130,95 @@ def test_native_law_equals_controller_compute(biped, rng, side):
         qd, dqd, _ = gait.path(s)
         q, dq = qd + rng.normal(size=6) * 0.03, dqd * ds + rng.normal(size=6) * 0.3
         ref = ctrl.compute(side, q, dq, s, ds)
-        tau = np.zeros(6)
-        sddot = law.command(_native_state(q, dq, s, ds), tau)
+        tau, sddot = law.command(_native_state(q, dq, s, ds))
         assert sddot == pytest.approx(ref.sddot, rel=1e-12, abs=1e-11)
         np.testing.assert_allclose(StanceModel.from_native(tau), ref.tau, rtol=1e-12, atol=1e-10)
 
 
-def test_compiled_kernel_equals_its_interpreted_source(biped, rng):
-    """numba's machine code against the same function run by the Python interpreter."""
+@pytest.mark.parametrize("side", SIDES)
+def test_extension_models_are_copies_of_the_pinocchio_models(biped, rng, side):
+    """crba, nonLinearEffects, ABA and the swing sole placement of the extension's rebuilt models against
+    Pinocchio's Python bindings on the original models, at random states."""
+    stance = biped.stance_model(side)
+    for model, frame in ((stance.model, stance.swing_sole_id), (stance.welded, stance.welded_swing_sole_id)):
+        copy, data = native.native_model(model), model.createData()
+        assert (copy.nq, copy.nv) == (model.nq, model.nv)
+        for _ in range(3):
+            q, v, tau = rng.normal(size=model.nq), rng.normal(size=model.nv), rng.normal(size=model.nv) * 30.0
+            np.testing.assert_allclose(copy.crba(q), pin.crba(model, data, q), rtol=1e-14, atol=1e-14)
+            np.testing.assert_allclose(copy.nonlinear_effects(q, v), pin.nonLinearEffects(model, data, q, v),
+                                       rtol=1e-14, atol=1e-13)
+            np.testing.assert_allclose(copy.aba(q, v, tau), pin.aba(model, data, q, v, tau), rtol=1e-12, atol=1e-11)
+            pin.forwardKinematics(model, data, q)
+            np.testing.assert_allclose(copy.frame_placement(q, frame),
+                                       pin.updateFramePlacement(model, data, frame).homogeneous, rtol=0, atol=1e-15)
+
+
+def test_a_joint_the_extension_cannot_copy_is_refused_by_name():
+    model = pin.Model()
+    model.addJoint(0, pin.JointModelRevoluteUnaligned(np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)), pin.SE3.Identity(),
+                   "tilted")
+    with pytest.raises(ModelError, match="'tilted' is a JointModelRevoluteUnaligned"):
+        native.native_model(model)
+
+
+def test_same_dynamics_tells_identical_models_from_different_masses(tmp_path):
+    from zmp_pathfollow.description import DEFAULT_URDF
+    path = tmp_path / "heavy.urdf"
+    path.write_text(DEFAULT_URDF.read_text().replace('<mass value="17.0"/>', '<mass value="17.000001"/>'))
+    a, b, heavy = Biped(), Biped(), Biped(path)
+    assert native.same_dynamics(a.stance_model("left").model, b.stance_model("left").model)
+    assert not native.same_dynamics(a.stance_model("left").model, heavy.stance_model("left").model)
+    assert not native.same_dynamics(a.stance_model("left").model, a.stance_model("left").welded)
+
+
+@pytest.mark.parametrize("shared", [True, False])
+@pytest.mark.parametrize("control_rate", [None, 1000.0])
+def test_extension_sample_and_rk4_step_equal_the_reference_route(biped, rng, shared, control_rate):
+    """One grid sample (τ, wrench, swing sole) and one RK4 step of the extension against the reference
+    route's `sample` and `rk4` in role order, with the plant sharing the controller's terms (Cholesky)
+    and with its own (ABA), continuous and held."""
+    from zmp_pathfollow.simulate import _Run
     gait = ik_gait()
-    law = Controller(biped, gait).native("left")
-    qd, dqd, _ = gait.path(0.4)
-    x = _native_state(qd + rng.normal(size=6) * 0.03, dqd * 1.3 + rng.normal(size=6) * 0.3, 0.4, 1.3)
-    Mf, hf = biped.stance_model("left").native_terms(x[:9], x[9:18])
-    t_jit, t_py = np.zeros(6), np.zeros(6)
-    out_jit = kernels.control_law(law.stack, x, Mf, hf, law.params, t_jit)
-    out_py = kernels.control_law.py_func(law.stack, x, Mf, hf, law.params, t_py)
-    np.testing.assert_allclose(out_jit, out_py, rtol=1e-13)
-    np.testing.assert_allclose(t_jit, t_py, rtol=1e-13, atol=1e-12)
-    k = [rng.normal(size=kernels.STATE_SIZE) for _ in range(4)]
-    a, b = np.zeros(kernels.STATE_SIZE), np.zeros(kernels.STATE_SIZE)
-    assert kernels.rk4_finish(x, 1e-3, *k, a) and kernels.rk4_finish.py_func(x, 1e-3, *k, b)
-    np.testing.assert_array_equal(a, b)
-    np.testing.assert_allclose(a, x + 1e-3 / 6 * (k[0] + 2 * k[1] + 2 * k[2] + k[3]), rtol=1e-15, atol=1e-15)
-    k[2][5] = np.nan
-    assert not kernels.rk4_finish(x, 1e-3, *k, a)
+    ctrl = Controller(biped, gait)
+    stepper = native.stepper(biped, ctrl)
+    if not shared:
+        laws = [ctrl.native(side).law for side in SIDES]
+        models = []
+        for side in SIDES:
+            st = biped.stance_model(side)
+            models += [native.native_model(st.model), native.native_model(st.welded), st.swing_sole_id,
+                       st.welded_swing_sole_id]
+        stepper = native._stepper.Stepper(*laws, *models, False)
+    ref = _Run(biped, ctrl, 1e-3, None if control_rate is None else 1, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1)
+    for i, side in enumerate(SIDES):
+        qd, dqd, _ = gait.path(0.4)
+        q, dq = qd + rng.normal(size=6) * 0.03, dqd * 1.3 + rng.normal(size=6) * 0.3
+        x = _native_state(q, dq, 0.4, 1.3)
+        xr = np.concatenate((q, dq, (0.4, 1.3)))
+        hold = None if control_rate is None else ref.control(side, xr)
+        mode = native.CONTINUOUS if hold is None else native.CONTROL_AND_HOLD
+        out = stepper.advance(i, x, 1e-3, mode)
+        x_new, tau, sddot, fx, fz, my, sole_x, sole_z, pitch, finite = out
+        k1, tau_r, pose_r, wrench_r = ref.sample(side, xr, hold, 0.0)
+        xr_new, finite_r = ref.rk4(side, xr, 1e-3, k1, hold)
+        assert finite and finite_r
+        np.testing.assert_allclose(StanceModel.from_native(tau), tau_r, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose((fx, fz, my), wrench_r, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose((sole_x, sole_z, pitch), pose_r, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(StanceModel.from_native(x_new[native.Y0:native.Y0 + 6]), xr_new[:6], rtol=0,
+                                   atol=1e-14)
+        np.testing.assert_allclose(StanceModel.from_native(x_new[native.DY0:native.DY0 + 6]), xr_new[6:12],
+                                   rtol=0, atol=1e-11)
+        np.testing.assert_allclose(x_new[native.S_IDX:], xr_new[12:], rtol=0, atol=1e-12)
+        assert np.all(x_new[:3] == 0.0) and np.all(x_new[9:12] == 0.0)  # the root stays at rest
+        # the touchdown search's step (first stage recomputed, by ABA if unshared) and swing height
+        again = stepper.step(i, x, 1e-3, *((native.CONTINUOUS,) if hold is None else (native.HOLD, tau, sddot)))
+        np.testing.assert_allclose(again[0], x_new, rtol=1e-15, atol=1e-15)
+        assert stepper.swing_height(i, x_new) == pytest.approx(ref.swing_height(side, xr_new), abs=1e-14)
+        bad = x.copy()
+        bad[native.DY0] = np.inf
+        assert not stepper.advance(i, bad, 1e-3, native.HOLD, tau, sddot)[-1]
 
 
 def test_native_law_raises_where_compute_raises(biped):
@@ -172,7 +232,7 @@ def test_native_law_raises_where_compute_raises(biped):
         with pytest.raises(ControlError) as ref:
             ctrl.compute("left", q, np.zeros(6), 0.0, 1.0)
         with pytest.raises(ControlError) as fast:
-            ctrl.native("left").command(_native_state(q, np.zeros(6), 0.0, 1.0), np.zeros(6))
+            ctrl.native("left").command(_native_state(q, np.zeros(6), 0.0, 1.0))
         assert fast.value.s == ref.value.s == 0.0
         assert abs(fast.value.value) < 1e-9 and "denominator" in str(fast.value)
 
@@ -189,9 +249,6 @@ def test_simulated_steps_native_equal_reference(biped, control_rate):
     ref = simulate(biped, ctrl, init, steps=2, control_rate=control_rate, route="reference")
     assert fast.status == ref.status == "walking", (fast.failure, ref.failure)
     assert len(fast.log) == len(ref.log)
-    # the same right-hand side evaluations, up to a Brent iteration of a touchdown (3 stages each) that
-    # round-off may add or save
-    assert abs(fast.rhs_evaluations - ref.rhs_evaluations) <= 6
     lf, lr = fast.log, ref.log
     np.testing.assert_array_equal(lf.stance_side, lr.stance_side)
     np.testing.assert_array_equal(lf.step, lr.step)
@@ -243,8 +300,7 @@ def test_native_law_follows_a_replaced_gait_or_gains(biped, rng):
     assert law is not first
     qd, dqd, _ = ctrl.gait.path(0.4)
     q, dq = qd + rng.normal(size=6) * 0.03, dqd * 1.3 + rng.normal(size=6) * 0.3
-    tau = np.zeros(6)
-    sddot = law.command(_native_state(q, dq, 0.4, 1.3), tau)
+    tau, sddot = law.command(_native_state(q, dq, 0.4, 1.3))
     ref = ctrl.compute("left", q, dq, 0.4, 1.3)
     assert sddot == pytest.approx(ref.sddot, rel=1e-12, abs=1e-11)
     np.testing.assert_allclose(StanceModel.from_native(tau), ref.tau, rtol=1e-12, atol=1e-10)

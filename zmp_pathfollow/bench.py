@@ -5,14 +5,18 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
 
 - walk: wall time of `simulate` (continuous controller, and sampled-data at 1 kHz), µs per control
   step = wall / (simulated time / dt), real-time factor = simulated time / wall;
-- breakdown: each part of one native-route step timed alone on a mid-step state (controller, plant
-  dynamics, RK4 combinations, event handling = the grid sample's wrench, swing sole and checks,
-  logging), times its count per step; the rest of the measured step is the Python loop around them;
-- bare loop: a straight-line Python loop making only the calls one step needs (Pinocchio and the
-  compiled kernels, no checks or logging): what the simulator's bookkeeping costs on top of it;
-- floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA
-  per plant evaluation, RNEA + forward kinematics + frame placement per grid sample), each timed alone
-  and summed: what a Python loop around Pinocchio cannot beat;
+- breakdown: each part of one native-route step timed alone at a mid-step state and multiplied by its
+  count per step: controller (crba + nonLinearEffects + eqs. 17-29, timed inside the extension),
+  plant dynamics (the Cholesky solve on shared terms, or ABA), event handling (swing sole placement
+  in the extension, then the ZMP and the checks in Python), logging; integration is the extension
+  call's own rest (RK4 combinations, argument and result conversion); the rest of the measured step
+  is the Python loop;
+- bare loop: a straight-line Python loop making only the extension's calls (no checks or logging):
+  what the simulator's bookkeeping costs on top of it;
+- floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA per
+  plant evaluation that cannot share them, one frame placement per grid sample), each timed alone and
+  summed, both from Python (what a Python loop around Pinocchio cannot beat) and from C++ inside the
+  extension (what this route cannot beat);
 - optionally (`with_reference`) the role-ordered numpy route, `simulate(..., route="reference")`;
 - peer: MuJoCo stepping the same URDF at 1 kHz under a Python PD loop (`peer.mujoco_pd_walk`), RK4
   (like for like: `mujoco_ratio`) and its default Euler; ratio = our cost per simulated second over
@@ -21,7 +25,7 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   request, s) and one full-order Poincaré map evaluation (one simulated step from the post-impact
   state to the next impact, log thinned to the touchdown row, ms).
 
-JIT compilation of the native kernels (numba) happens in a warm-up walk before any timing.
+A warm-up walk of each mode runs before any timing.
 """
 from __future__ import annotations
 
@@ -39,11 +43,12 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import analysis, design, kernels, peer
+from . import analysis, design, native, peer
 from .controller import Controller
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
-from .model import Biped, StanceModel
+from .description import SIDES
+from .model import Biped
 from .simulate import SimulationResult, _NativeRun, initial_state_on_path, simulate
 
 #: Simulated steps of each benchmark walk.
@@ -96,9 +101,9 @@ class WalkTiming:
 class Breakdown:
     """Cost of one native-route control step [µs] by part (count per step x per-call median).
 
-    `bare_loop`: a straight-line Python loop making only the calls one step needs (the Pinocchio calls
-    and the compiled kernels, no checks, statistics, logging or touchdown search): the best a Python
-    loop around these calls does; `measured` minus it is the hybrid simulator's bookkeeping.
+    `bare_loop`: a straight-line Python loop making only the extension's calls (no checks, statistics,
+    logging or touchdown search): the best a Python loop around them does; `measured` minus it is the
+    hybrid simulator's bookkeeping.
     """
 
     controller: float
@@ -118,16 +123,44 @@ class Breakdown:
 
 @dataclass(frozen=True)
 class Floor:
-    """The Pinocchio calls of one step timed alone [µs]: per call, and summed per mode."""
+    """The Pinocchio calls of one native-route step timed alone [µs]: per call from Python and from C++
+    (`native_*`, inside the extension), and summed per mode (`python_*` from Python).
+
+    Continuous: 4 x (crba + nonLinearEffects), the plant sharing them, and one frame placement.
+    Sampled-data at the integration rate: one crba + nonLinearEffects at the sample, 3 ABA, one
+    frame placement.
+    """
 
     crba: float
     nonlinear_effects: float
     aba: float
-    rnea: float
-    forward_kinematics: float
     frame_placement: float
-    continuous: float
-    sampled: float
+    native_crba: float
+    native_nonlinear_effects: float
+    native_aba: float
+    native_frame_placement: float
+
+    @staticmethod
+    def _sums(crba: float, nle: float, aba: float, ufp: float) -> tuple[float, float]:
+        return 4 * (crba + nle) + ufp, (crba + nle) + 3 * aba + ufp
+
+    @property
+    def python_continuous(self) -> float:
+        return self._sums(self.crba, self.nonlinear_effects, self.aba, self.frame_placement)[0]
+
+    @property
+    def python_sampled(self) -> float:
+        return self._sums(self.crba, self.nonlinear_effects, self.aba, self.frame_placement)[1]
+
+    @property
+    def continuous(self) -> float:
+        return self._sums(self.native_crba, self.native_nonlinear_effects, self.native_aba,
+                          self.native_frame_placement)[0]
+
+    @property
+    def sampled(self) -> float:
+        return self._sums(self.native_crba, self.native_nonlinear_effects, self.native_aba,
+                          self.native_frame_placement)[1]
 
 
 @dataclass(frozen=True)
@@ -148,7 +181,6 @@ class BenchResult:
     design_s: float | None
     design_status: str
     poincare_step_ms: float
-    jit_warmup_s: float
     reference: tuple[WalkTiming, WalkTiming] | None = None
 
     @property
@@ -163,8 +195,10 @@ class BenchResult:
             "rtf_sampled": self.sampled.real_time_factor,
             "us_per_step_continuous": self.continuous.us_per_step,
             "us_per_step_sampled": self.sampled.us_per_step,
-            "pinocchio_floor_us_per_step": self.floor.continuous,
-            "pinocchio_floor_us_per_step_sampled": self.floor.sampled,
+            "pinocchio_floor_us_per_step": self.floor.python_continuous,
+            "pinocchio_floor_us_per_step_sampled": self.floor.python_sampled,
+            "pinocchio_floor_native_us_per_step": self.floor.continuous,
+            "pinocchio_floor_native_us_per_step_sampled": self.floor.sampled,
             "mujoco_us_per_step": self.mujoco_rk4.us_per_step,
             "mujoco_ratio": self.mujoco_ratio,
             "mujoco_euler_us_per_step": self.mujoco_euler.us_per_step,
@@ -173,7 +207,6 @@ class BenchResult:
             "design_s": self.design_s,
             "design_status": self.design_status,
             "poincare_step_ms": self.poincare_step_ms,
-            "jit_warmup_s": self.jit_warmup_s,
             "machine": asdict(self.machine),
             "versions": self.versions,
             "repeats": self.repeats,
@@ -182,7 +215,9 @@ class BenchResult:
             "breakdown_us": {
                 mode: {**asdict(b), "loop": b.loop}
                 for mode, b in (("continuous", self.breakdown_continuous), ("sampled", self.breakdown_sampled))},
-            "floor_us": asdict(self.floor),
+            "floor_us": {**asdict(self.floor), "python_continuous": self.floor.python_continuous,
+                         "python_sampled": self.floor.python_sampled, "continuous": self.floor.continuous,
+                         "sampled": self.floor.sampled},
             "reference_route": None if self.reference is None else {
                 "continuous": asdict(self.reference[0]), "sampled": asdict(self.reference[1])},
             "mujoco": {name: {**asdict(p), "fell": p.fell}
@@ -199,8 +234,7 @@ class BenchResult:
             f"machine: {self.machine.cpu_model} ({self.machine.logical_cpus} logical CPUs), "
             f"{self.machine.platform}, OMP_NUM_THREADS={self.machine.omp_num_threads}",
             "versions: " + ", ".join(f"{k} {v}" for k, v in self.versions.items()),
-            f"medians over {self.repeats} runs; {WALK_STEPS} steps of the default gait at dt = {DT * 1e3:g} ms RK4; "
-            f"numba JIT warm-up {self.jit_warmup_s:.2f} s excluded",
+            f"medians over {self.repeats} runs; {WALK_STEPS} steps of the default gait at dt = {DT * 1e3:g} ms RK4",
             "",
             f"{'':34s}{'continuous':>14s}{'sampled 1 kHz':>16s}",
             f"{'wall time [s]':34s}{c.wall_time:14.3f}{s.wall_time:16.3f}",
@@ -208,17 +242,20 @@ class BenchResult:
             f"{'real-time factor':34s}{c.real_time_factor:14.1f}{s.real_time_factor:16.1f}",
             f"{'  (fastest run)':34s}{c.best_real_time_factor:14.1f}{s.best_real_time_factor:16.1f}",
             f"{'  controller [us/step]':34s}{bc.controller:14.1f}{bs.controller:16.1f}",
-            f"{'  plant dynamics (ABA)':34s}{bc.dynamics:14.1f}{bs.dynamics:16.1f}",
-            f"{'  integration (RK4 glue)':34s}{bc.integration:14.1f}{bs.integration:16.1f}",
-            f"{'  event handling (wrench, sole)':34s}{bc.event_handling:14.1f}{bs.event_handling:16.1f}",
+            f"{'  plant dynamics (Cholesky, ABA)':34s}{bc.dynamics:14.1f}{bs.dynamics:16.1f}",
+            f"{'  integration (RK4, conversions)':34s}{bc.integration:14.1f}{bs.integration:16.1f}",
+            f"{'  event handling (sole, checks)':34s}{bc.event_handling:14.1f}{bs.event_handling:16.1f}",
             f"{'  logging':34s}{bc.logging:14.1f}{bs.logging:16.1f}",
             f"{'  Python loop (rest)':34s}{bc.loop:14.1f}{bs.loop:16.1f}",
             f"{'bare Python loop, same calls':34s}{bc.bare_loop:14.1f}{bs.bare_loop:16.1f}",
             *([] if self.reference is None else [
                 f"{'reference route [us/step]':34s}{self.reference[0].us_per_step:14.1f}"
                 f"{self.reference[1].us_per_step:16.1f}"]),
-            f"{'Pinocchio floor [us/step]':34s}{f.continuous:14.1f}{f.sampled:16.1f}",
-            f"{'gap to the floor':34s}{c.us_per_step / f.continuous:13.2f}x{s.us_per_step / f.sampled:15.2f}x",
+            f"{'Pinocchio floor from Python':34s}{f.python_continuous:14.1f}{f.python_sampled:16.1f}",
+            f"{'  gap to it':34s}{c.us_per_step / f.python_continuous:13.2f}x"
+            f"{s.us_per_step / f.python_sampled:15.2f}x",
+            f"{'Pinocchio floor in C++':34s}{f.continuous:14.1f}{f.sampled:16.1f}",
+            f"{'  gap to it':34s}{c.us_per_step / f.continuous:13.2f}x{s.us_per_step / f.sampled:15.2f}x",
             f"{'MuJoCo RK4 PD loop [us/step]':34s}{m4.us_per_step:14.1f}"
             f"   (its robot {'falls' if m4.fell else 'stays up'}: a joint PD loop does not balance it)",
             f"{'  ratio ours / MuJoCo RK4':34s}{c.us_per_step / m4.us_per_step:13.2f}x"
@@ -227,9 +264,11 @@ class BenchResult:
             f"{'  ratio ours / MuJoCo Euler':34s}{c.us_per_step / me.us_per_step:13.2f}x"
             f"{s.us_per_step / me.us_per_step:15.2f}x",
             "",
-            f"Pinocchio per call [us]: crba {f.crba:.2f}, nonLinearEffects {f.nonlinear_effects:.2f} (9 dof), "
-            f"aba {f.aba:.2f} (6 dof), rnea {f.rnea:.2f}, forwardKinematics {f.forward_kinematics:.2f}, "
-            f"updateFramePlacement {f.frame_placement:.2f}",
+            f"Pinocchio per call from Python [us]: crba {f.crba:.2f}, nonLinearEffects {f.nonlinear_effects:.2f} "
+            f"(9 dof), aba {f.aba:.2f} (6 dof), updateFramePlacement {f.frame_placement:.2f}",
+            f"Pinocchio per call in C++ [us]: crba {f.native_crba:.2f}, nonLinearEffects "
+            f"{f.native_nonlinear_effects:.2f}, aba {f.native_aba:.2f}, updateFramePlacement "
+            f"{f.native_frame_placement:.2f}",
             f"analytic return map: {self.return_map_ms:.2f} ms per gait",
             f"gait design (step {DESIGN_STEP_LENGTH} m, ZMP travel {DESIGN_ZMP_TRAVEL} m): {design_s}",
             f"full-order Poincare map (one step from the impact state): {self.poincare_step_ms:.1f} ms",
@@ -255,7 +294,7 @@ def machine() -> Machine:
 def versions() -> dict[str, str]:
     """Versions of the libraries on the timed paths."""
     out = {"python": platform.python_version()}
-    for dist in ("pin", "numpy", "scipy", "numba", "mujoco", "zmp_pathfollow"):
+    for dist in ("pin", "numpy", "scipy", "mujoco", "zmp_pathfollow"):
         try:
             out[dist] = importlib.metadata.version(dist)
         except importlib.metadata.PackageNotFoundError:
@@ -295,79 +334,55 @@ def walk_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, c
                       us_per_step=wall / (sim_t / DT) * 1e6, real_time_factor=sim_t / wall, samples=samples)
 
 
-def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: int, side: str = "left") -> Floor:
-    """Each Pinocchio call of one step timed alone at a mid-step state, and their sums per step.
+def _mid_step(gait: Gait) -> np.ndarray:
+    """A native state in mid-step (s = 0.5) moving along the path, with a 0.02 rad error in every joint."""
+    qd, dqd, _ = gait.path(0.5)
+    return native.native_state(qd + 0.02, dqd * 1.2, 0.5, 1.2)
 
-    Continuous: 4 x (crba + nonLinearEffects) on the controller's model and 4 ABA on the plant's, plus
-    one RNEA (ground wrench), forward kinematics and frame placement (swing sole) per grid sample.
-    Sampled-data at the integration rate: one controller evaluation per step instead of four.
-    """
-    c_st, p_st = controller.biped.stance_model(side), plant.stance_model(side)
-    qd, dqd, ddqd = gait.path(0.5)
-    y, dy, ddy = StanceModel.to_native(qd), StanceModel.to_native(dqd), StanceModel.to_native(ddqd)
-    q9, v9, a9 = (np.concatenate((np.zeros(3), v)) for v in (y, dy, ddy))
+
+def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: int, side: str = "left") -> Floor:
+    """Each Pinocchio call of one native-route step timed alone at a mid-step state, from Python on the
+    Python models and from C++ inside the extension (`Stepper.time_calls`), and their sums (`Floor`)."""
+    st = controller.biped.stance_model(side)
+    x = _mid_step(gait)
+    q9, v9, y, dy = x[:9], x[9:18], x[native.Y0:native.Y0 + 6], x[native.DY0:native.DY0 + 6]
     tau = np.zeros(6)
-    m, d = c_st.model, c_st.data
-    pm, pd = p_st.model, p_st.data
-    wm, wd, fid = p_st.welded, p_st.welded_data, p_st.welded_swing_sole_id
+    m, d = st.model, st.data
+    wm, wd, fid = st.welded, st.welded_data, st.swing_sole_id
     crba = _median_call_us(lambda: pin.crba(m, d, q9), repeats)
     nle = _median_call_us(lambda: pin.nonLinearEffects(m, d, q9, v9), repeats)
     aba = _median_call_us(lambda: pin.aba(wm, wd, y, dy, tau), repeats)
-    rnea = _median_call_us(lambda: pin.rnea(pm, pd, q9, v9, a9), repeats)
-    fk = _median_call_us(lambda: pin.forwardKinematics(wm, wd, y), repeats)
-    ufp = _median_call_us(lambda: pin.updateFramePlacement(wm, wd, fid), repeats)
-    sample = rnea + fk + ufp
-    return Floor(crba=crba, nonlinear_effects=nle, aba=aba, rnea=rnea, forward_kinematics=fk,
-                 frame_placement=ufp, continuous=4 * (crba + nle + aba) + sample,
-                 sampled=(crba + nle) + 4 * aba + sample)
+    ufp = _median_call_us(lambda: pin.updateFramePlacement(m, d, fid), repeats)
+    inside = _native_calls(plant, controller, x, repeats, side)
+    return Floor(crba=crba, nonlinear_effects=nle, aba=aba, frame_placement=ufp, native_crba=inside["crba"],
+                 native_nonlinear_effects=inside["nonlinear_effects"], native_aba=inside["aba"],
+                 native_frame_placement=inside["frame_placement"])
+
+
+def _native_calls(plant: Biped, controller: Controller, x: np.ndarray, repeats: int, side: str) -> dict[str, float]:
+    """Median over `repeats` of the extension's own per-call timings [µs] (`Stepper.time_calls`)."""
+    stepper = native.stepper(plant, controller)
+    runs = [stepper.time_calls(SIDES.index(side), x, 20000) for _ in range(max(repeats, 3))]
+    return {key: statistics.median(r[key] for r in runs) for key in runs[0]}
 
 
 def bare_loop_us(plant: Biped, controller: Controller, gait: Gait, sampled: bool, repeats: int,
                  side: str = "left", steps: int = 500) -> float:
-    """Median cost of one step of a straight-line loop with only the calls a step needs [µs] (`Breakdown`).
+    """Median cost of one step of a straight-line loop making only the extension's calls [µs] (`Breakdown`).
 
-    From the post-impact state on the path, `steps` RK4 steps at dt: the controller at every stage
-    (continuous) or once per step (sampled), ABA at every stage, at each grid sample the RNEA wrench
-    and the swing sole's forward kinematics and placement.
+    From the post-impact state on the path, `steps` calls of `Stepper.advance` (grid sample and RK4
+    step at dt), the controller at every stage (continuous) or at every sample, held (sampled).
     """
-    law, stance = controller.native(side), plant.stance_model(side)
-    cm, cd, stack, params = law.model, law.data, law.stack, law.params
-    wm, wd, pm, pd, fid = stance.welded, stance.welded_data, stance.model, stance.data, stance.welded_swing_sole_id
-    crba, nle, aba, rnea = pin.crba, pin.nonLinearEffects, pin.aba, pin.rnea
-    fk, ufp = pin.forwardKinematics, pin.updateFramePlacement
-    control, stage, deriv, finish, axpy = (kernels.control_law, kernels.derivative_and_stage, kernels.derivative,
-                                           kernels.rk4_finish, kernels.axpy)
+    stepper = native.stepper(plant, controller)
+    advance, i = stepper.advance, SIDES.index(side)
+    mode = native.CONTROL_AND_HOLD if sampled else native.CONTINUOUS
     qd, dqd, _ = gait.path(0.0)
-    xs = np.zeros(kernels.STATE_SIZE)
-    q9, v9, y, dy = xs[:9], xs[9:18], xs[3:9], xs[12:18]
-    k2, k3, k4 = (np.zeros(kernels.STATE_SIZE) for _ in range(3))
-    tau = np.zeros(6)
-    h = DT
+    x0 = native.native_state(qd, dqd, 0.0, 1.0)
 
     def run() -> None:
-        x = np.zeros(kernels.STATE_SIZE)
-        x[3:9], x[12:18], x[kernels.DS_IDX] = StanceModel.to_native(qd), StanceModel.to_native(dqd), 1.0
+        x = x0
         for _ in range(steps):
-            xq9, xv9 = x[:9], x[9:18]
-            sdd = control(stack, x, crba(cm, cd, xq9), nle(cm, cd, xq9, xv9), params, tau)[0]
-            k1 = np.zeros(kernels.STATE_SIZE)
-            deriv(x, aba(wm, wd, x[3:9], x[12:18], tau), sdd, k1)
-            rnea(pm, pd, xq9, xv9, k1[9:18])[:3].tolist()
-            fk(wm, wd, x[3:9])
-            ufp(wm, wd, fid).homogeneous
-            axpy(x, 0.5 * h, k1, xs)
-            if not sampled:
-                sdd = control(stack, xs, crba(cm, cd, q9), nle(cm, cd, q9, v9), params, tau)[0]
-            stage(xs, aba(wm, wd, y, dy, tau), sdd, k2, x, 0.5 * h, xs)
-            if not sampled:
-                sdd = control(stack, xs, crba(cm, cd, q9), nle(cm, cd, q9, v9), params, tau)[0]
-            stage(xs, aba(wm, wd, y, dy, tau), sdd, k3, x, h, xs)
-            if not sampled:
-                sdd = control(stack, xs, crba(cm, cd, q9), nle(cm, cd, q9, v9), params, tau)[0]
-            deriv(xs, aba(wm, wd, y, dy, tau), sdd, k4)
-            out = np.empty(kernels.STATE_SIZE)
-            finish(x, h, k1, k2, k3, k4, out)
-            x = out
+            x = advance(i, x, DT, mode)[0]
 
     run()
     return statistics.median(timeit.repeat(run, number=1, repeat=max(repeats, 3))) / steps * 1e6
@@ -377,51 +392,31 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
               repeats: int, side: str = "left") -> Breakdown:
     """Parts of one native-route step, each timed alone at a mid-step state (module docstring)."""
     run = _NativeRun(plant, controller, DT, 1 if sampled else None, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1)
-    qd, dqd, _ = gait.path(0.5)
-    x = run.enter(side, qd, dqd * 1.2, 0.5, 1.2)
-    law = controller.native(side)
-    stance = plant.stance_model(side)
-    tau = np.zeros(6)
-    sddot = law.command(x, tau)
-    ddy = stance.native_forward_dynamics(x[3:9], x[12:18], tau)
-    k = [np.zeros(kernels.STATE_SIZE) for _ in range(4)]
-    xs, out = np.zeros(kernels.STATE_SIZE), np.zeros(kernels.STATE_SIZE)
-    ctrl = _median_call_us(lambda: law.command(x, tau), repeats)
-    dyn = _median_call_us(lambda: pin.aba(stance.welded, stance.welded_data, x[3:9], x[12:18], tau), repeats)
+    x = _mid_step(gait)
+    inside = _native_calls(plant, controller, x, repeats, side)
+    mode = native.CONTROL_AND_HOLD if sampled else native.CONTINUOUS
+    advance, i = run._stepper.advance, SIDES.index(side)
+    call = _median_call_us(lambda: advance(i, x, DT, mode), repeats)
+    # continuous: the law and the plant's Cholesky solve at all 4 stages; sampled: the law and the
+    # solve at the sample, ABA at the 3 inner stages
+    n_ctrl = 1 if sampled else 4
+    ctrl = n_ctrl * inside["control_law"]
+    dyn = n_ctrl * inside["cholesky_solve"] + (3 * inside["aba"] if sampled else 0.0)
+    _, _, _, tau, pose, wrench, _ = run.advance(side, x, DT, None, sampled, 0.0)
+    s, ds, l_d = float(x[native.S_IDX]), float(x[native.DS_IDX]), gait.zmp(0.5)
 
-    def integration() -> None:
-        kernels.derivative(x, ddy, sddot, k[0])
-        kernels.axpy(x, 0.5e-3, k[0], xs)
-        kernels.derivative_and_stage(x, ddy, sddot, k[1], x, 0.5e-3, xs)
-        kernels.derivative_and_stage(x, ddy, sddot, k[2], x, 1e-3, xs)
-        kernels.derivative(x, ddy, sddot, k[3])
-        kernels.rk4_finish(x, 1e-3, k[0], k[1], k[2], k[3], out)
-
-    integ = _median_call_us(integration, repeats)
-    l_d = gait.zmp(0.5)
-
-    k1 = np.zeros(kernels.STATE_SIZE)
-    kernels.derivative(x, ddy, sddot, k1)
-
-    def events():
-        pose, wrench = run.events(side, x, k1, 0.0)
+    def checks():
         r_x, r_z = wrench[0], wrench[1]
         zmp = -wrench[2] / r_z
-        run.check(pose, 0.5, 1.2, r_x, r_z, zmp, abs(r_x) / r_z, 0.0, run.heel_x, run.toe_x, 1e-3, 1.1)
-        return pose, wrench, zmp
+        run.check(pose, s, ds, r_x, r_z, zmp, abs(r_x) / r_z, 0.0, run.heel_x, run.toe_x, 1e-3, 1.1)
+        return zmp
 
-    ev = _median_call_us(events, repeats)
-    pose, wrench, zmp = events()
-    log = run.log
-
-    def record() -> None:
-        run.record(side, x, tau, pose, zmp, l_d, wrench, 0.0)
-
-    logging = _median_call_us(record, repeats)
-    log.rows.clear()
-    n_ctrl = 1 if sampled else 4
-    return Breakdown(controller=n_ctrl * ctrl, dynamics=4 * dyn, integration=integ, event_handling=ev,
-                     logging=logging, measured=measured.us_per_step,
+    ev = inside["frame_placement"] + _median_call_us(checks, repeats)
+    zmp = checks()
+    logging = _median_call_us(lambda: run.record(side, x, tau, pose, zmp, l_d, wrench, 0.0), repeats)
+    run.log.rows.clear()
+    return Breakdown(controller=ctrl, dynamics=dyn, integration=call - ctrl - dyn - inside["frame_placement"],
+                     event_handling=ev, logging=logging, measured=measured.us_per_step,
                      bare_loop=bare_loop_us(plant, controller, gait, sampled, repeats, side))
 
 
@@ -473,11 +468,9 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
         raise GaitError(f"the gait has no stable periodic orbit to benchmark on (failed: {failed})",
                         path=gait.source)
     sdot = orbit.sdot_after_impact
-    t0 = time.perf_counter()
     warm = initial_state_on_path(gait, sdot=sdot)
-    simulate(plant, controller, warm, steps=1, dt=DT)  # numba JIT (or its cache) before any timing
+    simulate(plant, controller, warm, steps=1, dt=DT)  # first calls (imports, caches) before any timing
     simulate(plant, controller, warm, steps=1, dt=DT, control_rate=CONTROL_RATE)
-    jit = time.perf_counter() - t0
     say("walks")
     cont = walk_timing(plant, controller, gait, sdot, None, repeats, steps)
     samp = walk_timing(plant, controller, gait, sdot, CONTROL_RATE, repeats, steps)
@@ -504,7 +497,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     return BenchResult(machine=machine(), versions=versions(), repeats=repeats, continuous=cont, sampled=samp,
                        breakdown_continuous=bc, breakdown_sampled=bs, floor=floor, mujoco_rk4=m4,
                        mujoco_euler=me, return_map_ms=rmap, design_s=design_s, design_status=design_status,
-                       poincare_step_ms=pstep, jit_warmup_s=jit, reference=reference)
+                       poincare_step_ms=pstep, reference=reference)
 
 
 def median_peer(gait: Gait, step_duration: float, steps: int, integrator: str, repeats: int) -> peer.PeerTiming:

@@ -15,16 +15,15 @@ route. Everything is evaluated at the actual state with the controller's own `Bi
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
-from . import kernels
+from . import _stepper
 from .errors import ControlError
 from .gait import Gait
 from .model import Biped, SingleSupport, StanceModel
+from .native import Singular, native_model
 
 #: Finite-time exponent ν of the Bhat-Bernstein feedback (dimensionless, 0 < ν < 1).
 DEFAULT_NU = 0.7
@@ -178,52 +177,37 @@ def native_path_stack(gait: Gait) -> np.ndarray:
 class NativeLaw:
     """`Controller.command` for one stance side, in the controller model's native coordinates.
 
-    The state is the kernels' native vector x = (q9, v9, s, ṡ) (`kernels`), q9 = (0, 0, 0, y),
-    y = S q; the output is τ_y = S τ. One `crba` and one `nonLinearEffects` on the re-rooted model give
-    M_f and h_f; `kernels.control_law` does eqs. 17-29 on them (ZMP row a = M_f[2, 3:] + l_d M_f[1, 3:],
-    b = h_f[2] + l_d h_f[1]) with no permutation or sign flip.
+    The state is the native vector x = (q9, v9, s, ṡ) (`native`), q9 = (0, 0, 0, y), y = S q; the
+    output is τ_y = S τ. The extension's `Law` runs one `crba` and one `nonLinearEffects` on its copy
+    of the re-rooted model and eqs. 17-29 on M_f and h_f (ZMP row a = M_f[2, 3:] + l_d M_f[1, 3:],
+    b = h_f[2] + l_d h_f[1]), with no permutation or sign flip.
     """
 
     def __init__(self, controller: Controller, side: str):
-        stance = controller.biped.stance_model(side)
         self.side = side
         #: what the law was built from (`Controller.native` rebuilds it when one is replaced)
         self.source = (controller.biped, controller.gait, controller.params)
-        self.model, self.data = stance.model, stance.data
-        self.stack = native_path_stack(controller.gait)
         p, gait = controller.params, controller.gait
-        #: (l_d(0) [m], dl_d/ds [m], ν, ε [s]) as the kernel takes them
-        self.params = np.array([gait.zmp_start, gait.zmp_end - gait.zmp_start, p.nu, p.epsilon], dtype=float)
+        self.stack = native_path_stack(gait)
         self.singular_tol = float(p.singular_tol)
-        self.command_views = _bound_command(self)
+        self.law = _stepper.Law(native_model(controller.biped.stance_model(side).model), self.stack,
+                                gait.zmp_start, gait.zmp_end - gait.zmp_start, p.nu, p.epsilon, self.singular_tol)
 
-    def command(self, x: np.ndarray, tau: np.ndarray) -> float:
-        """Writes τ_y into `tau` and returns s̈; `ControlError` as `Controller.compute` if eq. 28 is singular."""
-        return self.command_views(x, x[:9], x[9:18], tau)
+    def command(self, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """(τ_y, s̈) at the native state x; `ControlError` as `Controller.compute` if eq. 28 is singular."""
+        try:
+            return self.law.command(x)
+        except Singular:
+            raise self.singular() from None
 
-    def singular(self, x: np.ndarray, den: float, scale: float) -> ControlError:
-        """The error `Controller.compute` raises when eq. 28's denominator vanishes at the state x."""
-        s = float(x[kernels.S_IDX])
+    def singular(self) -> ControlError:
+        """The error `Controller.compute` raises, for the law's last evaluation (where eq. 28's
+        denominator vanished: `native.Singular`)."""
+        s, den, scale = self.law.last_s, self.law.last_den, self.law.last_scale
         return ControlError(
             f"eq. 28 denominator (N_0 + l_d N_L) q_d' = {den:.3e} vanishes at s = {s:.6f} "
             f"(relative {abs(den) / scale if scale > 0 else 0.0:.2e} <= {self.singular_tol:.1e})",
             s=s, value=den)
-
-
-def _bound_command(law: NativeLaw) -> Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], float]:
-    """`NativeLaw.command` with the views q9 = x[:9], v9 = x[9:18] made once by the caller, and every
-    model, array and routine bound in a closure: the simulator calls it four times per RK4 step, where
-    attribute look-ups cost as much as the arithmetic."""
-    model, data, stack, params, tol = law.model, law.data, law.stack, law.params, law.singular_tol
-    crba, nle, control_law = pin.crba, pin.nonLinearEffects, kernels.control_law
-
-    def command_views(x: np.ndarray, q9: np.ndarray, v9: np.ndarray, tau: np.ndarray) -> float:
-        sddot, den, scale = control_law(stack, x, crba(model, data, q9), nle(model, data, q9, v9), params, tau)
-        if not abs(den) > tol * scale:
-            raise law.singular(x, den, scale)
-        return sddot
-
-    return command_views
 
 
 def path_sdot(gait: Gait, dq: np.ndarray, s: float = 0.0) -> float:

@@ -15,11 +15,13 @@ grid samples from the plant's own wrench at its own q̈.
 
 Routes (`route`): "native" (the default) integrates the same equations in the native coordinates of
 the stance models re-rooted at the stance sole (`StanceModel`): x = (0, 0, 0, y, 0, 0, 0, ẏ, s, ṡ)
-with y = S q, the controller's `NativeLaw` (crba + nonLinearEffects, eqs. 17-29 compiled by numba),
-the plant's ÿ by ABA on its own welded stance model, at grid samples the plant's ground wrench by RNEA
-and its swing sole by forward kinematics; role order only in the log (converted once, at the end)
-and at impacts. "reference" is the role-ordered numpy route (`Controller.command`, `Biped.support`,
-Cholesky). `tests/test_fastpath.py` shows the two agree to round-off, step by step.
+with y = S q, each grid sample and its RK4 step one call of the C++ extension (`native`): one crba
+and one nonLinearEffects per controller evaluation feed the law, the ground wrench, the swing sole and,
+when the plant's model equals the controller's, the plant's ÿ (Cholesky); a plant with other dynamics
+gets its ÿ from its own welded stance model's ABA and its wrench from its own terms. Role order only
+in the log (converted once, at the end) and at impacts. "reference" is the role-ordered numpy route
+(`Controller.command`, `Biped.support`, Cholesky). `tests/test_fastpath.py` shows the two agree to
+round-off, step by step.
 
 Touchdown: the swing sole origin's height z (flat landing: z is the sole's height) crosses 0 while
 descending, once the swing sole has risen above `lift_height` (or at once for a start with s > 0 and
@@ -49,11 +51,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 from scipy.linalg.lapack import dposv as _dposv
 from scipy.optimize import brentq
 
-from . import kernels
+from . import native
 from .controller import Controller
 from .description import SIDES
 from .errors import ControlError, OptionError
@@ -350,6 +351,16 @@ class _Run:
         k1, tau, support, ddq = self.stage(side, x, hold, True, stance_x)
         return k1, tau, support.swing_pose, support.wrench(ddq)
 
+    def advance(self, side: str, x: np.ndarray, h: float, hold, control_now: bool, stance_x: float):
+        """The grid sample at x and the RK4 step of length h from it: (x_new, finite, ẋ, τ, swing sole
+        pose, wrench, hold). `control_now`: a control instant of the sampled-data mode, whose (τ, s̈)
+        is computed here and returned as the new hold."""
+        if control_now:
+            hold = self.control(side, x)
+        k1, tau, pose, wrench = self.sample(side, x, hold, stance_x)
+        x_new, finite = self.rk4(side, x, h, k1, hold)
+        return x_new, finite, k1, tau, pose, wrench, hold
+
     def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> tuple[np.ndarray, bool]:
         """One classical RK4 step of length h from x, with k1 = ẋ(x) already known; and whether it is finite."""
         k2 = self.stage(side, x + (0.5 * h) * k1, hold)[0]
@@ -381,6 +392,7 @@ class _Run:
         """Integrate from x until touchdown; apply the impact. Returns the record and the new x."""
         dt, gait = self.dt, self.gait
         heel_x, toe_x, scuff = self.heel_x, self.toe_x, self.scuff_tolerance
+        mu, max_step_time, log_every = self.mu, self.max_step_time, self.log_every
         s_high = 1.0 + self.touchdown_window
         si = self.S_INDEX
         zmp_start, zmp_slope = gait.zmp_start, gait.zmp_end - gait.zmp_start  # l_d(s), `Gait.zmp`
@@ -391,9 +403,8 @@ class _Run:
         k = 0
         while True:
             self.t = t_start + k * dt
-            if self.n_hold is not None and k % self.n_hold == 0:
-                hold = self.control(side, x)
-            k1, tau, pose, wrench = self.sample(side, x, hold, stance_x)
+            control_now = self.n_hold is not None and k % self.n_hold == 0
+            x_new, finite, k1, tau, pose, wrench, hold = self.advance(side, x, dt, hold, control_now, stance_x)
             z = pose[1]
             if armed and z <= 0.0:
                 x_prev, k1_prev, hold_prev, t_prev = prev
@@ -426,8 +437,15 @@ class _Run:
             ratio = abs(r_x) / r_z if r_z > 0.0 else math.inf
             if ratio > max_fric:
                 max_fric = ratio
-            failure = self.check(pose, s, ds, r_x, r_z, zmp, ratio, t_start, heel_x, toe_x, scuff, s_high)
-            if failure is not None or k % self.log_every == 0:
+            # the conditions of `check`, inline on the hot path: only a sample that may fail pays for the
+            # call, and `check` alone decides and names the failure
+            sn = math.sin(pose[2])
+            low = min(z - sn * heel_x, z - sn * toe_x)
+            failure = None
+            if not (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0 and low >= -scuff
+                    and self.t - t_start <= max_step_time and s <= s_high):
+                failure = self.check(pose, s, ds, r_x, r_z, zmp, ratio, t_start, heel_x, toe_x, scuff, s_high)
+            if failure is not None or k % log_every == 0:
                 self.record(side, x, tau, pose, zmp, l_d, wrench, stance_x)
             if failure is not None:
                 raise _Failed(failure)
@@ -435,7 +453,6 @@ class _Run:
             # run started mid-step (s > 0) with the swing sole in the air is armed at once.
             if not armed and (z > self.lift_height or (k == 0 and s > 0.0 and z > 0.0)):
                 armed = True
-            x_new, finite = self.rk4(side, x, dt, k1, hold)
             if not finite:
                 raise _Failed(Failure("non_finite", f"non-finite state after the RK4 step from t = {self.t:.6f} s",
                                       self.t + dt, self.step))
@@ -513,121 +530,79 @@ class _Run:
 
 
 class _NativeRun(_Run):
-    """The fast route: the same hybrid logic on the native state of the re-rooted stance models.
+    """The fast route: the same hybrid logic, each grid sample and its RK4 step in the extension.
 
-    x = (q9, v9, s, ṡ) with q9 = (0, 0, 0, y), y = S q (`kernels`, `StanceModel`); the controller's
-    `NativeLaw` (crba + nonLinearEffects on its own model) gives τ_y and s̈, the plant's ABA on its
-    own welded stance model gives ÿ, and at grid samples the plant's RNEA gives its ground wrench and
-    its kinematics the swing sole. Conversion to role order happens only when logging and at impacts.
-    Plant and controller share the native coordinates because S depends only on the joint layout
-    (`StanceModel.ORDER`, `SIGN`), not on the masses.
+    x = (q9, v9, s, ṡ) with q9 = (0, 0, 0, y), y = S q (`native`, `StanceModel`). The extension's
+    `Stepper` holds the controller's laws (`Controller.native`) and copies of the plant's floating and
+    welded stance models of both sides; conversion to role order happens only when logging and at
+    impacts. Plant and controller share the native coordinates because S depends only on the joint
+    layout (`StanceModel.ORDER`, `SIGN`), not on the masses.
     """
 
-    S_INDEX = kernels.S_IDX
-    STATE_WIDTH = kernels.STATE_SIZE
+    S_INDEX = native.S_IDX
+    STATE_WIDTH = native.STATE_SIZE
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self._stance = {side: self.plant.stance_model(side) for side in SIDES}
-        # per side: the controller's law and the plant's welded and floating models, bound once
-        self._ctx = {}
-        for side in SIDES:
-            st = self._stance[side]
-            self._ctx[side] = (self.controller.native(side).command_views, st.welded, st.welded_data,
-                               st.model, st.data, st.welded_swing_sole_id)
-        xs = self._xs = np.zeros(kernels.STATE_SIZE)
-        # views of the stage buffer, made once: slicing per call costs as much as a small kernel
-        self._xs_views = (xs[:9], xs[9:18], xs[kernels.Y0:kernels.Y0 + 6], xs[kernels.DY0:kernels.DY0 + 6])
-        self._k = [np.zeros(kernels.STATE_SIZE) for _ in range(3)]
-        self._tau = np.zeros(6)
+        self._stepper = native.stepper(self.plant, self.controller)
+        self._advance, self._sample, self._step = self._stepper.advance, self._stepper.sample, self._stepper.step
 
     def enter(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
-        x = np.zeros(kernels.STATE_SIZE)
-        x[kernels.Y0:kernels.Y0 + 6] = StanceModel.to_native(q)
-        x[kernels.DY0:kernels.DY0 + 6] = StanceModel.to_native(dq)
-        x[kernels.S_IDX] = s
-        x[kernels.DS_IDX] = ds
-        return x
+        return native.native_state(q, dq, s, ds)
 
     def roles(self, side: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return (StanceModel.from_native(x[kernels.Y0:kernels.Y0 + 6]),
-                StanceModel.from_native(x[kernels.DY0:kernels.DY0 + 6]))
+        return (StanceModel.from_native(x[native.Y0:native.Y0 + 6]),
+                StanceModel.from_native(x[native.DY0:native.DY0 + 6]))
 
     def roles_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return (StanceModel.from_native(x[:, kernels.Y0:kernels.Y0 + 6]),
-                StanceModel.from_native(x[:, kernels.DY0:kernels.DY0 + 6]))
+        return (StanceModel.from_native(x[:, native.Y0:native.Y0 + 6]),
+                StanceModel.from_native(x[:, native.DY0:native.DY0 + 6]))
 
     def roles_tau(self, tau: np.ndarray) -> np.ndarray:
         return StanceModel.from_native(tau)
 
-    def _singular(self, exc: ControlError) -> _Failed:
-        return _Failed(Failure("control_singular", str(exc), self.t, self.step))
+    def _singular(self, side: str) -> _Failed:
+        return _Failed(Failure("control_singular", str(self.controller.native(side).singular()), self.t, self.step))
 
-    def control(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
-        tau = np.empty(6)
+    @staticmethod
+    def _mode(hold) -> tuple:
+        return (native.CONTINUOUS,) if hold is None else (native.HOLD, hold[0], hold[1])
+
+    def advance(self, side: str, x: np.ndarray, h: float, hold, control_now: bool, stance_x: float):
+        # out = (x_new, τ_y, s̈, F_x, F_z, M_y, sole x, sole z, pitch, finite)
+        i = _SIDE_INDEX[side]
         try:
-            return tau, self._ctx[side][0](x, x[:9], x[9:18], tau)
-        except ControlError as exc:
-            raise self._singular(exc) from None
+            if control_now:
+                out = self._advance(i, x, h, native.CONTROL_AND_HOLD)
+                hold = (out[1], out[2])
+            elif hold is None:
+                out = self._advance(i, x, h, native.CONTINUOUS)
+            else:
+                out = self._advance(i, x, h, native.HOLD, hold[0], hold[1])
+        except native.Singular:
+            raise self._singular(side) from None
+        self.evaluations += 4
+        return out[0], out[9], None, out[1], (out[6] + stance_x, out[7], out[8]), out[3:6], hold
 
     def sample(self, side: str, x: np.ndarray, hold, stance_x: float):
-        command, wm, wd = self._ctx[side][:3]
-        if hold is None:
-            tau = np.empty(6)
-            try:
-                sddot = command(x, x[:9], x[9:18], tau)
-            except ControlError as exc:
-                raise self._singular(exc) from None
-        else:
-            tau, sddot = hold
-        ddy = pin.aba(wm, wd, x[kernels.Y0:kernels.Y0 + 6], x[kernels.DY0:kernels.DY0 + 6], tau)
+        try:
+            tau, _, f_x, f_z, m_y, sole_x, sole_z, pitch = self._sample(_SIDE_INDEX[side], x, *self._mode(hold))
+        except native.Singular:
+            raise self._singular(side) from None
         self.evaluations += 1
-        k1 = np.zeros(kernels.STATE_SIZE)
-        kernels.derivative(x, ddy, sddot, k1)
-        pose, wrench = self.events(side, x, k1, stance_x)
-        return k1, tau, pose, wrench
+        return None, tau, (sole_x + stance_x, sole_z, pitch), (f_x, f_z, m_y)
 
-    def events(self, side: str, x: np.ndarray, k1: np.ndarray, stance_x: float
-               ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """What the grid sample's checks need: the swing sole's world pose (x, z, pitch) by the plant's
-        forward kinematics and the plant's ground wrench (F_x, F_z, M_y) by RNEA at its own ÿ."""
-        _, wm, wd, pm, pd, sole = self._ctx[side]
-        # k1[9:18] = (0, 0, 0, ÿ): the root at rest, the plant's own accelerations
-        f_x, f_z, m_y = pin.rnea(pm, pd, x[:9], x[9:18], k1[9:18])[:3].tolist()
-        pin.forwardKinematics(wm, wd, x[kernels.Y0:kernels.Y0 + 6])
-        h = pin.updateFramePlacement(wm, wd, sole).homogeneous
-        return (float(h[0, 3]) + stance_x, float(h[2, 3]), math.atan2(h[0, 2], h[0, 0])), (f_x, f_z, m_y)
-
-    def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> tuple[np.ndarray, bool]:
-        command, wm, wd = self._ctx[side][:3]
-        xs = self._xs
-        q9, v9, y, dy = self._xs_views
-        k2, k3, k4 = self._k
-        aba, stage = pin.aba, kernels.derivative_and_stage
-        out = np.empty(kernels.STATE_SIZE)
-        kernels.axpy(x, 0.5 * h, k1, xs)
-        self.evaluations += 3
-        if hold is None:
-            tau = self._tau
-            try:
-                sddot = command(xs, q9, v9, tau)
-                stage(xs, aba(wm, wd, y, dy, tau), sddot, k2, x, 0.5 * h, xs)
-                sddot = command(xs, q9, v9, tau)
-                stage(xs, aba(wm, wd, y, dy, tau), sddot, k3, x, h, xs)
-                sddot = command(xs, q9, v9, tau)
-            except ControlError as exc:
-                raise self._singular(exc) from None
-            kernels.derivative(xs, aba(wm, wd, y, dy, tau), sddot, k4)
-        else:
-            tau, sddot = hold
-            stage(xs, aba(wm, wd, y, dy, tau), sddot, k2, x, 0.5 * h, xs)
-            stage(xs, aba(wm, wd, y, dy, tau), sddot, k3, x, h, xs)
-            kernels.derivative(xs, aba(wm, wd, y, dy, tau), sddot, k4)
-        finite = kernels.rk4_finish(x, h, k1, k2, k3, k4, out)
-        return out, finite
+    def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray | None, hold) -> tuple[np.ndarray, bool]:
+        """The RK4 step from x (its first stage recomputed by the extension: `k1` is not used)."""
+        try:
+            out = self._step(_SIDE_INDEX[side], x, h, *self._mode(hold))
+        except native.Singular:
+            raise self._singular(side) from None
+        self.evaluations += 4
+        return out
 
     def swing_height(self, side: str, x: np.ndarray) -> float:
-        return float(self._stance[side].native_swing_pose(x[kernels.Y0:kernels.Y0 + 6])[1])
+        return self._stepper.swing_height(_SIDE_INDEX[side], x)
 
 
 def simulate(plant: Biped, controller: Controller, initial: InitialState, steps: int = 10,

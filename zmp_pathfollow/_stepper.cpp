@@ -1,0 +1,530 @@
+// The simulator's hot loop in C++ around Pinocchio's own algorithms (`zmp_pathfollow.native`).
+//
+// Everything dynamic comes from Pinocchio (crba, nonLinearEffects, aba, forward kinematics, frame
+// placement) on copies of the Python models (`native.model_spec` -> `build_model`); this file holds
+// only what a Python loop would spend microseconds on between those calls: the path polynomial, the
+// finite-time feedback psi, eqs. 28-29 and the RK4 combinations. `tests/test_fastpath.py` checks every
+// output against the numpy reference route to round-off.
+//
+// Native state (20 values): x = (q9, v9, s, sdot) with q9 = (0, 0, 0, y), v9 = (0, 0, 0, ydot): the
+// re-rooted stance model's own coordinates (`StanceModel`), root at rest at the stance sole.
+
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/multibody.hpp>
+
+#include <Eigen/Cholesky>
+
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <tuple>
+#include <vector>
+
+namespace py = pybind11;
+namespace pin = pinocchio;
+
+namespace {
+
+constexpr int NX = 20;             // native state size
+constexpr int Y0 = 3, DY0 = 12;    // offsets of y and ydot
+constexpr int S_IDX = 18, DS_IDX = 19;
+constexpr int NJ = 6;              // actuated joints
+
+using Mat6 = Eigen::Matrix<double, NJ, NJ>;
+using Vec6 = Eigen::Matrix<double, NJ, 1>;
+using State = std::array<double, NX>;
+using Arr = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+// Raised (as `zmp_pathfollow._stepper.Singular`) when eq. 28's denominator vanishes; the law keeps
+// the denominator and its scale for the Python side's `ControlError`.
+struct Singular : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct ModelError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+pin::JointModel axis_joint(const std::string & kind) {
+  if (kind == "RX") return pin::JointModelRX();
+  if (kind == "RY") return pin::JointModelRY();
+  if (kind == "RZ") return pin::JointModelRZ();
+  if (kind == "PX") return pin::JointModelPX();
+  if (kind == "PY") return pin::JointModelPY();
+  if (kind == "PZ") return pin::JointModelPZ();
+  throw ModelError("unsupported joint type '" + kind + "' (RX, RY, RZ, PX, PY, PZ or a '+' composite of them)");
+}
+
+pin::JointModel make_joint(const std::string & kind) {
+  if (kind.find('+') == std::string::npos) return axis_joint(kind);
+  pin::JointModelComposite composite;
+  std::size_t start = 0;
+  while (true) {
+    const std::size_t end = kind.find('+', start);
+    composite.addJoint(axis_joint(kind.substr(start, end - start)));
+    if (end == std::string::npos) break;
+    start = end + 1;
+  }
+  return composite;
+}
+
+pin::SE3 se3(const Eigen::Matrix3d & rotation, const Eigen::Vector3d & translation) {
+  return pin::SE3(rotation, translation);
+}
+
+// A Pinocchio model from `native.model_spec`: joints as (kind, parent, rotation, translation, mass,
+// lever, rotational inertia about the centre of mass), frames as (name, parent joint, rotation,
+// translation), the gravity 6-vector (linear, angular).
+using JointSpec = std::tuple<std::string, int, Eigen::Matrix3d, Eigen::Vector3d, double, Eigen::Vector3d,
+                             Eigen::Matrix3d>;
+using FrameSpec = std::tuple<std::string, int, Eigen::Matrix3d, Eigen::Vector3d>;
+
+pin::Model build_model(const std::vector<JointSpec> & joints, const std::vector<FrameSpec> & frames,
+                       const Eigen::Matrix<double, 6, 1> & gravity) {
+  pin::Model model;
+  int index = 1;
+  for (const auto & [kind, parent, rotation, translation, mass, lever, inertia] : joints) {
+    if (parent < 0 || parent >= index)
+      throw ModelError("joint " + std::to_string(index) + " has parent " + std::to_string(parent)
+                       + ", not an earlier joint");
+    const auto id = model.addJoint(static_cast<pin::JointIndex>(parent), make_joint(kind),
+                                   se3(rotation, translation), "joint_" + std::to_string(index));
+    model.appendBodyToJoint(id, pin::Inertia(mass, lever, inertia), pin::SE3::Identity());
+    ++index;
+  }
+  for (const auto & [name, parent, rotation, translation] : frames) {
+    if (parent < 0 || parent >= index)
+      throw ModelError("frame '" + name + "' has parent joint " + std::to_string(parent) + ", not a joint");
+    model.addFrame(pin::Frame(name, static_cast<pin::JointIndex>(parent), se3(rotation, translation),
+                              pin::OP_FRAME));
+  }
+  model.gravity = pin::Motion(gravity);
+  return model;
+}
+
+inline double sign(double v) { return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0); }
+
+// The controller of one stance side on its re-rooted floating model (`controller.NativeLaw`).
+struct Law {
+  pin::Model model;
+  pin::Data data;
+  Eigen::MatrixXd stack;  // 18 x (d+1), highest power first: rows y_d, y_d', y_d''
+  double zmp_start, zmp_slope, nu, epsilon, singular_tol;
+  double last_den = 0.0, last_scale = 0.0, last_s = 0.0;  // of the last evaluation
+  Eigen::VectorXd q9, v9;
+
+  Law(const pin::Model & m, const Eigen::MatrixXd & stack_, double zmp_start_, double zmp_slope_, double nu_,
+      double epsilon_, double singular_tol_)
+      : model(m), data(m), stack(stack_), zmp_start(zmp_start_), zmp_slope(zmp_slope_), nu(nu_),
+        epsilon(epsilon_), singular_tol(singular_tol_), q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)) {
+    if (model.nq != 9 || model.nv != 9) throw ModelError("the controller model must have nq = nv = 9");
+    if (stack.rows() != 18 || stack.cols() < 1) throw ModelError("the path stack must be 18 x (degree + 1)");
+  }
+
+  // M_f (upper triangle, as crba leaves it) at (i, j).
+  double M(int i, int j) const { return i <= j ? data.M(i, j) : data.M(j, i); }
+
+  // Eqs. 17-29 at x: one crba and one nonLinearEffects, then
+  //   e = y_d(s) - y, edot = y_d' sdot - ydot, v = y_d'' sdot^2 + psi(e, edot),
+  //   a = M_f[2, 3:] + l_d M_f[1, 3:], b = h_f[2] + l_d h_f[1]   (M_y + l_d F_z = a yddot + b),
+  //   sddot = -(a.v + b) / (a.y_d'),  tau_y = M_f[3:, 3:] (y_d' sddot + v) + h_f[3:].
+  // Throws Singular when |a.y_d'| <= tol |a| |y_d'|. Leaves M_f, h_f in `data` for the plant.
+  double command(const double * x, double * tau) {
+    for (int i = 0; i < NJ; ++i) {
+      q9[3 + i] = x[Y0 + i];
+      v9[3 + i] = x[DY0 + i];
+    }
+    pin::crba(model, data, q9, pin::Convention::WORLD);
+    pin::nonLinearEffects(model, data, q9, v9);
+    const Eigen::VectorXd & hf = data.nle;
+    const double s = x[S_IDX], ds = x[DS_IDX];
+    last_s = s;
+    double p[18];
+    const int ncol = static_cast<int>(stack.cols());
+    for (int r = 0; r < 18; ++r) {
+      double acc = 0.0;
+      for (int c = 0; c < ncol; ++c) acc = acc * s + stack(r, c);  // Horner
+      p[r] = acc;
+    }
+    const double l_d = zmp_start + zmp_slope * s;
+    const double e2 = 2.0 - nu, inv_eps2 = 1.0 / (epsilon * epsilon);
+    double v[NJ];
+    double den = 0.0, num = hf[2] + l_d * hf[1], aa = 0.0, tt = 0.0;
+    for (int j = 0; j < NJ; ++j) {
+      const double e = p[j] - x[Y0 + j];
+      const double de = p[6 + j] * ds - x[DY0 + j];
+      const double yv = epsilon * de, ay = std::fabs(yv), sy = sign(yv);
+      const double phi = e + sy * std::pow(ay, e2) / e2;
+      const double psi = (sy * std::pow(ay, nu) + sign(phi) * std::pow(std::fabs(phi), nu / e2)) * inv_eps2;
+      v[j] = p[12 + j] * (ds * ds) + psi;
+      const double a = M(2, 3 + j) + l_d * M(1, 3 + j);
+      den += a * p[6 + j];
+      num += a * v[j];
+      aa += a * a;
+      tt += p[6 + j] * p[6 + j];
+    }
+    last_den = den;
+    last_scale = std::sqrt(aa * tt);
+    if (!(std::fabs(den) > singular_tol * last_scale)) throw Singular("eq. 28 denominator vanishes");
+    const double sddot = -num / den;
+    for (int i = 0; i < NJ; ++i) {
+      double acc = hf[3 + i];
+      for (int j = 0; j < NJ; ++j) acc += M(3 + i, 3 + j) * (p[6 + j] * sddot + v[j]);
+      tau[i] = acc;
+    }
+    return sddot;
+  }
+};
+
+// The plant of one stance side: its re-rooted floating model (ground wrench, swing sole) and the
+// welded one (ABA with the stance foot fixed).
+struct Plant {
+  pin::Model floating, welded;
+  pin::Data fdata, wdata;
+  pin::FrameIndex sole_floating, sole_welded;
+  Eigen::VectorXd q9, v9, y, dy, tau;
+
+  Plant(const pin::Model & f, const pin::Model & w, int sole_f, int sole_w)
+      : floating(f), welded(w), fdata(f), wdata(w), sole_floating(static_cast<pin::FrameIndex>(sole_f)),
+        sole_welded(static_cast<pin::FrameIndex>(sole_w)), q9(Eigen::VectorXd::Zero(9)),
+        v9(Eigen::VectorXd::Zero(9)), y(NJ), dy(NJ), tau(NJ) {
+    if (floating.nv != 9 || welded.nv != NJ) throw ModelError("the plant models must have nv = 9 and 6");
+    if (sole_floating >= floating.frames.size() || sole_welded >= welded.frames.size())
+      throw ModelError("swing sole frame index out of range");
+  }
+
+  void load(const double * x) {
+    for (int i = 0; i < NJ; ++i) {
+      y[i] = x[Y0 + i];
+      dy[i] = x[DY0 + i];
+    }
+  }
+};
+
+// What one grid sample hands to the Python loop.
+struct Sample {
+  Vec6 tau;
+  double sddot;
+  double wrench[3];  // F_x, F_z, M_y at the stance sole
+  double pose[3];    // swing sole x, z, pitch relative to the stance sole
+};
+
+enum Mode : int { CONTINUOUS = 0, HOLD = 1, CONTROL_AND_HOLD = 2 };
+
+// yddot = M_y^-1 (tau - h_y) from M_f (upper triangle) and h_f of a floating-model evaluation at this
+// state, and the ground wrench (F_x, F_z, M_y) = M_f[:3, 3:] yddot + h_f[:3] if `wrench` is given.
+void solve_from_terms(const Eigen::MatrixXd & Mf, const Eigen::VectorXd & hf, const Vec6 & tau, Vec6 & ddy,
+                      double * wrench) {
+  const Mat6 My = Mf.bottomRightCorner<NJ, NJ>().selfadjointView<Eigen::Upper>();
+  Eigen::LLT<Mat6> llt(My);
+  ddy = llt.solve(tau - hf.tail<NJ>());
+  if (wrench != nullptr)
+    for (int r = 0; r < 3; ++r) wrench[r] = Mf.block<1, NJ>(r, 3).dot(ddy) + hf[r];
+}
+
+void swing_pose(const pin::Model & model, pin::Data & data, pin::FrameIndex frame, double * pose) {
+  const pin::SE3 & oMf = pin::updateFramePlacement(model, data, frame);
+  const auto & R = oMf.rotation();
+  pose[0] = oMf.translation()[0];
+  pose[1] = oMf.translation()[2];
+  pose[2] = std::atan2(R(0, 2), R(0, 0));
+}
+
+class Stepper {
+ public:
+  Stepper(std::shared_ptr<Law> left, std::shared_ptr<Law> right, const pin::Model & left_floating,
+          const pin::Model & left_welded, int left_sole_f, int left_sole_w, const pin::Model & right_floating,
+          const pin::Model & right_welded, int right_sole_f, int right_sole_w, bool shared)
+      : laws_{std::move(left), std::move(right)},
+        plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w),
+                Plant(right_floating, right_welded, right_sole_f, right_sole_w)},
+        shared_(shared) {}
+
+  // The grid sample at x (controller or held command, the plant's yddot, wrench and swing sole),
+  // then one RK4 step of length h from x. Returns (x_new, tau, sddot, F_x, F_z, M_y, sole x, sole z,
+  // pitch, finite).
+  py::tuple advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
+                    double hold_sddot) {
+    const State x = load(x_in);
+    Sample sample;
+    State k1;
+    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
+    Arr out(NX);
+    const bool finite = rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot,
+                            out.mutable_data());
+    return py::make_tuple(out, tau_array(sample.tau), sample.sddot, sample.wrench[0], sample.wrench[1],
+                          sample.wrench[2], sample.pose[0], sample.pose[1], sample.pose[2], finite);
+  }
+
+  // The grid sample alone: (tau, sddot, F_x, F_z, M_y, sole x, sole z, pitch).
+  py::tuple sample(int side, const Arr & x_in, int mode, const std::optional<Arr> & hold_tau, double hold_sddot) {
+    const State x = load(x_in);
+    Sample s;
+    State k1;
+    grid_sample(side, x, mode, hold_tau, hold_sddot, s, k1);
+    return py::make_tuple(tau_array(s.tau), s.sddot, s.wrench[0], s.wrench[1], s.wrench[2], s.pose[0],
+                          s.pose[1], s.pose[2]);
+  }
+
+  // One RK4 step of length h from x (its first stage recomputed): (x_new, finite).
+  py::tuple step(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
+                 double hold_sddot) {
+    const State x = load(x_in);
+    Vec6 tau;
+    double sddot = hold_sddot;
+    State k1;
+    if (mode == CONTINUOUS) {
+      derivative(side, x, true, tau, sddot, k1);
+    } else {
+      tau = held(hold_tau);
+      derivative(side, x, false, tau, sddot, k1);
+    }
+    Arr out(NX);
+    const bool finite = rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, tau, sddot, out.mutable_data());
+    return py::make_tuple(out, finite);
+  }
+
+  // Height of the swing sole origin above the stance sole [m] (plant kinematics on the welded model).
+  double swing_height(int side, const Arr & x_in) {
+    const State x = load(x_in);
+    Plant & p = plant(side);
+    p.load(x.data());
+    pin::forwardKinematics(p.welded, p.wdata, p.y);
+    double pose[3];
+    swing_pose(p.welded, p.wdata, p.sole_welded, pose);
+    return pose[1];
+  }
+
+  // Mean cost [µs] of each Pinocchio call of a step made from C++ at x, over n calls: the floor of
+  // this route (no Python between the calls).
+  py::dict time_calls(int side, const Arr & x_in, int n) {
+    const State x = load(x_in);
+    Law & law = *laws_.at(check_side(side));
+    Plant & p = plant(side);
+    p.load(x.data());
+    Vec6 tau = Vec6::Zero();
+    for (int i = 0; i < NJ; ++i) {
+      law.q9[3 + i] = x[Y0 + i];
+      law.v9[3 + i] = x[DY0 + i];
+      p.tau[i] = 0.0;
+    }
+    auto time = [n](auto && fn) {
+      for (int k = 0; k < n / 10 + 1; ++k) fn();
+      const auto t0 = std::chrono::steady_clock::now();
+      for (int k = 0; k < n; ++k) fn();
+      return std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count() / n;
+    };
+    py::dict out;
+    out["crba"] = time([&] { pin::crba(law.model, law.data, law.q9, pin::Convention::WORLD); });
+    out["nonlinear_effects"] = time([&] { pin::nonLinearEffects(law.model, law.data, law.q9, law.v9); });
+    out["aba"] = time([&] { pin::aba(p.welded, p.wdata, p.y, p.dy, p.tau, pin::Convention::WORLD); });
+    Vec6 ddy;
+    double wrench[3];
+    out["cholesky_solve"] = time([&] { solve_from_terms(law.data.M, law.data.nle, tau, ddy, wrench); });
+    out["frame_placement"] = time([&] {
+      double pose[3];
+      swing_pose(law.model, law.data, p.sole_floating, pose);
+    });
+    double sink[NJ];
+    out["control_law"] = time([&] { law.command(x.data(), sink); });
+    return out;
+  }
+
+ private:
+  std::array<std::shared_ptr<Law>, 2> laws_;
+  std::array<Plant, 2> plants_;
+  bool shared_;
+
+  static int check_side(int side) {
+    if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
+    return side;
+  }
+  Plant & plant(int side) { return plants_[check_side(side)]; }
+
+  static State load(const Arr & x_in) {
+    if (x_in.ndim() != 1 || x_in.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
+    State x;
+    std::copy(x_in.data(), x_in.data() + NX, x.begin());
+    return x;
+  }
+
+  static Vec6 held(const std::optional<Arr> & hold_tau) {
+    if (!hold_tau || hold_tau->ndim() != 1 || hold_tau->shape(0) != NJ)
+      throw std::invalid_argument("a held command needs tau with 6 values");
+    return Eigen::Map<const Vec6>(hold_tau->data());
+  }
+
+  static Arr tau_array(const Vec6 & tau) {
+    Arr out(NJ);
+    std::copy(tau.data(), tau.data() + NJ, out.mutable_data());
+    return out;
+  }
+
+  // xdot at x with (tau, sddot) from the law (`control`) or as given; the plant's yddot by a Cholesky
+  // solve on the law's M_f, h_f when plant and controller share one model and the law was just
+  // evaluated at x, by ABA on the welded model otherwise.
+  void derivative(int side, const State & x, bool control, Vec6 & tau, double & sddot, State & k) {
+    Vec6 ddy;
+    if (control) {
+      Law & law = *laws_[check_side(side)];
+      sddot = law.command(x.data(), tau.data());
+      if (shared_) {
+        solve_from_terms(law.data.M, law.data.nle, tau, ddy, nullptr);
+        fill(x, ddy, sddot, k);
+        return;
+      }
+    }
+    Plant & p = plant(side);
+    p.load(x.data());
+    p.tau = tau;
+    ddy = pin::aba(p.welded, p.wdata, p.y, p.dy, p.tau, pin::Convention::WORLD);
+    fill(x, ddy, sddot, k);
+  }
+
+  static void fill(const State & x, const Vec6 & ddy, double sddot, State & k) {
+    k.fill(0.0);
+    for (int j = 0; j < NJ; ++j) {
+      k[Y0 + j] = x[DY0 + j];
+      k[DY0 + j] = ddy[j];
+    }
+    k[S_IDX] = x[DS_IDX];
+    k[DS_IDX] = sddot;
+  }
+
+  // The sample's xdot (k1), command, ground wrench and swing sole, all from one crba and one
+  // nonLinearEffects on the stance sole's floating model: the law's when it was evaluated here and
+  // the plant shares its model, the plant's own otherwise.
+  void grid_sample(int side, const State & x, int mode, const std::optional<Arr> & hold_tau, double hold_sddot,
+                   Sample & out, State & k1) {
+    if (mode != CONTINUOUS && mode != HOLD && mode != CONTROL_AND_HOLD)
+      throw std::invalid_argument("mode must be 0 (continuous), 1 (hold) or 2 (control and hold)");
+    Law & law = *laws_[check_side(side)];
+    Plant & p = plant(side);
+    const bool control = mode != HOLD;
+    if (control) {
+      out.sddot = law.command(x.data(), out.tau.data());
+    } else {
+      out.tau = held(hold_tau);
+      out.sddot = hold_sddot;
+    }
+    Vec6 ddy;
+    if (control && shared_) {
+      solve_from_terms(law.data.M, law.data.nle, out.tau, ddy, out.wrench);
+      swing_pose(law.model, law.data, p.sole_floating, out.pose);
+    } else {
+      for (int i = 0; i < NJ; ++i) {
+        p.q9[3 + i] = x[Y0 + i];
+        p.v9[3 + i] = x[DY0 + i];
+      }
+      pin::crba(p.floating, p.fdata, p.q9, pin::Convention::WORLD);
+      pin::nonLinearEffects(p.floating, p.fdata, p.q9, p.v9);
+      solve_from_terms(p.fdata.M, p.fdata.nle, out.tau, ddy, out.wrench);
+      swing_pose(p.floating, p.fdata, p.sole_floating, out.pose);
+    }
+    fill(x, ddy, out.sddot, k1);
+  }
+
+  // x_new = x + h/6 (k1 + 2 (k2 + k3) + k4); the law at every stage (CONTINUOUS) or (tau, sddot) held.
+  bool rk4(int side, const State & x, double h, const State & k1, int mode, const Vec6 & tau_hold,
+           double sddot_hold, double * out) {
+    const bool control = mode == CONTINUOUS;
+    State xs, k2, k3, k4;
+    Vec6 tau = tau_hold;
+    double sddot = sddot_hold;
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k1[i];
+    derivative(side, xs, control, tau, sddot, k2);
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k2[i];
+    if (!control) tau = tau_hold;
+    derivative(side, xs, control, tau, sddot, k3);
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + h * k3[i];
+    if (!control) tau = tau_hold;
+    derivative(side, xs, control, tau, sddot, k4);
+    bool finite = true;
+    const double c = h / 6.0;
+    for (int i = 0; i < NX; ++i) {
+      out[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+      if (!std::isfinite(out[i])) finite = false;
+    }
+    return finite;
+  }
+};
+
+}  // namespace
+
+PYBIND11_MODULE(_stepper, m) {
+  m.doc() = "The native route's hot loop around Pinocchio (see zmp_pathfollow.native).";
+  m.attr("STATE_SIZE") = NX;
+  m.attr("CONTINUOUS") = static_cast<int>(CONTINUOUS);
+  m.attr("HOLD") = static_cast<int>(HOLD);
+  m.attr("CONTROL_AND_HOLD") = static_cast<int>(CONTROL_AND_HOLD);
+  py::register_exception<Singular>(m, "Singular", PyExc_ArithmeticError);
+  py::register_exception<ModelError>(m, "ModelError", PyExc_ValueError);
+
+  py::class_<pin::Model>(m, "Model", "A Pinocchio model rebuilt in this extension from `native.model_spec`.")
+      .def(py::init(&build_model), py::arg("joints"), py::arg("frames"), py::arg("gravity"))
+      .def_property_readonly("nq", [](const pin::Model & model) { return model.nq; })
+      .def_property_readonly("nv", [](const pin::Model & model) { return model.nv; })
+      .def("crba", [](const pin::Model & model, const Eigen::VectorXd & q) {
+            pin::Data data(model);
+            pin::crba(model, data, q, pin::Convention::WORLD);
+            Eigen::MatrixXd M = data.M;
+            M.triangularView<Eigen::StrictlyLower>() = M.transpose().triangularView<Eigen::StrictlyLower>();
+            return M;
+          })
+      .def("nonlinear_effects", [](const pin::Model & model, const Eigen::VectorXd & q, const Eigen::VectorXd & v) {
+            pin::Data data(model);
+            return Eigen::VectorXd(pin::nonLinearEffects(model, data, q, v));
+          })
+      .def("aba", [](const pin::Model & model, const Eigen::VectorXd & q, const Eigen::VectorXd & v,
+                     const Eigen::VectorXd & tau) {
+            pin::Data data(model);
+            return Eigen::VectorXd(pin::aba(model, data, q, v, tau, pin::Convention::WORLD));
+          })
+      .def("frame_placement", [](const pin::Model & model, const Eigen::VectorXd & q, int frame) {
+            pin::Data data(model);
+            pin::forwardKinematics(model, data, q);
+            return Eigen::Matrix4d(pin::updateFramePlacement(model, data, static_cast<pin::FrameIndex>(frame))
+                                       .toHomogeneousMatrix());
+          });
+
+  py::class_<Law, std::shared_ptr<Law>>(m, "Law", "Eqs. 17-29 for one stance side (`controller.NativeLaw`).")
+      .def(py::init<const pin::Model &, const Eigen::MatrixXd &, double, double, double, double, double>(),
+           py::arg("model"), py::arg("stack"), py::arg("zmp_start"), py::arg("zmp_slope"), py::arg("nu"),
+           py::arg("epsilon"), py::arg("singular_tol"))
+      .def("command", [](Law & law, const Arr & x) {
+            if (x.ndim() != 1 || x.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
+            Arr tau(NJ);
+            const double sddot = law.command(x.data(), tau.mutable_data());
+            return py::make_tuple(tau, sddot);
+          }, py::arg("x"), "(tau_y, sddot) at the native state x; raises Singular when eq. 28 is singular.")
+      .def_readonly("last_den", &Law::last_den)
+      .def_readonly("last_scale", &Law::last_scale)
+      .def_readonly("last_s", &Law::last_s);
+
+  py::class_<Stepper>(m, "Stepper", "Grid samples and RK4 steps of the closed loop, both stance sides.")
+      .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const pin::Model &, const pin::Model &, int, int,
+                    const pin::Model &, const pin::Model &, int, int, bool>(),
+           py::arg("left"), py::arg("right"), py::arg("left_floating"), py::arg("left_welded"),
+           py::arg("left_sole_floating"), py::arg("left_sole_welded"), py::arg("right_floating"),
+           py::arg("right_welded"), py::arg("right_sole_floating"), py::arg("right_sole_welded"), py::arg("shared"))
+      .def("advance", &Stepper::advance, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
+           py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
+      .def("sample", &Stepper::sample, py::arg("side"), py::arg("x"), py::arg("mode"),
+           py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
+      .def("step", &Stepper::step, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
+           py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
+      .def("swing_height", &Stepper::swing_height, py::arg("side"), py::arg("x"))
+      .def("time_calls", &Stepper::time_calls, py::arg("side"), py::arg("x"), py::arg("n") = 20000);
+}

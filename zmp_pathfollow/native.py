@@ -1,0 +1,115 @@
+"""The native route: the closed loop's hot path in C++ (`_stepper`, built from `_stepper.cpp`).
+
+The simulator's default route integrates in the native coordinates of the stance models re-rooted at
+the stance sole (`model.StanceModel`):
+
+    x = (q9, v9, s, ṡ) = (0, 0, 0, y, 0, 0, 0, ẏ, s, ṡ)     (20 values, y = S q, the root at rest)
+
+so that x[:9] and x[9:18] are Pinocchio configurations as they are. The extension runs, per grid
+sample, one Pinocchio `crba` and one `nonLinearEffects` on the stance sole's floating model, and from
+them the controller (eqs. 17-29), the plant's ÿ = M_y⁻¹ (τ_y - h_y) (Eigen's Cholesky), the ground
+wrench λ = M_f[:3, 3:] ÿ + h_f[:3] and the swing sole (`updateFramePlacement` on crba's kinematics);
+then the RK4 step, with the law at every stage (continuous) or held (sampled data), the plant by the
+same Cholesky solve when it shares the controller's model and by `aba` on its welded model otherwise.
+
+Every dynamic quantity is Pinocchio's own: the extension compiles Pinocchio's algorithms from its
+headers and runs them on copies of the Python models (`model_spec` → `_stepper.Model`), so nothing
+ties it to the binary of the installed `pin`. `tests/test_fastpath.py` checks the copies, each output
+and whole walks against the numpy reference route to round-off.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from . import _stepper
+from .description import SIDES
+from .errors import ModelError
+from .model import StanceModel
+
+if TYPE_CHECKING:
+    from .controller import Controller
+    from .model import Biped
+
+#: Size of the native state (q9, v9, s, ṡ).
+STATE_SIZE = _stepper.STATE_SIZE
+#: Offsets of y, ẏ, s, ṡ in the native state.
+Y0, DY0, S_IDX, DS_IDX = 3, 12, 18, 19
+#: `Stepper` modes: the law at every RK4 stage; (τ, s̈) held; the law at the sample, then held.
+CONTINUOUS, HOLD, CONTROL_AND_HOLD = _stepper.CONTINUOUS, _stepper.HOLD, _stepper.CONTROL_AND_HOLD
+#: Raised by the extension's law when eq. 28's denominator vanishes (`Law.last_den`, `last_scale`).
+Singular = _stepper.Singular
+
+_AXES = {"JointModelRX": "RX", "JointModelRY": "RY", "JointModelRZ": "RZ",
+         "JointModelPX": "PX", "JointModelPY": "PY", "JointModelPZ": "PZ"}
+
+
+def _joint_kind(joint: pin.JointModel, name: str) -> str:
+    short = joint.shortname()
+    if short == "JointModelComposite":
+        return "+".join(_joint_kind(j, name) for j in joint.extract().joints)
+    try:
+        return _AXES[short]
+    except KeyError:
+        raise ModelError(f"joint '{name}' is a {short}: the native route takes axis-aligned revolute and "
+                         f"prismatic joints and composites of them", element=name) from None
+
+
+def model_spec(model: pin.Model) -> tuple[list, list, np.ndarray]:
+    """(joints, frames, gravity) describing `model` for `_stepper.Model`: per joint its type, parent,
+    placement and inertia; per frame after the universe its name, parent joint and placement."""
+    joints = []
+    for i in range(1, model.njoints):
+        place, inertia = model.jointPlacements[i], model.inertias[i]
+        joints.append((_joint_kind(model.joints[i], model.names[i]), int(model.parents[i]),
+                       np.array(place.rotation), np.array(place.translation), float(inertia.mass),
+                       np.array(inertia.lever), np.array(inertia.inertia)))
+    frames = [(f.name, int(f.parentJoint), np.array(f.placement.rotation), np.array(f.placement.translation))
+              for f in list(model.frames)[1:]]
+    return joints, frames, np.array(model.gravity.vector)
+
+
+def native_model(model: pin.Model) -> _stepper.Model:
+    """The extension's copy of `model` (same joints, placements, inertias, frames and gravity)."""
+    return _stepper.Model(*model_spec(model))
+
+
+def same_dynamics(a: pin.Model, b: pin.Model) -> bool:
+    """Whether two models have identical joints, placements, inertias, frames and gravity, bit for bit:
+    then every Pinocchio algorithm returns the same numbers on both, so one evaluation serves both."""
+    (ja, fa, ga), (jb, fb, gb) = model_spec(a), model_spec(b)
+
+    def equal(u, v) -> bool:
+        if isinstance(u, tuple):
+            return len(u) == len(v) and all(equal(p, r) for p, r in zip(u, v))
+        return bool(np.array_equal(u, v))
+
+    return (len(ja) == len(jb) and len(fa) == len(fb) and all(map(equal, ja, jb)) and all(map(equal, fa, fb))
+            and equal(ga, gb))
+
+
+def native_state(q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
+    """The native state of role-ordered (q, q̇) and (s, ṡ)."""
+    x = np.zeros(STATE_SIZE)
+    x[Y0:Y0 + 6] = StanceModel.to_native(q)
+    x[DY0:DY0 + 6] = StanceModel.to_native(dq)
+    x[S_IDX], x[DS_IDX] = s, ds
+    return x
+
+
+def stepper(plant: Biped, controller: Controller) -> _stepper.Stepper:
+    """The extension's closed loop of `controller` on `plant`, both stance sides.
+
+    The plant's ÿ comes from the controller's own crba and nonLinearEffects when the two stance models
+    are identical (`same_dynamics`: the numbers are the same), and from the plant's own models otherwise.
+    """
+    laws = [controller.native(side).law for side in SIDES]
+    plants = []
+    shared = True
+    for side in SIDES:
+        st = plant.stance_model(side)
+        shared = shared and same_dynamics(st.model, controller.biped.stance_model(side).model)
+        plants += [native_model(st.model), native_model(st.welded), st.swing_sole_id, st.welded_swing_sole_id]
+    return _stepper.Stepper(*laws, *plants, shared)
