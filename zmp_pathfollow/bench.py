@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
+import math
 import os
 import platform
 import statistics
@@ -335,9 +336,9 @@ def walk_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, c
 
 
 def _mid_step(gait: Gait) -> np.ndarray:
-    """A native state in mid-step (s = 0.5) moving along the path, with a 0.02 rad error in every joint."""
+    """A native state in mid-step (s = 0.5) moving along the path, with a 2 mrad error in every joint."""
     qd, dqd, _ = gait.path(0.5)
-    return native.native_state(qd + 0.02, dqd * 1.2, 0.5, 1.2)
+    return native.native_state(qd + 0.002, dqd * 1.2, 0.5, 1.2)
 
 
 def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: int, side: str = "left") -> Floor:
@@ -405,10 +406,19 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
     _, _, _, tau, pose, wrench, _ = run.advance(side, x, DT, None, sampled, 0.0)
     s, ds, l_d = float(x[native.S_IDX]), float(x[native.DS_IDX]), gait.zmp(0.5)
 
+    heel_x, toe_x, mu, max_step_time, z = run.heel_x, run.toe_x, run.mu, run.max_step_time, pose[1]
+
     def checks():
+        # the per-sample statements of `_Run.single_support` on a sample that passes every check
         r_x, r_z = wrench[0], wrench[1]
         zmp = -wrench[2] / r_z
-        run.check(pose, s, ds, r_x, r_z, zmp, abs(r_x) / r_z, 0.0, run.heel_x, run.toe_x, 1e-3, 1.1)
+        err = abs(zmp - l_d)
+        ratio = abs(r_x) / r_z
+        sn = math.sin(pose[2])
+        low = min(z - sn * heel_x, z - sn * toe_x)
+        ok = (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0 and low >= -1e-3
+              and 0.5 <= max_step_time and s <= 1.1)
+        assert ok and err < 1e-9, "the mid-step benchmark state fails a check"
         return zmp
 
     ev = inside["frame_placement"] + _median_call_us(checks, repeats)

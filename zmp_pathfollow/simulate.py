@@ -76,7 +76,7 @@ DEFAULT_LIFT_HEIGHT = 5e-3
 DEFAULT_SCUFF_TOLERANCE = 1e-3
 #: A touchdown counts as the planned one for |s - 1| <= this [-].
 DEFAULT_TOUCHDOWN_WINDOW = 0.1
-#: Integration routes of `simulate`: compiled native coordinates (default) and the numpy reference.
+#: Integration routes of `simulate`: native coordinates in C++ (default) and the numpy reference.
 ROUTES: tuple[str, ...] = ("native", "reference")
 #: Absolute tolerance of the touchdown time [s].
 TOUCHDOWN_XTOL = 1e-14
@@ -615,8 +615,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
 
     `on_step`, if given, is called with each `StepRecord` as soon as its impact is computed (progress).
 
-    `route` (`ROUTES`): "native" (default) integrates in the stance models' native coordinates with
-    compiled glue between the Pinocchio calls; "reference" in role order through `Controller.command`
+    `route` (`ROUTES`): "native" (default) integrates in the stance models' native coordinates, one
+    C++ call around Pinocchio per grid sample and RK4 step (`native`); "reference" in role order through `Controller.command`
     and `Biped.support` with numpy. Both integrate the same equations; tests check that they agree to
     round-off.
 
