@@ -162,12 +162,44 @@ def test_a_joint_the_extension_cannot_copy_is_refused_by_name():
         native.native_model(model)
 
 
+def test_frames_keep_their_indices_when_names_repeat_across_types(rng):
+    """Pinocchio's addFrame merges frames of one name and type, not of one name: the copy keeps each
+    frame's type so that every index means the same frame; a spec that repeats name and type is refused."""
+    model = pin.Model()
+    joint = model.addJoint(0, pin.JointModelRY(), pin.SE3.Identity(), "j")
+    for kind, z in ((pin.FrameType.BODY, 0.1), (pin.FrameType.JOINT, 0.2), (pin.FrameType.OP_FRAME, 0.3)):
+        model.addFrame(pin.Frame("foo", joint, pin.SE3(np.eye(3), np.array([0.0, 0.0, z])), kind), False)
+    copy, data = native.native_model(model), model.createData()
+    q = rng.normal(size=1)
+    pin.forwardKinematics(model, data, q)
+    for frame in range(1, model.nframes):
+        np.testing.assert_allclose(copy.frame_placement(q, frame),
+                                   pin.updateFramePlacement(model, data, frame).homogeneous, rtol=0, atol=1e-15)
+    joints, frames, armature, gravity = native.model_spec(model)
+    with pytest.raises(native._stepper.ModelError, match="'foo' repeats the name and type"):
+        native._stepper.Model(joints, frames + frames[-1:], armature, gravity)
+    with pytest.raises(IndexError):
+        copy.frame_placement(q, model.nframes)
+
+
+def test_armature_is_copied_and_tells_the_dynamics_apart(biped, rng):
+    base = biped.stance_model("left").welded
+    geared = base.copy()
+    geared.armature = np.full(geared.nv, 0.05)
+    q = rng.normal(size=geared.nq)
+    np.testing.assert_allclose(native.native_model(geared).crba(q), pin.crba(geared, geared.createData(), q),
+                               rtol=1e-14, atol=1e-14)
+    assert not native.same_dynamics(base, geared)
+
+
 def test_same_dynamics_tells_identical_models_from_different_masses(tmp_path):
     from zmp_pathfollow.description import DEFAULT_URDF
     path = tmp_path / "heavy.urdf"
     path.write_text(DEFAULT_URDF.read_text().replace('<mass value="17.0"/>', '<mass value="17.000001"/>'))
     a, b, heavy = Biped(), Biped(), Biped(path)
     assert native.same_dynamics(a.stance_model("left").model, b.stance_model("left").model)
+    gait = ik_gait()
+    assert native.stepper(b, Controller(a, gait)).shared and not native.stepper(heavy, Controller(a, gait)).shared
     assert not native.same_dynamics(a.stance_model("left").model, heavy.stance_model("left").model)
     assert not native.same_dynamics(a.stance_model("left").model, a.stance_model("left").welded)
 
@@ -182,6 +214,7 @@ def test_extension_sample_and_rk4_step_equal_the_reference_route(biped, rng, sha
     gait = ik_gait()
     ctrl = Controller(biped, gait)
     stepper = native.stepper(biped, ctrl)
+    assert stepper.shared  # the fixture's biped is the controller's
     if not shared:
         laws = [ctrl.native(side).law for side in SIDES]
         models = []
@@ -212,9 +245,9 @@ def test_extension_sample_and_rk4_step_equal_the_reference_route(biped, rng, sha
                                    rtol=0, atol=1e-11)
         np.testing.assert_allclose(x_new[native.S_IDX:], xr_new[12:], rtol=0, atol=1e-12)
         assert np.all(x_new[:3] == 0.0) and np.all(x_new[9:12] == 0.0)  # the root stays at rest
-        # the touchdown search's step (first stage recomputed, by ABA if unshared) and swing height
+        # the touchdown search's step recomputes the first stage as the grid sample did: the same bits
         again = stepper.step(i, x, 1e-3, *((native.CONTINUOUS,) if hold is None else (native.HOLD, tau, sddot)))
-        np.testing.assert_allclose(again[0], x_new, rtol=1e-15, atol=1e-15)
+        np.testing.assert_array_equal(again[0], x_new)
         assert stepper.swing_height(i, x_new) == pytest.approx(ref.swing_height(side, xr_new), abs=1e-14)
         bad = x.copy()
         bad[native.DY0] = np.inf
@@ -235,6 +268,54 @@ def test_native_law_raises_where_compute_raises(biped):
             ctrl.native("left").command(_native_state(q, np.zeros(6), 0.0, 1.0))
         assert fast.value.s == ref.value.s == 0.0
         assert abs(fast.value.value) < 1e-9 and "denominator" in str(fast.value)
+
+
+def test_native_law_reports_a_singular_law_as_compute_does_away_from_s_0(biped):
+    """A path through q at s = 0.3 whose tangent is ⟂ to the ZMP row there: both routes name s and den."""
+    base = ik_gait()
+    s0 = 0.3
+    q = base.path(s0)[0]
+    a, _ = biped.support("left", q, np.zeros(6)).zmp_row(base.zmp(s0))
+    tangent = np.ones(6) - a * (a @ np.ones(6)) / (a @ a)
+    gait = Gait(coefficients=np.column_stack((tangent, q - s0 * tangent)), zmp_start=base.zmp_start,
+                zmp_end=base.zmp_end)
+    ctrl = Controller(biped, gait)
+    with pytest.raises(ControlError) as ref:
+        ctrl.compute("left", q, np.zeros(6), s0, 1.0)
+    with pytest.raises(ControlError) as fast:
+        ctrl.native("left").command(_native_state(q, np.zeros(6), s0, 1.0))
+    assert fast.value.s == ref.value.s == s0
+    assert "at s = 0.300000" in str(fast.value) and abs(fast.value.value) < 1e-12
+    assert fast.value.value == pytest.approx(ref.value.value, abs=1e-12)
+
+
+@pytest.mark.parametrize("control_rate", [None, 1000.0, 250.0])
+def test_a_singular_law_ends_both_routes_with_the_same_failure(biped, control_rate):
+    """q_d' = 0: eq. 28 has no solution anywhere; a start at s = 0.3 fails at once, named the same way."""
+    q = ik_gait().path(0.3)[0]
+    still = Controller(biped, Gait(coefficients=np.column_stack((np.zeros(6), q)), zmp_start=0.0, zmp_end=0.0))
+    init = initial_state_on_path(still.gait, sdot=1.0, s=0.3)
+    fast = simulate(biped, still, init, steps=1, control_rate=control_rate)
+    ref = simulate(biped, still, init, steps=1, control_rate=control_rate, route="reference")
+    assert fast.failure == ref.failure
+    assert fast.failure.reason == "control_singular" and "at s = 0.300000" in fast.failure.message
+
+
+def test_native_route_follows_a_controller_changed_between_steps(biped):
+    """New gains from `on_step` take effect at the next step on both routes."""
+    gait = ik_gait()
+    runs = []
+    for route in ("native", "reference"):
+        ctrl = Controller(biped, gait)
+
+        def retune(record, ctrl=ctrl):
+            ctrl.params = ControllerParams(nu=0.6)
+
+        init = initial_state_on_path(gait, sdot=1.5, joint_error=KNEE_ERROR)
+        runs.append(simulate(biped, ctrl, init, steps=2, on_step=retune, route=route))
+    fast, ref = runs
+    assert fast.status == ref.status == "walking"
+    assert fast.steps[1].sdot_before_impact == pytest.approx(ref.steps[1].sdot_before_impact, abs=1e-11)
 
 
 @pytest.mark.parametrize("control_rate", [None, 250.0])
@@ -266,8 +347,9 @@ def test_simulated_steps_native_equal_reference(biped, control_rate):
     np.testing.assert_allclose(fast.final.dq, ref.final.dq, rtol=0, atol=1e-9)
 
 
-def test_plant_with_other_masses_runs_the_same_on_both_routes(tmp_path):
-    """The plant's own welded model carries its own masses: a 20 kg torso under the 17 kg controller model."""
+@pytest.mark.parametrize("control_rate", [None, 1000.0, 250.0])
+def test_plant_with_other_masses_runs_the_same_on_both_routes(tmp_path, control_rate):
+    """The plant's own models carry its own masses: a 20 kg torso under the 17 kg controller model."""
     from zmp_pathfollow.description import DEFAULT_URDF
     text = DEFAULT_URDF.read_text()
     path = tmp_path / "heavy.urdf"
@@ -275,8 +357,8 @@ def test_plant_with_other_masses_runs_the_same_on_both_routes(tmp_path):
     heavy, gait = Biped(path), ik_gait()
     ctrl = Controller(Biped(), gait)
     init = initial_state_on_path(gait, sdot=1.5)
-    fast = simulate(heavy, ctrl, init, steps=1)
-    ref = simulate(heavy, ctrl, init, steps=1, route="reference")
+    fast = simulate(heavy, ctrl, init, steps=1, control_rate=control_rate)
+    ref = simulate(heavy, ctrl, init, steps=1, control_rate=control_rate, route="reference")
     assert fast.status == ref.status == "walking"
     assert fast.steps[0].max_zmp_error > 1e-4  # the model error is there...
     assert fast.steps[0].max_zmp_error == pytest.approx(ref.steps[0].max_zmp_error, rel=1e-9)  # ...on both

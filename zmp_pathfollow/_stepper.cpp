@@ -85,14 +85,14 @@ pin::SE3 se3(const Eigen::Matrix3d & rotation, const Eigen::Vector3d & translati
 }
 
 // A Pinocchio model from `native.model_spec`: joints as (kind, parent, rotation, translation, mass,
-// lever, rotational inertia about the centre of mass), frames as (name, parent joint, rotation,
-// translation), the gravity 6-vector (linear, angular).
+// lever, rotational inertia about the centre of mass), frames as (name, type, parent joint, rotation,
+// translation), the armature (nv) and the gravity 6-vector (linear, angular).
 using JointSpec = std::tuple<std::string, int, Eigen::Matrix3d, Eigen::Vector3d, double, Eigen::Vector3d,
                              Eigen::Matrix3d>;
-using FrameSpec = std::tuple<std::string, int, Eigen::Matrix3d, Eigen::Vector3d>;
+using FrameSpec = std::tuple<std::string, int, int, Eigen::Matrix3d, Eigen::Vector3d>;
 
 pin::Model build_model(const std::vector<JointSpec> & joints, const std::vector<FrameSpec> & frames,
-                       const Eigen::Matrix<double, 6, 1> & gravity) {
+                       const Eigen::VectorXd & armature, const Eigen::Matrix<double, 6, 1> & gravity) {
   pin::Model model;
   int index = 1;
   for (const auto & [kind, parent, rotation, translation, mass, lever, inertia] : joints) {
@@ -104,12 +104,19 @@ pin::Model build_model(const std::vector<JointSpec> & joints, const std::vector<
     model.appendBodyToJoint(id, pin::Inertia(mass, lever, inertia), pin::SE3::Identity());
     ++index;
   }
-  for (const auto & [name, parent, rotation, translation] : frames) {
+  for (const auto & [name, type, parent, rotation, translation] : frames) {
     if (parent < 0 || parent >= index)
       throw ModelError("frame '" + name + "' has parent joint " + std::to_string(parent) + ", not a joint");
+    const int before = model.nframes;
     model.addFrame(pin::Frame(name, static_cast<pin::JointIndex>(parent), se3(rotation, translation),
-                              pin::OP_FRAME));
+                              static_cast<pin::FrameType>(type)));
+    // addFrame returns an existing frame of the same name and type instead: indices would shift
+    if (model.nframes != before + 1)
+      throw ModelError("frame '" + name + "' repeats the name and type of an earlier frame");
   }
+  if (armature.size() != model.nv)
+    throw ModelError("armature has " + std::to_string(armature.size()) + " values for nv = " + std::to_string(model.nv));
+  model.armature = armature;
   model.gravity = pin::Motion(gravity);
   return model;
 }
@@ -278,21 +285,16 @@ class Stepper {
                           s.pose[1], s.pose[2]);
   }
 
-  // One RK4 step of length h from x (its first stage recomputed): (x_new, finite).
+  // One RK4 step of length h from x, its first stage recomputed as `advance` computes it: (x_new, finite).
   py::tuple step(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
                  double hold_sddot) {
     const State x = load(x_in);
-    Vec6 tau;
-    double sddot = hold_sddot;
+    Sample sample;
     State k1;
-    if (mode == CONTINUOUS) {
-      derivative(side, x, true, tau, sddot, k1);
-    } else {
-      tau = held(hold_tau);
-      derivative(side, x, false, tau, sddot, k1);
-    }
+    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);  // the first stage exactly as `advance`
     Arr out(NX);
-    const bool finite = rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, tau, sddot, out.mutable_data());
+    const bool finite = rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot,
+                            out.mutable_data());
     return py::make_tuple(out, finite);
   }
 
@@ -309,6 +311,8 @@ class Stepper {
 
   // Mean cost [µs] of each Pinocchio call of a step made from C++ at x, over n calls: the floor of
   // this route (no Python between the calls).
+  bool shared() const { return shared_; }
+
   py::dict time_calls(int side, const Arr & x_in, int n) {
     const State x = load(x_in);
     Law & law = *laws_.at(check_side(side));
@@ -473,7 +477,7 @@ PYBIND11_MODULE(_stepper, m) {
   py::register_exception<ModelError>(m, "ModelError", PyExc_ValueError);
 
   py::class_<pin::Model>(m, "Model", "A Pinocchio model rebuilt in this extension from `native.model_spec`.")
-      .def(py::init(&build_model), py::arg("joints"), py::arg("frames"), py::arg("gravity"))
+      .def(py::init(&build_model), py::arg("joints"), py::arg("frames"), py::arg("armature"), py::arg("gravity"))
       .def_property_readonly("nq", [](const pin::Model & model) { return model.nq; })
       .def_property_readonly("nv", [](const pin::Model & model) { return model.nv; })
       .def("crba", [](const pin::Model & model, const Eigen::VectorXd & q) {
@@ -493,6 +497,7 @@ PYBIND11_MODULE(_stepper, m) {
             return Eigen::VectorXd(pin::aba(model, data, q, v, tau, pin::Convention::WORLD));
           })
       .def("frame_placement", [](const pin::Model & model, const Eigen::VectorXd & q, int frame) {
+            if (frame < 0 || frame >= model.nframes) throw std::out_of_range("frame index out of range");
             pin::Data data(model);
             pin::forwardKinematics(model, data, q);
             return Eigen::Matrix4d(pin::updateFramePlacement(model, data, static_cast<pin::FrameIndex>(frame))
@@ -516,7 +521,7 @@ PYBIND11_MODULE(_stepper, m) {
   py::class_<Stepper>(m, "Stepper", "Grid samples and RK4 steps of the closed loop, both stance sides.")
       .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const pin::Model &, const pin::Model &, int, int,
                     const pin::Model &, const pin::Model &, int, int, bool>(),
-           py::arg("left"), py::arg("right"), py::arg("left_floating"), py::arg("left_welded"),
+           py::arg("left").none(false), py::arg("right").none(false), py::arg("left_floating"), py::arg("left_welded"),
            py::arg("left_sole_floating"), py::arg("left_sole_welded"), py::arg("right_floating"),
            py::arg("right_welded"), py::arg("right_sole_floating"), py::arg("right_sole_welded"), py::arg("shared"))
       .def("advance", &Stepper::advance, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
@@ -526,5 +531,6 @@ PYBIND11_MODULE(_stepper, m) {
       .def("step", &Stepper::step, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
            py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
       .def("swing_height", &Stepper::swing_height, py::arg("side"), py::arg("x"))
+      .def_property_readonly("shared", &Stepper::shared, "Whether the plant takes the controller's terms.")
       .def("time_calls", &Stepper::time_calls, py::arg("side"), py::arg("x"), py::arg("n") = 20000);
 }

@@ -407,6 +407,7 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
     s, ds, l_d = float(x[native.S_IDX]), float(x[native.DS_IDX]), gait.zmp(0.5)
 
     heel_x, toe_x, mu, max_step_time, z = run.heel_x, run.toe_x, run.mu, run.max_step_time, pose[1]
+    scuff, s_high = run.scuff_tolerance, 1.0 + run.touchdown_window
 
     def checks():
         # the per-sample statements of `_Run.single_support` on a sample that passes every check
@@ -416,8 +417,8 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
         ratio = abs(r_x) / r_z
         sn = math.sin(pose[2])
         low = min(z - sn * heel_x, z - sn * toe_x)
-        ok = (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0 and low >= -1e-3
-              and 0.5 <= max_step_time and s <= 1.1)
+        ok = (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0 and low >= -scuff
+              and 0.5 <= max_step_time and s <= s_high)
         assert ok and err < 1e-9, "the mid-step benchmark state fails a check"
         return zmp
 

@@ -94,7 +94,7 @@ class Controller:
     """The ZMP path-following law for one gait, on the controller's own model of the robot.
 
     `compute` returns every intermediate of the law (for logs and diagnostics); `command` returns only
-    (τ, s̈) and skips the swing-foot kinematics and the result objects (the simulator's hot loop).
+    (τ, s̈) and skips the swing-foot kinematics and the result objects (the reference route's loop).
     """
 
     def __init__(self, biped: Biped, gait: Gait, params: ControllerParams | None = None):
@@ -104,7 +104,7 @@ class Controller:
         self._native: dict[str, NativeLaw] = {}
 
     def native(self, side: str) -> "NativeLaw":
-        """The same law in the native coordinates of the `side` stance model (the simulator's hot loop).
+        """The same law in the native coordinates of the `side` stance model (the native route's loop).
 
         Cached per side, and rebuilt when `biped`, `gait` or `params` have been replaced since.
         """

@@ -329,7 +329,8 @@ class StanceModel:
     Native coordinates. The model's own joint coordinates are y = S q, with S the signed permutation
     y[ORDER[i]] = SIGN[i] q[i] (an involution: S = Sᵀ = S⁻¹). In them the dynamics are
     M_y ÿ + h_y = τ_y with M_y = S M S, h_y = S h, τ_y = S τ, and λ = M_f[:3, 3:] ÿ + h_f[:3]: the
-    `native_*` methods work there with no sign flip or permutation, for the simulator's hot loop.
+    `native_*` methods work there with no sign flip or permutation: they are the Python statements of
+    what the extension (`native`) computes on copies of these models, which tests hold it to.
     `welded` is the same tree with the stance foot fixed to the universe (6 coordinates y), whose ABA
     returns ÿ = M_y⁻¹ (τ_y - h_y) in one call.
     """
@@ -377,7 +378,7 @@ class StanceModel:
         vel = pin.getFrameVelocity(self.model, self.data, self.swing_sole_id, _LWA)
         return pose, np.array([vel.linear[0], vel.linear[2], vel.angular[1]])
 
-    # -- native coordinates (the simulator's hot loop) ----------------------------------------
+    # -- native coordinates (the extension's terms, in Python) ---------------------------------
     @classmethod
     def to_native(cls, q: np.ndarray) -> np.ndarray:
         """y = S q along the last axis (role order to the model's own coordinates)."""

@@ -57,29 +57,33 @@ def _joint_kind(joint: pin.JointModel, name: str) -> str:
                          f"prismatic joints and composites of them", element=name) from None
 
 
-def model_spec(model: pin.Model) -> tuple[list, list, np.ndarray]:
-    """(joints, frames, gravity) describing `model` for `_stepper.Model`: per joint its type, parent,
-    placement and inertia; per frame after the universe its name, parent joint and placement."""
+def model_spec(model: pin.Model) -> tuple[list, list, np.ndarray, np.ndarray]:
+    """(joints, frames, armature, gravity) describing `model` for `_stepper.Model`: per joint its type,
+    parent, placement and inertia; per frame after the universe its name, type, parent joint and
+    placement; everything `crba`, `nonLinearEffects`, `aba` and the frame placements read."""
     joints = []
     for i in range(1, model.njoints):
         place, inertia = model.jointPlacements[i], model.inertias[i]
         joints.append((_joint_kind(model.joints[i], model.names[i]), int(model.parents[i]),
                        np.array(place.rotation), np.array(place.translation), float(inertia.mass),
                        np.array(inertia.lever), np.array(inertia.inertia)))
-    frames = [(f.name, int(f.parentJoint), np.array(f.placement.rotation), np.array(f.placement.translation))
-              for f in list(model.frames)[1:]]
-    return joints, frames, np.array(model.gravity.vector)
+    frames = [(f.name, int(f.type), int(f.parentJoint), np.array(f.placement.rotation),
+               np.array(f.placement.translation)) for f in list(model.frames)[1:]]
+    return joints, frames, np.array(model.armature, dtype=float), np.array(model.gravity.vector)
 
 
 def native_model(model: pin.Model) -> _stepper.Model:
-    """The extension's copy of `model` (same joints, placements, inertias, frames and gravity)."""
-    return _stepper.Model(*model_spec(model))
+    """The extension's copy of `model` (same joints, placements, inertias, frames, armature, gravity)."""
+    try:
+        return _stepper.Model(*model_spec(model))
+    except _stepper.ModelError as exc:
+        raise ModelError(f"model '{model.name}': {exc}", element=model.name) from None
 
 
 def same_dynamics(a: pin.Model, b: pin.Model) -> bool:
     """Whether two models have identical joints, placements, inertias, frames and gravity, bit for bit:
     then every Pinocchio algorithm returns the same numbers on both, so one evaluation serves both."""
-    (ja, fa, ga), (jb, fb, gb) = model_spec(a), model_spec(b)
+    (ja, fa, arm_a, ga), (jb, fb, arm_b, gb) = model_spec(a), model_spec(b)
 
     def equal(u, v) -> bool:
         if isinstance(u, tuple):
@@ -87,7 +91,7 @@ def same_dynamics(a: pin.Model, b: pin.Model) -> bool:
         return bool(np.array_equal(u, v))
 
     return (len(ja) == len(jb) and len(fa) == len(fb) and all(map(equal, ja, jb)) and all(map(equal, fa, fb))
-            and equal(ga, gb))
+            and equal(arm_a, arm_b) and equal(ga, gb))
 
 
 def native_state(q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:

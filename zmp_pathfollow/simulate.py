@@ -185,7 +185,9 @@ class StepRecord:
 @dataclass(frozen=True)
 class SimulationResult:
     """`status` "walking" (all steps done) or "fell" (`failure` says why); `final` the state after the
-    last impact (None if the run failed); `wall_time` [s] and `rhs_evaluations` (plant dynamics calls)."""
+    last impact (None if the run failed); `wall_time` [s] and `rhs_evaluations` (right-hand sides
+    evaluated; the native route recomputes the first RK4 stage at each touchdown re-integration, where
+    the reference route reuses it, so its count is a few dozen higher per step)."""
 
     status: str
     failure: Failure | None
@@ -497,11 +499,14 @@ class _Run:
 
     def locate_touchdown(self, side: str, x_prev: np.ndarray, k1_prev: np.ndarray, hold) -> float:
         """h in [0, dt] where the RK4 step of length h from x_prev puts the swing sole at z = 0."""
-        z0 = self.swing_height(side, x_prev)
-        if z0 <= 0.0:
+        def height(h: float) -> float:
+            return self.swing_height(side, self.rk4(side, x_prev, h, k1_prev, hold)[0])
+
+        if self.swing_height(side, x_prev) <= 0.0:
             return 0.0
-        return brentq(lambda h: self.swing_height(side, self.rk4(side, x_prev, h, k1_prev, hold)[0]),
-                      0.0, self.dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
+        if height(self.dt) > 0.0:  # the grid sample's z <= 0 and this re-integration differ in round-off
+            return self.dt
+        return brentq(height, 0.0, self.dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
 
     def touchdown(self, side: str, x: np.ndarray, pose: np.ndarray, stance_x: float, t_start: float,
                   max_zmp_err: float, min_rz: float, max_fric: float) -> tuple[StepRecord, np.ndarray]:
@@ -544,8 +549,20 @@ class _NativeRun(_Run):
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
+        self._build()
+
+    def _build(self) -> None:
+        self._laws = {side: self.controller.native(side) for side in SIDES}
         self._stepper = native.stepper(self.plant, self.controller)
         self._advance, self._sample, self._step = self._stepper.advance, self._stepper.sample, self._stepper.step
+
+    def single_support(self, side: str, x: np.ndarray, stance_x: float, t_start: float
+                       ) -> tuple[StepRecord, np.ndarray]:
+        # the controller may have been given another gait, gains or model between steps (`on_step`):
+        # the reference route reads it at every call, this one at the start of every step
+        if any(self.controller.native(s) is not law for s, law in self._laws.items()):
+            self._build()
+        return super().single_support(side, x, stance_x, t_start)
 
     def enter(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
         return native.native_state(q, dq, s, ds)
@@ -562,7 +579,7 @@ class _NativeRun(_Run):
         return StanceModel.from_native(tau)
 
     def _singular(self, side: str) -> _Failed:
-        return _Failed(Failure("control_singular", str(self.controller.native(side).singular()), self.t, self.step))
+        return _Failed(Failure("control_singular", str(self._laws[side].singular()), self.t, self.step))
 
     @staticmethod
     def _mode(hold) -> tuple:
@@ -616,9 +633,9 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
     `on_step`, if given, is called with each `StepRecord` as soon as its impact is computed (progress).
 
     `route` (`ROUTES`): "native" (default) integrates in the stance models' native coordinates, one
-    C++ call around Pinocchio per grid sample and RK4 step (`native`); "reference" in role order through `Controller.command`
-    and `Biped.support` with numpy. Both integrate the same equations; tests check that they agree to
-    round-off.
+    C++ call around Pinocchio per grid sample and RK4 step (`native`); "reference" in role order
+    through `Controller.command` and `Biped.support` with numpy. Both integrate the same equations;
+    tests check that they agree to round-off.
 
     `control_rate` [Hz]: None for the continuous controller; otherwise the sampled-data mode, whose
     period must be an integer multiple of `dt` (`OptionError` otherwise).
@@ -641,8 +658,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
                               value=control_rate)
     if route not in ROUTES:
         raise OptionError(f"must be one of {ROUTES}, got {route!r}", option="route", value=route)
-    run = (_NativeRun if route == "native" else _Run)(plant, controller, dt, n_hold, mu, max_step_time, log_every, lift_height, scuff_tolerance,
-               touchdown_window)
+    run = (_NativeRun if route == "native" else _Run)(plant, controller, dt, n_hold, mu, max_step_time, log_every,
+                                                      lift_height, scuff_tolerance, touchdown_window)
     x = run.enter(initial.side, initial.q, initial.dq, initial.s, initial.ds)
     side, stance_x, t = initial.side, float(initial.stance_x), 0.0
     records: list[StepRecord] = []
