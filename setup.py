@@ -29,7 +29,7 @@ stepper = Pybind11Extension(
     define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
                    ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
                    ("NDEBUG", None)],
-    extra_compile_args=["-O2", "-g0"],
+    extra_compile_args=["-O3", "-g0"],
     cxx_std=17,
 )
 

@@ -136,6 +136,19 @@ def test_cli_bad_input_is_one_line_with_exit_status_2(args):
     assert "Traceback" not in p.stderr
 
 
+@pytest.mark.parametrize("args, words", [
+    (("--zmp-start", "0.3"), ("zmp_start = 0.3 m is off the sole", "toe 0.2 m")),
+    (("--zmp-end", "-0.1"), ("zmp_end = -0.1 m is off the sole",)),
+    (("--zmp-travel", "0.5"), ("travel of 0.5 m does not fit",)),
+    (("--zmp-start", "0.1", "--zmp-end", "0.12", "--zmp-travel", "0.05"), ("travel of 0.05 m", "0.1 and 0.12")),
+])
+def test_a_zmp_request_that_does_not_fit_on_the_sole_is_refused_before_optimising(args, words):
+    p = _cli("--step-length", "0.4", *args)
+    assert p.returncode == 2 and p.stdout == "", p.stdout + p.stderr  # no optimiser progress line
+    line = p.stderr.strip()
+    assert len(line.splitlines()) == 1 and all(w in line for w in words), line
+
+
 def test_cli_designs_a_feasible_gait_from_inverse_kinematics_and_writes_it(biped, tmp_path):
     """`python -m scripts.design_gait --step-length 0.5` from the inverse-kinematics start: exit 0,
     progress and constraint report printed, and the written gait meets every constraint on 801 samples."""

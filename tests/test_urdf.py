@@ -98,3 +98,49 @@ def test_yourdfpy_and_pinocchio_kinematics_agree_on_random_postures(fixed_model,
             T_urdf = urdf.get_transform(frame_to=frame, frame_from="torso")
             np.testing.assert_allclose(data.oMf[fixed_model.getFrameId(frame)].homogeneous, T_urdf,
                                        atol=1e-12, err_msg=frame)
+
+
+_COLLISION = '<collision>\n      <origin xyz="0.07 0 -0.04" rpy="0 0 0"/>\n      <geometry><box size="0.26 0.09 0.08"/></geometry>'
+
+
+def _feet(tmp_path, left: str, right: str | None = None):
+    """The default URDF with the foot collision boxes' opening replaced (left foot first, then right)."""
+    text = DEFAULT_URDF.read_text()
+    assert text.count(_COLLISION) == 2
+    head, mid, tail = text.split(_COLLISION)
+    path = tmp_path / "feet.urdf"
+    path.write_text(head + left + mid + (left if right is None else right) + tail)
+    return path
+
+
+def test_the_sole_extent_is_read_from_the_feet_collision_boxes(biped, tmp_path):
+    """Heel and toe come from the URDF: Table I's foot gives (-0.06, 0.20); a 0.30 m box ahead gives 0.24."""
+    from zmp_pathfollow.model import Biped, sole_extent
+    for side in SIDES:
+        assert sole_extent(DEFAULT_URDF, biped.fixed_model, f"{side}_sole") == pytest.approx((-0.06, 0.20), abs=1e-15)
+    longer = _feet(tmp_path, _COLLISION.replace('xyz="0.07 0 -0.04"', 'xyz="0.09 0 -0.04"')
+                   .replace('size="0.26 0.09 0.08"', 'size="0.30 0.09 0.08"'))
+    desc = Biped(longer).description
+    assert (desc.heel_x, desc.toe_x) == pytest.approx((-0.06, 0.24), abs=1e-15)
+    # a description given by the caller is used as it is
+    from zmp_pathfollow.description import RobotDescription
+    assert Biped(longer, RobotDescription(toe_x=0.1)).description.toe_x == 0.1
+
+
+def test_a_box_off_the_sole_plane_is_not_a_sole_and_no_box_keeps_the_defaults(tmp_path):
+    from zmp_pathfollow.description import RobotDescription
+    from zmp_pathfollow.model import Biped
+    # 1 cm above the sole plane, and longer: were it taken for the sole, the toe would be at 0.24 m
+    raised = _feet(tmp_path, _COLLISION.replace('xyz="0.07 0 -0.04"', 'xyz="0.09 0 -0.03"')
+                   .replace('size="0.26 0.09 0.08"', 'size="0.30 0.09 0.08"'))
+    default = RobotDescription()
+    desc = Biped(raised).description
+    assert (desc.heel_x, desc.toe_x) == (default.heel_x, default.toe_x)
+
+
+def test_feet_of_different_lengths_are_refused_naming_both(tmp_path):
+    from zmp_pathfollow.errors import ModelError
+    from zmp_pathfollow.model import Biped
+    path = _feet(tmp_path, _COLLISION, _COLLISION.replace('size="0.26 0.09 0.08"', 'size="0.28 0.09 0.08"'))
+    with pytest.raises(ModelError, match=r"soles differ: left heel/toe \(-0.06, 0.2\), right \(-0.07, 0.21"):
+        Biped(path)

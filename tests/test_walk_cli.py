@@ -90,6 +90,14 @@ def test_non_positive_steps_or_dt_are_refused(option, value):
     assert_bad_input(run_cli(f"{option}={value}"), option, "positive")
 
 
+@pytest.mark.parametrize("args", [("--sdot0", "1e308"), ("--sdot0", "60"), ("--sdot0", "6", "--dt", "0.01")])
+def test_a_start_too_fast_for_the_time_step_is_refused(args):
+    """ṡ0 dt > 0.05: a step would be crossed in fewer than 20 integration steps (at 1e308, the state overflows)."""
+    proc = run_cli(*args)
+    assert_bad_input(proc, "--sdot0", "fewer than 20 integration steps")
+    assert "Warning" not in proc.stderr
+
+
 def test_unwritable_outputs_are_refused_before_walking(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")

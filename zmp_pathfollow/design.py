@@ -674,6 +674,23 @@ def constraint_report(biped: Biped, side: str, st: DesignSettings, gait: Gait, r
     return tuple(out)
 
 
+def check_zmp_request(biped: Biped, st: DesignSettings) -> None:
+    """Raise `DesignError` if a fixed ZMP end point, or the requested travel, does not fit on the sole
+    within the margin (the bounds the optimiser would otherwise be given empty)."""
+    d = biped.description
+    lo, hi = d.heel_x + st.zmp_margin, d.toe_x - st.zmp_margin
+    for name, value in (("zmp_start", st.zmp_start), ("zmp_end", st.zmp_end)):
+        if value is not None and not lo <= value <= hi:
+            raise DesignError(f"{name} = {value} m is off the sole: it must lie in [{lo:.4g}, {hi:.4g}] m "
+                              f"(heel {d.heel_x} m, toe {d.toe_x} m, margin {st.zmp_margin} m)", setting=name,
+                              value=value)
+    start = st.zmp_start if st.zmp_start is not None else lo
+    end = st.zmp_end if st.zmp_end is not None else hi
+    if end - start < st.zmp_travel_min:
+        raise DesignError(f"a ZMP travel of {st.zmp_travel_min} m does not fit between {start:.4g} and "
+                          f"{end:.4g} m on the sole", setting="zmp_travel_min", value=st.zmp_travel_min)
+
+
 def check_request(step_length: float | None, speed: float | None, degree: int) -> None:
     """Raise `DesignError` naming the setting for a request the designer cannot serve."""
     if (step_length is None) == (speed is None):
@@ -709,6 +726,7 @@ def design_gait(biped: Biped, step_length: float | None = None, speed: float | N
     """
     check_request(step_length, speed, degree)
     st = settings or DesignSettings()
+    check_zmp_request(biped, st)
     zmp_constrained = st.zmp_travel_min > 0.0 or st.zmp_start is not None or st.zmp_end is not None
     if continuation and warm_start is None and zmp_constrained:
         free = replace(st, zmp_travel_min=0.0, zmp_start=None, zmp_end=None)

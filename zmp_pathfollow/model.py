@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -31,6 +31,8 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: Rows of a 6-D spatial quantity that live in the sagittal plane: x, z, pitch (about y).
 PLANAR_ROWS = (0, 2, 4)
 _AXIS_TOL = 1e-9
+#: A collision box counts as the sole if its lowest face lies this close to the sole frame's plane [m].
+SOLE_PLANE_TOL = 1e-3
 
 
 def planar_root_joint() -> pin.JointModelComposite:
@@ -138,6 +140,44 @@ def validate_urdf(path: Path, description: RobotDescription) -> None:
             raise ModelError(f"link '{name}' inertia is not positive definite "
                              f"(ixx={c['ixx']}, iyy={c['iyy']}, izz={c['izz']}, smallest eigenvalue {eig.min():.3g})",
                              path=spath, element=name)
+
+
+def sole_extent(path: Path, fixed: pin.Model, sole: str) -> tuple[float, float] | None:
+    """(heel_x, toe_x) [m] of a sole, read from the URDF's collision boxes; None if it has none.
+
+    The boxes of the links rigidly attached to the sole frame's joint whose lowest face is flat on the
+    sole frame's plane (within `SOLE_PLANE_TOL`) make the sole; its extent is the x range of their
+    bottom corners, in the sole frame.
+    """
+    frame = fixed.frames[fixed.getFrameId(sole)]
+    to_sole = frame.placement.inverse()
+    root = ET.parse(path).getroot()
+    xs = []
+    for link in root.findall("link"):
+        name = link.get("name")
+        if not fixed.existFrame(name, pin.FrameType.BODY):
+            continue
+        body = fixed.frames[fixed.getFrameId(name, pin.FrameType.BODY)]
+        if body.parentJoint != frame.parentJoint:
+            continue
+        for collision in link.findall("collision"):
+            box = collision.find("geometry/box")
+            if box is None:
+                continue
+            origin = collision.find("origin")
+            xyz = _numbers(origin.get("xyz", "0 0 0") if origin is not None else "0 0 0", 3,
+                           "collision origin xyz", str(path), name)
+            rpy = _numbers(origin.get("rpy", "0 0 0") if origin is not None else "0 0 0", 3,
+                           "collision origin rpy", str(path), name)
+            size = _numbers(box.get("size", ""), 3, "box size", str(path), name)
+            place = to_sole * body.placement * pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz)
+            signs = np.array([[i, j, k] for i in (-0.5, 0.5) for j in (-0.5, 0.5) for k in (-0.5, 0.5)])
+            corners = (place.rotation @ (signs * size).T).T + place.translation
+            low = corners[:, 2].min()
+            bottom = corners[np.abs(corners[:, 2] - low) <= _AXIS_TOL]
+            if len(bottom) == 4 and abs(low) <= SOLE_PLANE_TOL:
+                xs.extend(bottom[:, 0])
+    return (float(min(xs)), float(max(xs))) if xs else None
 
 
 def planar_pose(placement: pin.SE3) -> np.ndarray:
@@ -456,6 +496,9 @@ class Biped:
     """
 
     def __init__(self, urdf: str | Path = DEFAULT_URDF, description: RobotDescription | None = None):
+        """`description` None: the default names, with the heel and toe read from the URDF's sole
+        collision boxes (`sole_extent`; `RobotDescription`'s values if the URDF has none). A given
+        description is used as it is."""
         self.urdf_path = Path(urdf)
         self.description = description or RobotDescription()
         validate_urdf(self.urdf_path, self.description)
@@ -491,8 +534,21 @@ class Biped:
         if self.fixed_model.nq != N_JOINTS:
             raise ModelError(f"the URDF has {self.fixed_model.nq} joint coordinates; a sagittal biped "
                              f"of this package has exactly {N_JOINTS}", path=str(self.urdf_path))
+        if description is None:
+            self.description = self._description_from_soles()
         self._stance = {side: StanceModel(self.fixed_model, self.description, side) for side in SIDES}
         self._stance_chain = {side: self._planar_chain(side) for side in SIDES}
+
+    def _description_from_soles(self) -> RobotDescription:
+        d = self.description
+        extents = {side: sole_extent(self.urdf_path, self.fixed_model, d.sole(side)) for side in SIDES}
+        if None in extents.values():
+            return d
+        left, right = extents["left"], extents["right"]
+        if not np.allclose(left, right, rtol=0.0, atol=1e-9):
+            raise ModelError(f"the soles differ: left heel/toe {left}, right {right} m (from the collision "
+                             "boxes); pass a RobotDescription with the extent to use", path=str(self.urdf_path))
+        return replace(d, heel_x=left[0], toe_x=left[1])
 
     def _planar_chain(self, side: str) -> tuple[tuple[float, float, float], ...] | None:
         """(x, z, pitch) of the hip, knee and ankle placements and the sole frame's, on the fixed model;

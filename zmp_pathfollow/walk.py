@@ -40,6 +40,8 @@ DEFAULT_INITIAL_ERROR = 0.03
 SDOT_OFFSETS = (0.12, -0.12, 0.06, -0.06, 0.03, -0.03)
 #: Samples along s of the analytic first-step check [-].
 MARGIN_SAMPLES = 201
+#: Largest fraction of a step's path one integration step may cover at the start, ṡ0 dt [-] (20 steps per step).
+MAX_PATH_FRACTION_PER_DT = 0.05
 #: Coulomb friction coefficient sole/ground [-].
 DEFAULT_MU = analysis.DEFAULT_MU
 
@@ -132,6 +134,11 @@ class WalkOptions:
                               option="--initial-error", value=self.initial_error)
         if self.sdot0 is not None and not (math.isfinite(self.sdot0) and self.sdot0 > 0.0):
             raise OptionError(f"must be a positive path rate in 1/s, got {self.sdot0}", option="--sdot0",
+                              value=self.sdot0)
+        if self.sdot0 is not None and self.sdot0 * self.dt > MAX_PATH_FRACTION_PER_DT:
+            raise OptionError(f"{self.sdot0:g} 1/s would cross a step in fewer than "
+                              f"{1.0 / MAX_PATH_FRACTION_PER_DT:g} integration steps of --dt {self.dt:g} s "
+                              f"(at most {MAX_PATH_FRACTION_PER_DT / self.dt:g} 1/s)", option="--sdot0",
                               value=self.sdot0)
         if not (math.isfinite(self.mu) and self.mu > 0.0):
             raise OptionError(f"must be positive, got {self.mu}", option="--mu", value=self.mu)
