@@ -188,9 +188,8 @@ class NativeLaw:
         #: what the law was built from (`Controller.native` rebuilds it when one is replaced)
         self.source = (controller.biped, controller.gait, controller.params)
         p, gait = controller.params, controller.gait
-        self.stack = native_path_stack(gait)
         self.singular_tol = float(p.singular_tol)
-        self.law = _stepper.Law(native_model(controller.biped.stance_model(side).model), self.stack,
+        self.law = _stepper.Law(native_model(controller.biped.stance_model(side).model), native_path_stack(gait),
                                 gait.zmp_start, gait.zmp_end - gait.zmp_start, p.nu, p.epsilon, self.singular_tol)
 
     def command(self, x: np.ndarray) -> tuple[np.ndarray, float]:
