@@ -2,13 +2,28 @@
 
 It compiles Pinocchio's algorithms from the headers shipped in the `libpinocchio` wheel (with Eigen
 from `cmeel-eigen` and Boost from `cmeel-boost`, all build requirements), so the extension links to
-nothing but Python and carries no ABI tie to the installed `pin`.
+nothing but Python and carries no ABI tie to the installed `pin`. A built (non-editable) package also
+carries a copy of `models/biped_planar.urdf`, its default model (`description.DEFAULT_URDF`).
 """
+import shutil
 import sys
 from pathlib import Path
 
 from pybind11.setup_helpers import Pybind11Extension, build_ext
 from setuptools import setup
+from setuptools.command.build_py import build_py
+
+MODEL = Path("models") / "biped_planar.urdf"
+
+
+class build_py_with_model(build_py):
+    """build_py, plus the top-level model copied into the built package's data."""
+
+    def run(self) -> None:
+        super().run()
+        target = Path(self.build_lib) / "zmp_pathfollow" / "data" / MODEL.name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(MODEL, target)
 
 
 def cmeel_include() -> str:
@@ -33,4 +48,4 @@ stepper = Pybind11Extension(
     cxx_std=17,
 )
 
-setup(ext_modules=[stepper], cmdclass={"build_ext": build_ext})
+setup(ext_modules=[stepper], cmdclass={"build_ext": build_ext, "build_py": build_py_with_model})

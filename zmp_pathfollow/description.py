@@ -15,9 +15,11 @@ ROLES: tuple[str, ...] = (
 )
 N_JOINTS = 6
 
-#: The project's own model (the robot of the seed paper's Table I), at the repository's top level;
-#: the package is installed editable (`pip install -e .`), as the README says.
-DEFAULT_URDF = Path(__file__).resolve().parents[1] / "models" / "biped_planar.urdf"
+_REPOSITORY_URDF = Path(__file__).resolve().parents[1] / "models" / "biped_planar.urdf"
+#: The project's own model (the robot of the seed paper's Table I): the repository's top-level file
+#: (an editable install, as the README says), or the copy a built package carries (setup.py).
+DEFAULT_URDF = (_REPOSITORY_URDF if _REPOSITORY_URDF.is_file()
+                else Path(__file__).resolve().parent / "data" / "biped_planar.urdf")
 
 
 def other_side(side: str) -> str:
