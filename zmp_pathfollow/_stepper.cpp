@@ -3,8 +3,9 @@
 // Everything dynamic comes from Pinocchio (crba, nonLinearEffects, aba, forward kinematics, frame
 // placement) on copies of the Python models (`native.model_spec` -> `build_model`); this file holds
 // only what a Python loop would spend microseconds on between those calls: the path polynomial, the
-// finite-time feedback psi, eqs. 28-29 and the RK4 combinations. `tests/test_fastpath.py` checks every
-// output against the numpy reference route to round-off.
+// finite-time feedback psi, eqs. 28-29, the plant's Cholesky solve on shared terms, the ground wrench
+// rows and the RK4 combinations. `tests/test_fastpath.py` checks every output against the numpy
+// reference route to round-off.
 //
 // Native state (20 values): x = (q9, v9, s, sdot) with q9 = (0, 0, 0, y), v9 = (0, 0, 0, ydot): the
 // re-rooted stance model's own coordinates (`StanceModel`), root at rest at the stance sole.
@@ -115,7 +116,8 @@ pin::Model build_model(const std::vector<JointSpec> & joints, const std::vector<
       throw ModelError("frame '" + name + "' repeats the name and type of an earlier frame");
   }
   if (armature.size() != model.nv)
-    throw ModelError("armature has " + std::to_string(armature.size()) + " values for nv = " + std::to_string(model.nv));
+    throw ModelError("armature has " + std::to_string(armature.size()) + " values for nv = "
+                     + std::to_string(model.nv));
   model.armature = armature;
   model.gravity = pin::Motion(gravity);
   return model;
@@ -264,13 +266,9 @@ class Stepper {
   // pitch, finite).
   py::tuple advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
                     double hold_sddot) {
-    const State x = load(x_in);
     Sample sample;
-    State k1;
-    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
     Arr out(NX);
-    const bool finite = rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot,
-                            out.mutable_data());
+    const bool finite = sample_and_step(side, load(x_in), h, mode, hold_tau, hold_sddot, sample, out.mutable_data());
     return py::make_tuple(out, tau_array(sample.tau), sample.sddot, sample.wrench[0], sample.wrench[1],
                           sample.wrench[2], sample.pose[0], sample.pose[1], sample.pose[2], finite);
   }
@@ -288,13 +286,9 @@ class Stepper {
   // One RK4 step of length h from x, its first stage recomputed as `advance` computes it: (x_new, finite).
   py::tuple step(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
                  double hold_sddot) {
-    const State x = load(x_in);
     Sample sample;
-    State k1;
-    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);  // the first stage exactly as `advance`
     Arr out(NX);
-    const bool finite = rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot,
-                            out.mutable_data());
+    const bool finite = sample_and_step(side, load(x_in), h, mode, hold_tau, hold_sddot, sample, out.mutable_data());
     return py::make_tuple(out, finite);
   }
 
@@ -309,10 +303,10 @@ class Stepper {
     return pose[1];
   }
 
-  // Mean cost [µs] of each Pinocchio call of a step made from C++ at x, over n calls: the floor of
-  // this route (no Python between the calls).
   bool shared() const { return shared_; }
 
+  // Mean cost [µs] of each Pinocchio call of a step made from C++ at x, over n calls: the floor of
+  // this route (no Python between the calls).
   py::dict time_calls(int side, const Arr & x_in, int n) {
     const State x = load(x_in);
     Law & law = *laws_.at(check_side(side));
@@ -438,6 +432,14 @@ class Stepper {
       swing_pose(p.floating, p.fdata, p.sole_floating, out.pose);
     }
     fill(x, ddy, out.sddot, k1);
+  }
+
+  // The grid sample at x, then the RK4 step of length h from it into `out`; whether it is finite.
+  bool sample_and_step(int side, const State & x, double h, int mode, const std::optional<Arr> & hold_tau,
+                       double hold_sddot, Sample & sample, double * out) {
+    State k1;
+    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
+    return rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot, out);
   }
 
   // x_new = x + h/6 (k1 + 2 (k2 + k3) + k4); the law at every stage (CONTINUOUS) or (tau, sddot) held.
