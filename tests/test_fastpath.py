@@ -121,6 +121,31 @@ def test_native_path_stack_is_the_signed_path_and_its_derivatives(rng):
             np.testing.assert_allclose(block, StanceModel.to_native(ref), rtol=1e-13, atol=1e-13)
 
 
+def test_the_hot_path_test_passes_exactly_the_samples_check_passes(biped, rng):
+    """`sample_passes` (the loop's test) against `_Run.check` on samples scattered across every bound:
+    whenever `check` finds a failure the test fails too, and on finite samples they agree both ways."""
+    from zmp_pathfollow.simulate import _Run, sample_passes
+    run = _Run(biped, Controller(biped, ik_gait()), 1e-3, None, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1)
+    s_high = 1.1
+    limits = (run.heel_x, run.toe_x, run.mu, run.scuff_tolerance, run.max_step_time, s_high)
+    specials = np.array([np.nan, np.inf, -np.inf])
+    for trial in range(20000):
+        r_x, r_z = rng.normal(0, 300), rng.normal(300, 300)
+        zmp, ds, z, pitch = rng.uniform(-0.1, 0.25), rng.normal(0.5, 1.0), rng.normal(0.01, 0.02), rng.normal(0, 0.1)
+        s, run.t = rng.uniform(0.0, 1.2), rng.uniform(0.0, 3.2)
+        values = [r_x, r_z, zmp, ds, z, pitch, s]
+        if trial % 10 == 0:  # NaN and ±inf in one input (not the pitch: samples come from finite states)
+            values[rng.choice([0, 1, 2, 3, 4, 6])] = rng.choice(specials)
+        r_x, r_z, zmp, ds, z, pitch, s = values
+        ratio = abs(r_x) / r_z if r_z > 0.0 else np.inf
+        ok = sample_passes(r_z, zmp, ratio, ds, z, pitch, run.t, s, limits)
+        failure = run.check((0.0, z, pitch), s, ds, r_x, r_z, zmp, ratio, 0.0, run.heel_x, run.toe_x,
+                            run.scuff_tolerance, s_high)
+        assert not (ok and failure is not None), (values, failure)
+        if np.all(np.isfinite(values)):
+            assert ok == (failure is None), (values, failure)
+
+
 @pytest.mark.parametrize("side", SIDES)
 def test_native_law_equals_controller_compute(biped, rng, side):
     gait = ik_gait()
@@ -213,16 +238,8 @@ def test_extension_sample_and_rk4_step_equal_the_reference_route(biped, rng, sha
     from zmp_pathfollow.simulate import _Run
     gait = ik_gait()
     ctrl = Controller(biped, gait)
-    stepper = native.stepper(biped, ctrl)
-    assert stepper.shared  # the fixture's biped is the controller's
-    if not shared:
-        laws = [ctrl.native(side).law for side in SIDES]
-        models = []
-        for side in SIDES:
-            st = biped.stance_model(side)
-            models += [native.native_model(st.model), native.native_model(st.welded), st.swing_sole_id,
-                       st.welded_swing_sole_id]
-        stepper = native._stepper.Stepper(*laws, *models, False)
+    stepper = native.stepper(biped, ctrl, share=shared)
+    assert stepper.shared == shared  # the fixture's biped is the controller's
     ref = _Run(biped, ctrl, 1e-3, None if control_rate is None else 1, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1)
     for i, side in enumerate(SIDES):
         qd, dqd, _ = gait.path(0.4)

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import math
 import os
 import platform
 import statistics
@@ -50,7 +49,7 @@ from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .description import SIDES
 from .model import Biped
-from .simulate import SimulationResult, _NativeRun, initial_state_on_path, simulate
+from .simulate import SimulationResult, _NativeRun, initial_state_on_path, sample_passes, simulate
 
 #: Simulated steps of each benchmark walk.
 WALK_STEPS = 10
@@ -406,20 +405,16 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
     _, _, _, tau, pose, wrench, _ = run.advance(side, x, DT, None, sampled, 0.0)
     s, ds, l_d = float(x[native.S_IDX]), float(x[native.DS_IDX]), gait.zmp(0.5)
 
-    heel_x, toe_x, mu, max_step_time, z = run.heel_x, run.toe_x, run.mu, run.max_step_time, pose[1]
-    scuff, s_high = run.scuff_tolerance, 1.0 + run.touchdown_window
+    limits = (run.heel_x, run.toe_x, run.mu, run.scuff_tolerance, run.max_step_time, 1.0 + run.touchdown_window)
 
     def checks():
-        # the per-sample statements of `_Run.single_support` on a sample that passes every check
+        # what `_Run.single_support` does with a grid sample that passes every check
         r_x, r_z = wrench[0], wrench[1]
         zmp = -wrench[2] / r_z
         err = abs(zmp - l_d)
         ratio = abs(r_x) / r_z
-        sn = math.sin(pose[2])
-        low = min(z - sn * heel_x, z - sn * toe_x)
-        ok = (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0 and low >= -scuff
-              and 0.5 <= max_step_time and s <= s_high)
-        assert ok and err < 1e-9, "the mid-step benchmark state fails a check"
+        assert sample_passes(r_z, zmp, ratio, ds, pose[1], pose[2], 0.5, s, limits) and err < 1e-9, \
+            "the mid-step benchmark state fails a check"
         return zmp
 
     ev = inside["frame_placement"] + _median_call_us(checks, repeats)

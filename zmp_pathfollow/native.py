@@ -103,15 +103,16 @@ def native_state(q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarr
     return x
 
 
-def stepper(plant: Biped, controller: Controller) -> _stepper.Stepper:
+def stepper(plant: Biped, controller: Controller, share: bool = True) -> _stepper.Stepper:
     """The extension's closed loop of `controller` on `plant`, both stance sides.
 
     The plant's ÿ comes from the controller's own crba and nonLinearEffects when the two stance models
-    are identical (`same_dynamics`: the numbers are the same), and from the plant's own models otherwise.
+    are identical (`same_dynamics`: the numbers are the same) and `share`, and from the plant's own
+    models otherwise (`share=False` forces that route, for tests).
     """
     laws = [controller.native(side).law for side in SIDES]
     plants = []
-    shared = True
+    shared = share
     for side in SIDES:
         st = plant.stance_model(side)
         shared = shared and same_dynamics(st.model, controller.biped.stance_model(side).model)

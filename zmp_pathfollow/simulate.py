@@ -218,6 +218,17 @@ def solve_spd(M: np.ndarray, r: np.ndarray) -> np.ndarray:
 _SIDE_INDEX = {side: i for i, side in enumerate(SIDES)}
 
 
+def sample_passes(r_z: float, zmp: float, ratio: float, ds: float, z: float, pitch: float, elapsed: float,
+                  s: float, limits: tuple[float, float, float, float, float, float]) -> bool:
+    """Whether a grid sample passes every check of `_Run.check`, with `limits` = (heel_x, toe_x, μ,
+    scuff tolerance, max step time, s_high): the hot path's test, so that only a sample that may fail
+    pays for `check`, which alone decides and names the failure (NaN makes this False, not `check`)."""
+    heel_x, toe_x, mu, scuff, max_step_time, s_high = limits
+    sn = math.sin(pitch)
+    return (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0
+            and min(z - sn * heel_x, z - sn * toe_x) >= -scuff and elapsed <= max_step_time and s <= s_high)
+
+
 class _Log:
     """The logged samples as they come, one tuple per sample: the integrated state x in the run's own
     layout, τ as the right-hand side has it, the swing sole pose, t, ZMP, l_d, R_x, R_z, the stance x,
@@ -394,8 +405,9 @@ class _Run:
         """Integrate from x until touchdown; apply the impact. Returns the record and the new x."""
         dt, gait = self.dt, self.gait
         heel_x, toe_x, scuff = self.heel_x, self.toe_x, self.scuff_tolerance
-        mu, max_step_time, log_every = self.mu, self.max_step_time, self.log_every
+        log_every = self.log_every
         s_high = 1.0 + self.touchdown_window
+        limits = (heel_x, toe_x, self.mu, scuff, self.max_step_time, s_high)
         si = self.S_INDEX
         zmp_start, zmp_slope = gait.zmp_start, gait.zmp_end - gait.zmp_start  # l_d(s), `Gait.zmp`
         armed = False
@@ -439,13 +451,8 @@ class _Run:
             ratio = abs(r_x) / r_z if r_z > 0.0 else math.inf
             if ratio > max_fric:
                 max_fric = ratio
-            # the conditions of `check`, inline on the hot path: only a sample that may fail pays for the
-            # call, and `check` alone decides and names the failure
-            sn = math.sin(pose[2])
-            low = min(z - sn * heel_x, z - sn * toe_x)
             failure = None
-            if not (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0 and low >= -scuff
-                    and self.t - t_start <= max_step_time and s <= s_high):
+            if not sample_passes(r_z, zmp, ratio, ds, z, pose[2], self.t - t_start, s, limits):
                 failure = self.check(pose, s, ds, r_x, r_z, zmp, ratio, t_start, heel_x, toe_x, scuff, s_high)
             if failure is not None or k % log_every == 0:
                 self.record(side, x, tau, pose, zmp, l_d, wrench, stance_x)
