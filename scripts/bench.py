@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from scripts._cli import OneLineParser
+from zmp_pathfollow.cli.parser import OneLineParser
 from zmp_pathfollow import bench
 from zmp_pathfollow.errors import ZmpPathfollowError
 from zmp_pathfollow.gait import DEFAULT_GAIT

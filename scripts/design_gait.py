@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from scripts._cli import OneLineParser
+from zmp_pathfollow.cli.parser import OneLineParser
 from zmp_pathfollow import design
 from zmp_pathfollow.errors import DesignFailure, ZmpPathfollowError
 from zmp_pathfollow.gait import load_gait, save_gait

@@ -12,7 +12,7 @@ import signal
 import sys
 from pathlib import Path
 
-from scripts._cli import OneLineParser
+from zmp_pathfollow.cli.parser import OneLineParser
 from zmp_pathfollow.description import DEFAULT_URDF
 from zmp_pathfollow.errors import ZmpPathfollowError
 from zmp_pathfollow.gait import DEFAULT_GAIT

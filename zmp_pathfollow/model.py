@@ -186,6 +186,16 @@ def planar_pose(placement: pin.SE3) -> np.ndarray:
     return np.array([placement.translation[0], placement.translation[2], math.atan2(r[0, 2], r[0, 0])])
 
 
+def heel_toe_heights(z, pitch, heel_x: float, toe_x: float):
+    """Heights [m] of the heel and toe of a sole at height z [m] and pitch [rad] (floats or arrays).
+
+    The sole point at x = d in the sole frame sits at z - sin(pitch) d, since R_y(pitch) (d, 0, 0) has
+    z-component -sin(pitch) d (`Biped.foot_points` gives the full points and velocities).
+    """
+    sn = math.sin(pitch) if isinstance(pitch, float) else np.sin(pitch)
+    return z - sn * heel_x, z - sn * toe_x
+
+
 def contact_wrench(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
                    a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Total wrench the environment exerts on a floating robot moving with (q, v, a), world frame.

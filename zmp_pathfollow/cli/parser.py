@@ -1,4 +1,4 @@
-"""What the command-line scripts share."""
+"""The parser every command shares: argparse with the package's one-line error format."""
 from __future__ import annotations
 
 import argparse
