@@ -6,7 +6,7 @@ import pytest
 
 from helpers_gait import ik_gait
 from zmp_pathfollow.controller import (DEFAULT_EPSILON, DEFAULT_NU, Controller, ControllerParams,
-                                       finite_time_feedback, path_sdot)
+                                       finite_time_feedback)
 from zmp_pathfollow.errors import ControlError
 from zmp_pathfollow.gait import Gait
 
@@ -101,15 +101,21 @@ def test_commanded_acceleration_puts_zmp_on_ld_by_both_routes(biped, rng):
         np.testing.assert_allclose(out.error, qd - q)
 
 
-def test_lean_command_returns_exactly_what_compute_returns(biped, rng):
+def test_lean_command_puts_the_zmp_on_its_path_through_the_floating_model(biped, rng):
+    """(τ, s̈) of `command` (the reference route's loop) drive the projected floating model, an independent
+    route to the dynamics, with the ZMP at l_d(s) and q̈ - q_d' s̈ = q_d'' ṡ² + ψ(e, ė) (eqs. 23-28)."""
     gait = ik_gait()
     ctrl = Controller(biped, gait)
+    p = ctrl.params
     for side in ("left", "right"):
         q, dq, s, ds = _perturbed_state(gait, rng)
         tau, sddot = ctrl.command(side, q, dq, s, ds)
-        out = ctrl.compute(side, q, dq, s, ds)
-        np.testing.assert_array_equal(tau, out.tau)
-        assert sddot == out.sddot
+        floating = biped.support_floating(side, q, dq)
+        ddq = np.linalg.solve(floating.M, tau - floating.h)
+        assert floating.zmp(ddq) == pytest.approx(gait.zmp(s), abs=1e-12)
+        qd, dqd, ddqd = gait.path(s)
+        v = ddqd * ds ** 2 + finite_time_feedback(qd - q, dqd * ds - dq, p.nu, p.epsilon)
+        np.testing.assert_allclose(ddq - dqd * sddot, v, rtol=1e-9, atol=1e-9)
 
 
 def test_on_the_path_the_joints_accelerate_along_the_path(biped):
@@ -143,7 +149,7 @@ def test_vanishing_denominator_raises_with_s_and_value(biped):
 def test_sdot_after_impact_is_the_least_squares_fit_of_eq_32(rng):
     gait = ik_gait()
     dq = rng.normal(size=6)
-    sd = path_sdot(gait, dq)
+    sd = gait.path_sdot(dq)
     tangent = gait.path(0.0)[1]
     # the residual of the fit is orthogonal to the tangent, and no other ṡ does better
     assert abs(tangent @ (dq - tangent * sd)) < 1e-12

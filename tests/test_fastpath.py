@@ -10,11 +10,12 @@ import pytest
 
 from helpers_gait import ik_gait
 from zmp_pathfollow import native
-from zmp_pathfollow.controller import Controller, ControllerParams, native_path_stack
+from zmp_pathfollow.controller import Controller, ControllerParams
 from zmp_pathfollow.errors import ControlError, ModelError, OptionError
 from zmp_pathfollow.gait import Gait
 from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel
-from zmp_pathfollow.simulate import initial_state_on_path, simulate, solve_spd
+from zmp_pathfollow.simulate import (NativeIntegrator, ReferenceIntegrator, Run, SimulationSettings,
+                                     initial_state_on_path, sample_passes, simulate, solve_spd)
 
 SIDES = ("left", "right")
 KNEE_ERROR = np.array([0.0, 0.05, 0.0, 0.0, 0.05, 0.0])
@@ -114,7 +115,7 @@ def test_vectorised_configurations_equal_row_by_row(biped, rng):
 
 def test_native_path_stack_is_the_signed_path_and_its_derivatives(rng):
     gait = ik_gait()
-    stack = native_path_stack(gait)
+    stack = native.path_stack(gait)
     for s in rng.uniform(0.0, 1.0, size=5):
         powers = s ** np.arange(gait.degree, -1, -1, dtype=float)
         for block, ref in zip(np.split(stack @ powers, 3), gait.path(s)):
@@ -122,25 +123,22 @@ def test_native_path_stack_is_the_signed_path_and_its_derivatives(rng):
 
 
 def test_the_hot_path_test_passes_exactly_the_samples_check_passes(biped, rng):
-    """`sample_passes` (the loop's test) against `_Run.check` on samples scattered across every bound:
-    whenever `check` finds a failure the test fails too, and on finite samples they agree both ways."""
-    from zmp_pathfollow.simulate import _Run, sample_passes
-    run = _Run(biped, Controller(biped, ik_gait()), 1e-3, None, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1)
-    s_high = 1.1
-    limits = (run.heel_x, run.toe_x, run.mu, run.scuff_tolerance, run.max_step_time, s_high)
+    """`sample_passes` (the loop's test) against `ContactMonitor.check` on samples scattered across every
+    bound: whenever `check` finds a failure the test fails too, and on finite samples they agree both ways."""
+    monitor = Run.create(biped, Controller(biped, ik_gait())).monitor
+    limits = monitor.limits
     specials = np.array([np.nan, np.inf, -np.inf])
     for trial in range(20000):
         r_x, r_z = rng.normal(0, 300), rng.normal(300, 300)
         zmp, ds, z, pitch = rng.uniform(-0.1, 0.25), rng.normal(0.5, 1.0), rng.normal(0.01, 0.02), rng.normal(0, 0.1)
-        s, run.t = rng.uniform(0.0, 1.2), rng.uniform(0.0, 3.2)
+        s, t = rng.uniform(0.0, 1.2), rng.uniform(0.0, 3.2)
         values = [r_x, r_z, zmp, ds, z, pitch, s]
         if trial % 10 == 0:  # NaN and ±inf in one input (not the pitch: samples come from finite states)
             values[rng.choice([0, 1, 2, 3, 4, 6])] = rng.choice(specials)
         r_x, r_z, zmp, ds, z, pitch, s = values
         ratio = abs(r_x) / r_z if r_z > 0.0 else np.inf
-        ok = sample_passes(r_z, zmp, ratio, ds, z, pitch, run.t, s, limits)
-        failure = run.check((0.0, z, pitch), s, ds, r_x, r_z, zmp, ratio, 0.0, run.heel_x, run.toe_x,
-                            run.scuff_tolerance, s_high)
+        ok = sample_passes(r_z, zmp, ratio, ds, z, pitch, t, s, limits)
+        failure = monitor.check(t, 0, t, s, ds, r_x, r_z, zmp, ratio, z, pitch)
         assert not (ok and failure is not None), (values, failure)
         if np.all(np.isfinite(values)):
             assert ok == (failure is None), (values, failure)
@@ -224,7 +222,8 @@ def test_same_dynamics_tells_identical_models_from_different_masses(tmp_path):
     a, b, heavy = Biped(), Biped(), Biped(path)
     assert native.same_dynamics(a.stance_model("left").model, b.stance_model("left").model)
     gait = ik_gait()
-    assert native.stepper(b, Controller(a, gait)).shared and not native.stepper(heavy, Controller(a, gait)).shared
+    assert NativeIntegrator(b, Controller(a, gait)).stepper.shared
+    assert not NativeIntegrator(heavy, Controller(a, gait)).stepper.shared
     assert not native.same_dynamics(a.stance_model("left").model, heavy.stance_model("left").model)
     assert not native.same_dynamics(a.stance_model("left").model, a.stance_model("left").welded)
 
@@ -235,27 +234,27 @@ def test_extension_sample_and_rk4_step_equal_the_reference_route(biped, rng, sha
     """One grid sample (τ, wrench, swing sole) and one RK4 step of the extension against the reference
     route's `sample` and `rk4` in role order, with the plant sharing the controller's terms (Cholesky)
     and with its own (ABA), continuous and held."""
-    from zmp_pathfollow.simulate import _Run
     gait = ik_gait()
     ctrl = Controller(biped, gait)
-    stepper = native.stepper(biped, ctrl, share=shared)
+    stepper = NativeIntegrator(biped, ctrl, share=shared).stepper
     assert stepper.shared == shared  # the fixture's biped is the controller's
-    ref = _Run(biped, ctrl, 1e-3, None if control_rate is None else 1, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1)
+    ref = ReferenceIntegrator(biped, ctrl)
     for i, side in enumerate(SIDES):
         qd, dqd, _ = gait.path(0.4)
         q, dq = qd + rng.normal(size=6) * 0.03, dqd * 1.3 + rng.normal(size=6) * 0.3
         x = _native_state(q, dq, 0.4, 1.3)
         xr = np.concatenate((q, dq, (0.4, 1.3)))
-        hold = None if control_rate is None else ref.control(side, xr)
-        mode = native.CONTINUOUS if hold is None else native.CONTROL_AND_HOLD
-        out = stepper.advance(i, x, 1e-3, mode)
-        x_new, tau, sddot, fx, fz, my, sole_x, sole_z, pitch, finite = out
-        k1, tau_r, pose_r, wrench_r = ref.sample(side, xr, hold, 0.0)
-        xr_new, finite_r = ref.rk4(side, xr, 1e-3, k1, hold)
-        assert finite and finite_r
-        np.testing.assert_allclose(StanceModel.from_native(tau), tau_r, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose((fx, fz, my), wrench_r, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose((sole_x, sole_z, pitch), pose_r, rtol=0, atol=1e-14)
+        sampled = control_rate is not None
+        out = stepper.advance(i, x, 1e-3, native.CONTROL_AND_HOLD if sampled else native.CONTINUOUS)
+        out_r = ref.advance(side, xr, 1e-3, None, sampled)
+        assert out.finite and out_r.finite
+        np.testing.assert_allclose(StanceModel.from_native(out.tau), out_r.tau, rtol=1e-12, atol=1e-9)
+        assert out.sddot == pytest.approx(out_r.sddot, rel=1e-12, abs=1e-11)
+        np.testing.assert_allclose((out.f_x, out.f_z, out.m_y), (out_r.f_x, out_r.f_z, out_r.m_y), rtol=1e-12,
+                                   atol=1e-9)
+        np.testing.assert_allclose((out.sole_x, out.sole_z, out.pitch), (out_r.sole_x, out_r.sole_z, out_r.pitch),
+                                   rtol=0, atol=1e-14)
+        x_new, xr_new = out.x, out_r.x
         np.testing.assert_allclose(StanceModel.from_native(x_new[native.Y0:native.Y0 + 6]), xr_new[:6], rtol=0,
                                    atol=1e-14)
         np.testing.assert_allclose(StanceModel.from_native(x_new[native.DY0:native.DY0 + 6]), xr_new[6:12],
@@ -263,12 +262,12 @@ def test_extension_sample_and_rk4_step_equal_the_reference_route(biped, rng, sha
         np.testing.assert_allclose(x_new[native.S_IDX:], xr_new[12:], rtol=0, atol=1e-12)
         assert np.all(x_new[:3] == 0.0) and np.all(x_new[9:12] == 0.0)  # the root stays at rest
         # the touchdown search's step recomputes the first stage as the grid sample did: the same bits
-        again = stepper.step(i, x, 1e-3, *((native.CONTINUOUS,) if hold is None else (native.HOLD, tau, sddot)))
-        np.testing.assert_array_equal(again[0], x_new)
+        held = (native.HOLD, out.tau, out.sddot) if sampled else (native.CONTINUOUS,)
+        np.testing.assert_array_equal(stepper.step(i, x, 1e-3, *held).x, x_new)
         assert stepper.swing_height(i, x_new) == pytest.approx(ref.swing_height(side, xr_new), abs=1e-14)
         bad = x.copy()
         bad[native.DY0] = np.inf
-        assert not stepper.advance(i, bad, 1e-3, native.HOLD, tau, sddot)[-1]
+        assert not stepper.advance(i, bad, 1e-3, native.HOLD, out.tau, out.sddot).finite
 
 
 def test_native_law_raises_where_compute_raises(biped):

@@ -6,7 +6,6 @@ import pinocchio as pin
 import pytest
 
 from helpers_gait import ik_gait
-from zmp_pathfollow.controller import path_sdot
 from zmp_pathfollow.impact import impact
 from zmp_pathfollow.model import swap_roles
 
@@ -63,7 +62,7 @@ def test_roles_swap_and_the_new_stance_state_is_consistent(biped):
     np.testing.assert_allclose(q_f_new, r.q_f, atol=1e-12)
     # the new stance sole is at rest, so the whole floating velocity follows from the joint rates
     np.testing.assert_allclose(biped.velocity_map("right", q_f_new) @ r.dq, r.v_f_after, atol=1e-12)
-    assert r.sdot == pytest.approx(path_sdot(gait, r.dq), rel=1e-14)
+    assert r.sdot == pytest.approx(gait.path_sdot(r.dq), rel=1e-14)
     # the test gait is impact-compatible: q_d'(0) ∥ q̇⁺, so the fit is exact
     np.testing.assert_allclose(gait.path(0.0)[1] * r.sdot, r.dq, atol=1e-8)
 

@@ -232,6 +232,28 @@ struct Sample {
 
 enum Mode : int { CONTINUOUS = 0, HOLD = 1, CONTROL_AND_HOLD = 2 };
 
+Arr tau_array(const Vec6 & tau) {
+  Arr out(NJ);
+  std::copy(tau.data(), tau.data() + NJ, out.mutable_data());
+  return out;
+}
+
+// A grid sample as Python sees it (`native.SampleResult`): the command and the plant's wrench and swing sole.
+struct SampleResult {
+  Arr tau;
+  double sddot, f_x, f_z, m_y, sole_x, sole_z, pitch;
+  explicit SampleResult(const Sample & s)
+      : tau(tau_array(s.tau)), sddot(s.sddot), f_x(s.wrench[0]), f_z(s.wrench[1]), m_y(s.wrench[2]),
+        sole_x(s.pose[0]), sole_z(s.pose[1]), pitch(s.pose[2]) {}
+};
+
+// A grid sample and the RK4 step from it (`native.StepResult`): the new state and whether it is finite.
+struct StepResult : SampleResult {
+  Arr x;
+  bool finite;
+  StepResult(const Sample & s, Arr x_new, bool is_finite) : SampleResult(s), x(std::move(x_new)), finite(is_finite) {}
+};
+
 // yddot = M_y^-1 (tau - h_y) from M_f (upper triangle) and h_f of a floating-model evaluation at this
 // state, and the ground wrench (F_x, F_z, M_y) = M_f[:3, 3:] yddot + h_f[:3] if `wrench` is given.
 void solve_from_terms(const Eigen::MatrixXd & Mf, const Eigen::VectorXd & hf, const Vec6 & tau, Vec6 & ddy,
@@ -262,34 +284,28 @@ class Stepper {
         shared_(shared) {}
 
   // The grid sample at x (controller or held command, the plant's yddot, wrench and swing sole),
-  // then one RK4 step of length h from x. Returns (x_new, tau, sddot, F_x, F_z, M_y, sole x, sole z,
-  // pitch, finite).
-  py::tuple advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
-                    double hold_sddot) {
+  // then one RK4 step of length h from x.
+  StepResult advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
+                     double hold_sddot) {
     Sample sample;
     Arr out(NX);
     const bool finite = sample_and_step(side, load(x_in), h, mode, hold_tau, hold_sddot, sample, out.mutable_data());
-    return py::make_tuple(out, tau_array(sample.tau), sample.sddot, sample.wrench[0], sample.wrench[1],
-                          sample.wrench[2], sample.pose[0], sample.pose[1], sample.pose[2], finite);
+    return StepResult(sample, out, finite);
   }
 
-  // The grid sample alone: (tau, sddot, F_x, F_z, M_y, sole x, sole z, pitch).
-  py::tuple sample(int side, const Arr & x_in, int mode, const std::optional<Arr> & hold_tau, double hold_sddot) {
+  // The grid sample alone.
+  SampleResult sample(int side, const Arr & x_in, int mode, const std::optional<Arr> & hold_tau, double hold_sddot) {
     const State x = load(x_in);
     Sample s;
     State k1;
     grid_sample(side, x, mode, hold_tau, hold_sddot, s, k1);
-    return py::make_tuple(tau_array(s.tau), s.sddot, s.wrench[0], s.wrench[1], s.wrench[2], s.pose[0],
-                          s.pose[1], s.pose[2]);
+    return SampleResult(s);
   }
 
-  // One RK4 step of length h from x, its first stage recomputed as `advance` computes it: (x_new, finite).
-  py::tuple step(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
-                 double hold_sddot) {
-    Sample sample;
-    Arr out(NX);
-    const bool finite = sample_and_step(side, load(x_in), h, mode, hold_tau, hold_sddot, sample, out.mutable_data());
-    return py::make_tuple(out, finite);
+  // One RK4 step of length h from x, its first stage recomputed as `advance` computes it.
+  StepResult step(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
+                  double hold_sddot) {
+    return advance(side, x_in, h, mode, hold_tau, hold_sddot);
   }
 
   // Height of the swing sole origin above the stance sole [m] (plant kinematics on the welded model).
@@ -364,11 +380,6 @@ class Stepper {
     return Eigen::Map<const Vec6>(hold_tau->data());
   }
 
-  static Arr tau_array(const Vec6 & tau) {
-    Arr out(NJ);
-    std::copy(tau.data(), tau.data() + NJ, out.mutable_data());
-    return out;
-  }
 
   // xdot at x with (tau, sddot) from the law (`control`) or as given; the plant's yddot by a Cholesky
   // solve on the law's M_f, h_f when plant and controller share one model and the law was just
@@ -519,6 +530,19 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readonly("last_den", &Law::last_den)
       .def_readonly("last_scale", &Law::last_scale)
       .def_readonly("last_s", &Law::last_s);
+
+  py::class_<SampleResult>(m, "SampleResult", "A grid sample: command, plant wrench at the stance sole, swing sole.")
+      .def_readonly("tau", &SampleResult::tau, "tau_y, the command in native order [N m]")
+      .def_readonly("sddot", &SampleResult::sddot, "s double dot [1/s^2]")
+      .def_readonly("f_x", &SampleResult::f_x, "ground force F_x [N]")
+      .def_readonly("f_z", &SampleResult::f_z, "ground force F_z [N]")
+      .def_readonly("m_y", &SampleResult::m_y, "ground moment M_y at the stance sole [N m]")
+      .def_readonly("sole_x", &SampleResult::sole_x, "swing sole x relative to the stance sole [m]")
+      .def_readonly("sole_z", &SampleResult::sole_z, "swing sole height [m]")
+      .def_readonly("pitch", &SampleResult::pitch, "swing sole pitch [rad]");
+  py::class_<StepResult, SampleResult>(m, "StepResult", "A grid sample and the RK4 step from it.")
+      .def_readonly("x", &StepResult::x, "the native state after the step")
+      .def_readonly("finite", &StepResult::finite, "whether every value of x is finite");
 
   py::class_<Stepper>(m, "Stepper", "Grid samples and RK4 steps of the closed loop, both stance sides.")
       .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const pin::Model &, const pin::Model &, int, int,

@@ -49,7 +49,8 @@ from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .description import SIDES
 from .model import Biped
-from .simulate import SimulationResult, _NativeRun, initial_state_on_path, sample_passes, simulate
+from .simulate import (NativeIntegrator, Run, SimulationResult, SimulationSettings, initial_state_on_path,
+                       sample_passes, simulate)
 
 #: Simulated steps of each benchmark walk.
 WALK_STEPS = 10
@@ -361,7 +362,7 @@ def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: i
 
 def _native_calls(plant: Biped, controller: Controller, x: np.ndarray, repeats: int, side: str) -> dict[str, float]:
     """Median over `repeats` of the extension's own per-call timings [µs] (`Stepper.time_calls`)."""
-    stepper = native.stepper(plant, controller)
+    stepper = NativeIntegrator(plant, controller).stepper
     runs = [stepper.time_calls(SIDES.index(side), x, 20000) for _ in range(max(repeats, 3))]
     return {key: statistics.median(r[key] for r in runs) for key in runs[0]}
 
@@ -373,7 +374,7 @@ def bare_loop_us(plant: Biped, controller: Controller, gait: Gait, sampled: bool
     From the post-impact state on the path, `steps` calls of `Stepper.advance` (grid sample and RK4
     step at dt), the controller at every stage (continuous) or at every sample, held (sampled).
     """
-    stepper = native.stepper(plant, controller)
+    stepper = NativeIntegrator(plant, controller).stepper
     advance, i = stepper.advance, SIDES.index(side)
     mode = native.CONTROL_AND_HOLD if sampled else native.CONTINUOUS
     qd, dqd, _ = gait.path(0.0)
@@ -382,7 +383,7 @@ def bare_loop_us(plant: Biped, controller: Controller, gait: Gait, sampled: bool
     def run() -> None:
         x = x0
         for _ in range(steps):
-            x = advance(i, x, DT, mode)[0]
+            x = advance(i, x, DT, mode).x
 
     run()
     return statistics.median(timeit.repeat(run, number=1, repeat=max(repeats, 3))) / steps * 1e6
@@ -391,35 +392,32 @@ def bare_loop_us(plant: Biped, controller: Controller, gait: Gait, sampled: bool
 def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTiming, sampled: bool,
               repeats: int, side: str = "left") -> Breakdown:
     """Parts of one native-route step, each timed alone at a mid-step state (module docstring)."""
-    run = _NativeRun(plant, controller, DT, 1 if sampled else None, 0.7, 3.0, 1, 5e-3, 1e-3, 0.1)
+    run = Run.create(plant, controller, SimulationSettings(dt=DT, control_rate=1.0 / DT if sampled else None,
+                                                           route="native"))
     x = _mid_step(gait)
     inside = _native_calls(plant, controller, x, repeats, side)
     mode = native.CONTROL_AND_HOLD if sampled else native.CONTINUOUS
-    advance, i = run._stepper.advance, SIDES.index(side)
+    advance, i = run.integrator.stepper.advance, SIDES.index(side)
     call = _median_call_us(lambda: advance(i, x, DT, mode), repeats)
     # continuous: the law and the plant's Cholesky solve at all 4 stages; sampled: the law and the
     # solve at the sample, ABA at the 3 inner stages
     n_ctrl = 1 if sampled else 4
     ctrl = n_ctrl * inside["control_law"]
     dyn = n_ctrl * inside["cholesky_solve"] + (3 * inside["aba"] if sampled else 0.0)
-    _, _, _, tau, pose, wrench, _ = run.advance(side, x, DT, None, sampled, 0.0)
+    out = run.integrator.advance(side, x, DT, None, sampled)
     s, ds, l_d = float(x[native.S_IDX]), float(x[native.DS_IDX]), gait.zmp(0.5)
-
-    limits = (run.heel_x, run.toe_x, run.mu, run.scuff_tolerance, run.max_step_time, 1.0 + run.touchdown_window)
+    monitor = run.monitor
 
     def checks():
-        # what `_Run.single_support` does with a grid sample that passes every check
-        r_x, r_z = wrench[0], wrench[1]
-        zmp = -wrench[2] / r_z
-        err = abs(zmp - l_d)
-        ratio = abs(r_x) / r_z
-        assert sample_passes(r_z, zmp, ratio, ds, pose[1], pose[2], 0.5, s, limits) and err < 1e-9, \
-            "the mid-step benchmark state fails a check"
+        # what `Run.single_support` does with a grid sample that passes every check
+        zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d)
+        assert sample_passes(out.f_z, zmp, ratio, ds, out.sole_z, out.pitch, 0.5, s, monitor.limits) \
+            and monitor.max_zmp_error < 1e-9, "the mid-step benchmark state fails a check"
         return zmp
 
     ev = inside["frame_placement"] + _median_call_us(checks, repeats)
     zmp = checks()
-    logging = _median_call_us(lambda: run.record(side, x, tau, pose, zmp, l_d, wrench, 0.0), repeats)
+    logging = _median_call_us(lambda: run.log.record(side, x, out, 0.0, 0.0, zmp, l_d, 0), repeats)
     run.log.rows.clear()
     return Breakdown(controller=ctrl, dynamics=dyn, integration=call - ctrl - dyn - inside["frame_placement"],
                      event_handling=ev, logging=logging, measured=measured.us_per_step,

@@ -1,4 +1,4 @@
-"""ZMP path-following controller (seed section IV, corrected in DESIGN.md "Control law").
+"""ZMP path-following controller (seed section IV, corrected: docs/method.md, "Control law").
 
 The joints track the path q_d(s); the path parameter s is a controller state whose acceleration s̈ is
 a supplementary input chosen so that the ZMP sits on l_d(s) at every instant, transients included:
@@ -9,8 +9,7 @@ a supplementary input chosen so that the ZMP sits on l_d(s) at every instant, tr
     τ = M (q_d' s̈ + v) + h                                                      (eq. 29)
 
 The ZMP row (N_0 + l N_L, h_0 + l h_l) of eq. 10 is taken from the ground wrench of the constrained
-model, `SingleSupport.zmp_row` (M_y + l F_z = 0), which `model.py` verifies equal to the centroidal
-route. Everything is evaluated at the actual state with the controller's own `Biped`.
+model, `model.zmp_row` (M_y + l F_z = 0), which the tests verify equal to the centroidal route. Everything is evaluated at the actual state with the controller's own `Biped`.
 """
 from __future__ import annotations
 
@@ -19,11 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _stepper
+from . import native
 from .errors import ControlError
 from .gait import Gait
-from .model import Biped, SingleSupport, StanceModel
-from .native import Singular, native_model
+from .model import Biped, SingleSupport, zmp_row
 
 #: Finite-time exponent ν of the Bhat-Bernstein feedback (dimensionless, 0 < ν < 1).
 DEFAULT_NU = 0.7
@@ -56,7 +54,7 @@ class ControllerParams:
 
 
 def finite_time_feedback(e: np.ndarray, de: np.ndarray, nu: float, epsilon: float) -> np.ndarray:
-    """ψ(e, ė) of Bhat & Bernstein (1998), per joint (DESIGN.md, corrected eq. 20):
+    """ψ(e, ė) of Bhat & Bernstein (1998), per joint (docs/method.md, "Control law", corrected eq. 20):
 
     φ = e + sign(ε ė) |ε ė|^(2-ν) / (2-ν),
     ψ = (1/ε²) (sign(ε ė) |ε ė|^ν + sign(φ) |φ|^(ν/(2-ν))).
@@ -121,17 +119,12 @@ class Controller:
         e = qd - q
         de = dqd * ds - dq
         v = ddqd * (ds * ds) + finite_time_feedback(e, de, p.nu, p.epsilon)
-        l_d = self.gait.zmp_start + (self.gait.zmp_end - self.gait.zmp_start) * s
-        # ZMP row (eq. 10 form): a·q̈ + b = M_y + l_d F_z
-        a = W[2] + l_d * W[1]
-        b = w[2] + l_d * w[1]
+        l_d = self.gait.zmp(s)
+        a, b = zmp_row(W, w, l_d)
         den = float(a @ dqd)
         scale = math.sqrt(float(a @ a) * float(dqd @ dqd))
         if not abs(den) > p.singular_tol * scale:
-            raise ControlError(
-                f"eq. 28 denominator (N_0 + l_d N_L) q_d' = {den:.3e} vanishes at s = {s:.6f} "
-                f"(relative {abs(den) / scale if scale > 0 else 0.0:.2e} <= {p.singular_tol:.1e})",
-                s=float(s), value=den)
+            raise singular_error(float(s), den, scale, p.singular_tol)
         sddot = -(float(a @ v) + b) / den
         ddq = dqd * sddot + v
         tau = M @ ddq + h
@@ -148,30 +141,8 @@ class Controller:
     def command(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> tuple[np.ndarray, float]:
         """(τ, s̈) of `compute`, from the same model terms, without the diagnostics."""
         M, h, W, w = self.biped.stance_model(side).terms(q, dq)
-        out = self._law(q, dq, s, ds, M, h, W, w)
-        return out[0], out[1]
-
-    def sdot_after_impact(self, dq_plus: np.ndarray) -> float:
-        """ṡ⁺ = q_d'(0)ᵀ q̇⁺ / |q_d'(0)|², the least-squares fit of q̇⁺ = q_d'(0) ṡ⁺ (eq. 32)."""
-        return path_sdot(self.gait, dq_plus)
-
-
-def native_path_stack(gait: Gait) -> np.ndarray:
-    """Rows of y_d = S q_d, y_d' = S q_d', y_d'' = S q_d'' (18 x (d+1), highest power first).
-
-    S is the stance model's signed permutation (`StanceModel.to_native`), applied once to the
-    coefficients instead of at every evaluation.
-    """
-    c = gait.coefficients
-    blocks = [c]
-    for _ in range(2):
-        d = blocks[-1]
-        powers = np.arange(d.shape[1] - 1, 0, -1, dtype=float)
-        nxt = np.zeros_like(d)
-        nxt[:, 1:] = d[:, :-1] * powers
-        blocks.append(nxt)
-    stack = np.vstack([StanceModel.to_native(b.T).T for b in blocks])
-    return np.ascontiguousarray(stack)
+        tau, sddot, *_ = self._law(q, dq, s, ds, M, h, W, w)
+        return tau, sddot
 
 
 class NativeLaw:
@@ -187,29 +158,29 @@ class NativeLaw:
         self.side = side
         #: what the law was built from (`Controller.native` rebuilds it when one is replaced)
         self.source = (controller.biped, controller.gait, controller.params)
-        p, gait = controller.params, controller.gait
+        p = controller.params
         self.singular_tol = float(p.singular_tol)
-        self.law = _stepper.Law(native_model(controller.biped.stance_model(side).model), native_path_stack(gait),
-                                gait.zmp_start, gait.zmp_end - gait.zmp_start, p.nu, p.epsilon, self.singular_tol)
+        #: the stance model the law was built on (`native.stepper` shares its terms with an identical plant)
+        self.model = controller.biped.stance_model(side).model
+        self.law = native.law(self.model, controller.gait, p.nu, p.epsilon, self.singular_tol)
 
     def command(self, x: np.ndarray) -> tuple[np.ndarray, float]:
         """(τ_y, s̈) at the native state x; `ControlError` as `Controller.compute` if eq. 28 is singular."""
         try:
             return self.law.command(x)
-        except Singular:
+        except native.Singular:
             raise self.singular() from None
 
     def singular(self) -> ControlError:
         """The error `Controller.compute` raises, for the law's last evaluation (where eq. 28's
         denominator vanished: `native.Singular`)."""
-        s, den, scale = self.law.last_s, self.law.last_den, self.law.last_scale
-        return ControlError(
-            f"eq. 28 denominator (N_0 + l_d N_L) q_d' = {den:.3e} vanishes at s = {s:.6f} "
-            f"(relative {abs(den) / scale if scale > 0 else 0.0:.2e} <= {self.singular_tol:.1e})",
-            s=s, value=den)
+        return singular_error(self.law.last_s, self.law.last_den, self.law.last_scale, self.singular_tol)
 
 
-def path_sdot(gait: Gait, dq: np.ndarray, s: float = 0.0) -> float:
-    """ṡ minimising |q̇ - q_d'(s) ṡ|² (eq. 32): q_d'(s)ᵀ q̇ / |q_d'(s)|²."""
-    tangent = gait.path(s)[1]
-    return float(tangent @ dq) / float(tangent @ tangent)
+def singular_error(s: float, den: float, scale: float, tol: float) -> ControlError:
+    """The `ControlError` of a vanishing eq. 28 denominator den = (N_0 + l_d N_L) q_d' at s, with
+    scale = |N_0 + l_d N_L| |q_d'| and the guard's tolerance `tol`."""
+    return ControlError(
+        f"eq. 28 denominator (N_0 + l_d N_L) q_d' = {den:.3e} vanishes at s = {s:.6f} "
+        f"(relative {abs(den) / scale if scale > 0 else 0.0:.2e} <= {tol:.1e})",
+        s=s, value=den)

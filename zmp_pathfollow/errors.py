@@ -53,3 +53,11 @@ class DesignError(ZmpPathfollowError):
 
 class DesignFailure(DesignError):
     """The optimiser ended without a usable gait (the request itself was valid)."""
+
+
+class DependencyError(ZmpPathfollowError):
+    """An optional part of the package that is not installed: names it and how to get it."""
+
+    def __init__(self, message: str, *, dependency: str | None = None):
+        self.dependency = dependency
+        super().__init__(message)

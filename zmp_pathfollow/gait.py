@@ -1,4 +1,4 @@
-"""Gait files (`zmp-pathfollow-gait/1`, shared/GAIT_FORMAT.md): the joint path q_d(s) and ZMP path l_d(s).
+"""Gait files (`zmp-pathfollow-gait/1`, docs/gait_format.md): the joint path q_d(s) and ZMP path l_d(s).
 
 q_d(s) is a polynomial per role, coefficients highest power first (seed eq. 33 for degree 4);
 l_d(s) = start + (end - start) s. Evaluation is vectorised over s.
@@ -63,6 +63,11 @@ class Gait:
         object.__setattr__(self, "_stack", stack)
 
     @property
+    def derivative_stack(self) -> np.ndarray:
+        """Rows of q_d, q_d', q_d'' coefficients (18 x (d+1), highest power first, read-only)."""
+        return self._stack
+
+    @property
     def degree(self) -> int:
         """Largest polynomial degree among the roles."""
         return self.coefficients.shape[1] - 1
@@ -83,6 +88,11 @@ class Gait:
     def zmp(self, s: float | np.ndarray) -> float | np.ndarray:
         """l_d(s) = start + (end - start) s [m]."""
         return self.zmp_start + (self.zmp_end - self.zmp_start) * s
+
+    def path_sdot(self, dq: np.ndarray, s: float = 0.0) -> float:
+        """ṡ minimising |q̇ - q_d'(s) ṡ|² (eq. 32): q_d'(s)ᵀ q̇ / |q_d'(s)|²."""
+        tangent = self.path(s)[1]
+        return float(tangent @ dq) / float(tangent @ tangent)
 
     @property
     def zmp_slope(self) -> float:

@@ -1,4 +1,4 @@
-"""Flat-foot rigid impact of the swing sole and the leg swap (DESIGN.md "Impact and leg swap").
+"""Flat-foot rigid impact of the swing sole and the leg swap (docs/method.md, "Impact and leg swap").
 
 On the floating model (q_f from the pre-impact stance, nothing holds the old stance foot during the
 impact), the landing sole's three velocities (x, z, pitch) jump to zero:
@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .controller import path_sdot
 from .description import other_side
 from .gait import Gait
 from .model import Biped
@@ -85,7 +84,7 @@ class ImpactResult:
 
     @property
     def admissible(self) -> bool:
-        """All four conditions of DESIGN.md hold."""
+        """All four admissibility conditions hold (docs/method.md, "Impact and leg swap")."""
         return self.normal_ok and self.friction_ok and self.cop_ok and self.lift_ok
 
     def violations(self) -> tuple[str, ...]:
@@ -139,7 +138,7 @@ def impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance_x: flo
     idx_new = biped.joint_indices(landing)
     new_q = q_f[idx_new].copy()
     new_dq = v_after[idx_new].copy()
-    sdot = path_sdot(gait, new_dq) if gait is not None else None
+    sdot = gait.path_sdot(new_dq) if gait is not None else None
     desc = biped.description
     return ImpactResult(
         side=side, new_side=landing, q_f=q_f, v_f_before=v_before, v_f_after=v_after,

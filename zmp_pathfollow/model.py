@@ -7,7 +7,7 @@ whole floating configuration q_f; the stance sole's constraint J_c q̇_f = 0 (3 
 fixes the base velocity. Writing q̇_f = T(q) q̇ + 0 and q̈_f = T q̈ + a_0 (a_0 is the base acceleration
 that keeps the sole still when q̈ = 0), the constrained dynamics
 
-    M_f q̈_f + h_f = Sᵀ τ + J_cᵀ λ,          J_c q̈_f + J̇_c q̇_f = 0            (DESIGN.md)
+    M_f q̈_f + h_f = Sᵀ τ + J_cᵀ λ,          J_c q̈_f + J̇_c q̇_f = 0            (docs/method.md, "Single support")
 
 reduce to M q̈ + h = τ with M = Tᵀ M_f T, h = Tᵀ (M_f a_0 + h_f) (Tᵀ J_cᵀ = 0), and the three
 unactuated base rows give the ground wrench λ = (F_x, F_z, M_y) on the stance foot at the sole origin,
@@ -186,6 +186,15 @@ def planar_pose(placement: pin.SE3) -> np.ndarray:
     return np.array([placement.translation[0], placement.translation[2], math.atan2(r[0, 2], r[0, 0])])
 
 
+def zmp_row(W: np.ndarray, w: np.ndarray, l: float) -> tuple[np.ndarray, float]:
+    """(a, b) with a·q̈ + b = M_y + l F_z for the ground wrench λ = W q̈ + w (rows F_x, F_z, M_y).
+
+    It vanishes iff the ZMP -M_y / F_z is at l: the row (N_0 + l N_L) q̈ + h_0 + l h_l of eq. 10
+    (docs/method.md, "Single support"), which the control law sets to zero through s̈ (eq. 28).
+    """
+    return W[2] + l * W[1], float(w[2] + l * w[1])
+
+
 def heel_toe_heights(z, pitch, heel_x: float, toe_x: float):
     """Heights [m] of the heel and toe of a sole at height z [m] and pitch [rad] (floats or arrays).
 
@@ -309,7 +318,7 @@ class SingleSupport:
 
     def zmp_row(self, l: float) -> tuple[np.ndarray, float]:
         """(a, b) with a·q̈ + b = M_y + l F_z, which vanishes iff the ZMP is at l (eq. 10 form)."""
-        return self.W[2] + l * self.W[1], float(self.w[2] + l * self.w[1])
+        return zmp_row(self.W, self.w, l)
 
     def forward_dynamics(self, tau: np.ndarray) -> np.ndarray:
         """Joint accelerations q̈ = M⁻¹ (τ - h) of the constrained plant."""

@@ -16,31 +16,54 @@ Every dynamic quantity is Pinocchio's own: the extension compiles Pinocchio's al
 headers and runs them on copies of the Python models (`model_spec` → `_stepper.Model`), so nothing
 ties it to the binary of the installed `pin`. `tests/test_fastpath.py` checks the copies, each output
 and whole walks against the numpy reference route to round-off.
+
+The extension is optional: a package installed without a C++ compiler has no `_stepper`, and then
+`AVAILABLE` is False and `simulate` takes the reference route (`simulate.resolve_route`).
+This layer knows models, gaits and numbers, not the controller object: `controller.NativeLaw` builds
+its law here (`law`), and `stepper` takes the laws.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
 
-from . import _stepper
 from .description import SIDES
-from .errors import ModelError
-from .model import StanceModel
+from .errors import DependencyError, ModelError
+from .gait import Gait
+from .model import Biped, StanceModel
 
-if TYPE_CHECKING:
-    from .controller import Controller
-    from .model import Biped
+try:
+    from . import _stepper
+except ImportError:  # built without a C++ compiler (the extension is optional)
+    _stepper = None
 
+#: Whether the C++ extension is built: the native route needs it, the reference route does not.
+AVAILABLE = _stepper is not None
 #: Size of the native state (q9, v9, s, ṡ).
-STATE_SIZE = _stepper.STATE_SIZE
+STATE_SIZE = 20
 #: Offsets of y, ẏ, s, ṡ in the native state.
 Y0, DY0, S_IDX, DS_IDX = 3, 12, 18, 19
 #: `Stepper` modes: the law at every RK4 stage; (τ, s̈) held; the law at the sample, then held.
-CONTINUOUS, HOLD, CONTROL_AND_HOLD = _stepper.CONTINUOUS, _stepper.HOLD, _stepper.CONTROL_AND_HOLD
+CONTINUOUS, HOLD, CONTROL_AND_HOLD = 0, 1, 2
+
+
+class _NeverRaised(ArithmeticError):
+    """Stands for `_stepper.Singular` when the extension is absent (nothing can raise it then)."""
+
+
 #: Raised by the extension's law when eq. 28's denominator vanishes (`Law.last_den`, `last_scale`).
-Singular = _stepper.Singular
+Singular = _stepper.Singular if AVAILABLE else _NeverRaised
+
+
+def require() -> None:
+    """Raise `DependencyError` (one line) when the extension is not built."""
+    if not AVAILABLE:
+        raise DependencyError("the native route needs the C++ extension zmp_pathfollow._stepper, which this "
+                              "installation lacks (no C++17 compiler at install time); reinstall with one, "
+                              "or use route='reference'", dependency="zmp_pathfollow._stepper")
+
 
 _AXES = {"JointModelRX": "RX", "JointModelRY": "RY", "JointModelRZ": "RZ",
          "JointModelPX": "PX", "JointModelPY": "PY", "JointModelPZ": "PZ"}
@@ -72,8 +95,9 @@ def model_spec(model: pin.Model) -> tuple[list, list, np.ndarray, np.ndarray]:
     return joints, frames, np.array(model.armature, dtype=float), np.array(model.gravity.vector)
 
 
-def native_model(model: pin.Model) -> _stepper.Model:
+def native_model(model: pin.Model) -> "_stepper.Model":
     """The extension's copy of `model` (same joints, placements, inertias, frames, armature, gravity)."""
+    require()
     try:
         return _stepper.Model(*model_spec(model))
     except _stepper.ModelError as exc:
@@ -103,18 +127,38 @@ def native_state(q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarr
     return x
 
 
-def stepper(plant: Biped, controller: Controller, share: bool = True) -> _stepper.Stepper:
-    """The extension's closed loop of `controller` on `plant`, both stance sides.
+def path_stack(gait: Gait) -> np.ndarray:
+    """Rows of y_d = S q_d, y_d' = S q_d', y_d'' = S q_d'' (18 x (d+1), highest power first).
 
-    The plant's ÿ comes from the controller's own crba and nonLinearEffects when the two stance models
-    are identical (`same_dynamics`: the numbers are the same) and `share`, and from the plant's own
-    models otherwise (`share=False` forces that route, for tests).
+    `Gait.derivative_stack` in the native joint order and signs: S (`StanceModel.to_native`) applied
+    once to the coefficients instead of at every evaluation.
     """
-    laws = [controller.native(side).law for side in SIDES]
+    blocks = gait.derivative_stack.reshape(3, 6, -1)
+    native = StanceModel.to_native(blocks.transpose(0, 2, 1)).transpose(0, 2, 1)
+    return np.ascontiguousarray(native.reshape(18, -1))
+
+
+def law(model: pin.Model, gait: Gait, nu: float, epsilon: float, singular_tol: float) -> "_stepper.Law":
+    """The extension's eqs. 17-29 on its copy of a stance `model`, for `gait` and the feedback gains."""
+    require()
+    return _stepper.Law(native_model(model), path_stack(gait), gait.zmp_start, gait.zmp_slope, nu, epsilon,
+                        singular_tol)
+
+
+def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[pin.Model],
+            share: bool = True) -> "_stepper.Stepper":
+    """The extension's closed loop of the `laws` (one per stance side, `SIDES` order) on `plant`.
+
+    The plant's ÿ comes from the laws' own crba and nonLinearEffects when each of the plant's stance
+    models is identical to the model its side's law was built on (`law_models`; `same_dynamics`: the
+    numbers are the same) and `share`, and from the plant's own models otherwise (`share=False` forces
+    that route, for tests).
+    """
+    require()
     plants = []
     shared = share
-    for side in SIDES:
+    for side, law_model in zip(SIDES, law_models):
         st = plant.stance_model(side)
-        shared = shared and same_dynamics(st.model, controller.biped.stance_model(side).model)
+        shared = shared and same_dynamics(st.model, law_model)
         plants += [native_model(st.model), native_model(st.welded), st.swing_sole_id, st.welded_swing_sole_id]
     return _stepper.Stepper(*laws, *plants, shared)

@@ -1,6 +1,6 @@
 """Hybrid walking simulator: single support by RK4, touchdown located inside the step, impact, leg swap.
 
-The plant and the controller are separate (DESIGN.md, last section). The plant is a `Biped` whose
+The plant and the controller are separate (docs/method.md, "The simulator"). The plant is a `Biped` whose
 constrained single-support dynamics M q̈ + h = τ (stance sole a bilateral contact) are integrated;
 the controller computes τ and s̈ from the plant's state with its own `Biped`. The integrated state is
 x = (q, q̇, s, ṡ) in role order, with
@@ -45,6 +45,7 @@ Failures (`FAILURE_REASONS`) end the run and keep the log up to the failing samp
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -60,7 +61,7 @@ from .description import SIDES
 from .errors import ControlError, OptionError
 from .gait import Gait
 from .impact import DEFAULT_MU, ImpactResult, impact
-from .model import Biped, StanceModel
+from .model import Biped, StanceModel, heel_toe_heights
 
 FAILURE_REASONS: tuple[str, ...] = (
     "zmp_off_sole", "foot_lift", "slip", "fell_back", "scuffing", "no_touchdown", "non_finite",
@@ -186,8 +187,8 @@ class StepRecord:
 class SimulationResult:
     """`status` "walking" (all steps done) or "fell" (`failure` says why); `final` the state after the
     last impact (None if the run failed); `wall_time` [s] and `rhs_evaluations` (right-hand sides
-    evaluated; the native route recomputes the first RK4 stage at each touchdown re-integration, where
-    the reference route reuses it, so its count is a few dozen higher per step)."""
+    evaluated, the same count on both routes: each touchdown re-integration recomputes its first RK4
+    stage)."""
 
     status: str
     failure: Failure | None
@@ -216,23 +217,359 @@ def solve_spd(M: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 _SIDE_INDEX = {side: i for i, side in enumerate(SIDES)}
+_NATIVE_NOTICE_GIVEN = False
+
+
+def resolve_route(route: str | None) -> str:
+    """The route a run takes: `route` as asked, or for None the native route when the C++ extension is
+    built and the reference route otherwise (said once per process, in one line on the package's logger)."""
+    global _NATIVE_NOTICE_GIVEN
+    if route is None:
+        if native.AVAILABLE:
+            return "native"
+        if not _NATIVE_NOTICE_GIVEN:
+            _NATIVE_NOTICE_GIVEN = True
+            logging.getLogger("zmp_pathfollow").warning(
+                "zmp_pathfollow: the C++ extension is not built; simulating on the numpy reference route "
+                "(about 20x slower)")
+        return "reference"
+    if route not in ROUTES:
+        raise OptionError(f"must be one of {ROUTES}, got {route!r}", option="route", value=route)
+    if route == "native":
+        native.require()
+    return route
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """How `simulate` integrates and judges a walk (module docstring). Every field has a unit:
+
+    `dt` RK4 step [s]; `control_rate` [Hz] None for the continuous controller, otherwise the
+    sampled-data mode, whose period must be an integer multiple of `dt`; `mu` friction coefficient of
+    the stance foot and the impact; `max_step_time` [s]; `log_every` log one grid sample in so many;
+    `lift_height` [m], `scuff_tolerance` [m] and `touchdown_window` [-] of the touchdown rules;
+    `route` ("native", "reference", or None for the native route when it is built).
+    """
+
+    dt: float = DEFAULT_DT
+    control_rate: float | None = None
+    mu: float = DEFAULT_MU
+    max_step_time: float = DEFAULT_MAX_STEP_TIME
+    log_every: int = 1
+    lift_height: float = DEFAULT_LIFT_HEIGHT
+    scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE
+    touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW
+    route: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.dt > 0.0:
+            raise OptionError(f"must be positive, got {self.dt}", option="dt", value=self.dt)
+        if not self.log_every >= 1:
+            raise OptionError(f"must be >= 1, got {self.log_every}", option="log_every", value=self.log_every)
+        if self.control_rate is not None:
+            rate = self.control_rate
+            if not rate > 0.0:
+                raise OptionError(f"must be positive, got {rate}", option="control_rate", value=rate)
+            ratio = 1.0 / (rate * self.dt)
+            n_hold = int(round(ratio))
+            if n_hold < 1 or abs(ratio - n_hold) > 1e-9 * ratio:
+                raise OptionError(f"the control period 1/{rate} s is not an integer multiple of dt = {self.dt} s "
+                                  f"(ratio {ratio:.9g}); choose dt dividing the period", option="control_rate",
+                                  value=rate)
+        if self.route is not None and self.route not in ROUTES:
+            raise OptionError(f"must be one of {ROUTES}, got {self.route!r}", option="route", value=self.route)
+
+    @property
+    def n_hold(self) -> int | None:
+        """Grid steps per control period in the sampled-data mode; None for the continuous controller."""
+        if self.control_rate is None:
+            return None
+        return int(round(1.0 / (self.control_rate * self.dt)))
 
 
 def sample_passes(r_z: float, zmp: float, ratio: float, ds: float, z: float, pitch: float, elapsed: float,
                   s: float, limits: tuple[float, float, float, float, float, float]) -> bool:
-    """Whether a grid sample passes every check of `_Run.check`, with `limits` = (heel_x, toe_x, μ,
-    scuff tolerance, max step time, s_high): the hot path's test, so that only a sample that may fail
+    """Whether a grid sample passes every check of `ContactMonitor.check`, with `limits` = (heel_x, toe_x,
+    μ, scuff tolerance, max step time, s_high): the hot path's test, so that only a sample that may fail
     pays for `check`, which alone decides and names the failure (NaN makes this False, not `check`)."""
     heel_x, toe_x, mu, scuff, max_step_time, s_high = limits
-    sn = math.sin(pitch)
+    heel_z, toe_z = heel_toe_heights(z, pitch, heel_x, toe_x)
     return (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0
-            and min(z - sn * heel_x, z - sn * toe_x) >= -scuff and elapsed <= max_step_time and s <= s_high)
+            and min(heel_z, toe_z) >= -scuff and elapsed <= max_step_time and s <= s_high)
 
 
-class _Log:
+@dataclass(slots=True)
+class GridStep:
+    """A grid sample and the RK4 step from it, on the reference route: the fields of the extension's
+    `StepResult` (the native route's), so that the hybrid loop reads both alike. `tau` and `sddot` are
+    the command, (`f_x`, `f_z`, `m_y`) the plant's ground wrench at the stance sole [N, N, N·m],
+    (`sole_x`, `sole_z`, `pitch`) the swing sole relative to the stance sole [m, m, rad], `x` the state
+    after the step (None for a sample alone) and `finite` whether it is."""
+
+    tau: np.ndarray
+    sddot: float
+    f_x: float
+    f_z: float
+    m_y: float
+    sole_x: float
+    sole_z: float
+    pitch: float
+    x: np.ndarray | None = None
+    finite: bool = True
+
+
+class ReferenceIntegrator:
+    """The closed loop on the reference route: role-ordered state x = (q, q̇, s, ṡ) (14 values), the
+    controller's `command` and the plant's Cholesky forward dynamics at every RK4 stage, in numpy.
+
+    Raises `ControlError` where the law is singular; counts the right-hand sides it evaluates.
+    """
+
+    #: index of s in the state (ṡ follows), and the state's size
+    S_INDEX = 12
+    STATE_WIDTH = 14
+
+    def __init__(self, plant: Biped, controller: Controller):
+        self.plant = plant
+        self.controller = controller
+        self.evaluations = 0
+
+    def begin_step(self) -> None:
+        """Nothing to refresh: this route reads the controller at every call."""
+
+    # -- state layout -------------------------------------------------------------------------
+    def enter(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
+        """The integrated state of a step starting at (q, q̇, s, ṡ) in role order."""
+        return np.concatenate((q, dq, (s, ds)))
+
+    def roles(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇) in role order at the integrated state x (or rows of states)."""
+        return x[..., :6], x[..., 6:12]
+
+    def roles_tau(self, tau: np.ndarray) -> np.ndarray:
+        """τ in role order from the right-hand side's τ (rows or one vector)."""
+        return tau
+
+    # -- dynamics -----------------------------------------------------------------------------
+    def derivative(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None,
+                   terms: tuple[np.ndarray, np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """(ẋ, τ, s̈, q̈) at x, with (τ, s̈) from the controller (hold None) or held, and the plant's
+        (M, h) at x given as `terms` or formed here."""
+        q, dq = x[:6], x[6:12]
+        tau, sddot = self.controller.command(side, q, dq, x[12], x[13]) if hold is None else hold
+        M, h = self.plant.stance_model(side).terms(q, dq)[:2] if terms is None else terms
+        ddq = solve_spd(M, tau - h)
+        self.evaluations += 1
+        dx = np.empty(14)
+        dx[:6] = dq
+        dx[6:12] = ddq
+        dx[12] = x[13]
+        dx[13] = sddot
+        return dx, tau, sddot, ddq
+
+    def _sample(self, side: str, x: np.ndarray, hold, control_now: bool) -> tuple[GridStep, np.ndarray]:
+        if control_now:
+            hold = self.controller.command(side, x[:6], x[6:12], x[12], x[13])
+        support = self.plant.support(side, x[:6], x[6:12])
+        k1, tau, sddot, ddq = self.derivative(side, x, hold, (support.M, support.h))
+        f_x, f_z, m_y = support.wrench(ddq)
+        pose = support.swing_pose
+        return GridStep(tau, sddot, float(f_x), float(f_z), float(m_y), float(pose[0]), float(pose[1]),
+                        float(pose[2])), k1
+
+    def sample(self, side: str, x: np.ndarray, hold) -> GridStep:
+        """The grid sample at x: the command (computed, or `hold`), the plant's wrench and swing sole."""
+        return self._sample(side, x, hold, False)[0]
+
+    def advance(self, side: str, x: np.ndarray, h: float, hold, control_now: bool = False) -> GridStep:
+        """The grid sample at x and the RK4 step of length h from it. `control_now`: a control instant
+        of the sampled-data mode, whose (τ, s̈) is computed here (the step holds it)."""
+        out, k1 = self._sample(side, x, hold, control_now)
+        out.x, out.finite = self._rk4(side, x, h, k1, (out.tau, out.sddot) if control_now else hold)
+        return out
+
+    def step(self, side: str, x: np.ndarray, h: float, hold) -> GridStep:
+        """`advance` without a control instant (the touchdown search's re-integration)."""
+        return self.advance(side, x, h, hold)
+
+    def _rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> tuple[np.ndarray, bool]:
+        """One classical RK4 step of length h from x, with k1 = ẋ(x) already known; and whether it is finite."""
+        k2 = self.derivative(side, x + (0.5 * h) * k1, hold)[0]
+        k3 = self.derivative(side, x + (0.5 * h) * k2, hold)[0]
+        k4 = self.derivative(side, x + h * k3, hold)[0]
+        x_new = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        return x_new, bool(np.all(np.isfinite(x_new)))
+
+    def swing_height(self, side: str, x: np.ndarray) -> float:
+        """Height of the swing sole origin [m] (plant kinematics)."""
+        return float(self.plant.stance_model(side).swing_sole(x[:6], x[6:12])[0][1])
+
+
+class NativeIntegrator:
+    """The closed loop on the native route: each grid sample and its RK4 step one call of the extension.
+
+    x = (q9, v9, s, ṡ) with q9 = (0, 0, 0, y), y = S q (`native`, `StanceModel`). The extension's
+    `Stepper` holds the controller's laws (`Controller.native`) and copies of the plant's floating and
+    welded stance models of both sides; conversion to role order happens only when logging and at
+    impacts. Plant and controller share the native coordinates because S depends only on the joint
+    layout (`StanceModel.ORDER`, `SIGN`), not on the masses. Raises `ControlError` as the reference
+    route does.
+    """
+
+    S_INDEX = native.S_IDX
+    STATE_WIDTH = native.STATE_SIZE
+
+    def __init__(self, plant: Biped, controller: Controller, share: bool = True):
+        self.plant = plant
+        self.controller = controller
+        self.share = share
+        self.evaluations = 0
+        self._build()
+
+    def _build(self) -> None:
+        self._laws = [self.controller.native(side) for side in SIDES]
+        self.stepper = native.stepper([law.law for law in self._laws], self.plant,
+                                      [law.model for law in self._laws], self.share)
+
+    def begin_step(self) -> None:
+        """Rebuild the extension's loop if the controller was given another gait, gains or model (in
+        `on_step`): the reference route reads the controller at every call, this one at every step."""
+        if any(self.controller.native(side) is not law for side, law in zip(SIDES, self._laws)):
+            self._build()
+
+    def enter(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
+        """The native state of a step starting at (q, q̇, s, ṡ) in role order."""
+        return native.native_state(q, dq, s, ds)
+
+    def roles(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇) in role order at the native state x (or rows of states)."""
+        return (StanceModel.from_native(x[..., native.Y0:native.Y0 + 6]),
+                StanceModel.from_native(x[..., native.DY0:native.DY0 + 6]))
+
+    def roles_tau(self, tau: np.ndarray) -> np.ndarray:
+        """τ in role order from τ_y (rows or one vector)."""
+        return StanceModel.from_native(tau)
+
+    def _singular(self, side: str) -> ControlError:
+        return self._laws[_SIDE_INDEX[side]].singular()
+
+    @staticmethod
+    def _mode(hold) -> tuple:
+        return (native.CONTINUOUS,) if hold is None else (native.HOLD, hold[0], hold[1])
+
+    def sample(self, side: str, x: np.ndarray, hold):
+        """The grid sample at x (`_stepper.SampleResult`)."""
+        try:
+            out = self.stepper.sample(_SIDE_INDEX[side], x, *self._mode(hold))
+        except native.Singular:
+            raise self._singular(side) from None
+        self.evaluations += 1
+        return out
+
+    def advance(self, side: str, x: np.ndarray, h: float, hold, control_now: bool = False):
+        """The grid sample at x and the RK4 step of length h from it (`_stepper.StepResult`)."""
+        mode = (native.CONTROL_AND_HOLD,) if control_now else self._mode(hold)
+        try:
+            out = self.stepper.advance(_SIDE_INDEX[side], x, h, *mode)
+        except native.Singular:
+            raise self._singular(side) from None
+        self.evaluations += 4
+        return out
+
+    def step(self, side: str, x: np.ndarray, h: float, hold):
+        """`advance` without a control instant (the touchdown search's re-integration)."""
+        return self.advance(side, x, h, hold)
+
+    def swing_height(self, side: str, x: np.ndarray) -> float:
+        """Height of the swing sole origin [m] (plant kinematics)."""
+        return self.stepper.swing_height(_SIDE_INDEX[side], x)
+
+
+Integrator = ReferenceIntegrator | NativeIntegrator
+
+
+class ContactMonitor:
+    """The single-support failure checks (module docstring, in that order) and the step's statistics
+    (max ZMP error, min R_z, max friction ratio over every grid sample and the touchdown state)."""
+
+    def __init__(self, plant: Biped, settings: SimulationSettings):
+        d = plant.description
+        self.heel_x, self.toe_x = d.heel_x, d.toe_x
+        self.mu = settings.mu
+        self.scuff = settings.scuff_tolerance
+        self.max_step_time = settings.max_step_time
+        self.touchdown_window = settings.touchdown_window
+        self.s_high = 1.0 + settings.touchdown_window
+        #: `sample_passes`' limits
+        self.limits = (self.heel_x, self.toe_x, self.mu, self.scuff, self.max_step_time, self.s_high)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a step's statistics."""
+        self.max_zmp_error, self.min_normal_force, self.max_friction_ratio = 0.0, math.inf, 0.0
+
+    def observe(self, r_x: float, r_z: float, m_y: float, l_d: float) -> tuple[float, float]:
+        """The ZMP -M_y/R_z and friction ratio |R_x|/R_z of a sample's ground wrench, into the statistics."""
+        zmp = -m_y / r_z if r_z != 0.0 else math.nan
+        err = abs(zmp - l_d)
+        if err > self.max_zmp_error:
+            self.max_zmp_error = err
+        if r_z < self.min_normal_force:
+            self.min_normal_force = r_z
+        ratio = abs(r_x) / r_z if r_z > 0.0 else math.inf
+        if ratio > self.max_friction_ratio:
+            self.max_friction_ratio = ratio
+        return zmp, ratio
+
+    def check(self, t: float, step: int, elapsed: float, s: float, ds: float, r_x: float, r_z: float, zmp: float,
+              ratio: float, z: float, pitch: float) -> Failure | None:
+        """Every single-support check at one grid sample, `elapsed` [s] into the step."""
+        failure = self.check_contact(t, step, s, ds, r_x, r_z, zmp, ratio)
+        if failure is not None:
+            return failure
+        low = min(heel_toe_heights(z, pitch, self.heel_x, self.toe_x))
+        if low < -self.scuff:
+            return Failure("scuffing", f"swing foot {(-low) * 1e3:.3g} mm below the ground before touchdown "
+                           f"at s = {s:.4f}", t, step)
+        if elapsed > self.max_step_time:
+            return Failure("no_touchdown", f"no touchdown within {self.max_step_time} s (s = {s:.4f})", t, step)
+        if s > self.s_high:
+            return Failure("no_touchdown", f"s = {s:.4f} > {self.s_high} without touchdown", t, step)
+        return None
+
+    def check_contact(self, t: float, step: int, s: float, ds: float, r_x: float, r_z: float, zmp: float,
+                      ratio: float) -> Failure | None:
+        """The stance foot's contact (R_z > 0, ZMP on the sole, friction cone) and ṡ > 0 at one sample."""
+        if not r_z > 0.0:
+            return Failure("foot_lift", f"normal force R_z = {r_z:.4g} N <= 0 at s = {s:.4f}", t, step)
+        if not self.heel_x <= zmp <= self.toe_x:
+            return Failure("zmp_off_sole", f"ZMP {zmp:.4g} m off the sole [{self.heel_x}, {self.toe_x}] m "
+                           f"at s = {s:.4f}", t, step)
+        if ratio > self.mu:
+            return Failure("slip", f"friction ratio |R_x|/R_z = {ratio:.4g} > mu = {self.mu} "
+                           f"(R_x = {r_x:.4g} N, R_z = {r_z:.4g} N) at s = {s:.4f}", t, step)
+        if not ds > 0.0:
+            return Failure("fell_back", f"sdot = {ds:.4g} 1/s <= 0 at s = {s:.4f}", t, step)
+        return None
+
+    def check_landing(self, t: float, step: int, s: float, pitch: float) -> Failure | None:
+        """The touchdown itself: near s = 1, and the landing sole flat (heel and toe not below the ground)."""
+        if s < 1.0 - self.touchdown_window:
+            return Failure("scuffing", f"swing sole reached the ground early, at s = {s:.4f} "
+                           f"< {1.0 - self.touchdown_window}", t, step)
+        heel_z, toe_z = heel_toe_heights(0.0, pitch, self.heel_x, self.toe_x)
+        low = min(heel_z, toe_z)
+        if low < -self.scuff:
+            return Failure("scuffing", f"swing sole landed not flat: pitch {pitch:.4g} rad puts the "
+                           f"{'toe' if toe_z < heel_z else 'heel'} {-low * 1e3:.3g} mm below the ground", t, step)
+        return None
+
+
+class LogRecorder:
     """The logged samples as they come, one tuple per sample: the integrated state x in the run's own
-    layout, τ as the right-hand side has it, the swing sole pose, t, ZMP, l_d, R_x, R_z, the stance x,
-    side and step. Every x, τ and pose the run logs is a fresh object it never writes again, so a
+    layout, τ as the integrator has it, the swing sole's world x, z, pitch, t, ZMP, l_d, R_x, R_z, the
+    stance x, side and step. Every x and τ the run logs is a fresh object it never writes again, so a
     sample costs one list append; `freeze` converts them to the `SimulationLog` arrays at once (role
     order, floating configurations)."""
 
@@ -242,26 +579,33 @@ class _Log:
     def __len__(self) -> int:
         return len(self.rows)
 
-    def freeze(self, run: "_Run") -> SimulationLog:
+    def record(self, side: str, x: np.ndarray, out, stance_x: float, t: float, zmp: float, l_d: float,
+               step: int) -> None:
+        """Log the grid sample `out` (`GridStep` or the extension's result) taken at state x."""
+        self.rows.append((x, out.tau, out.sole_x + stance_x, out.sole_z, out.pitch, t, zmp, l_d, out.f_x, out.f_z,
+                          stance_x, _SIDE_INDEX[side], step))
+
+    def freeze(self, integrator: Integrator, plant: Biped) -> SimulationLog:
+        """The log as read-only arrays in role order."""
         n = len(self.rows)
-        width = run.STATE_WIDTH
         if n:
-            xs, taus, poses, *scalars = zip(*self.rows)
-            x, tau, pose = np.array(xs, dtype=float), np.array(taus, dtype=float), np.array(poses, dtype=float)
-            t, zmp, l_d, r_x, r_z, stance_x = (np.array(v, dtype=float) for v in scalars[:6])
-            side_idx, step = (np.array(v, dtype=int) for v in scalars[6:])
+            xs, taus, *scalars = zip(*self.rows)
+            x, tau = np.array(xs, dtype=float), np.array(taus, dtype=float)
+            sole_x, sole_z, pitch, t, zmp, l_d, r_x, r_z, stance_x = (np.array(v, dtype=float) for v in scalars[:9])
+            side_idx, step = (np.array(v, dtype=int) for v in scalars[9:])
+            pose = np.column_stack((sole_x, sole_z, pitch))
         else:
-            x, tau, pose = np.empty((0, width)), np.empty((0, 6)), np.empty((0, 3))
+            x, tau, pose = np.empty((0, integrator.STATE_WIDTH)), np.empty((0, 6)), np.empty((0, 3))
             t = zmp = l_d = r_x = r_z = stance_x = np.empty(0)
             side_idx = step = np.empty(0, dtype=int)
-        q, dq = run.roles_rows(x)
-        q_f = np.empty((n, run.plant.model.nq))
+        q, dq = integrator.roles(x)
+        q_f = np.empty((n, plant.model.nq))
         for i, side in enumerate(SIDES):
             rows = side_idx == i
             if rows.any():
-                q_f[rows] = run.plant.configurations(side, q[rows], stance_x[rows])
-        si = run.S_INDEX
-        fields = dict(t=t, q=q, dq=dq, s=x[:, si], ds=x[:, si + 1], tau=run.roles_tau(tau), zmp=zmp,
+                q_f[rows] = plant.configurations(side, q[rows], stance_x[rows])
+        si = integrator.S_INDEX
+        fields = dict(t=t, q=q, dq=dq, s=x[:, si], ds=x[:, si + 1], tau=integrator.roles_tau(tau), zmp=zmp,
                       zmp_desired=l_d, reaction=np.column_stack((r_x, r_z)), swing_pose=pose,
                       stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f)
         for name, arr in fields.items():
@@ -276,357 +620,162 @@ class _Failed(Exception):
         self.failure = failure
 
 
-class _Run:
-    """One simulation run on the reference route: role-ordered state x = (q, q̇, s, ṡ) (14), the
-    controller's `command` and the plant's `support` / Cholesky forward dynamics at every stage.
+class Run:
+    """One simulation run: the hybrid loop (single support until touchdown, the impact) over an
+    `Integrator`, judged by a `ContactMonitor` and logged by a `LogRecorder`. Built by `Run.create`,
+    the one construction path of `simulate`, the benchmark and the tests."""
 
-    `single_support` (the hybrid logic: checks, statistics, logging, touchdown) is shared with
-    `_NativeRun`, which overrides the state layout and the right-hand side only.
-    """
-
-    #: index of s in the state (ṡ follows), and the state's size
-    S_INDEX = 12
-    STATE_WIDTH = 14
-
-    def __init__(self, plant: Biped, controller: Controller, dt: float, n_hold: int | None, mu: float,
-                 max_step_time: float, log_every: int, lift_height: float, scuff_tolerance: float,
-                 touchdown_window: float):
+    def __init__(self, plant: Biped, controller: Controller, settings: SimulationSettings, integrator: Integrator):
         self.plant = plant
         self.controller = controller
-        self.gait = controller.gait
-        self.dt = dt
-        self.n_hold = n_hold
-        self.mu = mu
-        self.max_step_time = max_step_time
-        self.log_every = log_every
-        self.lift_height = lift_height
-        self.scuff_tolerance = scuff_tolerance
-        self.touchdown_window = touchdown_window
-        self.heel_x = plant.description.heel_x
-        self.toe_x = plant.description.toe_x
-        self.log = _Log()
-        self.evaluations = 0
+        self.settings = settings
+        self.integrator = integrator
+        self.monitor = ContactMonitor(plant, settings)
+        self.log = LogRecorder()
         self.step = 0
         self.t = 0.0
 
-    # -- state layout -------------------------------------------------------------------------
-    def enter(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
-        """The integrated state of a step starting at (q, q̇, s, ṡ) in role order."""
-        return np.concatenate((q, dq, (s, ds)))
+    @classmethod
+    def create(cls, plant: Biped, controller: Controller, settings: SimulationSettings | None = None) -> "Run":
+        """A run of `controller` on `plant` with `settings` (default `SimulationSettings()`), on its route."""
+        settings = settings or SimulationSettings()
+        route = resolve_route(settings.route)
+        integrator = (NativeIntegrator if route == "native" else ReferenceIntegrator)(plant, controller)
+        return cls(plant, controller, settings, integrator)
 
-    def roles(self, side: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q, q̇) in role order at the integrated state x."""
-        return x[:6], x[6:12]
+    def fail(self, reason: str, message: str, t: float | None = None) -> _Failed:
+        """The exception that ends the run with a `Failure` at time t (default: now) of this step."""
+        return _Failed(Failure(reason, message, self.t if t is None else t, self.step))
 
-    def roles_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q, q̇) in role order for rows of integrated states."""
-        return x[:, :6], x[:, 6:12]
-
-    def roles_tau(self, tau: np.ndarray) -> np.ndarray:
-        """τ in role order from the right-hand side's τ (rows or one vector)."""
-        return tau
-
-    # -- dynamics -----------------------------------------------------------------------------
-    def stage(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None, full: bool = False,
-              stance_x: float = 0.0):
-        """ẋ at x, with (τ, s̈) from the controller (hold None) or held, and τ.
-
-        `full`: also the plant's `SingleSupport` (swing sole, ground wrench) and q̈, for the checks and
-        the log; otherwise only the plant's (M, h) are formed (RK4's inner stages).
-        """
-        q = x[:6]
-        dq = x[6:12]
-        if hold is None:
-            try:
-                tau, sddot = self.controller.command(side, q, dq, x[12], x[13])
-            except ControlError as exc:
-                raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
-        else:
-            tau, sddot = hold
-        if full:
-            support = self.plant.support(side, q, dq, stance_x)
-            M, h = support.M, support.h
-        else:
-            support = None
-            M, h = self.plant.stance_model(side).terms(q, dq)[:2]
-        ddq = solve_spd(M, tau - h)
-        self.evaluations += 1
-        dx = np.empty(14)
-        dx[:6] = dq
-        dx[6:12] = ddq
-        dx[12] = x[13]
-        dx[13] = sddot
-        return dx, tau, support, ddq
-
-    def sample(self, side: str, x: np.ndarray, hold, stance_x: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """At a grid sample: (ẋ, τ, swing sole world pose (x, z, pitch), plant ground wrench λ)."""
-        k1, tau, support, ddq = self.stage(side, x, hold, True, stance_x)
-        return k1, tau, support.swing_pose, support.wrench(ddq)
-
-    def advance(self, side: str, x: np.ndarray, h: float, hold, control_now: bool, stance_x: float):
-        """The grid sample at x and the RK4 step of length h from it: (x_new, finite, ẋ, τ, swing sole
-        pose, wrench, hold). `control_now`: a control instant of the sampled-data mode, whose (τ, s̈)
-        is computed here and returned as the new hold."""
-        if control_now:
-            hold = self.control(side, x)
-        k1, tau, pose, wrench = self.sample(side, x, hold, stance_x)
-        x_new, finite = self.rk4(side, x, h, k1, hold)
-        return x_new, finite, k1, tau, pose, wrench, hold
-
-    def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray, hold) -> tuple[np.ndarray, bool]:
-        """One classical RK4 step of length h from x, with k1 = ẋ(x) already known; and whether it is finite."""
-        k2 = self.stage(side, x + (0.5 * h) * k1, hold)[0]
-        k3 = self.stage(side, x + (0.5 * h) * k2, hold)[0]
-        k4 = self.stage(side, x + h * k3, hold)[0]
-        x_new = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-        return x_new, bool(np.all(np.isfinite(x_new)))
-
-    def control(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
-        """(τ, s̈) at a control instant of the sampled-data mode."""
-        try:
-            return self.controller.command(side, x[:6], x[6:12], x[12], x[13])
-        except ControlError as exc:
-            raise _Failed(Failure("control_singular", str(exc), self.t, self.step)) from None
-
-    def swing_height(self, side: str, x: np.ndarray) -> float:
-        """Height of the swing sole origin [m] (plant kinematics)."""
-        return float(self.plant.stance_model(side).swing_sole(x[:6], x[6:12])[0][1])
-
-    # -- logging ------------------------------------------------------------------------------
-    def record(self, side: str, x: np.ndarray, tau: np.ndarray, pose, zmp: float, l_d: float,
-               wrench, stance_x: float) -> None:
-        self.log.rows.append((x, tau, pose, self.t, zmp, l_d, wrench[0], wrench[1], stance_x,
-                              _SIDE_INDEX[side], self.step))
-
-    # -- one single-support phase and its impact ---------------------------------------------
     def single_support(self, side: str, x: np.ndarray, stance_x: float, t_start: float
                        ) -> tuple[StepRecord, np.ndarray]:
         """Integrate from x until touchdown; apply the impact. Returns the record and the new x."""
-        dt, gait = self.dt, self.gait
-        heel_x, toe_x, scuff = self.heel_x, self.toe_x, self.scuff_tolerance
-        log_every = self.log_every
-        s_high = 1.0 + self.touchdown_window
-        limits = (heel_x, toe_x, self.mu, scuff, self.max_step_time, s_high)
-        si = self.S_INDEX
-        zmp_start, zmp_slope = gait.zmp_start, gait.zmp_end - gait.zmp_start  # l_d(s), `Gait.zmp`
+        integ, monitor, log = self.integrator, self.monitor, self.log
+        integ.begin_step()
+        monitor.reset()
+        settings, gait = self.settings, self.controller.gait
+        dt, n_hold, log_every = settings.dt, settings.n_hold, settings.log_every
+        limits = monitor.limits
+        si = integ.S_INDEX
         armed = False
-        max_zmp_err, min_rz, max_fric = 0.0, math.inf, 0.0
         hold = None
         prev = None
         k = 0
         while True:
             self.t = t_start + k * dt
-            control_now = self.n_hold is not None and k % self.n_hold == 0
-            x_new, finite, k1, tau, pose, wrench, hold = self.advance(side, x, dt, hold, control_now, stance_x)
-            z = pose[1]
+            control_now = n_hold is not None and k % n_hold == 0
+            try:
+                out = integ.advance(side, x, dt, hold, control_now)
+            except ControlError as exc:
+                raise self.fail("control_singular", str(exc)) from None
+            if control_now:
+                hold = (out.tau, out.sddot)
+            z = out.sole_z
             if armed and z <= 0.0:
-                x_prev, k1_prev, hold_prev, t_prev = prev
-                h = self.locate_touchdown(side, x_prev, k1_prev, hold_prev)
-                x = self.rk4(side, x_prev, h, k1_prev, hold_prev)[0] if h > 0.0 else x_prev
-                self.t = t_prev + h
-                k1, tau, pose, wrench = self.sample(side, x, hold_prev, stance_x)
-                zmp = -wrench[2] / wrench[1]
-                l_d = gait.zmp(x[si])
-                max_zmp_err = max(max_zmp_err, abs(zmp - l_d))
-                min_rz = min(min_rz, wrench[1])
-                ratio = abs(wrench[0]) / wrench[1] if wrench[1] > 0 else math.inf
-                max_fric = max(max_fric, ratio)
-                self.record(side, x, tau, pose, zmp, l_d, wrench, stance_x)
-                # the touchdown instant is the step's last single-support sample: the contact must hold there too
-                failure = self.check_contact(float(x[si]), float(x[si + 1]), float(wrench[0]), float(wrench[1]),
-                                             zmp, ratio, heel_x, toe_x)
-                if failure is not None:
-                    raise _Failed(failure)
-                return self.touchdown(side, x, pose, stance_x, t_start, max_zmp_err, min_rz, max_fric)
-            r_x, r_z = float(wrench[0]), float(wrench[1])
-            zmp = -float(wrench[2]) / r_z if r_z != 0.0 else math.nan
+                return self.touchdown(side, prev, stance_x, t_start)
+            r_x, r_z = out.f_x, out.f_z
             s, ds = float(x[si]), float(x[si + 1])
-            l_d = zmp_start + zmp_slope * s
-            err = abs(zmp - l_d)
-            if err > max_zmp_err:
-                max_zmp_err = err
-            if r_z < min_rz:
-                min_rz = r_z
-            ratio = abs(r_x) / r_z if r_z > 0.0 else math.inf
-            if ratio > max_fric:
-                max_fric = ratio
+            l_d = gait.zmp(s)
+            zmp, ratio = monitor.observe(r_x, r_z, out.m_y, l_d)
             failure = None
-            if not sample_passes(r_z, zmp, ratio, ds, z, pose[2], self.t - t_start, s, limits):
-                failure = self.check(pose, s, ds, r_x, r_z, zmp, ratio, t_start, heel_x, toe_x, scuff, s_high)
+            if not sample_passes(r_z, zmp, ratio, ds, z, out.pitch, self.t - t_start, s, limits):
+                failure = monitor.check(self.t, self.step, self.t - t_start, s, ds, r_x, r_z, zmp, ratio, z,
+                                        out.pitch)
             if failure is not None or k % log_every == 0:
-                self.record(side, x, tau, pose, zmp, l_d, wrench, stance_x)
+                log.record(side, x, out, stance_x, self.t, zmp, l_d, self.step)
             if failure is not None:
                 raise _Failed(failure)
             # Right after an impact (s = 0) the swing foot rests on the ground and must first lift; a
             # run started mid-step (s > 0) with the swing sole in the air is armed at once.
-            if not armed and (z > self.lift_height or (k == 0 and s > 0.0 and z > 0.0)):
+            if not armed and (z > settings.lift_height or (k == 0 and s > 0.0 and z > 0.0)):
                 armed = True
-            if not finite:
-                raise _Failed(Failure("non_finite", f"non-finite state after the RK4 step from t = {self.t:.6f} s",
-                                      self.t + dt, self.step))
-            prev = (x, k1, hold, self.t)
-            x = x_new
+            if not out.finite:
+                raise self.fail("non_finite", f"non-finite state after the RK4 step from t = {self.t:.6f} s",
+                                self.t + dt)
+            prev = (x, hold, self.t)
+            x = out.x
             k += 1
 
-    def check(self, pose: np.ndarray, s: float, ds: float, r_x: float, r_z: float, zmp: float, ratio: float,
-              t_start: float, heel_x: float, toe_x: float, scuff: float, s_high: float) -> Failure | None:
-        """The single-support failure checks at one grid sample (module docstring, in that order)."""
-        failure = self.check_contact(s, ds, r_x, r_z, zmp, ratio, heel_x, toe_x)
-        if failure is not None:
-            return failure
-        t, step = self.t, self.step
-        z, pitch = pose[1], pose[2]
-        sn = math.sin(pitch)
-        low = min(z - sn * heel_x, z - sn * toe_x)
-        if low < -scuff:
-            return Failure("scuffing", f"swing foot {(-low) * 1e3:.3g} mm below the ground before touchdown "
-                           f"at s = {s:.4f}", t, step)
-        if t - t_start > self.max_step_time:
-            return Failure("no_touchdown", f"no touchdown within {self.max_step_time} s (s = {s:.4f})", t, step)
-        if s > s_high:
-            return Failure("no_touchdown", f"s = {s:.4f} > {s_high} without touchdown", t, step)
-        return None
-
-    def check_contact(self, s: float, ds: float, r_x: float, r_z: float, zmp: float, ratio: float,
-                      heel_x: float, toe_x: float) -> Failure | None:
-        """The stance foot's contact (R_z > 0, ZMP on the sole, friction cone) and ṡ > 0 at one sample."""
-        t, step = self.t, self.step
-        if not r_z > 0.0:
-            return Failure("foot_lift", f"normal force R_z = {r_z:.4g} N <= 0 at s = {s:.4f}", t, step)
-        if not heel_x <= zmp <= toe_x:
-            return Failure("zmp_off_sole", f"ZMP {zmp:.4g} m off the sole [{heel_x}, {toe_x}] m at s = {s:.4f}",
-                           t, step)
-        if ratio > self.mu:
-            return Failure("slip", f"friction ratio |R_x|/R_z = {ratio:.4g} > mu = {self.mu} "
-                           f"(R_x = {r_x:.4g} N, R_z = {r_z:.4g} N) at s = {s:.4f}", t, step)
-        if not ds > 0.0:
-            return Failure("fell_back", f"sdot = {ds:.4g} 1/s <= 0 at s = {s:.4f}", t, step)
-        return None
-
-    def locate_touchdown(self, side: str, x_prev: np.ndarray, k1_prev: np.ndarray, hold) -> float:
+    def locate_touchdown(self, side: str, x_prev: np.ndarray, hold) -> float:
         """h in [0, dt] where the RK4 step of length h from x_prev puts the swing sole at z = 0."""
+        integ, dt = self.integrator, self.settings.dt
+
         def height(h: float) -> float:
-            return self.swing_height(side, self.rk4(side, x_prev, h, k1_prev, hold)[0])
+            return integ.swing_height(side, integ.step(side, x_prev, h, hold).x)
 
-        if self.swing_height(side, x_prev) <= 0.0:
+        if integ.swing_height(side, x_prev) <= 0.0:
             return 0.0
-        if height(self.dt) > 0.0:  # the grid sample's z <= 0 and this re-integration differ in round-off
-            return self.dt
-        return brentq(height, 0.0, self.dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
+        if height(dt) > 0.0:  # the grid sample's z <= 0 and this re-integration differ in round-off
+            return dt
+        return brentq(height, 0.0, dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
 
-    def touchdown(self, side: str, x: np.ndarray, pose: np.ndarray, stance_x: float, t_start: float,
-                  max_zmp_err: float, min_rz: float, max_fric: float) -> tuple[StepRecord, np.ndarray]:
-        t, step = self.t, self.step
-        si = self.S_INDEX
-        s = x[si]
-        if s < 1.0 - self.touchdown_window:
-            raise _Failed(Failure("scuffing", f"swing sole reached the ground early, at s = {s:.4f} "
-                                  f"< {1.0 - self.touchdown_window}", t, step))
-        pitch = pose[2]
-        sn = math.sin(pitch)
-        low = min(-sn * self.heel_x, -sn * self.toe_x)
-        if low < -self.scuff_tolerance:
-            raise _Failed(Failure("scuffing", f"swing sole landed not flat: pitch {pitch:.4g} rad puts the "
-                                  f"{'toe' if -sn * self.toe_x < -sn * self.heel_x else 'heel'} "
-                                  f"{-low * 1e3:.3g} mm below the ground", t, step))
-        q, dq = self.roles(side, x)
-        result = impact(self.plant, side, q, dq, stance_x, mu=self.mu, gait=self.gait)
+    def touchdown(self, side: str, prev: tuple, stance_x: float, t_start: float) -> tuple[StepRecord, np.ndarray]:
+        """The touchdown inside the RK4 step from `prev` = (x, hold, t): its state, last checks and impact."""
+        integ, monitor = self.integrator, self.monitor
+        x_prev, hold_prev, t_prev = prev
+        try:
+            h = self.locate_touchdown(side, x_prev, hold_prev)
+            x = integ.step(side, x_prev, h, hold_prev).x if h > 0.0 else x_prev
+            self.t = t_prev + h
+            out = integ.sample(side, x, hold_prev)
+        except ControlError as exc:
+            raise self.fail("control_singular", str(exc)) from None
+        si = integ.S_INDEX
+        s, ds = float(x[si]), float(x[si + 1])
+        l_d = self.controller.gait.zmp(s)
+        zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d)
+        self.log.record(side, x, out, stance_x, self.t, zmp, l_d, self.step)
+        # the touchdown instant is the step's last single-support sample: the contact must hold there too
+        failure = (monitor.check_contact(self.t, self.step, s, ds, out.f_x, out.f_z, zmp, ratio)
+                   or monitor.check_landing(self.t, self.step, s, out.pitch))
+        if failure is not None:
+            raise _Failed(failure)
+        q, dq = integ.roles(x)
+        result = impact(self.plant, side, q, dq, stance_x, mu=self.settings.mu, gait=self.controller.gait)
         record = StepRecord(
-            index=step, stance_side=side, t_start=t_start, duration=t - t_start,
-            length=result.stance_x - stance_x, s_at_touchdown=float(s), sdot_before_impact=float(x[si + 1]),
-            sdot_after_impact=float(result.sdot), max_zmp_error=float(max_zmp_err),
-            min_normal_force=float(min_rz), max_friction_ratio=float(max_fric), impulse=result.impulse,
-            impact_admissible=result.admissible, impact=result)
-        return record, self.enter(result.new_side, result.q, result.dq, 0.0, float(result.sdot))
+            index=self.step, stance_side=side, t_start=t_start, duration=self.t - t_start,
+            length=result.stance_x - stance_x, s_at_touchdown=s, sdot_before_impact=ds,
+            sdot_after_impact=float(result.sdot), max_zmp_error=float(monitor.max_zmp_error),
+            min_normal_force=float(monitor.min_normal_force), max_friction_ratio=float(monitor.max_friction_ratio),
+            impulse=result.impulse, impact_admissible=result.admissible, impact=result)
+        return record, integ.enter(result.q, result.dq, 0.0, float(result.sdot))
 
-
-class _NativeRun(_Run):
-    """The fast route: the same hybrid logic, each grid sample and its RK4 step in the extension.
-
-    x = (q9, v9, s, ṡ) with q9 = (0, 0, 0, y), y = S q (`native`, `StanceModel`). The extension's
-    `Stepper` holds the controller's laws (`Controller.native`) and copies of the plant's floating and
-    welded stance models of both sides; conversion to role order happens only when logging and at
-    impacts. Plant and controller share the native coordinates because S depends only on the joint
-    layout (`StanceModel.ORDER`, `SIGN`), not on the masses.
-    """
-
-    S_INDEX = native.S_IDX
-    STATE_WIDTH = native.STATE_SIZE
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._build()
-
-    def _build(self) -> None:
-        self._laws = {side: self.controller.native(side) for side in SIDES}
-        self._stepper = native.stepper(self.plant, self.controller)
-        self._advance, self._sample, self._step = self._stepper.advance, self._stepper.sample, self._stepper.step
-
-    def single_support(self, side: str, x: np.ndarray, stance_x: float, t_start: float
-                       ) -> tuple[StepRecord, np.ndarray]:
-        # the controller may have been given another gait, gains or model between steps (`on_step`):
-        # the reference route reads it at every call, this one at the start of every step
-        if any(self.controller.native(s) is not law for s, law in self._laws.items()):
-            self._build()
-        return super().single_support(side, x, stance_x, t_start)
-
-    def enter(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
-        return native.native_state(q, dq, s, ds)
-
-    def roles(self, side: str, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return (StanceModel.from_native(x[native.Y0:native.Y0 + 6]),
-                StanceModel.from_native(x[native.DY0:native.DY0 + 6]))
-
-    def roles_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return (StanceModel.from_native(x[:, native.Y0:native.Y0 + 6]),
-                StanceModel.from_native(x[:, native.DY0:native.DY0 + 6]))
-
-    def roles_tau(self, tau: np.ndarray) -> np.ndarray:
-        return StanceModel.from_native(tau)
-
-    def _singular(self, side: str) -> _Failed:
-        return _Failed(Failure("control_singular", str(self._laws[side].singular()), self.t, self.step))
-
-    @staticmethod
-    def _mode(hold) -> tuple:
-        return (native.CONTINUOUS,) if hold is None else (native.HOLD, hold[0], hold[1])
-
-    def advance(self, side: str, x: np.ndarray, h: float, hold, control_now: bool, stance_x: float):
-        # out = (x_new, τ_y, s̈, F_x, F_z, M_y, sole x, sole z, pitch, finite)
-        i = _SIDE_INDEX[side]
+    def walk(self, initial: InitialState, steps: int,
+             on_step: Callable[[StepRecord], None] | None = None) -> SimulationResult:
+        """Walk `steps` steps from `initial`; a failure ends the run and keeps what was computed."""
+        integ = self.integrator
+        x = integ.enter(initial.q, initial.dq, initial.s, initial.ds)
+        side, stance_x, t = initial.side, float(initial.stance_x), 0.0
+        records: list[StepRecord] = []
+        failure = None
+        final = None
+        wall = time.perf_counter()
         try:
-            if control_now:
-                out = self._advance(i, x, h, native.CONTROL_AND_HOLD)
-                hold = (out[1], out[2])
-            elif hold is None:
-                out = self._advance(i, x, h, native.CONTINUOUS)
-            else:
-                out = self._advance(i, x, h, native.HOLD, hold[0], hold[1])
-        except native.Singular:
-            raise self._singular(side) from None
-        self.evaluations += 4
-        return out[0], out[9], None, out[1], (out[6] + stance_x, out[7], out[8]), out[3:6], hold
-
-    def sample(self, side: str, x: np.ndarray, hold, stance_x: float):
-        try:
-            tau, _, f_x, f_z, m_y, sole_x, sole_z, pitch = self._sample(_SIDE_INDEX[side], x, *self._mode(hold))
-        except native.Singular:
-            raise self._singular(side) from None
-        self.evaluations += 1
-        return None, tau, (sole_x + stance_x, sole_z, pitch), (f_x, f_z, m_y)
-
-    def rk4(self, side: str, x: np.ndarray, h: float, k1: np.ndarray | None, hold) -> tuple[np.ndarray, bool]:
-        """The RK4 step from x (its first stage recomputed by the extension: `k1` is not used)."""
-        try:
-            out = self._step(_SIDE_INDEX[side], x, h, *self._mode(hold))
-        except native.Singular:
-            raise self._singular(side) from None
-        self.evaluations += 4
-        return out
-
-    def swing_height(self, side: str, x: np.ndarray) -> float:
-        return self._stepper.swing_height(_SIDE_INDEX[side], x)
+            if not (np.all(np.isfinite(x)) and math.isfinite(stance_x)):
+                state = np.concatenate((initial.q, initial.dq, (initial.s, initial.ds)))
+                raise self.fail("non_finite", f"non-finite initial state {state.tolist()}", 0.0)
+            for index in range(steps):
+                self.step = index
+                record, x = self.single_support(side, x, stance_x, t)
+                records.append(record)
+                if on_step is not None:
+                    on_step(record)
+                t = record.t_start + record.duration
+                if not record.impact_admissible:
+                    raise self.fail("inadmissible_impact", "; ".join(record.impact.violations()), t)
+                side, stance_x = record.impact.new_side, record.impact.stance_x
+                if not np.all(np.isfinite(x)):
+                    raise self.fail("non_finite", "non-finite state after the impact", t)
+            q, dq = integ.roles(x)
+            si = integ.S_INDEX
+            final = InitialState(side=side, q=q, dq=dq, s=float(x[si]), ds=float(x[si + 1]), stance_x=stance_x)
+        except _Failed as exc:
+            failure = exc.failure
+        wall = time.perf_counter() - wall
+        return SimulationResult(status="walking" if failure is None else "fell", failure=failure,
+                                log=self.log.freeze(integ, self.plant), steps=tuple(records), final=final,
+                                dt=self.settings.dt, control_rate=self.settings.control_rate, wall_time=wall,
+                                rhs_evaluations=integ.evaluations)
 
 
 def simulate(plant: Biped, controller: Controller, initial: InitialState, steps: int = 10,
@@ -634,74 +783,35 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
              max_step_time: float = DEFAULT_MAX_STEP_TIME, log_every: int = 1, *,
              lift_height: float = DEFAULT_LIFT_HEIGHT, scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE,
              touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW,
-             on_step: Callable[[StepRecord], None] | None = None, route: str = "native") -> SimulationResult:
+             on_step: Callable[[StepRecord], None] | None = None, route: str | None = None,
+             settings: SimulationSettings | None = None) -> SimulationResult:
     """Walk `steps` steps of the controller's gait on `plant` from `initial` (module docstring).
 
-    `on_step`, if given, is called with each `StepRecord` as soon as its impact is computed (progress).
+    Args:
+        plant: the simulated robot (its own model instance, which may differ from the controller's).
+        controller: the law and its model of the robot.
+        initial: the start (`initial_state_on_path`).
+        steps: number of steps (single support and impact) to walk.
+        dt, control_rate, mu, max_step_time, log_every, lift_height, scuff_tolerance, touchdown_window,
+            route: the fields of `SimulationSettings`, used when `settings` is None.
+        on_step: called with each `StepRecord` as soon as its impact is computed (progress).
+        settings: every run setting at once (then the keyword settings above are ignored).
 
-    `route` (`ROUTES`): "native" (default) integrates in the stance models' native coordinates, one
-    C++ call around Pinocchio per grid sample and RK4 step (`native`); "reference" in role order
-    through `Controller.command` and `Biped.support` with numpy. Both integrate the same equations;
-    tests check that they agree to round-off.
-
-    `control_rate` [Hz]: None for the continuous controller; otherwise the sampled-data mode, whose
-    period must be an integer multiple of `dt` (`OptionError` otherwise).
+    `route` (`ROUTES`): "native" integrates in the stance models' native coordinates, one C++ call
+    around Pinocchio per grid sample and RK4 step (`native`); "reference" in role order through
+    `Controller.command` and `Biped.support` with numpy; None (default) the native route when the
+    extension is built. Both integrate the same equations; tests check that they agree to round-off.
     """
     if not steps >= 1:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
-    if not dt > 0.0:
-        raise OptionError(f"must be positive, got {dt}", option="dt", value=dt)
-    if not log_every >= 1:
-        raise OptionError(f"must be >= 1, got {log_every}", option="log_every", value=log_every)
-    n_hold = None
-    if control_rate is not None:
-        if not control_rate > 0.0:
-            raise OptionError(f"must be positive, got {control_rate}", option="control_rate", value=control_rate)
-        ratio = 1.0 / (control_rate * dt)
-        n_hold = int(round(ratio))
-        if n_hold < 1 or abs(ratio - n_hold) > 1e-9 * ratio:
-            raise OptionError(f"the control period 1/{control_rate} s is not an integer multiple of dt = {dt} s "
-                              f"(ratio {ratio:.9g}); choose dt dividing the period", option="control_rate",
-                              value=control_rate)
-    if route not in ROUTES:
-        raise OptionError(f"must be one of {ROUTES}, got {route!r}", option="route", value=route)
-    run = (_NativeRun if route == "native" else _Run)(plant, controller, dt, n_hold, mu, max_step_time, log_every,
-                                                      lift_height, scuff_tolerance, touchdown_window)
-    x = run.enter(initial.side, initial.q, initial.dq, initial.s, initial.ds)
-    side, stance_x, t = initial.side, float(initial.stance_x), 0.0
-    records: list[StepRecord] = []
-    failure = None
-    final = None
-    wall = time.perf_counter()
-    try:
-        if not (np.all(np.isfinite(x)) and math.isfinite(stance_x)):
-            state = np.concatenate((initial.q, initial.dq, (initial.s, initial.ds)))
-            raise _Failed(Failure("non_finite", f"non-finite initial state {state.tolist()}", 0.0, 0))
-        for index in range(steps):
-            run.step = index
-            record, x = run.single_support(side, x, stance_x, t)
-            records.append(record)
-            if on_step is not None:
-                on_step(record)
-            t = record.t_start + record.duration
-            if not record.impact_admissible:
-                raise _Failed(Failure("inadmissible_impact", "; ".join(record.impact.violations()),
-                                      t, index))
-            side, stance_x = record.impact.new_side, record.impact.stance_x
-            if not np.all(np.isfinite(x)):
-                raise _Failed(Failure("non_finite", "non-finite state after the impact", t, index))
-        q, dq = run.roles(side, x)
-        si = run.S_INDEX
-        final = InitialState(side=side, q=q, dq=dq, s=float(x[si]), ds=float(x[si + 1]), stance_x=stance_x)
-    except _Failed as exc:
-        failure = exc.failure
-    wall = time.perf_counter() - wall
-    return SimulationResult(status="walking" if failure is None else "fell", failure=failure,
-                            log=run.log.freeze(run), steps=tuple(records), final=final, dt=dt,
-                            control_rate=control_rate, wall_time=wall, rhs_evaluations=run.evaluations)
+    if settings is None:
+        settings = SimulationSettings(dt=dt, control_rate=control_rate, mu=mu, max_step_time=max_step_time,
+                                      log_every=log_every, lift_height=lift_height, scuff_tolerance=scuff_tolerance,
+                                      touchdown_window=touchdown_window, route=route)
+    return Run.create(plant, controller, settings).walk(initial, steps, on_step)
 
 
 __all__ = [
-    "FAILURE_REASONS", "ROUTES", "Failure", "InitialState", "SimulationLog", "SimulationResult", "StepRecord",
-    "initial_state_on_path", "simulate",
+    "FAILURE_REASONS", "ROUTES", "Failure", "InitialState", "SimulationLog", "SimulationResult",
+    "SimulationSettings", "StepRecord", "initial_state_on_path", "simulate",
 ]
