@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!--
   Planar biped of the seed paper's Table I (torso, two femurs, two tibias, two feet; 6 actuated joints).
-  Conventions (shared/DESIGN.md): x forward, z up, every joint revolute about +y; q = 0 is every
+  Conventions (docs/method.md, "Conventions"): x forward, z up, every joint revolute about +y; q = 0 is every
   segment vertical with both feet flat. A positive rotation swings a hanging segment's lower end to -x.
   Inertias are about each link's CoM; Ixx = Izz = Iyy so the tensor is valid in any engine.
   Foot: ankle 0.08 m above the sole, heel 0.06 m behind and toe 0.20 m ahead of the ankle (0.26 m).

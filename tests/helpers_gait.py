@@ -3,7 +3,7 @@
 The torso stays upright at a constant hip height while the hip moves from -L/2 to +L/2 over the stance
 foot; the swing sole goes from -L to +L flat along x = -L cos(pi s), z = c sin(pi s), so it lifts and
 lands vertically. Each joint's quartic matches the postures at s = 0, 1/2, 1, the IK path's rate at
-s = 1, and at s = 0 a positive multiple of the post-impact velocity of q_d'(1) (DESIGN.md: impact
+s = 1, and at s = 0 a positive multiple of the post-impact velocity of q_d'(1) (docs/method.md, "Gait design": impact
 compatibility by construction), so q_d(0) = swap(q_d(1)) and q_d'(0) ∥ the post-impact q̇.
 """
 from __future__ import annotations

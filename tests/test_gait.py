@@ -185,3 +185,12 @@ def test_shipped_default_gait_loads():
     gait = load_gait(DEFAULT_GAIT)
     assert gait.source == str(DEFAULT_GAIT)
     assert gait.degree >= 3 and gait.description
+
+
+def test_a_key_given_twice_is_refused_naming_it(tmp_path):
+    text = DEFAULT_GAIT.read_text().replace('"zmp_path": {', '"zmp_path": {"start": 0.5, ', 1)
+    path = tmp_path / "twice.json"
+    path.write_text(text)
+    with pytest.raises(GaitError, match="key 'start' appears twice") as info:
+        load_gait(path)
+    assert info.value.key == "start" and str(path) in str(info.value)

@@ -8,7 +8,7 @@ import yourdfpy
 
 from zmp_pathfollow.description import DEFAULT_URDF, SIDES
 
-# Table I of the seed paper (lengths m, masses kg, inertias kg·m² about the CoM) and DESIGN.md's seeds.
+# Table I of the seed paper (lengths m, masses kg, inertias kg·m² about the CoM) and the design's seeds (docs/method.md).
 TABLE_I = {
     "foot": (0.26, 1.0, 0.012),
     "femur": (0.4, 3.2, 0.048),

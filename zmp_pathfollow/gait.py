@@ -177,6 +177,22 @@ def gait_from_dict(obj: object, source: str | None = None,
     return gait
 
 
+class _DuplicateKey(ValueError):
+    def __init__(self, key: str):
+        self.key = key
+        super().__init__(key)
+
+
+def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
+    """A JSON object's dict, refusing a key given twice (`json.loads` would keep the last silently)."""
+    out: dict = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
+
+
 def load_gait(path: str | Path = DEFAULT_GAIT, robot: RobotDescription | None = None) -> Gait:
     """Read and validate a gait file; `GaitError` names the file and the offending key."""
     spath = str(path)
@@ -187,7 +203,10 @@ def load_gait(path: str | Path = DEFAULT_GAIT, robot: RobotDescription | None = 
     except OSError as exc:
         raise GaitError(f"cannot read gait file ({exc.strerror})", path=spath) from None
     try:
-        obj = json.loads(text)
+        obj = json.loads(text, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as exc:
+        raise GaitError(f"key '{exc.key}' appears twice in one object (a later value would silently win)",
+                        path=spath, key=exc.key) from None
     except json.JSONDecodeError as exc:
         raise GaitError(f"not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})",
                         path=spath) from None
