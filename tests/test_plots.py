@@ -1,4 +1,5 @@
-"""The figures: every PNG is written and drawn, and each plots the data it claims to."""
+"""The figures: every PNG is written, and each plots the data it claims to (its curves' line data are
+checked against the log and the orbit they were drawn from, computed here by other routes)."""
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -15,6 +16,11 @@ STEPS = 3
 STEP_TIME = 0.5  # [s]
 SDOT_STAR = 1.6  # [1/s] fixed point of the stand-in return map
 LAMBDA = 0.5
+#: ṡ⁻ of the stand-in walk's steps [1/s]: near, but not on, what the stand-in map predicts.
+SDOT_MINUS = (2.0, 1.83, 1.72)
+#: What the stand-in map w⁻ -> λ w⁻ + (1 - λ) w* predicts from ṡ⁻_0 = 2, worked by hand:
+#: w = 4, then 0.5 * 4 + 0.5 * 2.56 = 3.28, then 0.5 * 3.28 + 1.28 = 2.92 [1/s²].
+PREDICTED = (2.0, 3.28 ** 0.5, 2.92 ** 0.5)
 
 
 def _gait() -> Gait:
@@ -35,7 +41,7 @@ def walk() -> SimpleNamespace:
     t = step * STEP_TIME + s * STEP_TIME
     q_d = gait.path_grid(s)[0]
     error = 0.03 * np.clip(1.0 - t / 0.2, 0.0, None)[:, None] * np.ones(6)  # reaches exactly 0 at 0.2 s
-    sdm = np.sqrt(SDOT_STAR ** 2 + (2.0 ** 2 - SDOT_STAR ** 2) * LAMBDA ** np.arange(STEPS))
+    sdm = np.array(SDOT_MINUS)
     ds = sdm[step] * (0.9 + 0.1 * s)
     log = SimpleNamespace(
         t=t, q=q_d - error, dq=np.zeros((len(t), 6)), s=s, ds=ds,
@@ -45,11 +51,13 @@ def walk() -> SimpleNamespace:
     steps = tuple(SimpleNamespace(index=k, t_start=k * STEP_TIME, duration=STEP_TIME, sdot_before_impact=sdm[k])
                   for k in range(STEPS))
     so = np.linspace(0.0, 1.0, 50)
-    samples = SimpleNamespace(s=so, t=so * STEP_TIME, sdot=SDOT_STAR * (0.9 + 0.1 * so), R_x=30.0 * np.sin(2 * np.pi * so),
-                              R_z=383.0 + 40.0 * np.cos(2 * np.pi * so))
+    samples = SimpleNamespace(s=so, t=so * STEP_TIME, sdot=SDOT_STAR * (0.9 + 0.1 * so),
+                              R_x=30.0 * np.sin(2 * np.pi * so), R_z=383.0 + 40.0 * np.cos(2 * np.pi * so))
 
     def predict(sdot0: float, n: int) -> np.ndarray:
-        w = SDOT_STAR ** 2 + (sdot0 ** 2 - SDOT_STAR ** 2) * LAMBDA ** np.arange(n + 1)
+        w = [sdot0 ** 2]
+        for _ in range(n):
+            w.append(LAMBDA * w[-1] + (1.0 - LAMBDA) * SDOT_STAR ** 2)
         return np.sqrt(w)
 
     orbit = SimpleNamespace(sdot_before_impact=SDOT_STAR, eigenvalue=LAMBDA, orbit=samples,
@@ -57,15 +65,59 @@ def walk() -> SimpleNamespace:
     return SimpleNamespace(log=log, steps=steps, gait=gait, orbit=orbit)
 
 
-def test_every_figure_is_written_as_a_drawn_png(walk, tmp_path):
+def _curves(ax) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Label -> (x, y) of every line of the axes."""
+    return {line.get_label(): (np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float))
+            for line in ax.lines}
+
+
+def _unbroken(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A curve without the NaNs that break it at the impacts."""
+    keep = ~(np.isnan(x) | np.isnan(y))
+    return x[keep], y[keep]
+
+
+def test_every_figure_is_written_as_a_png_of_the_figure_size(walk, tmp_path):
     figs = plots.write_figures(tmp_path / "figs", walk.log, walk.steps, walk.gait, RobotDescription(), walk.orbit)
     assert set(figs.paths) == {"fig3_ground_reaction", "fig5_joint_path", "fig6_zmp", "fig7_phase_plane",
                                "joint_torques", "tracking_errors", "return_map"}
     for name, path in figs.paths.items():
-        img = np.asarray(Image.open(path).convert("L"))
-        assert img.shape[0] > 400 and img.shape[1] > 700, name
-        # drawn, not blank: a good share of pixels is ink (axes, curves, labels)
-        assert (img < 200).mean() > 0.01, f"{name} looks blank"
+        size = plots.ZMP_FIG_SIZE if name == "fig6_zmp" else plots.FIG_SIZE
+        img = Image.open(path)
+        assert img.size == (round(size[0] * plots.DPI), round(size[1] * plots.DPI)), name
+        assert (np.asarray(img.convert("L")) < 200).mean() > 0.01, f"{name} looks blank"
+
+
+def test_ground_reaction_figure_draws_the_last_step_and_the_orbit(walk):
+    curves = _curves(plots.ground_reaction(walk.log, walk.steps, walk.orbit).axes[0])
+    last = walk.log.step == STEPS - 1
+    t, y = curves["$R_z$ (normal), simulated"]
+    assert t == pytest.approx(walk.log.t[last] - (STEPS - 1) * STEP_TIME)
+    assert y == pytest.approx(383.0 + 40.0 * np.cos(2 * np.pi * walk.log.s[last]))
+    t, y = curves["$R_x$ (tangential), simulated"]
+    assert y == pytest.approx(30.0 * np.sin(2 * np.pi * walk.log.s[last]))
+    t, y = curves["periodic orbit (analytic)"]
+    assert (t, y) == (pytest.approx(walk.orbit.orbit.t), pytest.approx(walk.orbit.orbit.R_z))
+
+
+def test_joint_path_figure_draws_each_role_polynomial(walk):
+    curves = _curves(plots.joint_path(walk.gait).axes[0])
+    assert len(curves) == 6
+    for i, (s, q) in enumerate(curves.values()):
+        # the stand-in path is linear in s: coefficient column 1 times s plus column 2
+        c = walk.gait.coefficients[i]
+        assert s[0] == 0.0 and s[-1] == 1.0
+        assert q == pytest.approx(c[1] * s + c[2], abs=1e-12)
+
+
+def test_torque_figure_draws_each_joint_torque_broken_at_the_impacts(walk):
+    curves = list(_curves(plots.torques(walk.log, walk.steps).axes[0]).values())
+    curves = [c for c in curves if len(c[0]) > 2]  # not the impact markers
+    assert len(curves) == 6
+    for i, (t, tau) in enumerate(curves):
+        assert np.isnan(tau).sum() == STEPS - 1
+        t, tau = _unbroken(t, tau)
+        assert tau == pytest.approx(40.0 * np.sin((i + 1) * walk.log.t))
 
 
 def test_zmp_figure_draws_the_heel_and_toe_of_the_robot_and_both_zmp_curves(walk):
@@ -79,6 +131,32 @@ def test_zmp_figure_draws_the_heel_and_toe_of_the_robot_and_both_zmp_curves(walk
     assert any(np.allclose(y, walk.log.zmp) for y in ys) and any(np.allclose(y, walk.log.zmp_desired) for y in ys)
 
 
+def test_zmp_figure_draws_the_desired_path_dashed_over_the_actual_one(walk):
+    ax = plots.zmp(walk.log, walk.steps, RobotDescription()).axes[0]
+    by_label = {line.get_label(): line for line in ax.lines}
+    desired, actual = by_label["desired $l_d(s)$"], by_label["actual (ground wrench of the plant)"]
+    assert _unbroken(*desired.get_data())[1] == pytest.approx(walk.gait.zmp(walk.log.s))
+    # the curves coincide where the walk tracks l_d exactly: the desired one must stay visible
+    assert desired.get_zorder() > actual.get_zorder() and desired.get_linestyle() == "--"
+    assert desired.get_linewidth() < actual.get_linewidth()
+
+
+def test_zmp_figure_has_an_error_panel_on_a_log_scale_with_exact_zeros_at_the_floor(walk):
+    fig = plots.zmp(walk.log, walk.steps, RobotDescription())
+    assert len(fig.axes) == 2
+    ax = fig.axes[1]
+    assert ax.get_yscale() == "log"
+    t, err = _curves(ax)["$|l - l_d(s)|$"]
+    assert np.isnan(err).sum() == STEPS - 1
+    t, err = _unbroken(t, err)
+    # the stand-in ZMP is off l_d by 1e-4 times the joint error, which falls linearly to 0 at 0.2 s
+    expected = 1e-4 * 0.03 * np.clip(1.0 - t / 0.2, 0.0, None)
+    moving = t < 0.19
+    assert err[moving] == pytest.approx(expected[moving], rel=1e-9)
+    assert np.all(err[t >= 0.2] == plots.ZMP_ERROR_FLOOR)
+    assert ax.get_ylim()[0] < plots.ZMP_ERROR_FLOOR
+
+
 def test_error_figure_plots_the_path_error_with_exact_zeros_at_the_floor(walk):
     ax = plots.tracking_errors(walk.log, walk.gait, walk.steps).axes[0]
     assert ax.get_yscale() == "log"
@@ -89,17 +167,44 @@ def test_error_figure_plots_the_path_error_with_exact_zeros_at_the_floor(walk):
     assert np.isnan(y).sum() == STEPS - 1  # not joined across the impacts, where the roles swap
 
 
-def test_return_map_figure_compares_the_walk_with_the_map_prediction(walk):
+def test_return_map_figure_draws_the_walk_the_prediction_from_its_first_step_and_the_fixed_point(walk):
     ax = plots.return_map(walk.steps, walk.orbit).axes[0]
-    data = {line.get_label(): np.asarray(line.get_ydata()) for line in ax.lines}
-    sim = data["simulated walk"]
-    pred = next(v for k, v in data.items() if k.startswith("return map"))
-    assert sim == pytest.approx(pred)  # the stand-in walk obeys its own map exactly
-    assert sim[-1] - SDOT_STAR < sim[0] - SDOT_STAR
+    curves = _curves(ax)
+    k, sim = curves["simulated walk"]
+    assert k == pytest.approx(range(STEPS)) and sim == pytest.approx(SDOT_MINUS)
+    k, pred = next(v for label, v in curves.items() if label.startswith("return map from step 0"))
+    assert k == pytest.approx(range(STEPS)) and pred == pytest.approx(PREDICTED, rel=1e-12)
+    fixed = next(v for label, v in curves.items() if label.startswith("fixed point"))
+    assert fixed[1] == pytest.approx([SDOT_STAR, SDOT_STAR])
+
+
+def test_a_walk_without_an_impact_still_gets_its_return_map_saying_why(walk, tmp_path):
+    figs = plots.write_figures(tmp_path, walk.log, (), walk.gait, RobotDescription(), walk.orbit)
+    assert figs.paths["return_map"].is_file()
+    ax = plots.return_map((), walk.orbit).axes[0]
+    assert [t.get_text() for t in ax.texts] == [plots.NO_IMPACT_NOTE]
+    assert [label for label in _curves(ax)] == [next(iter(_curves(ax)))]  # the fixed point alone
+    assert next(iter(_curves(ax).values()))[1] == pytest.approx([SDOT_STAR, SDOT_STAR])
 
 
 def test_phase_plane_draws_each_step_and_the_orbit(walk):
     ax = plots.phase_plane(walk.log, walk.orbit).axes[0]
-    labels = [line.get_label() for line in ax.lines]
-    assert [f"step {k}" for k in range(STEPS)] == [lb for lb in labels if lb.startswith("step")]
-    assert "periodic orbit (analytic)" in labels
+    curves = _curves(ax)
+    for k in range(STEPS):
+        s, ds = curves[f"step {k}"]
+        m = walk.log.step == k
+        assert s == pytest.approx(walk.log.s[m]) and ds == pytest.approx(SDOT_MINUS[k] * (0.9 + 0.1 * walk.log.s[m]))
+    s, ds = curves["periodic orbit (analytic)"]
+    assert ds == pytest.approx(SDOT_STAR * (0.9 + 0.1 * s))
+
+
+def test_phase_plane_draws_every_impact_jump_under_one_legend_entry(walk):
+    ax = plots.phase_plane(walk.log, walk.orbit).axes[0]
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend.count(plots.IMPACT_LABEL) == 1
+    jumps = [line for line in ax.lines if len(line.get_xdata()) == 2]
+    assert len(jumps) == STEPS - 1 and jumps[0].get_label() == plots.IMPACT_LABEL
+    for k, line in enumerate(jumps):
+        before, after = walk.log.step == k, walk.log.step == k + 1
+        assert np.asarray(line.get_xdata()) == pytest.approx([walk.log.s[before][-1], walk.log.s[after][0]])
+        assert np.asarray(line.get_ydata()) == pytest.approx([walk.log.ds[before][-1], walk.log.ds[after][0]])

@@ -1,9 +1,10 @@
 """Figures of a walk (matplotlib, Agg canvas, no display and no pyplot global state).
 
 The paper's figures: the ground reaction over a step (Fig. 3), the joint path q_d(s) (Fig. 5), the ZMP
-along the sole (Fig. 6), the (s, ṡ) phase plane converging to the periodic orbit (Fig. 7); and three
-that show why it walks: ṡ before each impact against the analytic return map, the joint torques, and
-the tracking errors on a log scale (finite-time convergence: they drop to round-off within a step).
+along the sole and its error |l - l_d(s)| on a log scale (Fig. 6), the (s, ṡ) phase plane converging to
+the periodic orbit (Fig. 7); and three that show why it walks: ṡ before each impact against the
+analytic return map (docs/method.md, "Zero dynamics and the return map"), the joint torques, and the
+tracking errors on a log scale (finite-time convergence: they drop to round-off within a step).
 
 Every function takes plain arrays through small protocols (a simulation log, its step records, the
 analytic orbit), returns a `matplotlib.figure.Figure`, and `write_figures` saves them all as PNG.
@@ -11,6 +12,7 @@ analytic orbit), returns a `matplotlib.figure.Figure`, and `write_figures` saves
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 from typing import TYPE_CHECKING, Iterator, Sequence
 
@@ -18,6 +20,7 @@ import numpy as np
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from .description import ROLES, RobotDescription
 from .gait import Gait
@@ -26,11 +29,17 @@ if TYPE_CHECKING:  # annotations only: the figures read these fields, duck-typed
     from .analysis import OrbitAnalysis
     from .simulate import SimulationLog, StepRecord
 
-#: Figure size [inch] and resolution [dot/inch] of the written PNGs.
+#: Figure size [inch] and resolution [dot/inch] of the written PNGs; Fig. 6 is taller (two panels).
 FIG_SIZE = (7.0, 4.2)
+ZMP_FIG_SIZE = (7.0, 5.6)
 DPI = 130
 #: Errors below this are drawn at this value on the log scale [rad] (an exact zero has no logarithm).
 ERROR_FLOOR = 1e-16
+#: ZMP errors below this are drawn at this value on the log scale [m]: below the spacing of doubles
+#: near the sole's 0.1 m (about 1.4e-17 m), so round-off errors stay above it and exact zeros sit on it.
+ZMP_ERROR_FLOOR = 1e-18
+#: Legend label of the dotted segments of Fig. 7 that join one step's end to the next one's start.
+IMPACT_LABEL = r"impact ($\dot s^- \to \dot s^+$, $s$ back to 0)"
 
 _ROLE_LABELS = tuple(r.replace("_", " ") for r in ROLES)
 _ROLE_STYLE = tuple((c, ls) for ls in ("-", "--") for c in ("C0", "C1", "C2"))
@@ -100,37 +109,59 @@ def joint_path(gait: Gait, samples: int = 201) -> Figure:
 
 
 def zmp(log: SimulationLog, steps: Sequence[StepRecord], robot: RobotDescription) -> Figure:
-    """Fig. 6: the ZMP along the stance sole, actual and desired, with the heel and toe."""
-    fig, ax = _figure("Fig. 6 - ZMP along the stance sole")
+    """Fig. 6: the ZMP along the stance sole, actual and desired, with the heel and toe; below it, the
+    error |l - l_d(s)| on a log scale (exact zeros at `ZMP_ERROR_FLOOR`).
+
+    With an exact model the two ZMP curves coincide to round-off: the desired one is drawn dashed over
+    the actual one so that both stay visible, and only the error panel shows how close they are.
+    """
+    fig = Figure(figsize=ZMP_FIG_SIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, ax_err = fig.subplots(2, 1, sharex=True, height_ratios=(2.0, 1.0))
+    ax.set_title("Fig. 6 - ZMP along the stance sole")
     ax.axhspan(robot.heel_x, robot.toe_x, color="0.92", zorder=0)
     ax.axhline(robot.toe_x, color="0.35", lw=1.0, ls=":", label=f"toe ({robot.toe_x:+.2f} m)")
     ax.axhline(robot.heel_x, color="0.35", lw=1.0, ls="-.", label=f"heel ({robot.heel_x:+.2f} m)")
-    _step_boundaries(ax, steps)
-    ax.plot(*_broken_at_impacts(log, log.zmp_desired), color="k", ls="--", lw=1.2, label="desired $l_d(s)$")
-    ax.plot(*_broken_at_impacts(log, log.zmp), color="C3", lw=1.0, label="actual (ground wrench of the plant)")
-    ax.set_xlabel("time [s]")
+    ax.plot(*_broken_at_impacts(log, log.zmp), color="C3", lw=2.2, zorder=2,
+            label="actual (ground wrench of the plant)")
+    ax.plot(*_broken_at_impacts(log, log.zmp_desired), color="k", ls="--", lw=1.2, zorder=3,
+            label="desired $l_d(s)$")
     ax.set_ylabel("ZMP from the stance ankle [m]")
     margin = 0.1 * robot.foot_length
     ax.set_ylim(robot.heel_x - margin, robot.toe_x + margin)
     ax.legend(loc="upper right", fontsize=8, ncol=2)
+    error = np.abs(np.asarray(log.zmp, dtype=float) - np.asarray(log.zmp_desired, dtype=float))
+    ax_err.semilogy(*_broken_at_impacts(log, np.maximum(error, ZMP_ERROR_FLOOR)), color="C3", lw=1.0,
+                    label=r"$|l - l_d(s)|$")
+    ax_err.axhline(ZMP_ERROR_FLOOR, color="0.35", lw=0.8, ls=":",
+                   label=f"exact zero (drawn at {ZMP_ERROR_FLOOR:.0e} m)")
+    ax_err.set_ylim(ZMP_ERROR_FLOOR / 3.0, max(1e-12, 3.0 * float(np.max(error))) if error.size else 1e-12)
+    ax_err.set_xlabel("time [s]")
+    ax_err.set_ylabel("ZMP error [m]")
+    ax_err.legend(loc="upper right", fontsize=8, ncol=2)
+    for a in (ax, ax_err):
+        a.grid(True, alpha=0.3)
+        _step_boundaries(a, steps)
     return fig
 
 
 def phase_plane(log: SimulationLog, orbit: OrbitAnalysis | None = None) -> Figure:
-    """Fig. 7: (s, ṡ) of every step, converging to the analytic periodic orbit; impacts dotted."""
+    """Fig. 7: (s, ṡ) of every step, converging to the analytic periodic orbit; impacts dotted (one
+    legend entry for them all)."""
     s = np.asarray(log.s)
     ds = np.asarray(log.ds)
     step = np.asarray(log.step)
     indices = np.unique(step)
     fig, ax = _figure("Fig. 7 - phase plane of the zero dynamics")
     colours = colormaps["viridis"](np.linspace(0.0, 0.85, max(len(indices), 1)))
-    last = None
-    for colour, k in zip(colours, indices):
+    ends = []
+    for colour, k in zip(colours[:len(indices)], indices, strict=True):
         m = step == k
-        if last is not None:
-            ax.plot([last[0], s[m][0]], [last[1], ds[m][0]], color="0.5", ls=":", lw=0.8)
         ax.plot(s[m], ds[m], color=colour, lw=1.2, label=f"step {k}" if len(indices) <= 12 else None)
-        last = (s[m][-1], ds[m][-1])
+        ends.append(((s[m][0], ds[m][0]), (s[m][-1], ds[m][-1])))
+    for j, ((_, before), (after, _)) in enumerate(pairwise(ends)):
+        ax.plot([before[0], after[0]], [before[1], after[1]], color="0.5", ls=":", lw=0.8,
+                label=IMPACT_LABEL if j == 0 else None)
     if orbit is not None:
         ax.plot(orbit.orbit.s, orbit.orbit.sdot, color="C3", ls="--", lw=2.0, label="periodic orbit (analytic)")
     ax.set_xlabel("path parameter $s$ [-]")
@@ -140,8 +171,16 @@ def phase_plane(log: SimulationLog, orbit: OrbitAnalysis | None = None) -> Figur
     return fig
 
 
+#: What the return-map figure says when the walk reached no impact.
+NO_IMPACT_NOTE = "no step completed: the walk ended before its first impact,\nso there is no simulated ṡ⁻ to compare"
+
+
 def return_map(steps: Sequence[StepRecord], orbit: OrbitAnalysis) -> Figure:
-    """ṡ before each impact: simulated, predicted by the analytic return map from the first, fixed point."""
+    """ṡ before each impact: simulated, predicted by the analytic return map from the first, fixed point.
+
+    A walk that ended before its first impact still gets the figure, with the fixed point and
+    `NO_IMPACT_NOTE` written in the axes, so that a fall does not leave the file silently missing.
+    """
     k = np.array([st.index for st in steps], dtype=float)
     sim = np.array([st.sdot_before_impact for st in steps], dtype=float)
     fig, ax = _figure(r"$\dot s$ before impact: walk against the analytic return map")
@@ -152,6 +191,12 @@ def return_map(steps: Sequence[StepRecord], orbit: OrbitAnalysis) -> Figure:
         ax.plot(k, pred, "s", mfc="none", color="C3", ms=8,
                 label=rf"return map from step {int(k[0])} ($\lambda$ = {orbit.eigenvalue:.3f})")
         ax.plot(k, sim, "o-", color="C0", ms=4, label="simulated walk")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    else:
+        ax.text(0.5, 0.3, NO_IMPACT_NOTE, transform=ax.transAxes, ha="center", va="center", fontsize=9,
+                bbox={"facecolor": "white", "edgecolor": "0.6"})
+        ax.set_xlim(-0.5, 0.5)
+        ax.set_xticks([0])
     ax.set_xlabel("step [-]")
     ax.set_ylabel(r"$\dot s^-$ [1/s]")
     ax.legend(loc="best", fontsize=8)
@@ -217,7 +262,7 @@ def write_figures(directory: str | Path, log: SimulationLog, steps: Sequence[Ste
         "joint_torques": lambda: torques(log, steps),
         "tracking_errors": lambda: tracking_errors(log, gait, steps),
     }
-    if orbit is not None and steps:
+    if orbit is not None:
         figures["return_map"] = lambda: return_map(steps, orbit)
     paths = {}
     for name, draw in figures.items():
