@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 
 from helpers_gait import ik_gait
+from helpers_native import needs_native
 from zmp_pathfollow import native
 from zmp_pathfollow.controller import Controller, ControllerParams
 from zmp_pathfollow.errors import ControlError, ModelError, OptionError
@@ -16,6 +17,8 @@ from zmp_pathfollow.gait import Gait
 from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel
 from zmp_pathfollow.simulate import (NativeIntegrator, ReferenceIntegrator, Run, SimulationSettings,
                                      initial_state_on_path, sample_passes, simulate, solve_spd)
+
+pytestmark = needs_native
 
 SIDES = ("left", "right")
 KNEE_ERROR = np.array([0.0, 0.05, 0.0, 0.0, 0.05, 0.0])
@@ -31,6 +34,16 @@ def _native9(v: np.ndarray) -> np.ndarray:
 
 
 _native_state = native.native_state
+
+
+def test_the_native_layers_constants_are_the_extensions():
+    """native.py names the state layout and modes without importing the extension (it is optional):
+    they must be the numbers the extension was compiled with."""
+    from zmp_pathfollow import _stepper
+    assert native.STATE_SIZE == _stepper.STATE_SIZE
+    assert (native.CONTINUOUS, native.HOLD, native.CONTROL_AND_HOLD) == (
+        _stepper.CONTINUOUS, _stepper.HOLD, _stepper.CONTROL_AND_HOLD)
+    assert native.Singular is _stepper.Singular
 
 
 def test_native_map_is_a_signed_permutation_and_an_involution(rng):

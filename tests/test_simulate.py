@@ -6,13 +6,15 @@ import numpy as np
 import pytest
 
 from helpers_gait import ik_gait
+from helpers_native import ROUTES
 from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.controller import Controller
 from zmp_pathfollow.description import DEFAULT_URDF, RobotDescription
-from zmp_pathfollow.errors import OptionError
+from zmp_pathfollow.errors import ControlError, OptionError
 from zmp_pathfollow.gait import DEFAULT_GAIT, Gait, load_gait
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.simulate import FAILURE_REASONS, InitialState, initial_state_on_path, simulate, solve_spd
+from zmp_pathfollow.simulate import (FAILURE_REASONS, InitialState, Run, SimulationSettings, initial_state_on_path,
+                                     simulate, solve_spd)
 
 KNEE_ERROR = np.array([0.0, 0.05, 0.0, 0.0, 0.05, 0.0])  # both knees 0.05 rad more flexed than the path
 
@@ -313,7 +315,7 @@ def test_sdot_before_impact_converges_to_the_analytic_fixed_point_on_the_default
         run.sdot_before_impact[0] - orbit.sdot_before_impact)
 
 
-@pytest.mark.parametrize("route", ["native", "reference"])
+@pytest.mark.parametrize("route", ROUTES)
 def test_the_touchdown_instant_is_checked_like_every_other_sample(plant, controller, route):
     """The friction cone is checked at the located touchdown too, not only on the grid: with μ between
     the last grid sample's friction ratio and the touchdown's, the step slips at the touchdown time."""
@@ -328,3 +330,155 @@ def test_the_touchdown_instant_is_checked_like_every_other_sample(plant, control
     assert run.status == "fell" and run.failure.reason == "slip", run.failure
     assert run.failure.time == pytest.approx(ok.log.t[-1], abs=1e-12)
     assert all(r.max_friction_ratio <= mu for r in run.steps)
+
+
+def test_cholesky_solve_falls_back_to_lu_when_the_matrix_is_not_positive_definite(rng):
+    """`solve_spd` answers M⁻¹ r on both branches: Cholesky for an SPD matrix, LU for a symmetric
+    indefinite one (where LAPACK's dposv reports failure)."""
+    A = rng.normal(size=(6, 6))
+    spd = A @ A.T + 6.0 * np.eye(6)
+    indefinite = spd - 40.0 * np.outer(A[0], A[0]) / (A[0] @ A[0])
+    assert np.linalg.eigvalsh(indefinite).min() < 0.0  # the LU branch is the one taken
+    r = rng.normal(size=6)
+    for M in (spd, indefinite):
+        x = solve_spd(M, r)
+        np.testing.assert_allclose(M @ x, r, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_touchdown_search_returns_the_ends_of_the_step_where_no_root_is_inside(plant, controller, route):
+    """`Run.locate_touchdown`: 0 when the swing sole already is at or below the ground at the step's start,
+    dt when the re-integrated full step still ends above it (the grid sample and the re-integration
+    may differ in round-off), and otherwise a root of z(h) inside (0, dt)."""
+    run = Run.create(plant, controller, SimulationSettings(route=route))
+    integ, gait = run.integrator, controller.gait
+    dt = run.settings.dt
+    low = initial_state_on_path(gait, sdot=1.5, joint_error=-KNEE_ERROR)  # straight knees: swing sole in the floor
+    x_low = integ.enter(low.q, low.dq, low.s, low.ds)
+    assert integ.swing_height("left", x_low) < 0.0
+    assert run.locate_touchdown("left", x_low, None) == 0.0
+    mid = initial_state_on_path(gait, sdot=1.5, s=0.5)
+    x_mid = integ.enter(mid.q, mid.dq, mid.s, mid.ds)
+    assert integ.swing_height("left", integ.step("left", x_mid, dt, None).x) > 0.0
+    assert run.locate_touchdown("left", x_mid, None) == dt
+    # the last grid step before the planned touchdown: a root strictly inside, at z = 0
+    result = simulate(plant, controller, initial_state_on_path(gait, sdot=1.5), steps=1, route=route)
+    t_touch = result.steps[0].duration
+    k = int(t_touch // dt)
+    x_prev = integ.enter(result.log.q[k], result.log.dq[k], result.log.s[k], result.log.ds[k])
+    h = run.locate_touchdown("left", x_prev, None)
+    assert 0.0 < h < dt and k * dt + h == pytest.approx(t_touch, abs=1e-12)
+    assert abs(integ.swing_height("left", integ.step("left", x_prev, h, None).x)) < 1e-12
+
+
+def test_a_landing_that_is_not_flat_or_too_early_is_scuffing_naming_the_corner(plant):
+    """`ContactMonitor.check_landing`: at touchdown the sole origin is on the ground, so a pitch p puts the
+    toe sin(p)·toe_x below it (p > 0) or the heel sin(-p)·|heel_x| (p < 0); within the tolerance it lands."""
+    monitor = Run.create(plant, Controller(plant, ik_gait())).monitor
+    d = plant.description
+    toe = monitor.check_landing(1.0, 3, 1.0, 0.05)
+    assert toe.reason == "scuffing" and toe.step == 3 and toe.time == 1.0
+    assert f"puts the toe {np.sin(0.05) * d.toe_x * 1e3:.3g} mm below the ground" in toe.message
+    heel = monitor.check_landing(1.0, 3, 1.0, -0.05)
+    assert f"puts the heel {np.sin(0.05) * -d.heel_x * 1e3:.3g} mm below the ground" in heel.message
+    tilt_ok = 0.9e-3 / d.toe_x  # the toe 0.9 mm down, inside the 1 mm tolerance
+    assert monitor.check_landing(1.0, 3, 1.0, tilt_ok) is None
+    assert monitor.check_landing(1.0, 3, 0.95, 0.0) is None
+    early = monitor.check_landing(1.0, 3, 0.85, 0.0)
+    assert early.reason == "scuffing" and "reached the ground early, at s = 0.8500" in early.message
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_a_non_finite_state_after_an_rk4_step_ends_the_run_and_keeps_the_log(plant, controller, route):
+    """An RK4 step that leaves the finite numbers (made so by the integrator reporting it) ends the run as
+    "non_finite" at the end of that step, with every sample up to it logged."""
+    run = Run.create(plant, controller, SimulationSettings(route=route))
+    advance, calls = run.integrator.advance, []
+
+    class Overflowed:
+        def __init__(self, out):
+            self._out = out
+            self.finite = False
+            self.x = np.full_like(out.x, np.nan)
+
+        def __getattr__(self, name):
+            return getattr(self._out, name)
+
+    def failing_advance(*args, **kwargs):
+        calls.append(1)
+        out = advance(*args, **kwargs)
+        return Overflowed(out) if len(calls) == 40 else out
+
+    run.integrator.advance = failing_advance
+    result = run.walk(initial_state_on_path(controller.gait, sdot=1.5), steps=1)
+    f = _failure(result, "non_finite")
+    assert "after the RK4 step from t = 0.039000 s" in f.message and f.time == pytest.approx(0.040)
+    assert len(result.log) == 40 and result.log.t[-1] == pytest.approx(0.039)
+
+
+def test_a_non_finite_state_after_an_impact_ends_the_run_after_that_step(plant, controller, monkeypatch):
+    """An impact whose post-impact velocity is not finite: the step is recorded, then the run stops."""
+    import dataclasses
+
+    import zmp_pathfollow.simulate as sim
+    real = sim.impact
+
+    def overflowing_impact(*args, **kwargs):
+        result = real(*args, **kwargs)
+        return dataclasses.replace(result, dq=np.full(6, np.inf))
+
+    monkeypatch.setattr(sim, "impact", overflowing_impact)
+    result = simulate(plant, controller, initial_state_on_path(controller.gait, sdot=1.5), steps=3)
+    f = _failure(result, "non_finite")
+    assert f.message == "non-finite state after the impact" and f.step == 0 and len(result.steps) == 1
+    assert f.time == pytest.approx(result.steps[0].duration)
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_a_singular_law_inside_a_sample_or_a_step_is_a_control_error_on_both_routes(plant, route):
+    """The touchdown search calls `sample` and `step` outside the loop's `advance`: a singular eq. 28 there
+    is the same `ControlError` (s and the denominator), not the extension's `Singular`; held commands
+    (sampled data) do not evaluate the law."""
+    q = ik_gait().path(0.3)[0]
+    still = Controller(plant, Gait(coefficients=np.column_stack((np.zeros(6), q)), zmp_start=0.0, zmp_end=0.0))
+    integ = Run.create(plant, still, SimulationSettings(route=route)).integrator
+    x = integ.enter(q, np.zeros(6), 0.3, 1.0)
+    for call in (lambda: integ.sample("left", x, None), lambda: integ.step("left", x, 1e-3, None)):
+        with pytest.raises(ControlError) as info:
+            call()
+        assert info.value.s == 0.3 and "denominator" in str(info.value)
+    tau = plant.support("left", q, np.zeros(6)).h  # holds the robot still: any finite command will do
+    native_tau = tau if route == "reference" else integ.roles_tau(tau)
+    assert integ.step("left", x, 1e-3, (native_tau, 0.0)).finite
+
+
+def test_without_the_extension_the_reference_route_walks_and_says_so_once():
+    """A package without its C++ extension (as on a machine with no compiler; here forced by the
+    environment variable) imports, walks on the reference route with one notice line for two runs, and
+    refuses an explicit native route with one line naming the extension."""
+    import os
+    import subprocess
+    import sys
+    code = """
+import numpy as np
+from zmp_pathfollow import Biped, Controller, native
+from zmp_pathfollow.errors import DependencyError
+from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+from zmp_pathfollow.simulate import initial_state_on_path, simulate
+assert not native.AVAILABLE
+b, g = Biped(), load_gait(DEFAULT_GAIT)
+init = initial_state_on_path(g, sdot=0.85, s=0.9)
+for _ in range(2):
+    r = simulate(b, Controller(b, g), init, steps=1)
+    assert r.status == "walking", r.failure
+try:
+    simulate(b, Controller(b, g), init, steps=1, route="native")
+except DependencyError as exc:
+    print(exc)
+"""
+    env = dict(os.environ, ZMP_PATHFOLLOW_NATIVE="0")
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.splitlines() == [
+        "zmp_pathfollow: the C++ extension is not built; simulating on the numpy reference route (about 20x slower)"]
+    assert p.stdout.count("\n") == 1 and "zmp_pathfollow._stepper" in p.stdout and "route='reference'" in p.stdout

@@ -24,6 +24,7 @@ its law here (`law`), and `stepper` takes the laws.
 """
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -34,7 +35,13 @@ from .errors import DependencyError, ModelError
 from .gait import Gait
 from .model import Biped, StanceModel
 
+#: Environment variable that, set to "0", makes the package ignore a built extension (the reference
+#: route only, as on a machine without a C++ compiler: how the tests check that case).
+DISABLE_ENV = "ZMP_PATHFOLLOW_NATIVE"
+
 try:
+    if os.environ.get(DISABLE_ENV) == "0":
+        raise ImportError(f"{DISABLE_ENV}=0")
     from . import _stepper
 except ImportError:  # built without a C++ compiler (the extension is optional)
     _stepper = None
