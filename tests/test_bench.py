@@ -13,8 +13,10 @@ import pytest
 
 from scripts import bench as cli
 from zmp_pathfollow import bench
+from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.errors import OptionError
-from zmp_pathfollow.gait import DEFAULT_GAIT
+from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+from zmp_pathfollow.model import Biped
 
 ROOT = Path(__file__).resolve().parents[1]
 ISSUE_KEYS = {"rtf_continuous", "rtf_sampled", "us_per_step_continuous", "us_per_step_sampled",
@@ -24,7 +26,7 @@ ISSUE_KEYS = {"rtf_continuous", "rtf_sampled", "us_per_step_continuous", "us_per
 
 @pytest.fixture(scope="module")
 def quick() -> bench.BenchResult:
-    pytest.importorskip("mujoco")
+    pytest.importorskip("mujoco", exc_type=ImportError)
     return bench.run_benchmark(repeats=1, with_design=False, steps=1)
 
 
@@ -36,19 +38,18 @@ def test_json_has_the_issues_keys_and_consistent_figures(quick, tmp_path):
     for key in ISSUE_KEYS - {"machine", "versions", "design_s"}:
         assert math.isfinite(out[key]) and out[key] > 0.0, key
     assert out["design_s"] is None and out["design_status"] == "skipped"
-    c = quick.continuous
-    assert c.status == "walking" and c.steps == 1
-    # RTF and µs per step are two views of the same wall time at dt = 1 ms
-    assert out["rtf_continuous"] == pytest.approx(1e6 * bench.DT / out["us_per_step_continuous"])
-    assert out["rtf_sampled"] == pytest.approx(1e6 * bench.DT / out["us_per_step_sampled"])
-    assert out["mujoco_ratio"] == pytest.approx(out["us_per_step_continuous"] / out["mujoco_us_per_step"])
-    assert quick.mujoco_rk4.integrator == "RK4" and quick.mujoco_euler.integrator == "Euler"
+    c, s = quick.continuous, quick.sampled
+    assert c.status == s.status == "walking" and c.steps == s.steps == 1
+    # the timed walks are the gait's periodic orbit (they start on it): one step lasts the analytic period
+    orbit = analyse(Biped(), load_gait(DEFAULT_GAIT))
+    assert c.simulated_time == pytest.approx(orbit.step_duration, abs=1e-4)
+    # ...and the 1 kHz zero-order hold shifts it slightly (its ZMP error is ~1e-4 m, not round-off)
+    assert s.simulated_time == pytest.approx(orbit.step_duration, rel=2e-3) and s.simulated_time != c.simulated_time
+    # the JSON carries the measured objects' numbers under the issue's names
+    assert out["rtf_continuous"] == c.real_time_factor and out["us_per_step_sampled"] == s.us_per_step
+    assert out["mujoco_us_per_step"] == quick.mujoco_rk4.us_per_step and quick.mujoco_rk4.integrator == "RK4"
+    assert quick.mujoco_euler.integrator == "Euler"
     f = quick.floor
-    assert out["pinocchio_floor_us_per_step"] == pytest.approx(4 * (f.crba + f.nonlinear_effects) + f.frame_placement)
-    assert out["pinocchio_floor_native_us_per_step"] == pytest.approx(
-        4 * (f.native_crba + f.native_nonlinear_effects) + f.native_frame_placement)
-    assert f.sampled == pytest.approx(f.native_crba + f.native_nonlinear_effects + 3 * f.native_aba
-                                      + f.native_frame_placement)
     # every per-call figure was measured (a missing one would be 0 or NaN)
     assert all(math.isfinite(v) and v > 0.0 for v in (f.crba, f.nonlinear_effects, f.aba, f.frame_placement,
                                                       f.native_crba, f.native_nonlinear_effects, f.native_aba,

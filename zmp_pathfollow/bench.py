@@ -49,13 +49,13 @@ from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .description import SIDES
 from .model import Biped
-from .simulate import (NativeIntegrator, Run, SimulationResult, SimulationSettings, initial_state_on_path,
+from .simulate import (DEFAULT_DT, NativeIntegrator, Run, SimulationResult, SimulationSettings, initial_state_on_path,
                        sample_passes, simulate)
 
 #: Simulated steps of each benchmark walk.
 WALK_STEPS = 10
-#: Integration step of every walk [s] (1 kHz).
-DT = 1e-3
+#: Integration step of every walk [s] (1 kHz): the simulator's default.
+DT = DEFAULT_DT
 #: Sampled-data control rate [Hz].
 CONTROL_RATE = 1000.0
 #: The default gait's design request (its record, `data/default_gait.md`): step length [m], ZMP travel [m].
@@ -454,7 +454,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
                   with_design: bool = True, steps: int = WALK_STEPS, with_reference: bool = False,
                   progress: Callable[[str], None] | None = None) -> BenchResult:
     """Measure every figure of the module docstring in one process; `with_reference` also times the
-    role-ordered numpy route (`simulate(..., route="reference")`), seven times slower."""
+    role-ordered numpy route (`simulate(..., route="reference")`), about 20 times slower."""
     if repeats < 1:
         raise OptionError(f"must be >= 1, got {repeats}", option="repeats", value=repeats)
     if design_repeats < 1:
@@ -462,15 +462,16 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     if steps < 1:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
     say = progress or (lambda _msg: None)
-    peer.require_mujoco()
-    gait = load_gait(gait_path)
-    plant, controller = Biped(), Controller(Biped(), gait)
+    plant = Biped()
+    gait = load_gait(gait_path, robot=plant.description)
+    controller = Controller(Biped(), gait)
     orbit = analysis.analyse(plant, gait)
     if not (orbit.exists and orbit.stable):
         # the walks start on the periodic orbit: without one there is nothing to time
         failed = ", ".join(c.name for c in orbit.failed) or "none"
         raise GaitError(f"the gait has no stable periodic orbit to benchmark on (failed: {failed})",
                         path=gait.source)
+    peer.require_mujoco()  # after the inputs' checks: a bad input is named as such with or without MuJoCo
     sdot = orbit.sdot_after_impact
     warm = initial_state_on_path(gait, sdot=sdot)
     simulate(plant, controller, warm, steps=1, dt=DT)  # first calls (imports, caches) before any timing
