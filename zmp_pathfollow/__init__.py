@@ -2,16 +2,16 @@
 from .analysis import OrbitAnalysis, analyse
 from .controller import Controller, ControllerParams
 from .description import DEFAULT_URDF, ROLES, SIDES, RobotDescription
-from .errors import ControlError, GaitError, ModelError, OptionError, ZmpPathfollowError
+from .errors import ControlError, DependencyError, GaitError, ModelError, OptionError, ZmpPathfollowError
 from .gait import DEFAULT_GAIT, Gait, load_gait, save_gait
 from .model import Biped, swap_roles
 # `simulate` and `impact` stay module names here (`zmp_pathfollow.simulate.simulate`): exporting the
 # functions would shadow the submodules of the same name.
-from .simulate import InitialState, SimulationResult, initial_state_on_path
+from .simulate import InitialState, SimulationResult, SimulationSettings, initial_state_on_path
 
 __all__ = [
     "DEFAULT_GAIT", "DEFAULT_URDF", "ROLES", "SIDES", "Biped", "ControlError", "Controller",
-    "ControllerParams", "Gait", "GaitError", "InitialState", "ModelError", "OptionError",
-    "OrbitAnalysis", "RobotDescription", "SimulationResult", "ZmpPathfollowError", "analyse",
+    "ControllerParams", "DependencyError", "Gait", "GaitError", "InitialState", "ModelError", "OptionError",
+    "OrbitAnalysis", "RobotDescription", "SimulationResult", "SimulationSettings", "ZmpPathfollowError", "analyse",
     "initial_state_on_path", "load_gait", "save_gait", "swap_roles",
 ]
