@@ -27,7 +27,8 @@ _FD = 1e-5  # finite-difference step in s for the IK path's rate
 
 
 def posture(biped: Biped, s: float, guess: np.ndarray, step_length: float = STEP_LENGTH,
-            hip_height: float = HIP_HEIGHT, clearance: float = CLEARANCE, hip_lead: float = 0.0, arch: float = 1.0) -> np.ndarray:
+            hip_height: float = HIP_HEIGHT, clearance: float = CLEARANCE, hip_lead: float = 0.0,
+            arch: float = 1.0) -> np.ndarray:
     """Joint angles (role order, left stance at x = 0) of the test gait's posture at s.
 
     The swing sole follows z = clearance sin(pi s / arch): `arch` = 1 lands at s = 1, `arch` = 0.5 is back on

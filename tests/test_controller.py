@@ -3,10 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from helpers_gait import ik_gait
-from zmp_pathfollow.controller import (DEFAULT_EPSILON, DEFAULT_NU, Controller, ControllerParams,
-                                       finite_time_feedback)
+
+from zmp_pathfollow.controller import DEFAULT_EPSILON, DEFAULT_NU, Controller, ControllerParams, finite_time_feedback
 from zmp_pathfollow.errors import ControlError
 from zmp_pathfollow.gait import Gait
 

@@ -7,16 +7,23 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-
 from helpers_gait import ik_gait
 from helpers_native import needs_native
+
 from zmp_pathfollow import native
 from zmp_pathfollow.controller import Controller, ControllerParams
 from zmp_pathfollow.errors import ControlError, ModelError, OptionError
 from zmp_pathfollow.gait import Gait
 from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel
-from zmp_pathfollow.simulate import (NativeIntegrator, ReferenceIntegrator, Run, SimulationSettings,
-                                     initial_state_on_path, sample_passes, simulate, solve_spd)
+from zmp_pathfollow.simulate import (
+    NativeIntegrator,
+    ReferenceIntegrator,
+    Run,
+    initial_state_on_path,
+    sample_passes,
+    simulate,
+    solve_spd,
+)
 
 pytestmark = needs_native
 
@@ -122,7 +129,7 @@ def test_vectorised_configurations_equal_row_by_row(biped, rng):
     for side in SIDES:
         q = rng.normal(size=(40, 6))
         sx = rng.normal(size=40)
-        ref = np.array([biped.configuration(side, row, x) for row, x in zip(q, sx)])
+        ref = np.array([biped.configuration(side, row, x) for row, x in zip(q, sx, strict=True)])
         np.testing.assert_allclose(biped.configurations(side, q, sx), ref, rtol=0, atol=1e-13)
 
 
@@ -131,7 +138,7 @@ def test_native_path_stack_is_the_signed_path_and_its_derivatives(rng):
     stack = native.path_stack(gait)
     for s in rng.uniform(0.0, 1.0, size=5):
         powers = s ** np.arange(gait.degree, -1, -1, dtype=float)
-        for block, ref in zip(np.split(stack @ powers, 3), gait.path(s)):
+        for block, ref in zip(np.split(stack @ powers, 3), gait.path(s), strict=True):
             np.testing.assert_allclose(block, StanceModel.to_native(ref), rtol=1e-13, atol=1e-13)
 
 
@@ -366,7 +373,7 @@ def test_simulated_steps_native_equal_reference(biped, control_rate):
                        ("zmp", 1e-12), ("zmp_desired", 1e-12), ("stance_x", 1e-12), ("dq", 1e-9),
                        ("ds", 1e-9), ("tau", 1e-6), ("reaction", 1e-6)):
         np.testing.assert_allclose(getattr(lf, name), getattr(lr, name), rtol=0, atol=atol, err_msg=name)
-    for a, b in zip(fast.steps, ref.steps):
+    for a, b in zip(fast.steps, ref.steps, strict=True):
         assert a.duration == pytest.approx(b.duration, abs=1e-13)
         assert a.sdot_before_impact == pytest.approx(b.sdot_before_impact, abs=1e-11)
         assert a.sdot_after_impact == pytest.approx(b.sdot_after_impact, abs=1e-11)

@@ -64,7 +64,7 @@ def test_path_and_derivatives_match_numpy_polyval(rng):
     s = rng.uniform(0.0, 1.0, 7)
     grid = gait.path_grid(s)
     for i, si in enumerate(s):
-        for a, b in zip(grid, gait.path(float(si))):
+        for a, b in zip(grid, gait.path(float(si)), strict=True):
             np.testing.assert_allclose(a[i], b, atol=1e-15)
     assert gait.zmp(0.0) == -0.02 and gait.zmp(1.0) == pytest.approx(0.12) and gait.zmp_slope == pytest.approx(0.14)
 

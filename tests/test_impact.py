@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-
 from helpers_gait import ik_gait
+
 from zmp_pathfollow.impact import impact
 from zmp_pathfollow.model import swap_roles
 

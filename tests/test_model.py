@@ -165,7 +165,7 @@ def test_swap_leaves_every_link_where_it_was(biped, rng, side):
         q_f_swapped = biped.configuration(other_side(side), swap_roles(q), stance_x=swing_x)
         before = [pin.SE3(m) for m in _placements(biped, q_f)]
         after = _placements(biped, q_f_swapped)
-        for b, a in zip(before, after):
+        for b, a in zip(before, after, strict=True):
             np.testing.assert_allclose(a.homogeneous, b.homogeneous, atol=1e-12)
 
 

@@ -4,17 +4,24 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from helpers_gait import ik_gait
 from helpers_native import ROUTES
+
 from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.controller import Controller
 from zmp_pathfollow.description import DEFAULT_URDF, RobotDescription
 from zmp_pathfollow.errors import ControlError, OptionError
 from zmp_pathfollow.gait import DEFAULT_GAIT, Gait, load_gait
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.simulate import (FAILURE_REASONS, InitialState, Run, SimulationSettings, initial_state_on_path,
-                                     simulate, solve_spd)
+from zmp_pathfollow.simulate import (
+    FAILURE_REASONS,
+    InitialState,
+    Run,
+    SimulationSettings,
+    initial_state_on_path,
+    simulate,
+    solve_spd,
+)
 
 KNEE_ERROR = np.array([0.0, 0.05, 0.0, 0.0, 0.05, 0.0])  # both knees 0.05 rad more flexed than the path
 

@@ -8,7 +8,8 @@ import yourdfpy
 
 from zmp_pathfollow.description import DEFAULT_URDF, SIDES
 
-# Table I of the seed paper (lengths m, masses kg, inertias kg·m² about the CoM) and the design's seeds (docs/method.md).
+# Table I of the seed paper (lengths m, masses kg, inertias kg·m² about the CoM) and the design's seeds
+# (docs/method.md).
 TABLE_I = {
     "foot": (0.26, 1.0, 0.012),
     "femur": (0.4, 3.2, 0.048),
@@ -93,14 +94,15 @@ def test_yourdfpy_and_pinocchio_kinematics_agree_on_random_postures(fixed_model,
     for _ in range(10):
         cfg = rng.uniform(-1.2, 1.2, len(names))
         pin.framesForwardKinematics(fixed_model, data, cfg)
-        urdf.update_cfg(dict(zip(names, cfg)))
+        urdf.update_cfg(dict(zip(names, cfg, strict=True)))
         for frame in frames:
             T_urdf = urdf.get_transform(frame_to=frame, frame_from="torso")
             np.testing.assert_allclose(data.oMf[fixed_model.getFrameId(frame)].homogeneous, T_urdf,
                                        atol=1e-12, err_msg=frame)
 
 
-_COLLISION = '<collision>\n      <origin xyz="0.07 0 -0.04" rpy="0 0 0"/>\n      <geometry><box size="0.26 0.09 0.08"/></geometry>'
+_COLLISION = ('<collision>\n      <origin xyz="0.07 0 -0.04" rpy="0 0 0"/>\n'
+              '      <geometry><box size="0.26 0.09 0.08"/></geometry>')
 
 
 def _feet(tmp_path, left: str, right: str | None = None):

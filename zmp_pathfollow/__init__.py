@@ -5,6 +5,7 @@ from .description import DEFAULT_URDF, ROLES, SIDES, RobotDescription
 from .errors import ControlError, DependencyError, GaitError, ModelError, OptionError, ZmpPathfollowError
 from .gait import DEFAULT_GAIT, Gait, load_gait, save_gait
 from .model import Biped, swap_roles
+
 # `simulate` and `impact` stay module names here (`zmp_pathfollow.simulate.simulate`): exporting the
 # functions would shadow the submodules of the same name.
 from .simulate import InitialState, SimulationResult, SimulationSettings, initial_state_on_path

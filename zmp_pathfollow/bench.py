@@ -45,12 +45,20 @@ import pinocchio as pin
 
 from . import analysis, design, native, peer
 from .controller import Controller
+from .description import SIDES
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
-from .description import SIDES
 from .model import Biped
-from .simulate import (DEFAULT_DT, NativeIntegrator, Run, SimulationResult, SimulationSettings, initial_state_on_path,
-                       sample_passes, simulate)
+from .simulate import (
+    DEFAULT_DT,
+    NativeIntegrator,
+    Run,
+    SimulationResult,
+    SimulationSettings,
+    initial_state_on_path,
+    sample_passes,
+    simulate,
+)
 
 #: Simulated steps of each benchmark walk.
 WALK_STEPS = 10
@@ -147,19 +155,23 @@ class Floor:
 
     @property
     def python_continuous(self) -> float:
+        """Continuous step's Pinocchio calls timed from Python [µs]: 4 (crba + nle) + frame placement."""
         return self._sums(self.crba, self.nonlinear_effects, self.aba, self.frame_placement)[0]
 
     @property
     def python_sampled(self) -> float:
+        """Sampled step's Pinocchio calls timed from Python [µs]: crba + nle + 3 aba + frame placement."""
         return self._sums(self.crba, self.nonlinear_effects, self.aba, self.frame_placement)[1]
 
     @property
     def continuous(self) -> float:
+        """The continuous step's calls timed in C++ [µs]."""
         return self._sums(self.native_crba, self.native_nonlinear_effects, self.native_aba,
                           self.native_frame_placement)[0]
 
     @property
     def sampled(self) -> float:
+        """The sampled step's calls timed in C++ [µs]."""
         return self._sums(self.native_crba, self.native_nonlinear_effects, self.native_aba,
                           self.native_frame_placement)[1]
 

@@ -9,7 +9,8 @@ a supplementary input chosen so that the ZMP sits on l_d(s) at every instant, tr
     τ = M (q_d' s̈ + v) + h                                                      (eq. 29)
 
 The ZMP row (N_0 + l N_L, h_0 + l h_l) of eq. 10 is taken from the ground wrench of the constrained
-model, `model.zmp_row` (M_y + l F_z = 0), which the tests verify equal to the centroidal route. Everything is evaluated at the actual state with the controller's own `Biped`.
+model, `model.zmp_row` (M_y + l F_z = 0), which the tests verify equal to the centroidal route.
+Everything is evaluated at the actual state with the controller's own `Biped`.
 """
 from __future__ import annotations
 
@@ -107,7 +108,8 @@ class Controller:
         Cached per side, and rebuilt when `biped`, `gait` or `params` have been replaced since.
         """
         law = self._native.get(side)
-        if law is None or any(a is not b for a, b in zip(law.source, (self.biped, self.gait, self.params))):
+        current = (self.biped, self.gait, self.params)
+        if law is None or any(a is not b for a, b in zip(law.source, current, strict=True)):
             law = self._native[side] = NativeLaw(self, side)
         return law
 

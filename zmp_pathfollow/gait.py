@@ -109,7 +109,7 @@ class Gait:
     def to_dict(self) -> dict:
         """The gait as a `zmp-pathfollow-gait/1` JSON object."""
         coeffs = {role: [float(v) for v in row[len(row) - 1 - deg:]]
-                  for role, row, deg in zip(ROLES, self.coefficients, self.degrees)}
+                  for role, row, deg in zip(ROLES, self.coefficients, self.degrees, strict=True)}
         return {
             "format": FORMAT,
             "description": self.description,

@@ -293,18 +293,22 @@ class SingleSupport:
 
     @property
     def q_f(self) -> np.ndarray:
+        """Floating configuration (9) of the state."""
         return self.floating.q_f
 
     @property
     def v_f(self) -> np.ndarray:
+        """Floating velocity (9) of the state."""
         return self.floating.v_f
 
     @property
     def T(self) -> np.ndarray:
+        """q̇_f = T q̇ + 0: the map from joint rates to floating rates with the sole still."""
         return self.floating.T
 
     @property
     def a0(self) -> np.ndarray:
+        """Base acceleration that keeps the sole still when q̈ = 0 (q̈_f = T q̈ + a0)."""
         return self.floating.a0
 
     def wrench(self, ddq: np.ndarray) -> np.ndarray:
@@ -639,7 +643,8 @@ class Biped:
         stance_x = np.broadcast_to(np.asarray(stance_x, dtype=float), (n,))
         chain = self._stance_chain.get(side)
         if chain is None:  # a sole frame rotated off the sagittal plane: no planar chain, row by row
-            return np.array([self.configuration(side, row, sx) for row, sx in zip(q, stance_x)]).reshape(n, -1)
+            rows = [self.configuration(side, row, sx) for row, sx in zip(q, stance_x, strict=True)]
+            return np.array(rows).reshape(n, -1)
         x, z, th = np.zeros(n), np.zeros(n), np.zeros(n)
         for k, (px, pz, p_th) in enumerate(chain):
             c, s = np.cos(th), np.sin(th)

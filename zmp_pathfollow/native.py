@@ -118,7 +118,7 @@ def same_dynamics(a: pin.Model, b: pin.Model) -> bool:
 
     def equal(u, v) -> bool:
         if isinstance(u, tuple):
-            return len(u) == len(v) and all(equal(p, r) for p, r in zip(u, v))
+            return len(u) == len(v) and all(equal(p, r) for p, r in zip(u, v, strict=True))
         return bool(np.array_equal(u, v))
 
     return (len(ja) == len(jb) and len(fa) == len(fb) and all(map(equal, ja, jb)) and all(map(equal, fa, fb))
@@ -164,7 +164,7 @@ def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[p
     require()
     plants = []
     shared = share
-    for side, law_model in zip(SIDES, law_models):
+    for side, law_model in zip(SIDES, law_models, strict=True):
         st = plant.stance_model(side)
         shared = shared and same_dynamics(st.model, law_model)
         plants += [native_model(st.model), native_model(st.welded), st.swing_sole_id, st.welded_swing_sole_id]

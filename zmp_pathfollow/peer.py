@@ -43,6 +43,7 @@ class PeerTiming:
 
     @property
     def fell(self) -> bool:
+        """Whether the torso ended below half its starting height."""
         return self.final_height < 0.5 * self.start_height
 
 

@@ -435,7 +435,7 @@ class NativeIntegrator:
     def begin_step(self) -> None:
         """Rebuild the extension's loop if the controller was given another gait, gains or model (in
         `on_step`): the reference route reads the controller at every call, this one at every step."""
-        if any(self.controller.native(side) is not law for side, law in zip(SIDES, self._laws)):
+        if any(self.controller.native(side) is not law for side, law in zip(SIDES, self._laws, strict=True)):
             self._build()
 
     def enter(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
@@ -589,7 +589,7 @@ class LogRecorder:
         """The log as read-only arrays in role order."""
         n = len(self.rows)
         if n:
-            xs, taus, *scalars = zip(*self.rows)
+            xs, taus, *scalars = zip(*self.rows, strict=True)
             x, tau = np.array(xs, dtype=float), np.array(taus, dtype=float)
             sole_x, sole_z, pitch, t, zmp, l_d, r_x, r_z, stance_x = (np.array(v, dtype=float) for v in scalars[:9])
             side_idx, step = (np.array(v, dtype=int) for v in scalars[9:])
