@@ -4,6 +4,9 @@ It compiles Pinocchio's algorithms from the headers shipped in the `libpinocchio
 from `cmeel-eigen` and Boost from `cmeel-boost`, all build requirements), so the extension links to
 nothing but Python and carries no ABI tie to the installed `pin`. A built (non-editable) package also
 carries a copy of `models/biped_planar.urdf`, its default model (`description.DEFAULT_URDF`).
+
+The extension is optional: without a C++17 compiler (or the Python headers), or when its compile
+fails, the install still succeeds, without `_stepper`, and the package runs the numpy reference route.
 """
 import shutil
 import sys
@@ -12,40 +15,73 @@ from pathlib import Path
 from pybind11.setup_helpers import Pybind11Extension, build_ext
 from setuptools import setup
 from setuptools.command.build_py import build_py
+from setuptools.errors import CCompilerError, CompileError, ExecError, LinkError, PlatformError
 
 MODEL = Path("models") / "biped_planar.urdf"
+NAME = "zmp_pathfollow._stepper"
+FALLBACK = "the package will run the numpy reference route (about 20x slower)"
+# what a missing or failing compiler raises from inside build_extension (a missing one: CompileError)
+BUILD_ERRORS = (CCompilerError, CompileError, ExecError, LinkError, PlatformError)
+
+
+def warn(reason: str) -> None:
+    """One line on stderr (pip shows it with -v; the package itself says so once at import)."""
+    print(f"warning: {NAME} not built ({reason}); {FALLBACK}", file=sys.stderr, flush=True)
 
 
 class build_py_with_model(build_py):
     """build_py, plus the top-level model copied into the built package's data."""
 
     def run(self) -> None:
+        """Build the package, then copy the model into its `data` folder."""
         super().run()
         target = Path(self.build_lib) / "zmp_pathfollow" / "data" / MODEL.name
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(MODEL, target)
 
 
-def cmeel_include() -> str:
-    """The `cmeel.prefix/include` folder on sys.path that holds Pinocchio's and Eigen's headers."""
+class optional_build_ext(build_ext):
+    """pybind11's build_ext, where a failed compile or link of the extension is a warning, not an error.
+
+    The extension is also marked `optional`, which is what keeps setuptools (>= 64.0.3) from copying
+    the missing library into the source tree in an editable install.
+    """
+
+    def build_extension(self, ext) -> None:
+        """Build `ext`; a compiler or linker error leaves it out with one warning line."""
+        try:
+            super().build_extension(ext)
+        except BUILD_ERRORS as error:
+            warn(f"{type(error).__name__}: {str(error).strip() or 'no message'}")
+
+
+def cmeel_include() -> str | None:
+    """The `cmeel.prefix/include` folder on sys.path that holds Pinocchio's and Eigen's headers, if any."""
     for entry in sys.path:
         include = Path(entry) / "cmeel.prefix" / "include"
         if (include / "pinocchio" / "algorithm" / "crba.hpp").is_file() and (include / "eigen3" / "Eigen").is_dir():
             return str(include)
-    raise SystemExit("error: Pinocchio and Eigen headers not found (build requirements libpinocchio, cmeel-eigen)")
+    return None
 
 
-include = cmeel_include()
-stepper = Pybind11Extension(
-    "zmp_pathfollow._stepper",
-    ["zmp_pathfollow/_stepper.cpp"],
-    include_dirs=[include, str(Path(include) / "eigen3")],
-    # the compile definitions of Pinocchio's CMake target (its joint variant has more than 20 types)
-    define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
-                   ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
-                   ("NDEBUG", None)],
-    extra_compile_args=["-O3", "-g0"],
-    cxx_std=17,
-)
+def stepper() -> list[Pybind11Extension]:
+    """The extension, or none (with a warning) when the headers it compiles against are missing."""
+    include = cmeel_include()
+    if include is None:
+        warn("Pinocchio and Eigen headers not found: build requirements libpinocchio, cmeel-eigen")
+        return []
+    return [Pybind11Extension(
+        NAME,
+        ["zmp_pathfollow/_stepper.cpp"],
+        include_dirs=[include, str(Path(include) / "eigen3")],
+        # the compile definitions of Pinocchio's CMake target (its joint variant has more than 20 types)
+        define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
+                       ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
+                       ("NDEBUG", None)],
+        extra_compile_args=["-O3", "-g0"],
+        cxx_std=17,
+        optional=True,
+    )]
 
-setup(ext_modules=[stepper], cmdclass={"build_ext": build_ext, "build_py": build_py_with_model})
+
+setup(ext_modules=stepper(), cmdclass={"build_ext": optional_build_ext, "build_py": build_py_with_model})
