@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import re
 import threading
+import urllib.error
+import urllib.request
 from types import SimpleNamespace
 
 import numpy as np
@@ -13,8 +15,17 @@ from PIL import Image
 
 from zmp_pathfollow.gait import Gait
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.viz import (Motion, WalkScene, export_html, find_chromium, motion_from_log, prepare_live,
-                                replay_live, screenshot)
+from zmp_pathfollow.viz import (
+    Motion,
+    WalkScene,
+    export_html,
+    find_chromium,
+    motion_from_log,
+    prepare_live,
+    replay_live,
+    screenshot,
+)
+from zmp_pathfollow.walk import live_view
 
 STEP_TIME = 0.5  # [s] of the kinematic test walk
 
@@ -94,6 +105,34 @@ def test_live_replay_paces_frames_in_real_time_and_stops_its_server(biped, motio
     assert frames == len(motion.frame_indices(40.0))
     assert clock[0] == pytest.approx(motion.duration / 2.0, abs=1e-9)
     assert proc.poll() is not None
+
+
+def _serving(url: str) -> bool:
+    """Whether a server answers at `url`."""
+    try:
+        with urllib.request.urlopen(url, timeout=5):
+            return True
+    except (urllib.error.URLError, ConnectionError):
+        return False
+
+
+def test_live_view_without_a_terminal_says_it_stopped_only_once_its_server_is_down(biped):
+    outcome = SimpleNamespace(result=SimpleNamespace(log=kinematic_log(biped, kinematic_gait(), steps=1)),
+                              biped=biped)
+    lines: list[tuple[str, bool]] = []
+    url: list[str] = []
+
+    def announce(line: str) -> None:
+        if line.startswith("meshcat viewer: "):
+            url.append(line.removeprefix("meshcat viewer: "))
+        lines.append((line, _serving(url[0])))
+
+    frames = live_view(outcome, announce, speed=10.0, interactive=False)
+    assert frames > 0
+    assert lines[0] == (f"meshcat viewer: {url[0]}", True)
+    last, serving = lines[-1]
+    assert "replayed" in last and "stopped" in last and "play it again" not in last
+    assert not serving  # the line is true when it is printed
 
 
 def colour_masks(png) -> tuple[np.ndarray, np.ndarray]:

@@ -1,5 +1,6 @@
-"""`python -m scripts.walk` end to end: a short walk writes the JSON report, the figures and the HTML;
-every bad input ends with one line naming the problem and exit status 2, without a traceback."""
+"""`python -m scripts.walk` (the `zmp-walk` command, `zmp_pathfollow.cli.walk`) end to end: a short walk
+writes the JSON report, the figures and the HTML; every bad input ends with one line naming the problem
+and exit status 2, without a traceback. Also the thin `python -m scripts.bench` wrapper's help."""
 from __future__ import annotations
 
 import json
@@ -9,24 +10,25 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from test_viz import colour_masks
 
-from zmp_pathfollow import walk
+from zmp_pathfollow import simulate, walk
+from zmp_pathfollow.cli import walk as walk_cli
 from zmp_pathfollow.gait import DEFAULT_GAIT, Gait
 from zmp_pathfollow.model import Biped
 from zmp_pathfollow.viz import find_chromium, screenshot
-
-from test_viz import colour_masks
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 2
 
 
-def run_cli(*args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+def run_cli(*args: str, timeout: float = 240.0, module: str = "scripts.walk") -> subprocess.CompletedProcess:
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "scripts.walk", *args], cwd=ROOT, env=env,
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -79,6 +81,14 @@ def test_missing_urdf_is_named(tmp_path):
     assert_bad_input(run_cli("--urdf", str(missing)), str(missing))
 
 
+@pytest.mark.xfail(strict=True, reason="model.validate_urdf reports a directory as 'URDF file not found' "
+                                       "(change requested of model.py's owner; remove this mark with it)")
+def test_a_directory_given_as_urdf_is_called_a_directory(tmp_path):
+    proc = run_cli("--urdf", str(tmp_path))
+    assert_bad_input(proc, str(tmp_path), "directory")
+    assert "not found" not in proc.stderr
+
+
 def test_malformed_urdf_is_named(tmp_path):
     bad = tmp_path / "robot.urdf"
     bad.write_text("<robot name='x'><link name='torso'>")
@@ -108,6 +118,26 @@ def test_unwritable_outputs_are_refused_before_walking(tmp_path):
 
 def test_unparsable_option_values_get_the_same_one_line_error():
     assert_bad_input(run_cli("--steps", "two"), "--steps", "invalid int value")
+
+
+def test_the_command_module_returns_the_exit_status_and_prints_one_error_line(capsys):
+    """`zmp-walk` is `zmp_pathfollow.cli.walk:main`: it returns the status instead of exiting, and the
+    `python -m scripts.walk` wrapper (above) only changes the name in the usage line."""
+    assert walk_cli.main(["--steps", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: --steps: must be a positive integer, got 0"]
+    assert walk_cli.parser().format_usage().startswith("usage: zmp-walk ")
+    with pytest.raises(SystemExit) as exit_:
+        walk_cli.main(["--steps", "two"])
+    assert exit_.value.code == 2
+
+
+def test_bench_help_calls_its_numbers_timings_not_figures():
+    proc = run_cli("--help", module="scripts.bench")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("usage: python -m scripts.bench ")
+    assert "figure" not in proc.stdout.lower()
+    assert "runs per timing" in proc.stdout
 
 
 # -- walks --------------------------------------------------------------------------------------------
@@ -144,13 +174,29 @@ def test_short_walk_writes_the_report_with_every_required_key(short_walk):
     orbit = report["orbit"]
     assert REQUIRED_ORBIT_KEYS <= set(orbit)
     assert 0.0 <= orbit["eigenvalue"] < 1.0
-    assert orbit["speed"] == pytest.approx(orbit["step_length"] / orbit["step_duration"])
+    # the step length is the path's geometry: every simulated landing is at the analytic orbit's
+    assert [step["length"] for step in report["steps"]] == pytest.approx([orbit["step_length"]] * STEPS, abs=1e-6)
     # the walk obeys the analytic return map: ṡ⁻ of step 1 predicted from step 0
     s0, s1 = (step["sdot_before_impact"] for step in report["steps"][:2])
     w1 = orbit["eigenvalue"] * s0 ** 2 + (1 - orbit["eigenvalue"]) * orbit["sdot_before_impact"] ** 2
     assert s1 == pytest.approx(math.sqrt(w1), rel=1e-3)
     # and converges towards the fixed point from the perturbed start
     assert abs(s1 - orbit["sdot_before_impact"]) < abs(s0 - orbit["sdot_before_impact"])
+
+
+def test_reported_orbit_speed_is_the_speed_of_a_simulated_step_on_that_orbit(short_walk, biped, default_setup):
+    """The JSON's analytic speed (T from the integral of ds/ṡ over the zero dynamics) against the clock of
+    the simulator: one step started on the path at the report's ṡ⁺, timed from its start to touchdown."""
+    report = json.loads((short_walk[1] / "report.json").read_text())
+    orbit = report["orbit"]
+    gait, _, controller = default_setup
+    start = simulate.initial_state_on_path(gait, "left", sdot=orbit["sdot_after_impact"])
+    result = simulate.simulate(Biped(), controller, start, steps=1)
+    assert result.status == "walking", result.failure
+    step = result.steps[0]
+    assert step.duration == pytest.approx(orbit["step_duration"], rel=1e-6)
+    assert step.length / step.duration == pytest.approx(orbit["speed"], rel=1e-6)
+    assert step.sdot_before_impact == pytest.approx(orbit["sdot_before_impact"], rel=1e-5)
 
 
 def test_short_walk_prints_progress_and_the_summary(short_walk):
@@ -190,14 +236,30 @@ def test_a_fall_exits_1_and_keeps_the_report_and_figures(tmp_path):
     assert report["status"] == "fell"
     assert set(report["failure"]) >= {"reason", "message", "time", "step"}
     assert report["failure"]["reason"] == "fell_back" and report["failure"]["step"] == 0
-    assert FIGURES <= {p.stem for p in (tmp_path / "figs").glob("*.png")}
+    # every figure, the return map too: it says that no step reached an impact
+    assert FIGURES | {"return_map"} <= {p.stem for p in (tmp_path / "figs").glob("*.png")}
+
+
+def test_outputs_a_walk_too_short_to_draw_are_named_with_the_reason(tmp_path):
+    """A walk that logged no sample: no figure or animation can be drawn, and each asked-for output says
+    so instead of being silently absent."""
+    outcome = SimpleNamespace(result=SimpleNamespace(log=SimpleNamespace(t=np.zeros(0)), steps=()))
+    options = walk.WalkOptions(plots_dir=tmp_path / "figs", html_path=tmp_path / "walk.html")
+    written = walk.write_outputs(outcome, options)
+    assert written.figures == () and written.html is None
+    assert len(written.skipped) == 2
+    assert written.skipped[0].startswith("--plots: ") and "0 sample" in written.skipped[0]
+    assert written.skipped[1].startswith("--html: ") and str(tmp_path / "walk.html") in written.skipped[1]
+    assert not (tmp_path / "walk.html").exists()
 
 
 def test_live_viewer_prints_its_url_and_replays(tmp_path):
     proc = run_cli("--gait", str(WALK_GAIT), "--steps", "1", "--quiet", "--viz")
     assert proc.returncode == 0, proc.stderr
     assert "meshcat viewer: http://127.0.0.1:" in proc.stderr
-    assert "replayed" in proc.stderr
+    # without a terminal it replays once and stops: the last line must not promise more
+    assert "replayed" in proc.stderr and "the viewer has stopped" in proc.stderr.splitlines()[-1]
+    assert "play it again" not in proc.stderr
 
 
 # -- the start ----------------------------------------------------------------------------------------
@@ -209,6 +271,22 @@ def default_setup(biped):
 
     gait = load_gait(DEFAULT_GAIT, biped.description)
     return gait, analyse(biped, gait), Controller(biped, gait)
+
+
+def test_swing_foot_rests_on_the_ground_at_both_ends_of_the_path(biped, default_setup):
+    """Heel and toe heights of the swing sole (`model.heel_toe_heights`): zero at s = 0 and s = 1, where
+    the gait file's double support puts both soles flat on the ground, and above it mid-step."""
+    gait = default_setup[0]
+    for s in (0.0, 1.0):
+        assert walk._swing_foot_heights(biped, "left", gait.path(s)[0]) == pytest.approx([0.0, 0.0], abs=1e-12)
+    assert np.all(walk._swing_foot_heights(biped, "left", gait.path(0.5)[0]) > 0.01)
+
+
+def test_the_walk_integrates_with_the_simulators_time_step():
+    """One constant, one place: the default --dt is the simulator's object itself, not a copy."""
+    assert walk.DEFAULT_DT is simulate.DEFAULT_DT
+    assert walk.WalkOptions().dt is simulate.DEFAULT_DT
+    assert walk_cli.parser().parse_args([]).dt is simulate.DEFAULT_DT
 
 
 def test_start_is_off_the_path_by_the_error_asked_with_the_swing_foot_clear(biped, default_setup):
@@ -241,7 +319,8 @@ def test_analytic_first_step_check_agrees_with_the_simulator(biped, default_setu
     gait, orbit, controller = default_setup
     grid = orbit.sdot_after_impact * (1.0 + np.arange(-0.1, 3.0, 0.05))
     margins = [walk.step_margins(biped, gait, orbit, float(s)) for s in grid]
-    fine = next(s for s, m in zip(grid, margins) if m.friction_max < 0.9 * walk.DEFAULT_MU and m.w_min > 0.5)
+    fine = next(s for s, m in zip(grid, margins, strict=True)
+                if m.friction_max < 0.9 * walk.DEFAULT_MU and m.w_min > 0.5)
     predicted = walk.step_margins(biped, gait, orbit, float(fine))
     result = simulate(Biped(), controller, initial_state_on_path(gait, "left", sdot=float(fine)), steps=1)
     assert result.status == "walking", result.failure
@@ -249,7 +328,7 @@ def test_analytic_first_step_check_agrees_with_the_simulator(biped, default_setu
     assert record.max_friction_ratio == pytest.approx(predicted.friction_max, rel=5e-3, abs=1e-3)
     assert record.min_normal_force == pytest.approx(predicted.normal_force_min, rel=5e-3)
     # too fast: the analytic step needs more friction than there is (or a pulling ground, R_z < 0)
-    slipping = next(s for s, m in zip(grid, margins) if m.friction_max > 1.1 * walk.DEFAULT_MU)
+    slipping = next(s for s, m in zip(grid, margins, strict=True) if m.friction_max > 1.1 * walk.DEFAULT_MU)
     result = simulate(Biped(), controller, initial_state_on_path(gait, "left", sdot=float(slipping)), steps=1)
     assert result.status == "fell" and result.failure.reason in ("slip", "foot_lift"), result.failure
 

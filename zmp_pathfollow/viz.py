@@ -258,7 +258,7 @@ class WalkScene:
                                                       motion.stance_x[idx]).items():
                     f[path].set_transform(T)
                 t = motion.t[idx]
-                for path, fp in zip(paths, motion.footprints):
+                for path, fp in zip(paths, motion.footprints, strict=True):
                     if frame == 0 or abs(t - fp.t_on) < 0.5 / fps:
                         f[path].set_property("visible", "boolean", bool(t >= fp.t_on - 0.5 / fps))
         return anim

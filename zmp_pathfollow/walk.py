@@ -21,18 +21,18 @@ from typing import Any, Callable
 import numpy as np
 
 from . import analysis
+from . import simulate as sim
 from .analysis import OrbitAnalysis, analyse
 from .controller import Controller, ControllerParams
 from .description import DEFAULT_URDF, ROLES, SIDES, other_side
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
-from .model import Biped
-from . import simulate as sim
+from .model import Biped, heel_toe_heights
 
 #: Steps walked by default [-].
 DEFAULT_STEPS = 10
-#: Integration step of the plant [s].
-DEFAULT_DT = 1e-3
+#: Integration step of the plant [s] (the simulator's own default).
+DEFAULT_DT = sim.DEFAULT_DT
 #: Initial joint error [rad]: every joint starts this far off the path (signs: `initial_joint_error`).
 DEFAULT_INITIAL_ERROR = 0.03
 #: Offsets of the default initial ṡ from the orbit's ṡ after impact, tried in this order [-]: large
@@ -182,7 +182,8 @@ class StepReport:
 
 @dataclass(frozen=True)
 class OrbitReport:
-    """The gait's periodic orbit from the analytic return map (DESIGN.md), SI units."""
+    """The gait's periodic orbit from the analytic return map (docs/method.md, "Zero dynamics and the
+    return map"), SI units."""
 
     sdot_before_impact: float | None
     sdot_after_impact: float | None
@@ -279,7 +280,8 @@ def step_reports(steps: tuple[sim.StepRecord, ...], orbit: OrbitAnalysis) -> tup
     out = []
     for k, st in enumerate(steps):
         out.append(StepReport(
-            index=int(st.index), stance_side=str(st.stance_side), t_start=float(st.t_start), duration=float(st.duration),
+            index=int(st.index), stance_side=str(st.stance_side), t_start=float(st.t_start),
+            duration=float(st.duration),
             length=float(st.length), sdot_before_impact=_finite(st.sdot_before_impact),
             sdot_after_impact=_finite(st.sdot_after_impact), max_zmp_error=float(st.max_zmp_error),
             min_normal_force=float(st.min_normal_force), max_friction_ratio=float(st.max_friction_ratio),
@@ -329,9 +331,9 @@ class WalkOutcome:
 
 def _swing_foot_heights(biped: Biped, side: str, q: np.ndarray) -> np.ndarray:
     """Heights of the swing heel and toe above the ground [m] with the `side` sole flat at x = 0."""
-    q_f = biped.configuration(side, q)
-    pts = biped.foot_points(biped.sole_pose(other_side(side), q_f), np.zeros(3))
-    return np.array([pts.heel[1], pts.toe[1]])
+    _, z, pitch = biped.sole_pose(other_side(side), biped.configuration(side, q))
+    d = biped.description
+    return np.array(heel_toe_heights(float(z), float(pitch), d.heel_x, d.toe_x))
 
 
 def initial_joint_error(controller: Controller, side: str, magnitude: float, sdot0: float) -> np.ndarray:
@@ -448,7 +450,8 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
     with np.errstate(all="ignore"):
         orbit = analyse(biped, gait, side=options.side, mu=options.mu)
     sdot0 = options.sdot0 if options.sdot0 is not None else default_sdot0(biped, gait, orbit, options.mu)
-    # The plant and the controller are separate model instances (DESIGN.md: the simulator is honest).
+    # The plant and the controller are separate model instances, so the controller cannot read the
+    # plant's state from shared Pinocchio data (docs/method.md, "The simulator").
     plant = Biped(options.urdf)
     controller = Controller(Biped(options.urdf), gait, ControllerParams())
     error = initial_joint_error(controller, options.side, options.initial_error, sdot0)
@@ -475,23 +478,27 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
 
 @dataclass(frozen=True)
 class WrittenOutputs:
-    """Files a walk wrote (None where not asked for)."""
+    """Files a walk wrote (None where not asked for), and one line for each asked-for output that
+    could not be written, saying why (`skipped`)."""
 
     json: Path | None
     figures: tuple[Path, ...]
     html: Path | None
+    skipped: tuple[str, ...] = ()
 
 
 def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
     """Write the JSON report, the figures and the HTML animation that `options` ask for.
 
     The JSON goes first, so that it survives if a later output fails; an `OSError` while writing
-    becomes an `OptionError` naming the option and the file.
+    becomes an `OptionError` naming the option and the file. A walk that fell at its first samples
+    has too few to draw: the outputs it cannot have are listed in `skipped`, with the reason.
     """
     log = outcome.result.log
     n = len(np.asarray(log.t))
     json_path = html = None
     figures: tuple[Path, ...] = ()
+    skipped: list[str] = []
     option, target = "--json", options.json_path
     try:
         if options.json_path is not None:
@@ -503,6 +510,9 @@ def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
 
             figures = tuple(write_figures(options.plots_dir, log, tuple(outcome.result.steps), outcome.gait,
                                           outcome.biped.description, outcome.orbit))
+        elif options.plots_dir is not None:
+            skipped.append(f"--plots: no figures written to '{options.plots_dir}': the walk logged {n} "
+                           "sample(s), too few to draw a curve")
         option, target = "--html", options.html_path
         if options.html_path is not None and n > 0:
             from .viz import export_html, motion_from_log
@@ -512,10 +522,12 @@ def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
                      + (f" ({r.failure.reason})" if r.failure else ""))
             export_html(outcome.biped, motion_from_log(log), options.html_path, title=title)
             html = options.html_path
+        elif options.html_path is not None:
+            skipped.append(f"--html: '{options.html_path}' not written: the walk logged no sample to animate")
     except OSError as exc:
         raise OptionError(f"cannot write '{target}' ({exc.strerror or exc})", option=option,
                           value=str(target)) from None
-    return WrittenOutputs(json=json_path, figures=figures, html=html)
+    return WrittenOutputs(json=json_path, figures=figures, html=html, skipped=tuple(skipped))
 
 
 def format_summary(report: WalkReport) -> str:
@@ -551,8 +563,8 @@ def live_view(outcome: WalkOutcome, announce: Progress, speed: float = 1.0,
 
     From a terminal (`interactive`, default: stdin is a TTY) the replay repeats, `pause` seconds
     apart, until Ctrl-C, so a browser opened at any time sees the walk; otherwise it replays once
-    and stops the server. (meshcat 0.3.2's `wait()` for a browser leaves its server deaf to the
-    commands that follow, so the viewer never waits for one.)
+    and stops the server, and says so only once it has stopped. (meshcat 0.3.2's `wait()` for a
+    browser leaves its server deaf to the commands that follow, so the viewer never waits for one.)
     """
     from .viz import WalkScene, motion_from_log, prepare_live, replay_live
 
@@ -568,14 +580,18 @@ def live_view(outcome: WalkOutcome, announce: Progress, speed: float = 1.0,
         announce(f"meshcat viewer: {scene.url}")
         if interactive:
             announce("open that URL in a browser: the walk replays in real time until Ctrl-C")
+        replayed_once = False
         try:
             while True:
                 frames += replay_live(scene, motion, speed=speed)
                 if not interactive:
-                    announce(f"replayed {motion.duration:.2f} s of walking; the viewer's 'Animations' "
-                             "controls play it again while the server runs")
+                    replayed_once = True
                     break
                 time.sleep(pause)
         except KeyboardInterrupt:
             pass
+    if replayed_once:
+        # after the `with`: the server is stopped, and the line must not promise a viewer that is gone
+        announce(f"replayed {motion.duration:.2f} s of walking once; the viewer has stopped (run from a "
+                 "terminal to keep it replaying until Ctrl-C)")
     return frames

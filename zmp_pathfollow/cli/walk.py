@@ -1,0 +1,103 @@
+"""`zmp-walk`: walk a gait under the ZMP path-following controller and report it against the analytic return map.
+
+    zmp-walk [--gait FILE] [--steps N] [--json FILE] [--plots DIR] [--html FILE] [--viz]
+
+(`python -m scripts.walk` from the repository runs the same command.) Exit status: 0 the robot walked
+every step, 1 it fell (the JSON and figures keep what was computed), 2 bad input (one-line message on
+stderr, nothing simulated).
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from zmp_pathfollow import walk
+from zmp_pathfollow.cli.parser import OneLineParser
+from zmp_pathfollow.description import DEFAULT_URDF
+from zmp_pathfollow.errors import ZmpPathfollowError
+from zmp_pathfollow.gait import DEFAULT_GAIT
+
+#: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
+PROG = "zmp-walk"
+#: Exit statuses [-]: every step walked, the robot fell, bad input, interrupted (128 + SIGINT).
+EXIT_WALKED, EXIT_FELL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def parser(prog: str = PROG) -> argparse.ArgumentParser:
+    """The command line of `zmp-walk`; `prog` is the name shown in the usage line."""
+    p = OneLineParser(
+        prog=prog,
+        description="Walk the planar biped under the ZMP path-following controller from a perturbed "
+                    "start and compare the walk with the gait's analytic periodic orbit.",
+        epilog="Exit status: 0 the robot walked every step; 1 it fell (the reason is printed, and the "
+               "JSON, figures and HTML keep what was computed); 2 bad input (one line on stderr).")
+    p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE",
+                   help="gait file (zmp-pathfollow-gait/1); default: the shipped gait")
+    p.add_argument("--urdf", type=Path, default=DEFAULT_URDF, metavar="FILE",
+                   help="robot URDF; default: models/biped_planar.urdf")
+    p.add_argument("--steps", type=int, default=walk.DEFAULT_STEPS, metavar="N",
+                   help=f"steps to walk (default {walk.DEFAULT_STEPS})")
+    p.add_argument("--dt", type=float, default=walk.DEFAULT_DT, metavar="SECONDS",
+                   help=f"integration step of the plant [s] (default {walk.DEFAULT_DT})")
+    p.add_argument("--control-rate", type=float, default=None, metavar="HZ",
+                   help="run the controller at this fixed rate, torques held between samples "
+                        "(sampled-data mode); default: every integration step")
+    p.add_argument("--initial-error", type=float, default=walk.DEFAULT_INITIAL_ERROR, metavar="RAD",
+                   help="every joint starts this far off the path [rad], signs chosen to keep the swing foot "
+                        f"clear and the start within friction (default {walk.DEFAULT_INITIAL_ERROR})")
+    p.add_argument("--sdot0", type=float, default=None, metavar="PER_SECOND",
+                   help="initial path rate ds/dt [1/s] (default: up to 12%% off the analytic orbit's rate "
+                        "after impact, as far as the first step keeps half the orbit's margins)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the JSON report here")
+    p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG figures here")
+    p.add_argument("--html", type=Path, default=None, metavar="FILE",
+                   help="write a self-contained HTML animation of the walk (plays offline)")
+    p.add_argument("--viz", action="store_true",
+                   help="replay the walk in a live meshcat viewer (prints its URL)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines and no summary")
+    return p
+
+
+def _terminate(signum: int, frame: object) -> None:
+    # SystemExit unwinds the `with` blocks, so a live viewer's meshcat server is stopped too
+    raise SystemExit(128 + signum)
+
+
+def _options(args: argparse.Namespace) -> walk.WalkOptions:
+    return walk.WalkOptions(
+        gait=args.gait, urdf=args.urdf, steps=args.steps, dt=args.dt, control_rate=args.control_rate,
+        initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,
+        html_path=args.html)
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
+    """Run `zmp-walk` with `argv` (default: the process's arguments); returns the exit status."""
+    args = parser(prog).parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)
+    options = _options(args)
+    try:
+        outcome = walk.run_walk(options, progress=None if args.quiet else _say)
+        written = walk.write_outputs(outcome, options)
+        for note in written.skipped:
+            _say(note)
+        if not args.quiet:
+            print(walk.format_summary(outcome.report), flush=True)
+        if args.viz:
+            walk.live_view(outcome, announce=_say)
+    except ZmpPathfollowError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if outcome.fell:
+        f = outcome.report.failure
+        _say(f"the robot fell: {f.reason}: {f.message}" if f else f"walk stopped: {outcome.report.status}")
+        return EXIT_FELL
+    return EXIT_WALKED
