@@ -1,4 +1,4 @@
-"""python -m scripts.bench: the figures the issue asks for are all there and consistent with each other;
+"""python -m scripts.bench: the timings the benchmark promises are all there, taken on the walks they name;
 bad input is a one-line error with exit status 2 before any timing. (No timing is asserted: speed is
 measured by the benchmark script, not by tests.)"""
 from __future__ import annotations
@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from scripts import bench as cli
 from zmp_pathfollow import bench
 from zmp_pathfollow.analysis import analyse
+from zmp_pathfollow.cli import bench as cli
 from zmp_pathfollow.errors import OptionError
 from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
 from zmp_pathfollow.model import Biped
@@ -30,7 +30,7 @@ def quick() -> bench.BenchResult:
     return bench.run_benchmark(repeats=1, with_design=False, steps=1)
 
 
-def test_json_has_the_issues_keys_and_consistent_figures(quick, tmp_path):
+def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
     path = tmp_path / "bench.json"
     bench.write_json(quick, path)
     out = json.loads(path.read_text())

@@ -81,8 +81,6 @@ def test_missing_urdf_is_named(tmp_path):
     assert_bad_input(run_cli("--urdf", str(missing)), str(missing))
 
 
-@pytest.mark.xfail(strict=True, reason="model.validate_urdf reports a directory as 'URDF file not found' "
-                                       "(change requested of model.py's owner; remove this mark with it)")
 def test_a_directory_given_as_urdf_is_called_a_directory(tmp_path):
     proc = run_cli("--urdf", str(tmp_path))
     assert_bad_input(proc, str(tmp_path), "directory")

@@ -1,6 +1,6 @@
 """Benchmark: the walking simulation, its Pinocchio floor, MuJoCo's PD loop and the analysis, in one run.
 
-Every figure is a median over `repeats` runs measured with `time.perf_counter` on the default gait,
+Every timing is a median over `repeats` runs measured with `time.perf_counter` on the default gait,
 started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 ms (RK4):
 
 - walk: wall time of `simulate` (continuous controller, and sampled-data at 1 kHz), µs per control
@@ -77,7 +77,7 @@ _POINCARE_LOG_EVERY = 10 ** 9
 
 @dataclass(frozen=True)
 class Machine:
-    """Where the figures were measured."""
+    """Where the timings were measured."""
 
     platform: str
     processor: str
@@ -238,7 +238,7 @@ class BenchResult:
         }
 
     def table(self) -> str:
-        """The figures as a plain-text table."""
+        """The timings as a plain-text table."""
         c, s, f = self.continuous, self.sampled, self.floor
         bc, bs = self.breakdown_continuous, self.breakdown_sampled
         m4, me = self.mujoco_rk4, self.mujoco_euler
@@ -465,7 +465,7 @@ def poincare_step_ms(plant: Biped, controller: Controller, gait: Gait, sdot: flo
 def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design_repeats: int = 1,
                   with_design: bool = True, steps: int = WALK_STEPS, with_reference: bool = False,
                   progress: Callable[[str], None] | None = None) -> BenchResult:
-    """Measure every figure of the module docstring in one process; `with_reference` also times the
+    """Measure every timing of the module docstring in one process; `with_reference` also times the
     role-ordered numpy route (`simulate(..., route="reference")`), about 20 times slower."""
     if repeats < 1:
         raise OptionError(f"must be >= 1, got {repeats}", option="repeats", value=repeats)

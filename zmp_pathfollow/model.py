@@ -78,6 +78,8 @@ def validate_urdf(path: Path, description: RobotDescription) -> None:
     sole frame, a joint that is not revolute about +y, a non-positive mass or inertia.
     """
     spath = str(path)
+    if path.is_dir():
+        raise ModelError("is a directory, expected a URDF file", path=spath)
     if not path.is_file():
         raise ModelError("URDF file not found", path=spath)
     try:
