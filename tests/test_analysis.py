@@ -1,9 +1,10 @@
 """Analytic return map: each quantity against an independent route (direct ZMP and dynamics evaluation,
-the centroidal route, scipy's ODE integrator, Pinocchio's impulseDynamics), and the shipped gait's
-conditions on a fine grid."""
+the centroidal route, scipy's ODE integrator, Pinocchio's impulseDynamics, the impact solver), and the
+shipped gait's conditions on a fine grid."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pinocchio as pin
@@ -13,6 +14,7 @@ from scipy.integrate import solve_ivp
 from zmp_pathfollow import analysis
 from zmp_pathfollow.analysis import analyse, impact_map, path_dynamics, return_map, spectral_grid
 from zmp_pathfollow.gait import DEFAULT_GAIT, Gait, load_gait
+from zmp_pathfollow.impact import impact
 from zmp_pathfollow.model import swap_roles
 
 
@@ -77,22 +79,21 @@ def test_torques_and_ground_wrench_match_inverse_and_forward_dynamics(biped, gai
         np.testing.assert_allclose(wrench[i, :2], biped.centroidal(sup).reaction(acc), atol=1e-9)
 
 
-def test_swing_heights_match_the_model_foot_points(biped, gait):
-    dyn = path_dynamics(biped, gait, "left", np.array([0.2, 0.5, 0.8]))
-    heel, toe = analysis._heel_toe_heights(biped, dyn.swing_pose)
-    for i, s in enumerate(dyn.s):
-        q_f = biped.configuration("left", gait.path(float(s))[0])
+def test_orbit_swing_heights_match_the_model_foot_points(biped, orbit):
+    o = orbit.orbit
+    for i in (160, 400, 640):  # s = 0.2, 0.5, 0.8 of the 801 samples
+        q_f = biped.configuration("left", o.q[i])
         pts = biped.foot_points(biped.sole_pose("right", q_f), np.zeros(3))
-        assert heel[i] == pytest.approx(pts.heel[1], abs=1e-14)
-        assert toe[i] == pytest.approx(pts.toe[1], abs=1e-14)
+        assert o.heel_clearance[i] == pytest.approx(pts.heel[1], abs=1e-14)
+        assert o.toe_clearance[i] == pytest.approx(pts.toe[1], abs=1e-14)
 
 
 # -- return map -------------------------------------------------------------------------------------
-def _sdot_at_end(biped, gait, sdot0: float) -> tuple[float, float]:
+def _sdot_at_end(biped, gait, sdot0: float, side: str = "left") -> tuple[float, float]:
     """Integrate s̈ = α(s) ṡ² + β(s) in time (α, β evaluated pointwise, no quadrature) to s = 1."""
 
     def rhs(_t, y):
-        d = path_dynamics(biped, gait, "left", np.array([min(max(y[0], 0.0), 1.0)]))
+        d = path_dynamics(biped, gait, side, np.array([min(max(y[0], 0.0), 1.0)]))
         return [y[1], d.alpha[0] * y[1] ** 2 + d.beta[0]]
 
     def reach_end(_t, y):
@@ -120,18 +121,27 @@ def test_quadrature_has_converged_at_the_default_node_count(biped, gait):
         assert getattr(a, name) == pytest.approx(getattr(b, name), rel=analysis.QUADRATURE_RTOL), name
 
 
-def test_fixed_point_and_contraction_of_the_affine_return_map(orbit):
-    rmap = orbit.return_map
-    assert rmap.next_w(orbit.w_star) == pytest.approx(orbit.w_star, rel=1e-14)
-    w = 2.0 * orbit.w_star
-    for _ in range(5):
-        w_next = rmap.next_w(w)
-        assert (w_next - orbit.w_star) == pytest.approx(orbit.eigenvalue * (w - orbit.w_star), rel=1e-10)
-        w = w_next
-    seq = orbit.predict_sdot_before_impact(2.0 * orbit.sdot_before_impact, 60)
-    assert seq[-1] == pytest.approx(orbit.sdot_before_impact, rel=1e-4)
-    assert orbit.eigenvalue == pytest.approx(orbit.delta ** 2 * orbit.Phi, rel=1e-15)
-    assert orbit.sdot_after_impact == pytest.approx(orbit.delta * orbit.sdot_before_impact, rel=1e-15)
+def _next_w_minus(biped, gait, w_minus: float) -> float:
+    """One step of the hybrid zero dynamics without the return map: the impact solver at s = 1
+    (Pinocchio's impulseDynamics, ṡ⁺ by eq. 32's fit) and the time integration of the next step."""
+    q1, dq1, _ = gait.path(1.0)
+    sdot_plus = impact(biped, "left", q1, dq1 * math.sqrt(w_minus), gait=gait).sdot
+    return _sdot_at_end(biped, gait, sdot_plus, side="right")[0] ** 2
+
+
+def test_eigenvalue_and_fixed_point_match_the_step_to_step_map_iterated_numerically(biped, gait, orbit):
+    """w* is a fixed point of the numerically iterated map, its slope between two starts is λ (the map is
+    affine), and `predict_sdot_before_impact` is that map (both starts complete the step: ṡ⁺ above the
+    slow edge of the basin)."""
+    tol = analysis.QUADRATURE_RTOL
+    w_star = orbit.w_star
+    assert _next_w_minus(biped, gait, w_star) == pytest.approx(w_star, rel=tol)
+    w_fast, w_slow = 1.5 * w_star, 0.9 * w_star
+    assert orbit.delta * math.sqrt(w_slow) > orbit.slowest_sdot_after_impact
+    next_fast, next_slow = _next_w_minus(biped, gait, w_fast), _next_w_minus(biped, gait, w_slow)
+    assert (next_fast - next_slow) / (w_fast - w_slow) == pytest.approx(orbit.eigenvalue, rel=tol)
+    predicted = orbit.predict_sdot_before_impact(math.sqrt(w_fast), 1)
+    assert predicted[1] == pytest.approx(math.sqrt(next_fast), rel=tol)
 
 
 # -- impact -----------------------------------------------------------------------------------------
@@ -254,3 +264,37 @@ def test_gravity_part_is_the_static_wrench_and_torso_pitch_is_the_floating_base_
         np.testing.assert_allclose(h_g, sup.h, atol=1e-12)
         dyn = path_dynamics(biped, gait, "left", np.array([s]))
         assert dyn.torso_pitch[0] == pytest.approx(q_f[2], abs=1e-14)
+
+
+# -- the summary states the orbit's numbers ---------------------------------------------------------
+def _numbers(line: str) -> dict[str, float]:
+    return {k: float(v) for k, v in re.findall(r"([A-Za-z*+-]+)=([-+0-9.eE]+|nan|inf)", line)}
+
+
+def test_summary_states_the_orbit_its_timing_its_basin_and_every_condition(orbit):
+    lines = orbit.summary().splitlines()
+    head, timing = _numbers(lines[0]), _numbers(lines[1])
+    assert head == pytest.approx({"Phi": orbit.Phi, "Psi": orbit.Psi, "delta": orbit.delta,
+                                  "lambda": orbit.eigenvalue, "w*": orbit.w_star}, rel=1e-5)
+    assert timing["sdot-"] == pytest.approx(orbit.sdot_before_impact, rel=1e-5)
+    assert timing["sdot+"] == pytest.approx(orbit.sdot_after_impact, rel=1e-5)
+    assert (timing["T"], timing["L"], timing["v"]) == pytest.approx(
+        (orbit.step_duration, orbit.step_length, orbit.speed), abs=5e-5)
+    basin = re.search(r"sdot\+ > ([0-9.]+) 1/s walks on and converges", lines[2])
+    assert basin and float(basin.group(1)) == pytest.approx(orbit.slowest_sdot_after_impact, rel=1e-5)
+    conditions = lines[3:]
+    assert len(conditions) == len(orbit.conditions)
+    for line, c in zip(conditions, orbit.conditions, strict=True):
+        assert line.startswith("[ok  ] " if c.holds else "[FAIL] ") and f" {c.name}: " in line
+        value, relation, bound = line.split(": ", 1)[1].split(" ")
+        assert (float(value), relation, float(bound)) == (pytest.approx(c.value, rel=1e-5),
+                                                           c.relation, pytest.approx(c.bound, rel=1e-5))
+
+
+def test_summary_of_a_gait_without_an_orbit_says_which_conditions_fail_and_claims_no_basin(biped, gait):
+    toe = biped.description.toe_x
+    a = analyse(biped, Gait(coefficients=gait.coefficients, zmp_start=toe, zmp_end=toe), samples=21)
+    lines = a.summary().splitlines()
+    assert not any("basin" in line for line in lines)
+    failed = [line.split(": ")[0][len("[FAIL] "):] for line in lines if line.startswith("[FAIL] ")]
+    assert failed == [c.name for c in a.failed] and failed

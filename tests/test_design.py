@@ -1,7 +1,10 @@
 """Gait designer: the parametrisation is impact-compatible and lands flat by construction, the shipped
-gait meets every design constraint on a fine grid, and SLSQP finds feasible gaits (step length and speed)."""
+gait meets every design constraint on a fine grid, SLSQP finds feasible gaits (step length and speed),
+a ZMP-constrained request continues from the ZMP-free solution, a stalled solve restarts from its best
+iterate, and the command line names what it refuses."""
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -10,9 +13,10 @@ import numpy as np
 import pytest
 
 from zmp_pathfollow import analysis, design
-from zmp_pathfollow.errors import DesignError
-from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+from zmp_pathfollow.cli import design as design_cli
 from zmp_pathfollow.description import other_side
+from zmp_pathfollow.errors import DesignError, DesignFailure
+from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
 from zmp_pathfollow.model import swap_roles
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,7 +49,7 @@ def test_parametrisation_is_impact_compatible_periodic_and_lands_flat(biped, rng
     np.testing.assert_allclose(q1[:3], stance1, atol=1e-12)
     np.testing.assert_allclose(dq1_g, dq1, atol=1e-11)
     np.testing.assert_allclose(q0, swap_roles(q1), atol=1e-12)
-    for s, q in zip(design._interior_points(degree), qi):
+    for s, q in zip(design.interior_points(degree), qi, strict=True):
         np.testing.assert_allclose(gait.path(float(s))[0], q, atol=1e-11)
     delta, residual = analysis.impact_factor(analysis.impact_map(biped, "left", q1), dq1, dq0)
     assert residual < 1e-12 and delta == pytest.approx(1.0 / kappa, rel=1e-12)
@@ -66,13 +70,22 @@ def test_degree_below_three_is_refused():
                                                 (None, 0.0), (None, float("nan"))])
 def test_bad_requests_are_refused_before_optimising(biped, step_length, speed):
     with pytest.raises(DesignError):
-        design.design_gait(biped, step_length=step_length, speed=speed)
+        design.design_gait(biped, design.DesignSettings(step_length=step_length, speed=speed))
+
+
+@pytest.mark.parametrize("field, value", [("nodes", 2), ("max_iterations", 0), ("fine_samples", 2),
+                                          ("refinements", -1), ("restarts", 1.5), ("tolerance", 0.0),
+                                          ("side", "middle")])
+def test_settings_refuse_a_budget_the_designer_cannot_use_and_name_it(field, value):
+    with pytest.raises(DesignError) as info:
+        design.DesignSettings(step_length=0.4, **{field: value})
+    assert info.value.setting == field and info.value.value == value
 
 
 def test_initial_guess_is_inverse_kinematics_of_a_cartesian_gait(biped):
-    geom = design._leg_geometry(biped)
+    geom = design.leg_geometry(biped)
     assert (geom.femur, geom.tibia, geom.ankle_height) == pytest.approx((0.4, 0.4, 0.08))
-    q = design._ik_posture(geom, 0.5, 0.4, 0.8, 0.06)
+    q = design.cartesian_posture(geom, 0.5, 0.4, 0.8, 0.06)
     q_f = biped.configuration("left", q)
     swing = biped.sole_pose("right", q_f)
     np.testing.assert_allclose(swing, [0.0, 4 * 0.06 * 0.25, 0.0], atol=1e-12)
@@ -85,7 +98,7 @@ def test_shipped_gait_meets_every_design_constraint_on_a_fine_grid(biped, shippe
     side = "left"
     fine = analysis.analyse(biped, shipped, side, samples=801)
     rmap = analysis.return_map(biped, shipped, side, design.DEFAULT_NODES)
-    report = design.constraint_report(biped, side, SHIPPED_SETTINGS, shipped, rmap, fine, fine.step_length, None)
+    report = design.constraint_report(biped, SHIPPED_SETTINGS, shipped, rmap, fine, fine.step_length)
     bad = [str(c) for c in report if (c.fine_margin > 1e-9 if c.equality else c.fine_margin < -1e-12)]
     assert not bad, "\n".join(bad)
     assert fine.exists and fine.unique and fine.stable and fine.admissible
@@ -104,10 +117,10 @@ def test_speed_mode_meets_the_requested_speed_and_lowers_the_cost_from_a_warm_st
     """Speed mode frees the step length: 30 SLSQP iterations from the shipped gait already hold the
     requested speed on the fine orbit and walk for less effort per metre (a full run, ~90 s, is a benchmark)."""
     base = analysis.analyse(biped, shipped, samples=101)
-    start_cost = design._cost(base.return_map, design._orbit_arrays(biped, base.return_map), base.step_length)
+    start_cost = design.effort_per_metre(base.return_map, base.step_length)
     target = round(base.speed + 0.03, 3)
-    r = design.design_gait(biped, speed=target, warm_start=shipped, settings=SHIPPED_SETTINGS, max_iterations=30,
-                           restarts=0, refinements=0)
+    settings = dataclasses.replace(SHIPPED_SETTINGS, speed=target, max_iterations=30, restarts=0, refinements=0)
+    r = design.design_gait(biped, settings, warm_start=shipped)
     assert r.analysis.speed == pytest.approx(target, rel=1e-4)
     assert r.analysis.exists and r.analysis.stable and r.analysis.admissible, r.summary()
     assert r.cost < start_cost
@@ -161,19 +174,178 @@ def test_cli_designs_a_feasible_gait_from_inverse_kinematics_and_writes_it(biped
     assert fine.exists and fine.unique and fine.stable and fine.admissible
     assert fine.step_length == pytest.approx(0.5, abs=1e-12)
     rmap = analysis.return_map(biped, gait, "left", design.DEFAULT_NODES)
-    report = design.constraint_report(biped, "left", design.DesignSettings(), gait, rmap, fine, 0.5, None)
+    report = design.constraint_report(biped, design.DesignSettings(), gait, rmap, fine, 0.5)
     bad = [str(c) for c in report if (c.fine_margin > 1e-9 if c.equality else c.fine_margin < -1e-9)]
     assert not bad, "\n".join(bad)
-    cost = design._cost(fine.return_map, design._orbit_arrays(biped, fine.return_map), fine.step_length)
+    cost = design.effort_per_metre(fine.return_map, fine.step_length)
     assert cost == pytest.approx(_cost_in_time(fine), rel=1e-3), "spectral cost in s = trapezoid in t"
     assert f"cost {cost:.6g}"[:10] in p.stdout
 
 
 def test_closed_form_swing_sole_matches_pinocchio_kinematics(biped, rng):
-    geom = design._leg_geometry(biped)
+    geom = design.leg_geometry(biped)
     q = rng.uniform(-0.8, 0.8, (6, 6))
     pose = design.planar_swing_sole(geom, q)
     for side in ("left", "right"):
-        for qi, p in zip(q, pose):
+        for qi, p in zip(q, pose, strict=True):
             np.testing.assert_allclose(biped.sole_pose(other_side(side), biped.configuration(side, qi)), p,
                                        atol=1e-14)
+
+
+# -- the optimiser's path: continuation, restarts, failure ------------------------------------------
+class _Solves:
+    """Wraps the designer's SLSQP call: the start of every solve and every iterate it reports."""
+
+    def __init__(self, minimize):
+        self.minimize = minimize
+        self.starts: list[np.ndarray] = []
+        self.iterates: list[np.ndarray] = []
+
+    def __call__(self, fun, x0, *args, callback, **kwargs):
+        self.starts.append(np.array(x0, copy=True))
+
+        def record(xk):
+            self.iterates.append(np.array(xk, copy=True))
+            callback(xk)
+        return self.minimize(fun, x0, *args, callback=record, **kwargs)
+
+
+@pytest.fixture
+def solves(monkeypatch) -> _Solves:
+    wrapper = _Solves(design.minimize)
+    monkeypatch.setattr(design, "minimize", wrapper)
+    return wrapper
+
+
+def test_a_zmp_constrained_request_is_solved_from_the_zmp_free_solution(biped):
+    """The shipped gait's request (--zmp-travel 0.12) on a 5-iteration budget: the first stage leaves the
+    ZMP free, the second starts from its gait, and the result is exactly that two-stage solve, with the
+    iterations, evaluations and progress counted across both. Solved directly from the inverse-kinematics
+    start, SLSQP stalls at once (default_gait.md): the continuation gets further."""
+    settings = dataclasses.replace(SHIPPED_SETTINGS, step_length=0.4, max_iterations=5, restarts=0, refinements=0)
+    seen = []
+    result = design.design_gait(biped, settings, progress=seen.append)
+    free = design.design_gait(biped, settings.zmp_free())
+    second = design.design_gait(biped, dataclasses.replace(settings, continuation=False), warm_start=free.gait)
+    assert free.gait.zmp_slope < 0.12 - 1e-3, "the first stage leaves the ZMP free"
+    np.testing.assert_array_equal(result.gait.coefficients, second.gait.coefficients)
+    assert (result.gait.zmp_start, result.gait.zmp_end) == (second.gait.zmp_start, second.gait.zmp_end)
+    assert result.iterations == free.iterations + second.iterations == len(seen)
+    assert result.evaluations == free.evaluations + second.evaluations
+    assert [p.iteration for p in seen] == list(range(1, len(seen) + 1))
+    assert all(b.elapsed >= a.elapsed for a, b in zip(seen, seen[1:], strict=False))
+    seen_direct = []
+    direct = design.design_gait(biped, dataclasses.replace(settings, continuation=False), progress=seen_direct.append)
+    assert direct.iterations < settings.max_iterations, direct.message
+    assert min(p.max_violation for p in seen[free.iterations:]) < min(p.max_violation for p in seen_direct)
+
+
+def _scaled_violation(report: tuple[design.ConstraintReport, ...]) -> float:
+    """The optimiser's measure of a point's infeasibility, from the margins on its nodes: the largest
+    |residual| or -margin over the families, each in units of its scale."""
+    worst = 0.0
+    for c in report:
+        scale = c.tolerance / design.FEASIBILITY_TOL
+        worst = max(worst, abs(c.coarse_margin) / scale if c.equality else -c.coarse_margin / scale)
+    return worst
+
+
+def test_a_stalled_solve_is_restarted_from_its_best_iterate_and_the_best_is_returned(biped, solves):
+    """4 iterations per solve, 2 restarts: none converges, so SLSQP runs three times, each restart from
+    the best iterate so far (the least violation: none is feasible), and the result is the best of all."""
+    settings = design.DesignSettings(step_length=0.4, max_iterations=4, restarts=2, refinements=0)
+    seen = []
+    result = design.design_gait(biped, settings, progress=seen.append)
+    assert len(solves.starts) == settings.restarts + 1 and not result.success
+    assert result.iterations == len(seen) == len(solves.iterates) == 3 * settings.max_iterations
+    assert min(p.max_violation for p in seen) > design.FEASIBILITY_TOL, "no iterate is feasible"
+    for k, start in enumerate(solves.starts[1:], start=1):
+        before = seen[:k * settings.max_iterations]
+        best = min(range(len(before)), key=lambda i: before[i].max_violation)
+        np.testing.assert_array_equal(start, solves.iterates[best])
+    best = min(range(len(seen)), key=lambda i: seen[i].max_violation)
+    np.testing.assert_array_equal(result.x, solves.iterates[best])
+    rmap = analysis.return_map(biped, result.gait, "left", settings.nodes)
+    report = design.constraint_report(biped, settings, result.gait, rmap, result.analysis, 0.4)
+    assert _scaled_violation(report) == pytest.approx(seen[best].max_violation, rel=1e-9)
+
+
+def test_an_infeasible_request_exhausts_its_restarts_and_reports_the_violated_bound(biped, solves):
+    """A 1 N·m torque bound cannot carry the robot: every solve ends infeasible, each restart is used,
+    and the result says so (not feasible, the torque family short by what the gait needs)."""
+    settings = design.DesignSettings(step_length=0.4, torque_limit=1.0, max_iterations=3, restarts=1,
+                                     refinements=0)
+    result = design.design_gait(biped, settings)
+    assert len(solves.starts) == settings.restarts + 1
+    assert not (result.success or result.feasible)
+    torque = next(c for c in result.constraints if c.name == "torque_limits")
+    needed = float(np.max(np.abs(result.analysis.orbit.torques)))
+    assert not torque.holds and torque.fine_margin == pytest.approx(1.0 - needed, rel=1e-9)
+
+
+def test_the_command_writes_nothing_when_no_gait_meets_every_bound(tmp_path, capsys):
+    out = tmp_path / "g.json"
+    status = design_cli.main(["--step-length", "0.4", "--torque-limit", "1", "--max-iter", "2", "--quiet",
+                              "--out", str(out)])
+    captured = capsys.readouterr()
+    assert status == 1 and not out.exists()
+    assert captured.err == "error: the optimiser found no gait satisfying every constraint; nothing written\n"
+    assert "torque_limits" in captured.out and "admissible False" in captured.out
+
+
+def _singular(*_args, **_kwargs):
+    raise np.linalg.LinAlgError("Singular matrix")
+
+
+def test_a_gait_the_analysis_cannot_take_is_a_design_failure_with_both_diagnostics(biped, monkeypatch, tmp_path,
+                                                                                    capsys):
+    """The request is valid (no setting is blamed); the failure carries the analysis' error and what the
+    optimiser said, and the command reports it on one line with status 1, writing nothing."""
+    monkeypatch.setattr(analysis, "analyse", _singular)
+    settings = design.DesignSettings(step_length=0.4, max_iterations=1, restarts=0, refinements=0)
+    with pytest.raises(DesignFailure) as info:
+        design.design_gait(biped, settings)
+    message = str(info.value)
+    assert "cannot be analysed (Singular matrix)" in message and "optimiser said: Iteration limit reached" in message
+    assert isinstance(info.value, DesignError) and info.value.setting is None
+    out = tmp_path / "g.json"
+    status = design_cli.main(["--step-length", "0.4", "--max-iter", "1", "--quiet", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert status == 1 and not out.exists() and captured.out == ""
+    assert captured.err.startswith("error: the optimiser's gait cannot be analysed (Singular matrix)")
+    assert len(captured.err.splitlines()) == 1
+
+
+# -- the command line ------------------------------------------------------------------------------
+@pytest.mark.parametrize("args, expected", [
+    (["--step-length", "-0.2"], "error: --step-length: step length -0.2 m is outside [0.08, 0.8] m"),
+    (["--sweep", "0.3", "2.0"], "error: --sweep: step length 2.0 m is outside [0.08, 0.8] m"),
+    (["--speed", "5"], "error: --speed: speed 5.0 m/s is outside (0, 1.5] m/s"),
+    (["--step-length", "0.4", "--degree", "9"], "error: --degree: degree must be <= 8, got 9"),
+    (["--step-length", "0.4", "--torque-limit", "-5"], "error: --torque-limit: torque_limit = -5.0 must be positive"),
+    (["--step-length", "0.4", "--mu", "0"], "error: --mu: mu = 0.0 must be positive"),
+    (["--step-length", "0.4", "--clearance", "-0.01"], "error: --clearance: clearance = -0.01 must be >= 0"),
+    (["--step-length", "0.4", "--zmp-travel", "0.5"],
+     "error: --zmp-travel: a ZMP travel of 0.5 m does not fit between -0.04 and 0.18 m on the sole"),
+    (["--step-length", "0.4", "--max-iter", "0"], "error: --max-iter must be >= 1, got 0"),
+])
+def test_a_design_error_names_its_option(args, expected, capsys):
+    assert design_cli.main(args) == 2
+    captured = capsys.readouterr()
+    assert captured.err == expected + "\n" and captured.out == ""
+
+
+def test_help_lists_friction_clearances_and_the_allowed_step_lengths_with_units_and_defaults():
+    text = " ".join(design_cli.parser().format_help().split())
+    for words in ("--mu MU friction coefficient mu [-]", "(default 0.7)",
+                  "--clearance M swing heel and toe clearance at mid-step [m]", "(default 0.02)",
+                  "requested step length [m], in [0.08, 0.8]", "in (0, 1.5]", "3 to 8 (default 4)",
+                  "ZMP and impulse centre of pressure 0.02 m inside heel and toe"):
+        assert words in text, words
+
+
+def test_the_repository_wrapper_runs_the_same_command_under_its_own_name():
+    p = _cli("--help")
+    assert p.returncode == 0 and p.stdout.startswith("usage: python -m scripts.design_gait ")
+    assert p.stdout.split("\n", 1)[1] == design_cli.parser("python -m scripts.design_gait").format_help().split(
+        "\n", 1)[1]

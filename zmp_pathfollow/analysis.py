@@ -1,4 +1,4 @@
-"""Analytic return map of a path-following ZMP gait (DESIGN.md "Zero dynamics and the return map").
+"""Analytic return map of a path-following ZMP gait (docs/method.md, "Zero dynamics and the return map").
 
 On the path (e = 0) the joints are q = q_d(s), q̇ = q_d' ṡ, q̈ = q_d' s̈ + q_d'' ṡ², and the ZMP row
 a(q)·q̈ + b(q, q̇) = 0 held at l = l_d(s) (eq. 10, corrected; `SingleSupport.zmp_row`) reduces to the
@@ -36,7 +36,7 @@ from numpy.polynomial import chebyshev as cheb
 from .description import N_JOINTS, other_side
 from .gait import Gait
 from .impact import DEFAULT_MU  # one friction coefficient for the impact and the orbit's checks
-from .model import Biped, swap_roles
+from .model import Biped, heel_toe_heights, swap_roles, zmp_row
 
 #: Chebyshev-Lobatto nodes of the return map: 33 nodes integrate the zero dynamics of the shipped gait
 #: to ~1e-10 relative in Φ, Ψ, w*, λ (25 nodes: ~1e-8, 17 nodes: ~3e-6) in ~4 ms; the package states
@@ -167,10 +167,9 @@ def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | 
     for i in range(n):
         sup = biped.support(side, q[i], dq[i])
         _, h_g, _, w_g = stance.terms(q[i], zero)
-        l = zmp[i]
-        a = sup.W[2] + l * sup.W[1]
-        b_g = w_g[2] + l * w_g[1]
-        b_c = sup.w[2] + l * sup.w[1] - b_g
+        a, b = sup.zmp_row(zmp[i])
+        _, b_g = zmp_row(sup.W, w_g, zmp[i])  # the row's constant at rest (W depends on q only)
+        b_c = b - b_g
         d = a @ dq[i]
         al = -(a @ ddq[i] + b_c) / d
         be = -b_g / d
@@ -196,7 +195,7 @@ def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | 
 class ImpactMap:
     """Rigid flat-foot impact of the swing sole at joint posture q (roles before impact), per unit q̇⁻.
 
-    KKT system (DESIGN.md "Impact and leg swap"), old stance released, landing sole stopped:
+    KKT system (docs/method.md, "Impact and leg swap"), old stance released, landing sole stopped:
     [M_f  -J_2ᵀ; J_2  0] [q̇_f⁺; Λ] = [M_f q̇_f⁻; 0],  q̇_f⁻ = T q̇⁻.
     `Delta` maps q̇⁻ (old roles) to the joint velocity after impact in the new, swapped roles;
     `impulse` maps q̇⁻ to Λ = (Λ_x, Λ_z, Λ_My) on the landing foot at its sole origin [N·s, N·m·s];
@@ -263,7 +262,7 @@ class ReturnMap:
     dynamics: PathDynamics
     impact: ImpactMap
     A: np.ndarray
-    I: np.ndarray
+    I: np.ndarray  # noqa: E741 (the docstring's I(s))
     Phi: float
     Psi: float
     delta: float
@@ -301,16 +300,16 @@ def return_map(biped: Biped, gait: Gait, side: str = "left", nodes: int = DEFAUL
     dyn = path_dynamics(biped, gait, side, grid.s)
     A = grid.cumulative @ (2.0 * dyn.alpha)
     with np.errstate(over="ignore", invalid="ignore"):
-        I = grid.cumulative @ (2.0 * dyn.beta * np.exp(-A))
+        I_nodes = grid.cumulative @ (2.0 * dyn.beta * np.exp(-A))
     with np.errstate(over="ignore", invalid="ignore"):
         # a path whose denominator a·q_d' nearly vanishes overflows here: Φ = inf reports it.
         Phi = float(np.exp(A[-1]))
-        Psi = float(Phi * I[-1])
+        Psi = float(Phi * I_nodes[-1])
     imp = impact_map(biped, side, dyn.q[-1])
     delta, residual = impact_factor(imp, dyn.dq[-1], dyn.dq[0])
     lam = delta ** 2 * Phi
     w_star = Psi / (1.0 - lam) if lam < 1.0 else math.nan
-    return ReturnMap(grid=grid, dynamics=dyn, impact=imp, A=A, I=I, Phi=Phi, Psi=Psi, delta=delta,
+    return ReturnMap(grid=grid, dynamics=dyn, impact=imp, A=A, I=I_nodes, Phi=Phi, Psi=Psi, delta=delta,
                      impact_residual=residual, eigenvalue=lam, w_star=w_star)
 
 
@@ -366,7 +365,7 @@ class OrbitSamples:
 
 @dataclass(frozen=True)
 class ImpactAtOrbit:
-    """The impact on the periodic orbit (ṡ⁻ = ṡ⁻*), with its admissibility (DESIGN.md).
+    """The impact on the periodic orbit (ṡ⁻ = ṡ⁻*), with its admissibility (docs/method.md, "Impact and leg swap").
 
     `impulse` = (Λ_x, Λ_z, Λ_My) on the landing foot [N·s, N·s, N·m·s]; `impulse_cop` = -Λ_My/Λ_z [m]
     from the landing ankle; lift-off and landing heel/toe velocities (ẋ, ż) [m/s];
@@ -395,7 +394,8 @@ _EXISTENCE = ("position_periodic", "impact_compatible", "impact_factor_positive"
 
 @dataclass(frozen=True)
 class OrbitAnalysis:
-    """Analytic periodic orbit of a gait and its checks (DESIGN.md, seed eqs. 30-32).
+    """Analytic periodic orbit of a gait and its checks (docs/method.md, "Zero dynamics and the return map";
+    seed eqs. 30-32).
 
     `sdot_before_impact` = √w*, `sdot_after_impact` = δ √w*; `eigenvalue` = λ; `step_duration` T =
     ∫₀¹ ds/√w [s]; `step_length` [m] is the landing sole's x; `speed` = step_length / T [m/s].
@@ -487,15 +487,9 @@ class OrbitAnalysis:
         return "\n".join(lines)
 
 
-def _heel_toe_heights(biped: Biped, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Heights of the heel and toe of soles with planar poses (x, z, pitch) (rows)."""
-    d = biped.description
-    z, th = pose[:, 1], pose[:, 2]
-    # R_y(pitch) (d, 0, 0) has z-component -sin(pitch) d (as Biped.foot_points)
-    return z - np.sin(th) * d.heel_x, z - np.sin(th) * d.toe_x
-
-
-def _joint_limits(biped: Biped, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def joint_limits(biped: Biped, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The URDF's lower and upper position limits [rad] and effort limits [N·m] of the 6 joints in role
+    order for stance `side` (stance hip, knee, ankle, swing hip, knee, ankle)."""
     idx = biped.joint_indices(side)
     model = biped.model
     return model.lowerPositionLimit[idx], model.upperPositionLimit[idx], model.effortLimit[idx]
@@ -535,20 +529,31 @@ def impact_at_orbit(biped: Biped, rmap: ReturnMap, mu: float) -> ImpactAtOrbit:
 
 
 def orbit_samples(biped: Biped, gait: Gait, rmap: ReturnMap, side: str, samples: int) -> OrbitSamples:
-    """The orbit at `samples` uniform s: dynamics evaluated there, w from the spectral solution."""
+    """The orbit at `samples` uniform s: dynamics evaluated there, w from the spectral solution.
+
+    w(s) = e^{A(s)} (δ² w* + I(s)) on the interpolants of A and I; t(s) = ∫₀^s ds / √w.
+
+    Args:
+        biped: the robot.
+        gait: the gait whose orbit is sampled.
+        rmap: its return map (`return_map`), which gives w* and the spectral A, I.
+        side: stance side of the step.
+        samples: number of uniform samples of s in [0, 1].
+    """
     s = np.linspace(0.0, 1.0, samples)
     dyn = path_dynamics(biped, gait, side, s)
     grid = rmap.grid
     w0 = rmap.delta ** 2 * rmap.w_star
-    A = grid.interpolate(rmap.A, s)
-    I = grid.interpolate(rmap.I, s)
-    w = np.exp(A) * (w0 + I)
+    A_s = grid.interpolate(rmap.A, s)
+    I_s = grid.interpolate(rmap.I, s)
+    w = np.exp(A_s) * (w0 + I_s)
     with np.errstate(invalid="ignore", divide="ignore"):
         inv_sdot_nodes = 1.0 / np.sqrt(rmap.w_from(w0))
         t = grid.interpolate(grid.cumulative @ inv_sdot_nodes, s)
         sdot = np.sqrt(w)
     wrench = dyn.wrench(w)
-    heel, toe = _heel_toe_heights(biped, dyn.swing_pose)
+    heel, toe = heel_toe_heights(dyn.swing_pose[:, 1], dyn.swing_pose[:, 2], biped.description.heel_x,
+                                 biped.description.toe_x)
     sddot = dyn.sddot(w)
     zmp_check = -wrench[:, 2] / wrench[:, 1]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -563,11 +568,19 @@ def analyse(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT_MU
             nodes: int = DEFAULT_NODES, samples: int = DEFAULT_SAMPLES) -> OrbitAnalysis:
     """The analytic return map of `gait` with stance `side`, its fixed point and every check.
 
-    Analytic conditions (DESIGN.md): impact compatibility, δ > 0, a·q_d' of one sign, w* > 0,
-    w(s) > 0 on the step (existence and uniqueness), 0 <= λ < 1 (stability). Admissibility along the
-    orbit on `samples` uniform points: landing flat, R_z > 0, |R_x| <= μ R_z, ZMP on the sole, swing
-    heel and toe above the ground inside the step, joint and torque limits of the URDF, and the impact
-    (`ImpactAtOrbit`).
+    Analytic conditions (docs/method.md, "Zero dynamics and the return map"): impact compatibility,
+    δ > 0, a·q_d' of one sign, w* > 0, w(s) > 0 on the step (existence and uniqueness), 0 <= λ < 1
+    (stability). Admissibility along the orbit on `samples` uniform points: landing flat, R_z > 0,
+    |R_x| <= μ R_z, ZMP on the sole, swing heel and toe above the ground inside the step, joint and
+    torque limits of the URDF, and the impact (`ImpactAtOrbit`).
+
+    Args:
+        biped: the robot.
+        gait: the gait to analyse.
+        side: stance side of the step (the orbit does not depend on it).
+        mu: friction coefficient [-] of the friction checks (ground reaction and impact impulse).
+        nodes: Chebyshev-Lobatto nodes of the return map's quadrature.
+        samples: uniform samples of the along-orbit checks.
     """
     rmap = return_map(biped, gait, side, nodes)
     orbit = orbit_samples(biped, gait, rmap, side, samples)
@@ -583,7 +596,7 @@ def analyse(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT_MU
     den = orbit.denominator
     den_sign = float(np.min(den * np.sign(den[0])) / np.max(np.abs(den)))
     inner = (orbit.s >= CLEARANCE_INTERIOR[0]) & (orbit.s <= CLEARANCE_INTERIOR[1])
-    lo, hi, effort = _joint_limits(biped, side)
+    lo, hi, effort = joint_limits(biped, side)
     joint_margin = float(np.min(np.minimum(orbit.q - lo, hi - orbit.q)))
     torque_margin = float(np.min(effort - np.abs(orbit.torques)))
     zmp_err = float(np.max(np.abs(orbit.zmp_check - orbit.zmp)))
