@@ -217,6 +217,7 @@ def solve_spd(M: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 _SIDE_INDEX = {side: i for i, side in enumerate(SIDES)}
+_CONTINUOUS, _HOLD, _CONTROL_AND_HOLD = native.CONTINUOUS, native.HOLD, native.CONTROL_AND_HOLD
 _NATIVE_NOTICE_GIVEN = False
 
 
@@ -431,6 +432,7 @@ class NativeIntegrator:
         self._laws = [self.controller.native(side) for side in SIDES]
         self.stepper = native.stepper([law.law for law in self._laws], self.plant,
                                       [law.model for law in self._laws], self.share)
+        self._advance = self.stepper.advance  # bound once: the loop calls it at every grid sample
 
     def begin_step(self) -> None:
         """Rebuild the extension's loop if the controller was given another gait, gains or model (in
@@ -469,9 +471,13 @@ class NativeIntegrator:
 
     def advance(self, side: str, x: np.ndarray, h: float, hold, control_now: bool = False):
         """The grid sample at x and the RK4 step of length h from it (`_stepper.StepResult`)."""
-        mode = (native.CONTROL_AND_HOLD,) if control_now else self._mode(hold)
         try:
-            out = self.stepper.advance(_SIDE_INDEX[side], x, h, *mode)
+            if control_now:
+                out = self._advance(_SIDE_INDEX[side], x, h, _CONTROL_AND_HOLD)
+            elif hold is None:
+                out = self._advance(_SIDE_INDEX[side], x, h, _CONTINUOUS)
+            else:
+                out = self._advance(_SIDE_INDEX[side], x, h, _HOLD, hold[0], hold[1])
         except native.Singular:
             raise self._singular(side) from None
         self.evaluations += 4
@@ -673,14 +679,13 @@ class Run:
             z = out.sole_z
             if armed and z <= 0.0:
                 return self.touchdown(side, prev, stance_x, t_start)
-            r_x, r_z = out.f_x, out.f_z
+            r_x, r_z, pitch = out.f_x, out.f_z, out.pitch
             s, ds = float(x[si]), float(x[si + 1])
             l_d = gait.zmp(s)
             zmp, ratio = monitor.observe(r_x, r_z, out.m_y, l_d)
             failure = None
-            if not sample_passes(r_z, zmp, ratio, ds, z, out.pitch, self.t - t_start, s, limits):
-                failure = monitor.check(self.t, self.step, self.t - t_start, s, ds, r_x, r_z, zmp, ratio, z,
-                                        out.pitch)
+            if not sample_passes(r_z, zmp, ratio, ds, z, pitch, self.t - t_start, s, limits):
+                failure = monitor.check(self.t, self.step, self.t - t_start, s, ds, r_x, r_z, zmp, ratio, z, pitch)
             if failure is not None or k % log_every == 0:
                 log.record(side, x, out, stance_x, self.t, zmp, l_d, self.step)
             if failure is not None:
