@@ -1,7 +1,7 @@
 """Analytic return map of a path-following ZMP gait (docs/method.md, "Zero dynamics and the return map").
 
 On the path (e = 0) the joints are q = q_d(s), q̇ = q_d' ṡ, q̈ = q_d' s̈ + q_d'' ṡ², and the ZMP row
-a(q)·q̈ + b(q, q̇) = 0 held at l = l_d(s) (eq. 10, corrected; `SingleSupport.zmp_row`) reduces to the
+a(q)·q̈ + b(q, q̇) = 0 held at l = l_d(s) (eq. 10, corrected; `model.zmp_row`) reduces to the
 zero dynamics (seed eqs. 30-31)
 
     s̈ = α(s) ṡ² + β(s),   α = -(a·q_d'' + b_c) / (a·q_d'),   β = -b_g / (a·q_d'),
@@ -167,7 +167,7 @@ def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | 
     for i in range(n):
         sup = biped.support(side, q[i], dq[i])
         _, h_g, _, w_g = stance.terms(q[i], zero)
-        a, b = sup.zmp_row(zmp[i])
+        a, b = zmp_row(sup.W, sup.w, zmp[i])
         _, b_g = zmp_row(sup.W, w_g, zmp[i])  # the row's constant at rest (W depends on q only)
         b_c = b - b_g
         d = a @ dq[i]
