@@ -308,6 +308,7 @@ def test_a_gait_the_analysis_cannot_take_is_a_design_failure_with_both_diagnosti
     message = str(info.value)
     assert "cannot be analysed (Singular matrix)" in message and "optimiser said: Iteration limit reached" in message
     assert isinstance(info.value, DesignError) and info.value.setting is None
+    assert info.value.cause == "Singular matrix" and info.value.optimizer_message == "Iteration limit reached"
     out = tmp_path / "g.json"
     status = design_cli.main(["--step-length", "0.4", "--max-iter", "1", "--quiet", "--out", str(out)])
     captured = capsys.readouterr()

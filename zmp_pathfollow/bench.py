@@ -446,9 +446,8 @@ def return_map_ms(biped: Biped, gait: Gait, repeats: int) -> float:
 
 def design_seconds(biped: Biped, repeats: int) -> tuple[float, str]:
     """Median wall time of the default gait's design request [s], and whether every constraint held."""
-    settings = design.DesignSettings(zmp_travel_min=DESIGN_ZMP_TRAVEL)
-    wall, _, result = _median_wall(
-        lambda: design.design_gait(biped, step_length=DESIGN_STEP_LENGTH, settings=settings), repeats)
+    settings = design.DesignSettings(step_length=DESIGN_STEP_LENGTH, zmp_travel_min=DESIGN_ZMP_TRAVEL)
+    wall, _, result = _median_wall(lambda: design.design_gait(biped, settings), repeats)
     return wall, "feasible" if result.feasible else "infeasible"
 
 

@@ -975,7 +975,8 @@ def _fine_check(biped: Biped, prob: _Problem, x: np.ndarray,
         fine = analysis.analyse(biped, gait, st.side, mu=st.mu, samples=st.fine_samples)
     except (FloatingPointError, ValueError, OverflowError, np.linalg.LinAlgError) as exc:
         raise DesignFailure(f"the optimiser's gait cannot be analysed ({exc}); "
-                            f"optimiser said: {res.message}") from None
+                            f"optimiser said: {res.message}", optimizer_message=str(res.message),
+                            cause=str(exc)) from None
     rmap = analysis.return_map(biped, gait, st.side, prob.nodes)
     return gait, fine, constraint_report(biped, st, gait, rmap, fine, prob.length(x), prob.kinematic_samples)
 

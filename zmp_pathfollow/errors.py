@@ -52,7 +52,13 @@ class DesignError(ZmpPathfollowError):
 
 
 class DesignFailure(DesignError):
-    """The optimiser ended without a usable gait (the request itself was valid)."""
+    """The optimiser ended without a usable gait (the request itself was valid): carries what the
+    optimiser said (`optimizer_message`) and why its gait could not be used (`cause`)."""
+
+    def __init__(self, message: str, *, optimizer_message: str | None = None, cause: str | None = None):
+        self.optimizer_message = optimizer_message
+        self.cause = cause
+        super().__init__(message)
 
 
 class DependencyError(ZmpPathfollowError):
