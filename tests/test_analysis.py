@@ -298,3 +298,20 @@ def test_summary_of_a_gait_without_an_orbit_says_which_conditions_fail_and_claim
     assert not any("basin" in line for line in lines)
     failed = [line.split(": ")[0][len("[FAIL] "):] for line in lines if line.startswith("[FAIL] ")]
     assert failed == [c.name for c in a.failed] and failed
+
+
+def test_w_between_the_nodes_solves_the_zero_dynamics_integrated_directly(biped):
+    """`ReturnMap.w_at` (spectral interpolation of A and I) against dw/ds = 2(α(s) w + β(s)) integrated by
+    scipy from the same w(0), with α, β evaluated on the path where they are asked (no interpolation)."""
+    gait = load_gait(DEFAULT_GAIT)
+    rmap = return_map(biped, gait)
+    w0 = 0.9
+
+    def rhs(s, w):
+        pd = path_dynamics(biped, gait, "left", np.array([s]))
+        return 2.0 * (pd.alpha * w + pd.beta)
+
+    s = np.array([0.013, 0.37, 0.5, 0.81, 0.999])
+    ref = solve_ivp(rhs, (0.0, 1.0), [w0], t_eval=s, rtol=1e-11, atol=1e-12).y[0]
+    np.testing.assert_allclose(rmap.w_at(w0, s), ref, rtol=1e-8)
+    np.testing.assert_allclose(rmap.w_at(w0, rmap.grid.s), rmap.w_from(w0), rtol=1e-14)

@@ -274,6 +274,10 @@ class ReturnMap:
         """w(s) at the nodes for w(0) = w0 (the exact solution of dw/ds = 2(α w + β))."""
         return np.exp(self.A) * (w0 + self.I)
 
+    def w_at(self, w0: float, s: np.ndarray) -> np.ndarray:
+        """w(s) = e^{A(s)} (w0 + I(s)) at any s in [0, 1], A and I interpolated on the nodes."""
+        return np.exp(self.grid.interpolate(self.A, s)) * (w0 + self.grid.interpolate(self.I, s))
+
     def next_w(self, w_minus: float) -> float:
         """One step of the return map on w⁻ = (ṡ⁻)²."""
         return self.eigenvalue * w_minus + self.Psi

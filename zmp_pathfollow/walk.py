@@ -387,8 +387,7 @@ def step_margins(biped: Biped, gait: Gait, orbit: OrbitAnalysis, sdot0: float,
     ground wrench is affine in w (`analysis.PathDynamics`), so no time integration is needed.
     """
     s = np.linspace(0.0, 1.0, samples)
-    rmap = orbit.return_map
-    w = np.exp(rmap.grid.interpolate(rmap.A, s)) * (sdot0 ** 2 + rmap.grid.interpolate(rmap.I, s))
+    w = orbit.return_map.w_at(sdot0 ** 2, s)
     wrench = analysis.path_dynamics(biped, gait, orbit.side, s).wrench(w)
     r_x, r_z = wrench[:, 0], wrench[:, 1]
     with np.errstate(divide="ignore", invalid="ignore"):
