@@ -5,6 +5,10 @@ from `cmeel-eigen` and Boost from `cmeel-boost`, all build requirements), so the
 nothing but Python and carries no ABI tie to the installed `pin`. A built (non-editable) package also
 carries a copy of `models/biped_planar.urdf`, its default model (`description.DEFAULT_URDF`).
 
+Every `zmp_pathfollow/_stepper*.cpp` is one translation unit of the extension; they compile in parallel
+(one job per core; `NPY_NUM_BUILD_JOBS` sets the number), so a split into units of similar size cuts
+the compile's wall time on a multi-core machine.
+
 The extension is optional: without a C++17 compiler (or the Python headers), or when its compile
 fails, the install still succeeds, without `_stepper`, and the package runs the numpy reference route.
 """
@@ -12,12 +16,14 @@ import shutil
 import sys
 from pathlib import Path
 
-from pybind11.setup_helpers import Pybind11Extension, build_ext
+from pybind11.setup_helpers import ParallelCompile, Pybind11Extension, build_ext
 from setuptools import setup
 from setuptools.command.build_py import build_py
 from setuptools.errors import CCompilerError, CompileError, ExecError, LinkError, PlatformError
 
 MODEL = Path("models") / "biped_planar.urdf"
+SOURCES = sorted(str(path) for path in Path("zmp_pathfollow").glob("_stepper*.cpp"))
+HEADERS = sorted(str(path) for path in Path("zmp_pathfollow").glob("_stepper*.hpp"))
 NAME = "zmp_pathfollow._stepper"
 FALLBACK = "the package will run the numpy reference route (about 20x slower)"
 # what a missing or failing compiler raises from inside build_extension (a missing one: CompileError)
@@ -72,7 +78,8 @@ def stepper() -> list[Pybind11Extension]:
         return []
     return [Pybind11Extension(
         NAME,
-        ["zmp_pathfollow/_stepper.cpp"],
+        SOURCES,
+        depends=HEADERS,
         include_dirs=[include, str(Path(include) / "eigen3")],
         # the compile definitions of Pinocchio's CMake target (its joint variant has more than 20 types)
         define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
@@ -84,4 +91,5 @@ def stepper() -> list[Pybind11Extension]:
     )]
 
 
+ParallelCompile("NPY_NUM_BUILD_JOBS").install()
 setup(ext_modules=stepper(), cmdclass={"build_ext": optional_build_ext, "build_py": build_py_with_model})
