@@ -25,7 +25,7 @@ MODEL = Path("models") / "biped_planar.urdf"
 SOURCES = sorted(str(path) for path in Path("zmp_pathfollow").glob("_stepper*.cpp"))
 HEADERS = sorted(str(path) for path in Path("zmp_pathfollow").glob("_stepper*.hpp"))
 NAME = "zmp_pathfollow._stepper"
-FALLBACK = "the package will run the numpy reference route (about 20x slower)"
+FALLBACK = "the package will run the numpy reference route (about 10x slower)"
 # what a missing or failing compiler raises from inside build_extension (a missing one: CompileError)
 BUILD_ERRORS = (CCompilerError, CompileError, ExecError, LinkError, PlatformError)
 
