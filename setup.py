@@ -12,6 +12,7 @@ the compile's wall time on a multi-core machine.
 The extension is optional: without a C++17 compiler (or the Python headers), or when its compile
 fails, the install still succeeds, without `_stepper`, and the package runs the numpy reference route.
 """
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -33,6 +34,15 @@ BUILD_ERRORS = (CCompilerError, CompileError, ExecError, LinkError, PlatformErro
 def warn(reason: str) -> None:
     """One line on stderr (pip shows it with -v; the package itself says so once at import)."""
     print(f"warning: {NAME} not built ({reason}); {FALLBACK}", file=sys.stderr, flush=True)
+
+
+def failure(error: Exception) -> str:
+    """Why the build failed, short: a failed command's own messages are already on the screen above."""
+    text = " ".join(str(error).split())
+    status = re.search(r"exit status (-?\d+)", text)
+    if status:
+        return f"{type(error).__name__}: the compiler or linker exited with status {status.group(1)}, messages above"
+    return f"{type(error).__name__}: {text[:200] or 'no message'}"
 
 
 class build_py_with_model(build_py):
@@ -58,7 +68,7 @@ class optional_build_ext(build_ext):
         try:
             super().build_extension(ext)
         except BUILD_ERRORS as error:
-            warn(f"{type(error).__name__}: {str(error).strip() or 'no message'}")
+            warn(failure(error))
 
 
 def cmeel_include() -> str | None:
