@@ -487,5 +487,5 @@ except DependencyError as exc:
     p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert p.stderr.splitlines() == [
-        "zmp_pathfollow: the C++ extension is not built; simulating on the numpy reference route (about 20x slower)"]
+        "zmp_pathfollow: the C++ extension is not built; simulating on the numpy reference route (about 10x slower)"]
     assert p.stdout.count("\n") == 1 and "zmp_pathfollow._stepper" in p.stdout and "route='reference'" in p.stdout

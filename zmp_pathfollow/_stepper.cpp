@@ -15,12 +15,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
-#include <pinocchio/algorithm/aba.hpp>
-#include <pinocchio/algorithm/crba.hpp>
-#include <pinocchio/algorithm/frames.hpp>
-#include <pinocchio/algorithm/kinematics.hpp>
-#include <pinocchio/algorithm/rnea.hpp>
-#include <pinocchio/multibody.hpp>
+#include "_stepper_pin.hpp"
 
 #include <Eigen/Cholesky>
 
@@ -35,6 +30,10 @@
 
 namespace py = pybind11;
 namespace pin = pinocchio;
+using zmp_stepper::Data;
+using zmp_stepper::JointModel;
+using zmp_stepper::JointModelComposite;
+using zmp_stepper::Model;
 
 namespace {
 
@@ -58,7 +57,7 @@ struct ModelError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-pin::JointModel axis_joint(const std::string & kind) {
+JointModel axis_joint(const std::string & kind) {
   if (kind == "RX") return pin::JointModelRX();
   if (kind == "RY") return pin::JointModelRY();
   if (kind == "RZ") return pin::JointModelRZ();
@@ -68,9 +67,9 @@ pin::JointModel axis_joint(const std::string & kind) {
   throw ModelError("unsupported joint type '" + kind + "' (RX, RY, RZ, PX, PY, PZ or a '+' composite of them)");
 }
 
-pin::JointModel make_joint(const std::string & kind) {
+JointModel make_joint(const std::string & kind) {
   if (kind.find('+') == std::string::npos) return axis_joint(kind);
-  pin::JointModelComposite composite;
+  JointModelComposite composite;
   std::size_t start = 0;
   while (true) {
     const std::size_t end = kind.find('+', start);
@@ -92,9 +91,9 @@ using JointSpec = std::tuple<std::string, int, Eigen::Matrix3d, Eigen::Vector3d,
                              Eigen::Matrix3d>;
 using FrameSpec = std::tuple<std::string, int, int, Eigen::Matrix3d, Eigen::Vector3d>;
 
-pin::Model build_model(const std::vector<JointSpec> & joints, const std::vector<FrameSpec> & frames,
+Model build_model(const std::vector<JointSpec> & joints, const std::vector<FrameSpec> & frames,
                        const Eigen::VectorXd & armature, const Eigen::Matrix<double, 6, 1> & gravity) {
-  pin::Model model;
+  Model model;
   int index = 1;
   for (const auto & [kind, parent, rotation, translation, mass, lever, inertia] : joints) {
     if (parent < 0 || parent >= index)
@@ -127,14 +126,14 @@ inline double sign(double v) { return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0); }
 
 // The controller of one stance side on its re-rooted floating model (`controller.NativeLaw`).
 struct Law {
-  pin::Model model;
-  pin::Data data;
+  Model model;
+  Data data;
   Eigen::MatrixXd stack;  // 18 x (d+1), highest power first: rows y_d, y_d', y_d''
   double zmp_start, zmp_slope, nu, epsilon, singular_tol;
   double last_den = 0.0, last_scale = 0.0, last_s = 0.0;  // of the last evaluation
   Eigen::VectorXd q9, v9;
 
-  Law(const pin::Model & m, const Eigen::MatrixXd & stack_, double zmp_start_, double zmp_slope_, double nu_,
+  Law(const Model & m, const Eigen::MatrixXd & stack_, double zmp_start_, double zmp_slope_, double nu_,
       double epsilon_, double singular_tol_)
       : model(m), data(m), stack(stack_), zmp_start(zmp_start_), zmp_slope(zmp_slope_), nu(nu_),
         epsilon(epsilon_), singular_tol(singular_tol_), q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)) {
@@ -155,8 +154,8 @@ struct Law {
       q9[3 + i] = x[Y0 + i];
       v9[3 + i] = x[DY0 + i];
     }
-    pin::crba(model, data, q9, pin::Convention::WORLD);
-    pin::nonLinearEffects(model, data, q9, v9);
+    zmp_stepper::crba(model, data, q9);
+    zmp_stepper::nonlinear_effects(model, data, q9, v9);
     const Eigen::VectorXd & hf = data.nle;
     const double s = x[S_IDX], ds = x[DS_IDX];
     last_s = s;
@@ -200,12 +199,12 @@ struct Law {
 // The plant of one stance side: its re-rooted floating model (ground wrench, swing sole) and the
 // welded one (ABA with the stance foot fixed).
 struct Plant {
-  pin::Model floating, welded;
-  pin::Data fdata, wdata;
+  Model floating, welded;
+  Data fdata, wdata;
   pin::FrameIndex sole_floating, sole_welded;
   Eigen::VectorXd q9, v9, y, dy, tau;
 
-  Plant(const pin::Model & f, const pin::Model & w, int sole_f, int sole_w)
+  Plant(const Model & f, const Model & w, int sole_f, int sole_w)
       : floating(f), welded(w), fdata(f), wdata(w), sole_floating(static_cast<pin::FrameIndex>(sole_f)),
         sole_welded(static_cast<pin::FrameIndex>(sole_w)), q9(Eigen::VectorXd::Zero(9)),
         v9(Eigen::VectorXd::Zero(9)), y(NJ), dy(NJ), tau(NJ) {
@@ -265,8 +264,8 @@ void solve_from_terms(const Eigen::MatrixXd & Mf, const Eigen::VectorXd & hf, co
     for (int r = 0; r < 3; ++r) wrench[r] = Mf.block<1, NJ>(r, 3).dot(ddy) + hf[r];
 }
 
-void swing_pose(const pin::Model & model, pin::Data & data, pin::FrameIndex frame, double * pose) {
-  const pin::SE3 & oMf = pin::updateFramePlacement(model, data, frame);
+void swing_pose(const Model & model, Data & data, pin::FrameIndex frame, double * pose) {
+  const pin::SE3 & oMf = zmp_stepper::frame_placement(model, data, frame);
   const auto & R = oMf.rotation();
   pose[0] = oMf.translation()[0];
   pose[1] = oMf.translation()[2];
@@ -275,9 +274,9 @@ void swing_pose(const pin::Model & model, pin::Data & data, pin::FrameIndex fram
 
 class Stepper {
  public:
-  Stepper(std::shared_ptr<Law> left, std::shared_ptr<Law> right, const pin::Model & left_floating,
-          const pin::Model & left_welded, int left_sole_f, int left_sole_w, const pin::Model & right_floating,
-          const pin::Model & right_welded, int right_sole_f, int right_sole_w, bool shared)
+  Stepper(std::shared_ptr<Law> left, std::shared_ptr<Law> right, const Model & left_floating,
+          const Model & left_welded, int left_sole_f, int left_sole_w, const Model & right_floating,
+          const Model & right_welded, int right_sole_f, int right_sole_w, bool shared)
       : laws_{std::move(left), std::move(right)},
         plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w),
                 Plant(right_floating, right_welded, right_sole_f, right_sole_w)},
@@ -313,7 +312,7 @@ class Stepper {
     const State x = load(x_in);
     Plant & p = plant(side);
     p.load(x.data());
-    pin::forwardKinematics(p.welded, p.wdata, p.y);
+    zmp_stepper::forward_kinematics(p.welded, p.wdata, p.y);
     double pose[3];
     swing_pose(p.welded, p.wdata, p.sole_welded, pose);
     return pose[1];
@@ -341,9 +340,9 @@ class Stepper {
       return std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count() / n;
     };
     py::dict out;
-    out["crba"] = time([&] { pin::crba(law.model, law.data, law.q9, pin::Convention::WORLD); });
-    out["nonlinear_effects"] = time([&] { pin::nonLinearEffects(law.model, law.data, law.q9, law.v9); });
-    out["aba"] = time([&] { pin::aba(p.welded, p.wdata, p.y, p.dy, p.tau, pin::Convention::WORLD); });
+    out["crba"] = time([&] { zmp_stepper::crba(law.model, law.data, law.q9); });
+    out["nonlinear_effects"] = time([&] { zmp_stepper::nonlinear_effects(law.model, law.data, law.q9, law.v9); });
+    out["aba"] = time([&] { zmp_stepper::aba(p.welded, p.wdata, p.y, p.dy, p.tau); });
     Vec6 ddy;
     double wrench[3];
     out["cholesky_solve"] = time([&] { solve_from_terms(law.data.M, law.data.nle, tau, ddy, wrench); });
@@ -398,7 +397,7 @@ class Stepper {
     Plant & p = plant(side);
     p.load(x.data());
     p.tau = tau;
-    ddy = pin::aba(p.welded, p.wdata, p.y, p.dy, p.tau, pin::Convention::WORLD);
+    ddy = zmp_stepper::aba(p.welded, p.wdata, p.y, p.dy, p.tau);
     fill(x, ddy, sddot, k);
   }
 
@@ -437,8 +436,8 @@ class Stepper {
         p.q9[3 + i] = x[Y0 + i];
         p.v9[3 + i] = x[DY0 + i];
       }
-      pin::crba(p.floating, p.fdata, p.q9, pin::Convention::WORLD);
-      pin::nonLinearEffects(p.floating, p.fdata, p.q9, p.v9);
+      zmp_stepper::crba(p.floating, p.fdata, p.q9);
+      zmp_stepper::nonlinear_effects(p.floating, p.fdata, p.q9, p.v9);
       solve_from_terms(p.fdata.M, p.fdata.nle, out.tau, ddy, out.wrench);
       swing_pose(p.floating, p.fdata, p.sole_floating, out.pose);
     }
@@ -489,36 +488,36 @@ PYBIND11_MODULE(_stepper, m) {
   py::register_exception<Singular>(m, "Singular", PyExc_ArithmeticError);
   py::register_exception<ModelError>(m, "ModelError", PyExc_ValueError);
 
-  py::class_<pin::Model>(m, "Model", "A Pinocchio model rebuilt in this extension from `native.model_spec`.")
+  py::class_<Model>(m, "Model", "A Pinocchio model rebuilt in this extension from `native.model_spec`.")
       .def(py::init(&build_model), py::arg("joints"), py::arg("frames"), py::arg("armature"), py::arg("gravity"))
-      .def_property_readonly("nq", [](const pin::Model & model) { return model.nq; })
-      .def_property_readonly("nv", [](const pin::Model & model) { return model.nv; })
-      .def("crba", [](const pin::Model & model, const Eigen::VectorXd & q) {
-            pin::Data data(model);
-            pin::crba(model, data, q, pin::Convention::WORLD);
+      .def_property_readonly("nq", [](const Model & model) { return model.nq; })
+      .def_property_readonly("nv", [](const Model & model) { return model.nv; })
+      .def("crba", [](const Model & model, const Eigen::VectorXd & q) {
+            Data data(model);
+            zmp_stepper::crba(model, data, q);
             Eigen::MatrixXd M = data.M;
             M.triangularView<Eigen::StrictlyLower>() = M.transpose().triangularView<Eigen::StrictlyLower>();
             return M;
           })
-      .def("nonlinear_effects", [](const pin::Model & model, const Eigen::VectorXd & q, const Eigen::VectorXd & v) {
-            pin::Data data(model);
-            return Eigen::VectorXd(pin::nonLinearEffects(model, data, q, v));
+      .def("nonlinear_effects", [](const Model & model, const Eigen::VectorXd & q, const Eigen::VectorXd & v) {
+            Data data(model);
+            return Eigen::VectorXd(zmp_stepper::nonlinear_effects(model, data, q, v));
           })
-      .def("aba", [](const pin::Model & model, const Eigen::VectorXd & q, const Eigen::VectorXd & v,
+      .def("aba", [](const Model & model, const Eigen::VectorXd & q, const Eigen::VectorXd & v,
                      const Eigen::VectorXd & tau) {
-            pin::Data data(model);
-            return Eigen::VectorXd(pin::aba(model, data, q, v, tau, pin::Convention::WORLD));
+            Data data(model);
+            return Eigen::VectorXd(zmp_stepper::aba(model, data, q, v, tau));
           })
-      .def("frame_placement", [](const pin::Model & model, const Eigen::VectorXd & q, int frame) {
+      .def("frame_placement", [](const Model & model, const Eigen::VectorXd & q, int frame) {
             if (frame < 0 || frame >= model.nframes) throw std::out_of_range("frame index out of range");
-            pin::Data data(model);
-            pin::forwardKinematics(model, data, q);
-            return Eigen::Matrix4d(pin::updateFramePlacement(model, data, static_cast<pin::FrameIndex>(frame))
+            Data data(model);
+            zmp_stepper::forward_kinematics(model, data, q);
+            return Eigen::Matrix4d(zmp_stepper::frame_placement(model, data, static_cast<pin::FrameIndex>(frame))
                                        .toHomogeneousMatrix());
           });
 
   py::class_<Law, std::shared_ptr<Law>>(m, "Law", "Eqs. 17-29 for one stance side (`controller.NativeLaw`).")
-      .def(py::init<const pin::Model &, const Eigen::MatrixXd &, double, double, double, double, double>(),
+      .def(py::init<const Model &, const Eigen::MatrixXd &, double, double, double, double, double>(),
            py::arg("model"), py::arg("stack"), py::arg("zmp_start"), py::arg("zmp_slope"), py::arg("nu"),
            py::arg("epsilon"), py::arg("singular_tol"))
       .def("command", [](Law & law, const Arr & x) {
@@ -545,8 +544,8 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readonly("finite", &StepResult::finite, "whether every value of x is finite");
 
   py::class_<Stepper>(m, "Stepper", "Grid samples and RK4 steps of the closed loop, both stance sides.")
-      .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const pin::Model &, const pin::Model &, int, int,
-                    const pin::Model &, const pin::Model &, int, int, bool>(),
+      .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const Model &, const Model &, int, int,
+                    const Model &, const Model &, int, int, bool>(),
            py::arg("left").none(false), py::arg("right").none(false), py::arg("left_floating"), py::arg("left_welded"),
            py::arg("left_sole_floating"), py::arg("left_sole_welded"), py::arg("right_floating"),
            py::arg("right_welded"), py::arg("right_sole_floating"), py::arg("right_sole_welded"), py::arg("shared"))

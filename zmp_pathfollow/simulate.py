@@ -232,7 +232,7 @@ def resolve_route(route: str | None) -> str:
             _NATIVE_NOTICE_GIVEN = True
             logging.getLogger("zmp_pathfollow").warning(
                 "zmp_pathfollow: the C++ extension is not built; simulating on the numpy reference route "
-                "(about 20x slower)")
+                "(about 10x slower)")
         return "reference"
     if route not in ROUTES:
         raise OptionError(f"must be one of {ROUTES}, got {route!r}", option="route", value=route)

@@ -49,7 +49,7 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="gait designs to time (default 1: one takes seconds)")
     p.add_argument("--no-design", action="store_true", help="skip the gait design timing")
     p.add_argument("--reference", action="store_true",
-                   help="also time the role-ordered numpy reference route (about 6 s per walk)")
+                   help="also time the role-ordered numpy reference route (about 2 s per 10-step walk)")
     p.add_argument("--steps", type=_positive_int, default=bench.WALK_STEPS, metavar="N",
                    help=f"steps per benchmark walk (default {bench.WALK_STEPS})")
     p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE", help="gait file (default: shipped)")
