@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from zmp_pathfollow import bench
+from zmp_pathfollow import bench, native
 from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.cli import bench as cli
 from zmp_pathfollow.errors import OptionError
@@ -27,6 +27,8 @@ ISSUE_KEYS = {"rtf_continuous", "rtf_sampled", "us_per_step_continuous", "us_per
 @pytest.fixture(scope="module")
 def quick() -> bench.BenchResult:
     pytest.importorskip("mujoco", exc_type=ImportError)
+    if not native.AVAILABLE:
+        pytest.skip("the benchmark times the native route: the C++ extension is not built")
     return bench.run_benchmark(repeats=1, with_design=False, steps=1)
 
 

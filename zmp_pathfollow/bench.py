@@ -483,6 +483,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
         raise GaitError(f"the gait has no stable periodic orbit to benchmark on (failed: {failed})",
                         path=gait.source)
     peer.require_mujoco()  # after the inputs' checks: a bad input is named as such with or without MuJoCo
+    native.require()  # the benchmark times the native route
     sdot = orbit.sdot_after_impact
     warm = initial_state_on_path(gait, sdot=sdot)
     simulate(plant, controller, warm, steps=1, dt=DT)  # first calls (imports, caches) before any timing
