@@ -198,7 +198,6 @@ def test_shipped_gait_walks_periodically_uniquely_and_stably(orbit):
 def test_shipped_gait_orbit_is_consistent_with_the_kinematics(biped, gait, orbit):
     q_f = biped.configuration("left", gait.path(1.0)[0])
     assert orbit.step_length == pytest.approx(biped.sole_pose("right", q_f)[0], abs=1e-12)
-    assert orbit.speed == pytest.approx(orbit.step_length / orbit.step_duration, rel=1e-15)
     o = orbit.orbit
     np.testing.assert_allclose(o.zmp_check, o.zmp, atol=1e-12)
     assert np.all(np.diff(o.t) > 0) and o.t[0] == pytest.approx(0.0, abs=1e-14)

@@ -329,6 +329,8 @@ def test_a_gait_the_analysis_cannot_take_is_a_design_failure_with_both_diagnosti
     (["--step-length", "0.4", "--zmp-travel", "0.5"],
      "error: --zmp-travel: a ZMP travel of 0.5 m does not fit between -0.04 and 0.18 m on the sole"),
     (["--step-length", "0.4", "--max-iter", "0"], "error: --max-iter must be >= 1, got 0"),
+    # a sweep refuses a bad setting before it prints its first step length
+    (["--sweep", "0.3", "0.4", "--mu", "0"], "error: --mu: mu = 0.0 must be positive"),
 ])
 def test_a_design_error_names_its_option(args, expected, capsys):
     assert design_cli.main(args) == 2

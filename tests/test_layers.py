@@ -59,10 +59,18 @@ def test_every_module_has_a_layer():
 
 
 def _private_attributes(path: Path) -> list[str]:
-    """`module._name` uses of the package's modules imported whole (`from . import analysis`)."""
+    """`module._name` uses of the package's modules imported whole (`from . import analysis`,
+    `from zmp_pathfollow import design`, `import zmp_pathfollow.simulate as sim`)."""
     tree = ast.parse(path.read_text())
-    modules = {a.asname or a.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
-               and node.level > 0 and not node.module for a in node.names}
+    modules = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and ((node.level > 0 and not node.module)
+                                                 or node.module == "zmp_pathfollow"):
+            modules |= {a.asname or a.name for a in node.names}  # from . import x / from zmp_pathfollow import x
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("zmp_pathfollow."):
+            modules |= {a.asname or a.name for a in node.names}  # from zmp_pathfollow.cli import design
+        elif isinstance(node, ast.Import):
+            modules |= {a.asname for a in node.names if a.asname and a.name.startswith("zmp_pathfollow.")}
     return [f"{node.value.id}.{node.attr}" for node in ast.walk(tree)
             if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in modules
             and node.attr.startswith("_") and node.value.id != "_stepper"]

@@ -208,3 +208,14 @@ def test_phase_plane_draws_every_impact_jump_under_one_legend_entry(walk):
         before, after = walk.log.step == k, walk.log.step == k + 1
         assert np.asarray(line.get_xdata()) == pytest.approx([walk.log.s[before][-1], walk.log.s[after][0]])
         assert np.asarray(line.get_ydata()) == pytest.approx([walk.log.ds[before][-1], walk.log.ds[after][0]])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_failing_samples_non_finite_zmp_leaves_the_error_panels_scale_to_the_finite_errors(walk, bad):
+    """The sample where a walk fails is logged; with R_z = 0 its ZMP is NaN or ±inf. The panel still
+    draws, scaled to the largest finite error (3 × 3e-6 m here), not to 1e-12 or an error."""
+    zmp = np.array(walk.log.zmp, dtype=float)
+    zmp[-1] = bad
+    log = SimpleNamespace(**{**vars(walk.log), "zmp": zmp})
+    ax = plots.zmp(log, walk.steps, RobotDescription()).axes[1]
+    assert ax.get_ylim()[1] == pytest.approx(3.0 * 1e-4 * 0.03)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers_gait import ik_gait
-from helpers_native import ROUTES
+from helpers_native import ROUTES, needs_native
 
 from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.controller import Controller
@@ -489,3 +489,41 @@ except DependencyError as exc:
     assert p.stderr.splitlines() == [
         "zmp_pathfollow: the C++ extension is not built; simulating on the numpy reference route (about 10x slower)"]
     assert p.stdout.count("\n") == 1 and "zmp_pathfollow._stepper" in p.stdout and "route='reference'" in p.stdout
+
+
+def test_settings_and_keyword_settings_together_are_refused_naming_both(plant, controller):
+    init = initial_state_on_path(controller.gait, sdot=1.5)
+    with pytest.raises(OptionError, match=r"settings: given both in settings and as keywords \(dt, mu\)"):
+        simulate(plant, controller, init, steps=1, dt=5e-4, mu=0.5, settings=SimulationSettings())
+
+
+@needs_native
+def test_both_routes_count_the_same_right_hand_sides():
+    """`rhs_evaluations` counts the same work on both routes (4 per grid step, 1 per touchdown sample,
+    4 per re-integration of the touchdown search, each recomputing its first stage)."""
+    plant, gait = Biped(), load_gait(DEFAULT_GAIT)
+    init = initial_state_on_path(gait, sdot=1.6)
+    ref, fast = (simulate(plant, Controller(plant, gait), init, steps=2, route=route)
+                 for route in ("reference", "native"))
+    assert ref.rhs_evaluations == fast.rhs_evaluations > 4 * len(ref.log)
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_a_gait_given_in_on_step_drives_the_next_step(plant, route):
+    """`on_step` may hand the controller another gait: the next step follows it exactly as a walk
+    started from the same post-impact state with that gait does."""
+    first, second = ik_gait(), ik_gait(zmp_start=-0.03, zmp_end=0.08)
+    ctrl = Controller(plant, first)
+
+    def swap(record):
+        ctrl.gait = second
+
+    init = initial_state_on_path(first, sdot=1.5)
+    swapped = simulate(plant, ctrl, init, steps=2, on_step=swap, route=route)
+    imp = swapped.steps[0].impact
+    again = simulate(plant, Controller(plant, second),
+                     InitialState(imp.new_side, imp.q, imp.dq, 0.0, imp.sdot, imp.stance_x), steps=1, route=route)
+    assert swapped.status == again.status == "walking"
+    assert swapped.steps[1].duration == pytest.approx(again.steps[0].duration, abs=1e-12)
+    assert swapped.steps[1].sdot_before_impact == pytest.approx(again.steps[0].sdot_before_impact, abs=1e-12)
+    assert swapped.steps[1].max_zmp_error == pytest.approx(again.steps[0].max_zmp_error, abs=1e-13)

@@ -237,7 +237,7 @@ Arr tau_array(const Vec6 & tau) {
   return out;
 }
 
-// A grid sample as Python sees it (`native.SampleResult`): the command and the plant's wrench and swing sole.
+// A grid sample as Python sees it (`_stepper.SampleResult`): the command and the plant's wrench and swing sole.
 struct SampleResult {
   Arr tau;
   double sddot, f_x, f_z, m_y, sole_x, sole_z, pitch;
@@ -246,7 +246,7 @@ struct SampleResult {
         sole_x(s.pose[0]), sole_z(s.pose[1]), pitch(s.pose[2]) {}
 };
 
-// A grid sample and the RK4 step from it (`native.StepResult`): the new state and whether it is finite.
+// A grid sample and the RK4 step from it (`_stepper.StepResult`): the new state and whether it is finite.
 struct StepResult : SampleResult {
   Arr x;
   bool finite;
@@ -378,7 +378,6 @@ class Stepper {
       throw std::invalid_argument("a held command needs tau with 6 values");
     return Eigen::Map<const Vec6>(hold_tau->data());
   }
-
 
   // xdot at x with (tau, sddot) from the law (`control`) or as given; the plant's yddot by a Cholesky
   // solve on the law's M_f, h_f when plant and controller share one model and the law was just

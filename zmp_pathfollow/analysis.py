@@ -262,7 +262,7 @@ class ReturnMap:
     dynamics: PathDynamics
     impact: ImpactMap
     A: np.ndarray
-    I: np.ndarray  # noqa: E741 (the docstring's I(s))
+    I: np.ndarray
     Phi: float
     Psi: float
     delta: float
@@ -548,9 +548,7 @@ def orbit_samples(biped: Biped, gait: Gait, rmap: ReturnMap, side: str, samples:
     dyn = path_dynamics(biped, gait, side, s)
     grid = rmap.grid
     w0 = rmap.delta ** 2 * rmap.w_star
-    A_s = grid.interpolate(rmap.A, s)
-    I_s = grid.interpolate(rmap.I, s)
-    w = np.exp(A_s) * (w0 + I_s)
+    w = rmap.w_at(w0, s)
     with np.errstate(invalid="ignore", divide="ignore"):
         inv_sdot_nodes = 1.0 / np.sqrt(rmap.w_from(w0))
         t = grid.interpolate(grid.cumulative @ inv_sdot_nodes, s)

@@ -87,7 +87,7 @@ class Gait:
 
     def zmp(self, s: float | np.ndarray) -> float | np.ndarray:
         """l_d(s) = start + (end - start) s [m]."""
-        return self.zmp_start + (self.zmp_end - self.zmp_start) * s
+        return self.zmp_start + self.zmp_slope * s
 
     def path_sdot(self, dq: np.ndarray, s: float = 0.0) -> float:
         """ṡ minimising |q̇ - q_d'(s) ṡ|² (eq. 32): q_d'(s)ᵀ q̇ / |q_d'(s)|²."""

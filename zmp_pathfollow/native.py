@@ -41,10 +41,12 @@ DISABLE_ENV = "ZMP_PATHFOLLOW_NATIVE"
 
 try:
     if os.environ.get(DISABLE_ENV) == "0":
-        raise ImportError(f"{DISABLE_ENV}=0")
+        raise ImportError(f"disabled by {DISABLE_ENV}=0")
     from . import _stepper
-except ImportError:  # built without a C++ compiler (the extension is optional)
+    _UNAVAILABLE = ""
+except ImportError as exc:  # not built (no C++ compiler, or its compile failed): the extension is optional
     _stepper = None
+    _UNAVAILABLE = str(exc)
 
 #: Whether the C++ extension is built: the native route needs it, the reference route does not.
 AVAILABLE = _stepper is not None
@@ -67,9 +69,10 @@ Singular = _stepper.Singular if AVAILABLE else _NeverRaised
 def require() -> None:
     """Raise `DependencyError` (one line) when the extension is not built."""
     if not AVAILABLE:
-        raise DependencyError("the native route needs the C++ extension zmp_pathfollow._stepper, which this "
-                              "installation lacks (no C++17 compiler at install time); reinstall with one, "
-                              "or use route='reference'", dependency="zmp_pathfollow._stepper")
+        raise DependencyError(f"the native route needs the C++ extension zmp_pathfollow._stepper, which is not "
+                              f"available ({_UNAVAILABLE}); reinstall with a C++17 compiler (pip install -v shows "
+                              f"why a build left it out), or simulate on route='reference'",
+                              dependency="zmp_pathfollow._stepper")
 
 
 _AXES = {"JointModelRX": "RX", "JointModelRY": "RY", "JointModelRZ": "RZ",

@@ -20,6 +20,7 @@ from .description import RobotDescription, other_side
 from .errors import OptionError
 from .gait import Gait
 from .model import Biped
+from .simulate import DEFAULT_DT
 
 #: PD gains of the peer's joint loop [N·m/rad, N·m·s/rad].
 PEER_KP = 200.0
@@ -77,7 +78,7 @@ def mujoco_model(urdf: str | Path, dt: float, integrator: str = "RK4"):
 
 
 def mujoco_pd_walk(gait: Gait, step_duration: float, urdf: str | Path | None = None,
-                   description: RobotDescription | None = None, steps: int = 10, dt: float = 1e-3,
+                   description: RobotDescription | None = None, steps: int = 10, dt: float = DEFAULT_DT,
                    integrator: str = "RK4") -> PeerTiming:
     """Time MuJoCo stepping the biped at 1/dt Hz under a PD loop that follows the gait's joint path."""
     mujoco = require_mujoco()

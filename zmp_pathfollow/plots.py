@@ -135,7 +135,9 @@ def zmp(log: SimulationLog, steps: Sequence[StepRecord], robot: RobotDescription
                     label=r"$|l - l_d(s)|$")
     ax_err.axhline(ZMP_ERROR_FLOOR, color="0.35", lw=0.8, ls=":",
                    label=f"exact zero (drawn at {ZMP_ERROR_FLOOR:.0e} m)")
-    ax_err.set_ylim(ZMP_ERROR_FLOOR / 3.0, max(1e-12, 3.0 * float(np.max(error))) if error.size else 1e-12)
+    # a failing sample's ZMP may be NaN or ±inf (R_z = 0): the scale is set by the finite errors
+    finite = error[np.isfinite(error)]
+    ax_err.set_ylim(ZMP_ERROR_FLOOR / 3.0, max(1e-12, 3.0 * float(np.max(finite))) if finite.size else 1e-12)
     ax_err.set_xlabel("time [s]")
     ax_err.set_ylabel("ZMP error [m]")
     ax_err.legend(loc="upper right", fontsize=8, ncol=2)

@@ -13,15 +13,15 @@ the plant still integrated by RK4 at `dt`; the control clock restarts at each to
 switch triggers the controller). Ground reaction, ZMP and the failure checks are evaluated at the
 grid samples from the plant's own wrench at its own q̈.
 
-Routes (`route`): "native" (the default) integrates the same equations in the native coordinates of
-the stance models re-rooted at the stance sole (`StanceModel`): x = (0, 0, 0, y, 0, 0, 0, ẏ, s, ṡ)
-with y = S q, each grid sample and its RK4 step one call of the C++ extension (`native`): one crba
-and one nonLinearEffects per controller evaluation feed the law, the ground wrench, the swing sole and,
-when the plant's model equals the controller's, the plant's ÿ (Cholesky); a plant with other dynamics
-gets its ÿ from its own welded stance model's ABA and its wrench from its own terms. Role order only
-in the log (converted once, at the end) and at impacts. "reference" is the role-ordered numpy route
-(`Controller.command`, `Biped.support`, Cholesky). `tests/test_fastpath.py` shows the two agree to
-round-off, step by step.
+Routes (`route`): "native" (the default when the C++ extension is built) integrates the same
+equations in the native coordinates of the stance models re-rooted at the stance sole
+(`StanceModel`): x = (0, 0, 0, y, 0, 0, 0, ẏ, s, ṡ) with y = S q, each grid sample and its RK4 step
+one call of the C++ extension (`native`): one crba and one nonLinearEffects per controller
+evaluation feed the law, the ground wrench, the swing sole and, when the plant's model equals the
+controller's, the plant's ÿ (Cholesky); a plant with other dynamics gets its ÿ from its own welded
+stance model's ABA and its wrench from its own terms. Role order only in the log (converted once, at
+the end) and at impacts. "reference" is the role-ordered numpy route (`Controller.command`,
+`Biped.support`, Cholesky). `tests/test_fastpath.py` shows the two agree to round-off, step by step.
 
 Touchdown: the swing sole origin's height z (flat landing: z is the sole's height) crosses 0 while
 descending, once the swing sole has risen above `lift_height` (or at once for a start with s > 0 and
@@ -222,8 +222,9 @@ _NATIVE_NOTICE_GIVEN = False
 
 
 def resolve_route(route: str | None) -> str:
-    """The route a run takes: `route` as asked, or for None the native route when the C++ extension is
-    built and the reference route otherwise (said once per process, in one line on the package's logger)."""
+    """The route a run takes: `route` as asked (one of `ROUTES`, as `SimulationSettings` checks), or
+    for None the native route when the C++ extension is built and the reference route otherwise (said
+    once per process, in one line on the package's logger)."""
     global _NATIVE_NOTICE_GIVEN
     if route is None:
         if native.AVAILABLE:
@@ -234,8 +235,6 @@ def resolve_route(route: str | None) -> str:
                 "zmp_pathfollow: the C++ extension is not built; simulating on the numpy reference route "
                 "(about 10x slower)")
         return "reference"
-    if route not in ROUTES:
-        raise OptionError(f"must be one of {ROUTES}, got {route!r}", option="route", value=route)
     if route == "native":
         native.require()
     return route
@@ -359,7 +358,10 @@ class ReferenceIntegrator:
         (M, h) at x given as `terms` or formed here."""
         q, dq = x[:6], x[6:12]
         tau, sddot = self.controller.command(side, q, dq, x[12], x[13]) if hold is None else hold
-        M, h = self.plant.stance_model(side).terms(q, dq)[:2] if terms is None else terms
+        if terms is None:
+            M, h, _, _ = self.plant.stance_model(side).terms(q, dq)
+        else:
+            M, h = terms
         ddq = solve_spd(M, tau - h)
         self.evaluations += 1
         dx = np.empty(14)
@@ -404,7 +406,8 @@ class ReferenceIntegrator:
 
     def swing_height(self, side: str, x: np.ndarray) -> float:
         """Height of the swing sole origin [m] (plant kinematics)."""
-        return float(self.plant.stance_model(side).swing_sole(x[:6], x[6:12])[0][1])
+        pose, _ = self.plant.stance_model(side).swing_sole(x[:6], x[6:12])
+        return float(pose[1])
 
 
 class NativeIntegrator:
@@ -800,7 +803,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         dt, control_rate, mu, max_step_time, log_every, lift_height, scuff_tolerance, touchdown_window,
             route: the fields of `SimulationSettings`, used when `settings` is None.
         on_step: called with each `StepRecord` as soon as its impact is computed (progress).
-        settings: every run setting at once (then the keyword settings above are ignored).
+        settings: every run setting at once (then the keyword settings above must keep their defaults).
 
     `route` (`ROUTES`): "native" integrates in the stance models' native coordinates, one C++ call
     around Pinocchio per grid sample and RK4 step (`native`); "reference" in role order through
@@ -809,10 +812,17 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
     """
     if not steps >= 1:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
+    given = dict(dt=dt, control_rate=control_rate, mu=mu, max_step_time=max_step_time, log_every=log_every,
+                 lift_height=lift_height, scuff_tolerance=scuff_tolerance, touchdown_window=touchdown_window,
+                 route=route)
     if settings is None:
-        settings = SimulationSettings(dt=dt, control_rate=control_rate, mu=mu, max_step_time=max_step_time,
-                                      log_every=log_every, lift_height=lift_height, scuff_tolerance=scuff_tolerance,
-                                      touchdown_window=touchdown_window, route=route)
+        settings = SimulationSettings(**given)
+    else:
+        defaults = SimulationSettings()
+        both = [name for name, value in given.items() if value != getattr(defaults, name)]
+        if both:
+            raise OptionError(f"given both in settings and as keywords ({', '.join(both)}): pass one of them",
+                              option="settings", value=both)
     return Run.create(plant, controller, settings).walk(initial, steps, on_step)
 
 

@@ -133,8 +133,10 @@ def _check(args: argparse.Namespace) -> None:
         raise DesignError(f"--eigenvalue-max must be in (0, 1), got {args.eigenvalue_max}")
     for value in ((args.sweep or [args.step_length]) if args.speed is None else []):
         design.check_request(value, None, args.degree)
+        _settings(args, value, None)  # every setting's own check, before any output
     if args.speed is not None:
         design.check_request(None, args.speed, args.degree)
+        _settings(args, None, args.speed)
     check_output_file(args.out, "--out")
     check_output_dir(args.out_dir, "--out-dir")
 
