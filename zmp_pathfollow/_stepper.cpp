@@ -237,21 +237,50 @@ Arr tau_array(const Vec6 & tau) {
   return out;
 }
 
-// A grid sample as Python sees it (`_stepper.SampleResult`): the command and the plant's wrench and swing sole.
-struct SampleResult {
-  Arr tau;
-  double sddot, f_x, f_z, m_y, sole_x, sole_z, pitch;
-  explicit SampleResult(const Sample & s)
-      : tau(tau_array(s.tau)), sddot(s.sddot), f_x(s.wrench[0]), f_z(s.wrench[1]), m_y(s.wrench[2]),
-        sole_x(s.pose[0]), sole_z(s.pose[1]), pitch(s.pose[2]) {}
-};
+// The results Python reads: struct sequences (the C type of os.stat_result), tuples with named fields,
+// so that each field is read by name at the cost of a tuple item (a pybind11 property costs 3x more,
+// and the loop reads a dozen fields per grid sample).
+#define ZMP_SAMPLE_FIELDS                                                 \
+  {"tau", "tau_y, the command in native order [N m]"},                  \
+  {"sddot", "s double dot [1/s^2]"},                                    \
+  {"f_x", "ground force F_x on the stance foot [N]"},                   \
+  {"f_z", "ground force F_z on the stance foot [N]"},                   \
+  {"m_y", "ground moment M_y at the stance sole [N m]"},                \
+  {"sole_x", "swing sole x relative to the stance sole [m]"},           \
+  {"sole_z", "swing sole height [m]"},                                  \
+  {"pitch", "swing sole pitch [rad]"}
+PyStructSequence_Field sample_fields[] = {ZMP_SAMPLE_FIELDS, {nullptr, nullptr}};
+PyStructSequence_Field step_fields[] = {ZMP_SAMPLE_FIELDS,
+                                        {"x", "the native state after the RK4 step"},
+                                        {"finite", "whether every value of x is finite"},
+                                        {nullptr, nullptr}};
+#undef ZMP_SAMPLE_FIELDS
+PyStructSequence_Desc sample_desc = {"zmp_pathfollow._stepper.SampleResult",
+                                     "A grid sample: command, plant wrench at the stance sole, swing sole.",
+                                     sample_fields, 8};
+PyStructSequence_Desc step_desc = {"zmp_pathfollow._stepper.StepResult",
+                                   "A grid sample and the RK4 step from it.", step_fields, 10};
+PyTypeObject * sample_type = nullptr;
+PyTypeObject * step_type = nullptr;
 
-// A grid sample and the RK4 step from it (`_stepper.StepResult`): the new state and whether it is finite.
-struct StepResult : SampleResult {
-  Arr x;
-  bool finite;
-  StepResult(const Sample & s, Arr x_new, bool is_finite) : SampleResult(s), x(std::move(x_new)), finite(is_finite) {}
-};
+// The sample's fields into a new result of `type` (SampleResult or StepResult, whose last two are set by the caller).
+PyObject * new_result(PyTypeObject * type, const Sample & s) {
+  PyObject * r = PyStructSequence_New(type);
+  if (r == nullptr) throw py::error_already_set();
+  PyStructSequence_SetItem(r, 0, tau_array(s.tau).release().ptr());
+  const double values[] = {s.sddot, s.wrench[0], s.wrench[1], s.wrench[2], s.pose[0], s.pose[1], s.pose[2]};
+  for (int i = 0; i < 7; ++i) PyStructSequence_SetItem(r, 1 + i, PyFloat_FromDouble(values[i]));
+  return r;
+}
+
+py::object sample_result(const Sample & s) { return py::reinterpret_steal<py::object>(new_result(sample_type, s)); }
+
+py::object step_result(const Sample & s, Arr x_new, bool finite) {
+  PyObject * r = new_result(step_type, s);
+  PyStructSequence_SetItem(r, 8, x_new.release().ptr());
+  PyStructSequence_SetItem(r, 9, PyBool_FromLong(finite));
+  return py::reinterpret_steal<py::object>(r);
+}
 
 // yddot = M_y^-1 (tau - h_y) from M_f (upper triangle) and h_f of a floating-model evaluation at this
 // state, and the ground wrench (F_x, F_z, M_y) = M_f[:3, 3:] yddot + h_f[:3] if `wrench` is given.
@@ -284,25 +313,25 @@ class Stepper {
 
   // The grid sample at x (controller or held command, the plant's yddot, wrench and swing sole),
   // then one RK4 step of length h from x.
-  StepResult advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
+  py::object advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
                      double hold_sddot) {
     Sample sample;
     Arr out(NX);
     const bool finite = sample_and_step(side, load(x_in), h, mode, hold_tau, hold_sddot, sample, out.mutable_data());
-    return StepResult(sample, out, finite);
+    return step_result(sample, out, finite);
   }
 
   // The grid sample alone.
-  SampleResult sample(int side, const Arr & x_in, int mode, const std::optional<Arr> & hold_tau, double hold_sddot) {
+  py::object sample(int side, const Arr & x_in, int mode, const std::optional<Arr> & hold_tau, double hold_sddot) {
     const State x = load(x_in);
     Sample s;
     State k1;
     grid_sample(side, x, mode, hold_tau, hold_sddot, s, k1);
-    return SampleResult(s);
+    return sample_result(s);
   }
 
   // One RK4 step of length h from x, its first stage recomputed as `advance` computes it.
-  StepResult step(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
+  py::object step(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
                   double hold_sddot) {
     return advance(side, x_in, h, mode, hold_tau, hold_sddot);
   }
@@ -529,18 +558,11 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readonly("last_scale", &Law::last_scale)
       .def_readonly("last_s", &Law::last_s);
 
-  py::class_<SampleResult>(m, "SampleResult", "A grid sample: command, plant wrench at the stance sole, swing sole.")
-      .def_readonly("tau", &SampleResult::tau, "tau_y, the command in native order [N m]")
-      .def_readonly("sddot", &SampleResult::sddot, "s double dot [1/s^2]")
-      .def_readonly("f_x", &SampleResult::f_x, "ground force F_x [N]")
-      .def_readonly("f_z", &SampleResult::f_z, "ground force F_z [N]")
-      .def_readonly("m_y", &SampleResult::m_y, "ground moment M_y at the stance sole [N m]")
-      .def_readonly("sole_x", &SampleResult::sole_x, "swing sole x relative to the stance sole [m]")
-      .def_readonly("sole_z", &SampleResult::sole_z, "swing sole height [m]")
-      .def_readonly("pitch", &SampleResult::pitch, "swing sole pitch [rad]");
-  py::class_<StepResult, SampleResult>(m, "StepResult", "A grid sample and the RK4 step from it.")
-      .def_readonly("x", &StepResult::x, "the native state after the step")
-      .def_readonly("finite", &StepResult::finite, "whether every value of x is finite");
+  sample_type = PyStructSequence_NewType(&sample_desc);
+  step_type = PyStructSequence_NewType(&step_desc);
+  if (sample_type == nullptr || step_type == nullptr) throw py::error_already_set();
+  m.attr("SampleResult") = py::reinterpret_borrow<py::object>(reinterpret_cast<PyObject *>(sample_type));
+  m.attr("StepResult") = py::reinterpret_borrow<py::object>(reinterpret_cast<PyObject *>(step_type));
 
   py::class_<Stepper>(m, "Stepper", "Grid samples and RK4 steps of the closed loop, both stance sides.")
       .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const Model &, const Model &, int, int,
