@@ -465,7 +465,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
                   with_design: bool = True, steps: int = WALK_STEPS, with_reference: bool = False,
                   progress: Callable[[str], None] | None = None) -> BenchResult:
     """Measure every timing of the module docstring in one process; `with_reference` also times the
-    role-ordered numpy route (`simulate(..., route="reference")`), about 20 times slower."""
+    role-ordered numpy route (`simulate(..., route="reference")`), about 10 times slower."""
     if repeats < 1:
         raise OptionError(f"must be >= 1, got {repeats}", option="repeats", value=repeats)
     if design_repeats < 1:
