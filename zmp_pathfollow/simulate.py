@@ -270,8 +270,7 @@ class SimulationSettings:
             rate = self.control_rate
             if not rate > 0.0:
                 raise OptionError(f"must be positive, got {rate}", option="control_rate", value=rate)
-            ratio = 1.0 / (rate * self.dt)
-            n_hold = int(round(ratio))
+            ratio, n_hold = 1.0 / (rate * self.dt), self.n_hold
             if n_hold < 1 or abs(ratio - n_hold) > 1e-9 * ratio:
                 raise OptionError(f"the control period 1/{rate} s is not an integer multiple of dt = {self.dt} s "
                                   f"(ratio {ratio:.9g}); choose dt dividing the period", option="control_rate",
