@@ -44,7 +44,7 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
     assert c.status == s.status == "walking" and c.steps == s.steps == 1
     # the timed walks are the gait's periodic orbit (they start on it): one step lasts the analytic period
     orbit = analyse(Biped(), load_gait(DEFAULT_GAIT))
-    assert c.simulated_time == pytest.approx(orbit.step_duration, abs=1e-4)
+    assert c.simulated_time == pytest.approx(orbit.step_duration, rel=1e-6)
     # ...and the 1 kHz zero-order hold shifts it slightly (its ZMP error is ~1e-4 m, not round-off)
     assert s.simulated_time == pytest.approx(orbit.step_duration, rel=2e-3) and s.simulated_time != c.simulated_time
     # the JSON carries the measured objects' numbers under the issue's names

@@ -133,7 +133,7 @@ def test_vectorised_configurations_equal_row_by_row(biped, rng):
         np.testing.assert_allclose(biped.configurations(side, q, sx), ref, rtol=0, atol=1e-13)
 
 
-def test_native_path_stack_is_the_signed_path_and_its_derivatives(rng):
+def test_path_stack_is_the_signed_path_and_its_derivatives(rng):
     gait = ik_gait()
     stack = native.path_stack(gait)
     for s in rng.uniform(0.0, 1.0, size=5):
