@@ -114,8 +114,17 @@ def test_welded_aba_equals_cholesky_and_floating_kkt(biped, rng, side):
         lam = stance.native_wrench(_native9(q), _native9(dq), np.concatenate((np.zeros(3), ddy)))[:3]
         np.testing.assert_allclose(lam, support.wrench(ddq_chol), rtol=1e-10, atol=1e-8)
         np.testing.assert_allclose(lam, lam_kkt, rtol=1e-9, atol=1e-7)
-        # planar rows of the sole Jacobian are x, z, pitch: the KKT route is a real third route
-        assert PLANAR_ROWS == (0, 2, 4)
+        # the KKT route is a real third route only if the sole Jacobian's planar rows are (ẋ, ż, ω_y):
+        # they must be the central difference of the sole's planar pose along a random velocity
+        q_f = biped.configuration(side, q)
+        v_f = rng.normal(size=biped.model.nv)
+        eps = 1e-6
+        rate = (biped.sole_pose(side, q_f + eps * v_f) - biped.sole_pose(side, q_f - eps * v_f)) / (2 * eps)
+        np.testing.assert_allclose(biped.sole_jacobian(side, q_f) @ v_f, rate, rtol=0, atol=1e-8)
+        pin.computeJointJacobians(biped.model, biped.data, q_f)
+        full = pin.getFrameJacobian(biped.model, biped.data, biped.model.getFrameId(f"{side}_sole"), _LWA)
+        out_of_plane = [r for r in range(6) if r not in PLANAR_ROWS]
+        np.testing.assert_array_equal(full[out_of_plane], 0.0)
 
 
 @pytest.mark.parametrize("side", SIDES)
