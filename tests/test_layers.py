@@ -19,7 +19,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("native",),
     ("controller", "impact"),
     ("analysis", "simulate"),
-    ("design", "peer", "plots", "viz"),
+    ("design", "peer", "plots", "poincare", "viz"),
     ("walk", "bench"),
     ("cli",),
 )

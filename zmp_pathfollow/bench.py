@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import analysis, design, native, peer
+from . import analysis, design, native, peer, poincare
 from .controller import Controller
 from .description import SIDES
 from .errors import GaitError, OptionError
@@ -71,8 +71,6 @@ DESIGN_STEP_LENGTH = 0.4
 DESIGN_ZMP_TRAVEL = 0.12
 #: Calls per timing sample of a micro-benchmark.
 _MICRO_CALLS = 2000
-#: Log thinning of the Poincaré map evaluation: only the first sample and the touchdown are logged.
-_POINCARE_LOG_EVERY = 10 ** 9
 
 
 @dataclass(frozen=True)
@@ -451,13 +449,12 @@ def design_seconds(biped: Biped, repeats: int) -> tuple[float, str]:
     return wall, "feasible" if result.feasible else "infeasible"
 
 
-def poincare_step_ms(plant: Biped, controller: Controller, gait: Gait, sdot: float, repeats: int) -> float:
-    """Median time of one full-order Poincaré map evaluation: post-impact state to the next impact [ms]."""
-    init = initial_state_on_path(gait, sdot=sdot)
-    wall, _, result = _median_wall(
-        lambda: simulate(plant, controller, init, steps=1, dt=DT, log_every=_POINCARE_LOG_EVERY), max(repeats, 3))
-    if result.status != "walking":
-        raise OptionError(f"the Poincaré step failed: {result.failure}", option="gait")
+def poincare_step_ms(plant: Biped, controller: Controller, orbit: analysis.OrbitAnalysis, repeats: int) -> float:
+    """Median time of one full-order Poincaré map evaluation, `poincare.step_map` from the analytic
+    orbit's post-impact point to the next impact [ms]."""
+    z = poincare.orbit_point(controller, orbit)
+    settings = SimulationSettings(dt=DT)
+    wall, _, _ = _median_wall(lambda: poincare.step_map(plant, controller, z, settings=settings), max(repeats, 3))
     return wall * 1e3
 
 
@@ -501,7 +498,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     me = median_peer(gait, duration, steps, "Euler", repeats)
     say("return map and Poincaré step")
     rmap = return_map_ms(plant, gait, repeats)
-    pstep = poincare_step_ms(plant, controller, gait, sdot, repeats)
+    pstep = poincare_step_ms(plant, controller, orbit, repeats)
     reference = None
     if with_reference:
         say("reference route")

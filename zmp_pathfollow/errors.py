@@ -67,3 +67,12 @@ class DependencyError(ZmpPathfollowError):
     def __init__(self, message: str, *, dependency: str | None = None):
         self.dependency = dependency
         super().__init__(message)
+
+
+class PoincareError(ZmpPathfollowError):
+    """The full-order Poincaré map cannot be evaluated or its fixed point found: `reason` says which
+    (a simulator failure reason, "no_orbit" or "no_convergence")."""
+
+    def __init__(self, message: str, *, reason: str | None = None):
+        self.reason = reason
+        super().__init__(message)
