@@ -340,3 +340,11 @@ def test_control_rate_runs_the_sampled_data_controller(tmp_path):
     assert report["settings"]["control_rate"] == 500.0
     assert 1e-6 < report["steps"][0]["max_zmp_error"] < 0.01
     assert_bad_input(run_cli("--control-rate", "300"), "--control-rate", "multiple of dt")
+
+
+@pytest.mark.parametrize("rate", ["1", "1e-6"])
+def test_a_control_rate_slower_than_one_control_per_step_is_refused(rate):
+    """The orbit's step lasts 0.952 s: one control per second or per 11 days would hold a single
+    command over a whole step (1e-6 Hz passed the multiple-of-dt check before)."""
+    assert_bad_input(run_cli("--control-rate", rate, "--steps", "1"), "--control-rate",
+                     "longer than the gait's step (0.9519 s)", "at least one control per step")

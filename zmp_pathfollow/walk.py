@@ -440,6 +440,21 @@ def format_step(st: sim.StepRecord) -> str:
             f"min Fz = {st.min_normal_force:.0f} N, impact {'ok' if st.impact_admissible else 'NOT admissible'}")
 
 
+def check_control_period(control_rate: float | None, orbit: OrbitAnalysis) -> None:
+    """Refuse (`OptionError` on --control-rate) a sampled-data controller slower than one control per
+    step: its period may not exceed the orbit's step duration (or, without an orbit, the longest step
+    the simulator allows), since the law would then hold one command across a whole step."""
+    if control_rate is None:
+        return
+    period = 1.0 / control_rate
+    step = orbit.step_duration if math.isfinite(orbit.step_duration) else sim.DEFAULT_MAX_STEP_TIME
+    if period > step:
+        what = "the gait's step" if math.isfinite(orbit.step_duration) else "the longest step allowed"
+        raise OptionError(f"{control_rate:g} Hz controls once every {period:.4g} s, longer than {what} "
+                          f"({step:.4g} s): at least one control per step is needed", option="--control-rate",
+                          value=control_rate)
+
+
 def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutcome:
     """Validate, load, analyse, simulate and report one walk (nothing is written here)."""
     options.validate()
@@ -448,6 +463,7 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
     # A gait far from walking makes the analysis divide by zero; its conditions report that, once.
     with np.errstate(all="ignore"):
         orbit = analyse(biped, gait, side=options.side, mu=options.mu)
+    check_control_period(options.control_rate, orbit)
     sdot0 = options.sdot0 if options.sdot0 is not None else default_sdot0(biped, gait, orbit, options.mu)
     # The plant and the controller are separate model instances, so the controller cannot read the
     # plant's state from shared Pinocchio data (docs/method.md, "The simulator").
