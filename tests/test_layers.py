@@ -17,7 +17,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("gait",),
     ("model",),
     ("native",),
-    ("controller", "impact"),
+    ("controller", "disturbance", "impact"),
     ("analysis", "simulate"),
     ("design", "peer", "plots", "poincare", "viz"),
     ("walk", "bench"),

@@ -58,6 +58,7 @@ from scipy.optimize import brentq
 from . import native
 from .controller import Controller
 from .description import SIDES
+from .disturbance import Push, PushRecord, push_jump
 from .errors import ControlError, OptionError
 from .gait import Gait
 from .impact import DEFAULT_MU, ImpactResult, impact
@@ -188,7 +189,7 @@ class SimulationResult:
     """`status` "walking" (all steps done) or "fell" (`failure` says why); `final` the state after the
     last impact (None if the run failed); `wall_time` [s] and `rhs_evaluations` (right-hand sides
     evaluated, the same count on both routes: each touchdown re-integration recomputes its first RK4
-    stage)."""
+    stage); `disturbances` the pushes as they happened (`disturbance.PushRecord`)."""
 
     status: str
     failure: Failure | None
@@ -199,6 +200,7 @@ class SimulationResult:
     control_rate: float | None
     wall_time: float
     rhs_evaluations: int
+    disturbances: tuple[PushRecord, ...] = ()
 
     @property
     def sdot_before_impact(self) -> np.ndarray:
@@ -248,7 +250,8 @@ class SimulationSettings:
     sampled-data mode, whose period must be an integer multiple of `dt`; `mu` friction coefficient of
     the stance foot and the impact; `max_step_time` [s]; `log_every` log one grid sample in so many;
     `lift_height` [m], `scuff_tolerance` [m] and `touchdown_window` [-] of the touchdown rules;
-    `route` ("native", "reference", or None for the native route when it is built).
+    `route` ("native", "reference", or None for the native route when it is built); `pushes`
+    impulses on the torso that only the plant feels (`disturbance.Push`).
     """
 
     dt: float = DEFAULT_DT
@@ -260,6 +263,7 @@ class SimulationSettings:
     scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE
     touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW
     route: str | None = None
+    pushes: tuple[Push, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -277,6 +281,10 @@ class SimulationSettings:
                                   value=rate)
         if self.route is not None and self.route not in ROUTES:
             raise OptionError(f"must be one of {ROUTES}, got {self.route!r}", option="route", value=self.route)
+        pushes = tuple(self.pushes)
+        if not all(isinstance(p, Push) for p in pushes):
+            raise OptionError("must be a sequence of disturbance.Push", option="pushes", value=self.pushes)
+        object.__setattr__(self, "pushes", pushes)
 
     @property
     def n_hold(self) -> int | None:
@@ -348,6 +356,12 @@ class ReferenceIntegrator:
     def roles_tau(self, tau: np.ndarray) -> np.ndarray:
         """τ in role order from the right-hand side's τ (rows or one vector)."""
         return tau
+
+    def jump_velocity(self, x: np.ndarray, dq_jump: np.ndarray) -> np.ndarray:
+        """x with the joint velocities jumped by `dq_jump` (role order), s and ṡ as they are."""
+        x = x.copy()
+        x[6:12] += dq_jump
+        return x
 
     # -- dynamics -----------------------------------------------------------------------------
     def derivative(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None,
@@ -454,6 +468,12 @@ class NativeIntegrator:
     def roles_tau(self, tau: np.ndarray) -> np.ndarray:
         """τ in role order from τ_y (rows or one vector)."""
         return StanceModel.from_native(tau)
+
+    def jump_velocity(self, x: np.ndarray, dq_jump: np.ndarray) -> np.ndarray:
+        """x with the joint velocities jumped by `dq_jump` (role order), s and ṡ as they are."""
+        x = x.copy()
+        x[native.DY0:native.DY0 + 6] += StanceModel.to_native(dq_jump)
+        return x
 
     def _singular(self, side: str) -> ControlError:
         return self._laws[_SIDE_INDEX[side]].singular()
@@ -640,6 +660,7 @@ class Run:
         self.integrator = integrator
         self.monitor = ContactMonitor(plant, settings)
         self.log = LogRecorder()
+        self.pushes: list[PushRecord] = []
         self.step = 0
         self.t = 0.0
 
@@ -668,6 +689,7 @@ class Run:
         armed = False
         hold = None
         prev = None
+        pending = sorted((p for p in settings.pushes if p.step == self.step), key=lambda p: p.s)
         k = 0
         while True:
             self.t = t_start + k * dt
@@ -699,13 +721,47 @@ class Run:
             if not out.finite:
                 raise self.fail("non_finite", f"non-finite state after the RK4 step from t = {self.t:.6f} s",
                                 self.t + dt)
-            prev = (x, hold, self.t)
-            x = out.x
+            prev = (x, hold, self.t, dt)
+            x_next = out.x
+            while pending and float(x_next[si]) >= pending[0].s:  # s crosses a push's s in this grid step
+                x_next, prev = self.push(side, pending.pop(0), prev, x_next)
+            x = x_next
             k += 1
 
-    def locate_touchdown(self, side: str, x_prev: np.ndarray, hold) -> float:
-        """h in [0, dt] where the RK4 step of length h from x_prev puts the swing sole at z = 0."""
-        integ, dt = self.integrator, self.settings.dt
+    def push(self, side: str, push: Push, prev: tuple, x_end: np.ndarray) -> tuple[np.ndarray, tuple]:
+        """Apply `push` inside the step from `prev` = (x, hold, t, length) to `x_end` where s crosses push.s:
+        the crossing by Brent's method on the re-integrated s(h), the jump of the joint velocities there
+        (`disturbance.push_jump`, the plant's model), then the rest of the step. Returns the state at
+        the step's end and the new start of what remains of it (for the touchdown search). A zero
+        impulse is recorded and changes nothing (the step is not split: the undisturbed run, bit for bit)."""
+        integ, si = self.integrator, self.integrator.S_INDEX
+        x0, hold, t0, length = prev
+
+        def gap(h: float) -> float:
+            return float(integ.step(side, x0, h, hold).x[si]) - push.s
+
+        try:
+            h = 0.0 if float(x0[si]) >= push.s else brentq(gap, 0.0, length, xtol=TOUCHDOWN_XTOL,
+                                                             rtol=4 * np.finfo(float).eps, maxiter=200)
+            x_p = integ.step(side, x0, h, hold).x if h > 0.0 else x0
+            q, dq = integ.roles(x_p)
+            dq_jump, ground = push_jump(self.plant, side, q, dq, push.impulse)
+            self.pushes.append(PushRecord(push=push, time=t0 + h, s=float(x_p[si]), stance_side=side, q=q, dq=dq,
+                                          dq_jump=dq_jump, ground_impulse=ground))
+            if not any(push.impulse):
+                return x_end, prev
+            x_p = integ.jump_velocity(x_p, dq_jump)
+            rest = integ.step(side, x_p, length - h, hold)
+        except ControlError as exc:
+            raise self.fail("control_singular", str(exc)) from None
+        if not rest.finite:
+            raise self.fail("non_finite", f"non-finite state after the push at t = {t0 + h:.6f} s", t0 + length)
+        return rest.x, (x_p, hold, t0 + h, length - h)
+
+    def locate_touchdown(self, side: str, x_prev: np.ndarray, hold, dt: float) -> float:
+        """h in [0, dt] where the RK4 step of length h from x_prev puts the swing sole at z = 0 (dt the
+        length of the step from x_prev: the grid's, or what a push left of it)."""
+        integ = self.integrator
 
         def height(h: float) -> float:
             return integ.swing_height(side, integ.step(side, x_prev, h, hold).x)
@@ -717,11 +773,12 @@ class Run:
         return brentq(height, 0.0, dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
 
     def touchdown(self, side: str, prev: tuple, stance_x: float, t_start: float) -> tuple[StepRecord, np.ndarray]:
-        """The touchdown inside the RK4 step from `prev` = (x, hold, t): its state, last checks and impact."""
+        """The touchdown inside the RK4 step from `prev` = (x, hold, t, length): its state, last checks and
+        impact."""
         integ, monitor = self.integrator, self.monitor
-        x_prev, hold_prev, t_prev = prev
+        x_prev, hold_prev, t_prev, length = prev
         try:
-            h = self.locate_touchdown(side, x_prev, hold_prev)
+            h = self.locate_touchdown(side, x_prev, hold_prev, length)
             x = integ.step(side, x_prev, h, hold_prev).x if h > 0.0 else x_prev
             self.t = t_prev + h
             out = integ.sample(side, x, hold_prev)
@@ -782,7 +839,7 @@ class Run:
         return SimulationResult(status="walking" if failure is None else "fell", failure=failure,
                                 log=self.log.freeze(integ, self.plant), steps=tuple(records), final=final,
                                 dt=self.settings.dt, control_rate=self.settings.control_rate, wall_time=wall,
-                                rhs_evaluations=integ.evaluations)
+                                rhs_evaluations=integ.evaluations, disturbances=tuple(self.pushes))
 
 
 def simulate(plant: Biped, controller: Controller, initial: InitialState, steps: int = 10,
@@ -791,7 +848,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
              lift_height: float = DEFAULT_LIFT_HEIGHT, scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE,
              touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW,
              on_step: Callable[[StepRecord], None] | None = None, route: str | None = None,
-             settings: SimulationSettings | None = None) -> SimulationResult:
+             pushes: tuple[Push, ...] = (), settings: SimulationSettings | None = None) -> SimulationResult:
     """Walk `steps` steps of the controller's gait on `plant` from `initial` (module docstring).
 
     Args:
@@ -800,7 +857,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         initial: the start (`initial_state_on_path`).
         steps: number of steps (single support and impact) to walk.
         dt, control_rate, mu, max_step_time, log_every, lift_height, scuff_tolerance, touchdown_window,
-            route: the fields of `SimulationSettings`, used when `settings` is None.
+            route, pushes: the fields of `SimulationSettings`, used when `settings` is None.
         on_step: called with each `StepRecord` as soon as its impact is computed (progress).
         settings: every run setting at once (then the keyword settings above must keep their defaults).
 
@@ -813,7 +870,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
     given = dict(dt=dt, control_rate=control_rate, mu=mu, max_step_time=max_step_time, log_every=log_every,
                  lift_height=lift_height, scuff_tolerance=scuff_tolerance, touchdown_window=touchdown_window,
-                 route=route)
+                 route=route, pushes=tuple(pushes))
     if settings is None:
         settings = SimulationSettings(**given)
     else:

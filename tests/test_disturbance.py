@@ -1,0 +1,177 @@
+"""Pushes on the torso, felt by the plant only: the velocity jump against the floating-base impulse
+problem and the momentum it adds (round-off), the crossing located where s reaches the push's s, a
+zero push changing nothing bit for bit, both routes alike, and bad pushes refused."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from helpers_native import ROUTES, needs_native
+
+from zmp_pathfollow import Biped, Controller
+from zmp_pathfollow.analysis import analyse
+from zmp_pathfollow.disturbance import Push, push_jump, torso_com_jacobian
+from zmp_pathfollow.errors import OptionError
+from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+from zmp_pathfollow.simulate import Run, SimulationSettings, initial_state_on_path, simulate
+
+FORWARD = Push(step=1, s=0.5, impulse=(13.0, 0.0))
+
+
+@pytest.fixture(scope="module")
+def gait():
+    return load_gait(DEFAULT_GAIT)
+
+
+@pytest.fixture(scope="module")
+def start(gait):
+    return initial_state_on_path(gait, sdot=analyse(Biped(), gait).sdot_after_impact)
+
+
+def _state(gait, rng):
+    s = rng.uniform(0.1, 0.9)
+    qd, dqd, _ = gait.path(s)
+    return qd + rng.normal(size=6) * 0.02, dqd * rng.uniform(1.0, 2.0) + rng.normal(size=6) * 0.1
+
+
+def _com(biped: Biped, q_f: np.ndarray) -> np.ndarray:
+    pin.forwardKinematics(biped.model, biped.data, q_f)
+    placement = biped.data.oMi[1]
+    return (placement.translation + placement.rotation @ biped.model.inertias[1].lever)[[0, 2]]
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_the_jump_is_the_floating_base_impulse_problems_with_the_stance_sole_held(biped, gait, rng, side):
+    """M_f Δv = J_tᵀ P + J_cᵀ Λ, J_c Δv = 0 solved as one KKT system on the floating model (an
+    independent route) gives the reduced model's Δq̇ = M⁻¹ J_tᵀ P and the ground impulse Λ."""
+    for _ in range(3):
+        q, dq = _state(gait, rng)
+        P = rng.normal(size=2) * 10.0
+        dq_jump, ground = push_jump(biped, side, q, dq, P)
+        q_f = biped.configuration(side, q)
+        Mf = pin.crba(biped.model, biped.data, q_f)
+        Mf = np.triu(Mf) + np.triu(Mf, 1).T
+        Jc, Jt = biped.sole_jacobian(side, q_f), torso_com_jacobian(biped, q_f)
+        kkt = np.block([[Mf, -Jc.T], [Jc, np.zeros((3, 3))]])
+        solution = np.linalg.solve(kkt, np.r_[Jt.T @ P, np.zeros(3)])
+        np.testing.assert_allclose(dq_jump, solution[:9][biped.joint_indices(side)], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ground, solution[9:], rtol=0, atol=1e-11)
+
+
+def test_the_torso_com_jacobian_is_the_derivative_of_the_torso_com(biped, gait, rng):
+    q, _ = _state(gait, rng)
+    q_f = biped.configuration("left", q)
+    v = rng.normal(size=biped.model.nv)
+    eps = 1e-6
+    rate = (_com(biped, q_f + eps * v) - _com(biped, q_f - eps * v)) / (2 * eps)
+    np.testing.assert_allclose(torso_com_jacobian(biped, q_f) @ v, rate, rtol=0, atol=1e-9)
+
+
+def test_the_push_adds_its_impulse_and_the_grounds_to_the_robots_momentum(biped, gait, rng):
+    """Linear momentum jumps by P + (Λ_x, Λ_z); angular momentum about the stance sole origin by the
+    moment of P at the torso CoM plus Λ_My ((r × F)_y = r_z F_x - r_x F_z)."""
+    q, dq = _state(gait, rng)
+    P = np.array([13.0, -4.0])
+    dq_jump, ground = push_jump(biped, "left", q, dq, P)
+    fs, after = biped.floating_state("left", q, dq), biped.floating_state("left", q, dq + dq_jump)
+    model, data = biped.model, biped.data
+    mass = pin.computeTotalMass(model)
+
+    def momenta(v_f):
+        pin.computeCentroidalMomentum(model, data, fs.q_f, v_f)
+        c, p = data.com[0][[0, 2]], np.array(data.hg.linear)[[0, 2]]
+        return p, data.hg.angular[1] + c[1] * p[0] - c[0] * p[1]
+
+    (p0, l0), (p1, l1) = momenta(fs.v_f), momenta(after.v_f)
+    np.testing.assert_allclose(p1 - p0, P + ground[:2], rtol=0, atol=1e-11)
+    r = _com(biped, fs.q_f)
+    assert l1 - l0 == pytest.approx(r[1] * P[0] - r[0] * P[1] + ground[2], abs=1e-11)
+    assert mass == pytest.approx(39.0)
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_a_push_jumps_the_joint_velocities_where_s_crosses_its_s(gait, start, route):
+    result = simulate(Biped(), Controller(Biped(), gait), start, steps=3, pushes=(FORWARD,), route=route)
+    assert result.status == "walking", result.failure
+    (record,) = result.disturbances
+    assert record.push is FORWARD and record.stance_side == "right"  # step 1 stands on the right
+    assert record.s == pytest.approx(0.5, abs=1e-12)
+    t0, t1 = result.steps[1].t_start, result.steps[1].t_start + result.steps[1].duration
+    assert t0 < record.time < t1
+    dq_jump, ground = push_jump(Biped(), "right", record.q, record.dq, FORWARD.impulse)
+    np.testing.assert_allclose(record.dq_jump, dq_jump, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(record.ground_impulse, ground, rtol=0, atol=1e-12)
+    assert record.ground_impulse[1] == pytest.approx(-1.57, abs=0.01)  # the issue's "about -1.6 N·s"
+    # across the push the logged joint rates jump by about Δq̇ (one grid step holds the push)
+    log = result.log
+    k = int(np.searchsorted(log.t, record.time))
+    np.testing.assert_allclose(log.dq[k] - log.dq[k - 1], dq_jump, atol=0.05 * np.abs(dq_jump).max())
+    # the push speeds the walk up: the next impact is faster than the orbit's
+    assert result.steps[1].sdot_before_impact > result.steps[0].sdot_before_impact + 0.5
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_the_jump_changes_the_joint_rates_only_never_s_or_sdot(biped, gait, rng, route):
+    """The controller's states do not jump: on both layouts the jump adds Δq̇ (role order) to q̇ alone."""
+    integ = Run.create(biped, Controller(biped, gait), SimulationSettings(route=route)).integrator
+    q, dq = _state(gait, rng)
+    x = integ.enter(q, dq, 0.4, 1.3)
+    delta = rng.normal(size=6)
+    jumped = integ.jump_velocity(x, delta)
+    q1, dq1 = integ.roles(jumped)
+    np.testing.assert_array_equal(q1, q)
+    np.testing.assert_allclose(dq1, dq + delta, rtol=0, atol=1e-15)
+    si = integ.S_INDEX
+    assert (jumped[si], jumped[si + 1]) == (0.4, 1.3) and x is not jumped
+
+
+@needs_native
+@pytest.mark.parametrize("control_rate", [None, 500.0])
+def test_both_routes_walk_the_same_pushed_walk(gait, start, control_rate):
+    fast, ref = (simulate(Biped(), Controller(Biped(), gait), start, steps=3, pushes=(FORWARD,), route=route,
+                          control_rate=control_rate) for route in ("native", "reference"))
+    assert fast.status == ref.status == "walking"
+    assert fast.disturbances[0].time == pytest.approx(ref.disturbances[0].time, abs=1e-13)
+    np.testing.assert_allclose(fast.disturbances[0].dq_jump, ref.disturbances[0].dq_jump, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast.log.q, ref.log.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.sdot_before_impact, ref.sdot_before_impact, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_a_zero_push_is_recorded_and_changes_nothing_bit_for_bit(gait, start, route):
+    plain = simulate(Biped(), Controller(Biped(), gait), start, steps=2, route=route)
+    zero = simulate(Biped(), Controller(Biped(), gait), start, steps=2, route=route,
+                    pushes=(Push(step=0, s=0.3, impulse=(0.0, 0.0)),))
+    assert len(zero.disturbances) == 1 and not zero.disturbances[0].dq_jump.any()
+    for name in ("t", "q", "dq", "s", "ds", "tau", "zmp", "reaction"):
+        np.testing.assert_array_equal(getattr(zero.log, name), getattr(plain.log, name), err_msg=name)
+
+
+def test_a_backward_push_at_mid_step_makes_the_robot_fall_back_and_keeps_the_log(gait, start):
+    result = simulate(Biped(), Controller(Biped(), gait), start, steps=3,
+                      pushes=(Push(step=1, s=0.5, impulse=(-8.0, 0.0)),))
+    assert result.status == "fell" and result.failure.reason == "fell_back" and result.failure.step == 1
+    assert len(result.disturbances) == 1 and result.log.t[-1] > result.disturbances[0].time
+
+
+def test_a_push_in_a_step_not_walked_is_not_applied(gait, start):
+    result = simulate(Biped(), Controller(Biped(), gait), start, steps=1, pushes=(Push(step=5, s=0.5,
+                                                                                      impulse=(10.0, 0.0)),))
+    assert result.status == "walking" and result.disturbances == ()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(step=-1, s=0.5, impulse=(1.0, 0.0)), "step index must be an integer >= 0"),
+    (dict(step=1.5, s=0.5, impulse=(1.0, 0.0)), "step index must be an integer >= 0"),
+    (dict(step=0, s=1.5, impulse=(1.0, 0.0)), r"path parameter must lie in \[0, 1\]"),
+    (dict(step=0, s=0.5, impulse=(np.nan, 0.0)), "finite"),
+    (dict(step=0, s=0.5, impulse=(1.0,)), r"\(P_x, P_z\)"),
+])
+def test_a_push_that_cannot_happen_is_refused_naming_what(kwargs, message):
+    with pytest.raises(OptionError, match=message):
+        Push(**kwargs)
+
+
+def test_pushes_must_be_push_objects():
+    with pytest.raises(OptionError, match="pushes: must be a sequence of disturbance.Push"):
+        SimulationSettings(pushes=((1, 0.5, (1.0, 0.0)),))

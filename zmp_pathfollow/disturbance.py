@@ -1,0 +1,103 @@
+"""Disturbances that only the plant feels (the controller never sees them): pushes on the torso.
+
+`Push`: an impulse P = (P_x, P_z) [N·s] on the torso at its centre of mass, at the instant the path
+parameter of step k crosses s. It is impulsive with the stance foot held: on the single-support
+model the joint velocities jump by
+
+    Δq̇ = M⁻¹ J_tᵀ P,
+
+M the 6×6 single-support mass matrix and J_t = J_t,f T the planar position Jacobian of the torso
+CoM (J_t,f on the floating model, T the map q̇ ↦ q̇_f that keeps the stance sole still), and the
+ground takes the impulse Λ = (Λ_x, Λ_z, Λ_My) that keeps the foot still: the base rows of
+M_f T Δq̇ = J_t,fᵀ P + J_cᵀ Λ. Λ may pull (Λ_z < 0): a real push lasts tens of milliseconds, over
+which the foot's weight-bearing force absorbs it, so that is no failure in itself; the contact checks
+after the push judge the foot. The controller's s and ṡ do not jump.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import OptionError
+from .model import Biped
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: The floating model's root joint carries the torso (the URDF's root link).
+_TORSO_JOINT = 1
+
+
+@dataclass(frozen=True)
+class Push:
+    """An impulse `impulse` = (P_x, P_z) [N·s] on the torso CoM when step `step` (0-based) reaches s."""
+
+    step: int
+    s: float
+    impulse: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.step, (int, np.integer)) and self.step >= 0):
+            raise OptionError(f"a push's step index must be an integer >= 0, got {self.step!r}", option="push",
+                              value=self.step)
+        if not 0.0 <= self.s <= 1.0:
+            raise OptionError(f"a push's path parameter must lie in [0, 1], got {self.s}", option="push",
+                              value=self.s)
+        impulse = tuple(float(v) for v in self.impulse)
+        if len(impulse) != 2 or not all(np.isfinite(impulse)):
+            raise OptionError(f"a push's impulse is (P_x, P_z) in N·s, finite, got {self.impulse!r}", option="push",
+                              value=self.impulse)
+        object.__setattr__(self, "impulse", impulse)
+
+
+@dataclass(frozen=True)
+class PushRecord:
+    """A push as it happened: `push`, its `time` [s] and the path parameter `s` there (the crossing),
+    the state just before it (`q`, `dq`, role order, `stance_side`), the joint-velocity jump `dq_jump`
+    [rad/s] (role order) and the `ground_impulse` (Λ_x, Λ_z, Λ_My) [N·s, N·s, N·m·s] the stance foot
+    took to stay still."""
+
+    push: Push
+    time: float
+    s: float
+    stance_side: str
+    q: np.ndarray
+    dq: np.ndarray
+    dq_jump: np.ndarray
+    ground_impulse: np.ndarray
+
+
+def torso_com_jacobian(biped: Biped, q_f: np.ndarray) -> np.ndarray:
+    """2×9 Jacobian of the torso CoM's world (x, z) on the floating model at q_f.
+
+    The CoM c sits at r = R c from the torso joint's origin; its velocity is v + ω × r, whose x and z
+    components are v_x + ω_y r_z and v_z - ω_y r_x in the sagittal plane.
+    """
+    model, data = biped.model, biped.data
+    pin.computeJointJacobians(model, data, q_f)
+    J = pin.getJointJacobian(model, data, _TORSO_JOINT, _LWA)
+    r = data.oMi[_TORSO_JOINT].rotation @ model.inertias[_TORSO_JOINT].lever
+    return np.vstack((J[0] + r[2] * J[4], J[2] - r[0] * J[4]))
+
+
+def push_jump(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, impulse: tuple[float, float]
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(Δq̇, Λ) of an impulse P on the torso CoM with the `side` sole held (module docstring).
+
+    Δq̇ = M⁻¹ J_tᵀ P on the single-support model; Λ from the floating model's base rows.
+    """
+    P = np.asarray(impulse, dtype=float)
+    fs = biped.floating_state(side, q, dq)
+    Jt_f = torso_com_jacobian(biped, fs.q_f)
+    support = biped.support(side, q, dq)
+    dq_jump = np.linalg.solve(support.M, (Jt_f @ fs.T).T @ P)
+    Mf = pin.crba(biped.model, biped.data, fs.q_f)
+    Mf = np.triu(Mf) + np.triu(Mf, 1).T
+    Jc = biped.sole_jacobian(side, fs.q_f)
+    base = slice(0, 3)
+    rhs = (Mf @ (fs.T @ dq_jump) - Jt_f.T @ P)[base]
+    ground = np.linalg.solve(Jc[:, base].T, rhs)
+    return dq_jump, ground
+
+
+__all__ = ["Push", "PushRecord", "push_jump", "torso_com_jacobian"]
