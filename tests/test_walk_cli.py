@@ -348,3 +348,29 @@ def test_a_control_rate_slower_than_one_control_per_step_is_refused(rate):
     command over a whole step (1e-6 Hz passed the multiple-of-dt check before)."""
     assert_bad_input(run_cli("--control-rate", rate, "--steps", "1"), "--control-rate",
                      "longer than the gait's step (0.9519 s)", "at least one control per step")
+
+
+def test_a_push_is_applied_recorded_in_the_json_and_said(tmp_path):
+    """`--push 0:0.5:6`: the report's `disturbances` holds the push as it happened, with the state before
+    it, the jump and the ground's impulse, equal to `disturbance.push_jump` at that state."""
+    from zmp_pathfollow.disturbance import push_jump
+    out = tmp_path / "push.json"
+    proc = run_cli("--steps", "2", "--push", "0:0.5:6", "--json", str(out))
+    assert proc.returncode in (0, 1), proc.stderr
+    assert "push in step 0 at s = 0.5000" in proc.stderr
+    (d,) = json.loads(out.read_text())["disturbances"]
+    assert (d["kind"], d["step"], d["impulse"], d["stance_side"]) == ("push", 0, [6.0, 0.0], "left")
+    assert d["s"] == pytest.approx(0.5, abs=1e-12) and d["time"] > 0.0
+    dq_jump, ground = push_jump(Biped(), "left", np.array(d["q"]), np.array(d["dq"]), (6.0, 0.0))
+    np.testing.assert_allclose(d["dq_jump"], dq_jump, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d["ground_impulse"], ground, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("push, words", [
+    ("1:0.5", ("--push", "expected K:S:PX[:PZ]")),
+    ("x:0.5:3", ("--push", "integer step")),
+    ("1:1.5:3", ("--push", "must lie in [0, 1]")),
+    ("9:0.5:3", ("--push", "step 9 is beyond the walk's 4 steps")),
+])
+def test_a_push_that_cannot_happen_is_one_line_with_exit_status_2(push, words):
+    assert_bad_input(run_cli("--steps", "4", "--push", push), *words)

@@ -25,6 +25,7 @@ from . import simulate as sim
 from .analysis import OrbitAnalysis, analyse
 from .controller import Controller, ControllerParams
 from .description import DEFAULT_URDF, ROLES, SIDES, other_side
+from .disturbance import Push, PushRecord
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, heel_toe_heights
@@ -93,7 +94,8 @@ class WalkOptions:
     `steps` [-] and `dt` [s] must be positive; `control_rate` [Hz] (None: the controller acts at every
     integration step) turns on the sampled-data mode; `initial_error` [rad] is the magnitude of the
     initial joint errors; `sdot0` [1/s] the initial ṡ (None: `default_sdot0`, a few percent off the
-    orbit's ṡ after impact); `mu` [-] the friction coefficient. Output paths are optional.
+    orbit's ṡ after impact); `mu` [-] the friction coefficient; `pushes` impulses on the torso that
+    only the plant feels (`disturbance.Push`, step index within `steps`). Output paths are optional.
     """
 
     gait: Path = DEFAULT_GAIT
@@ -108,6 +110,7 @@ class WalkOptions:
     json_path: Path | None = None
     plots_dir: Path | None = None
     html_path: Path | None = None
+    pushes: tuple[Push, ...] = ()
 
     def validate(self) -> None:
         """Raise `OptionError` naming the first unusable option; prepares the output directory."""
@@ -144,6 +147,10 @@ class WalkOptions:
             raise OptionError(f"must be positive, got {self.mu}", option="--mu", value=self.mu)
         if self.side not in SIDES:
             raise OptionError(f"must be one of {SIDES}, got {self.side!r}", option="--side", value=self.side)
+        for push in self.pushes:
+            if push.step >= self.steps:
+                raise OptionError(f"step {push.step} is beyond the walk's {self.steps} steps (0 to {self.steps - 1})",
+                                  option="--push", value=push.step)
         check_output_file(self.json_path, "--json")
         check_output_file(self.html_path, "--html")
         check_output_dir(self.plots_dir, "--plots")
@@ -233,6 +240,33 @@ class RunSettings:
 
 
 @dataclass(frozen=True)
+class DisturbanceReport:
+    """One disturbance as it happened (`kind` "push"): its `step`, `s`, `time` [s] and `impulse`
+    (P_x, P_z) [N·s]; the state just before it (`q`, `dq`, role order, `stance_side`), the joint-rate
+    jump `dq_jump` [rad/s] and the `ground_impulse` (Λ_x, Λ_z, Λ_My) the stance foot took."""
+
+    kind: str
+    step: int
+    s: float
+    time: float
+    impulse: tuple[float, float]
+    stance_side: str
+    q: tuple[float, ...]
+    dq: tuple[float, ...]
+    dq_jump: tuple[float, ...]
+    ground_impulse: tuple[float, float, float]
+
+
+def disturbance_report(record: PushRecord) -> DisturbanceReport:
+    """A push's record for the report."""
+    return DisturbanceReport(kind="push", step=int(record.push.step), s=float(record.s), time=float(record.time),
+                             impulse=tuple(record.push.impulse), stance_side=record.stance_side,
+                             q=tuple(map(float, record.q)), dq=tuple(map(float, record.dq)),
+                             dq_jump=tuple(map(float, record.dq_jump)),
+                             ground_impulse=tuple(map(float, record.ground_impulse)))
+
+
+@dataclass(frozen=True)
 class WalkReport:
     """The `--json` object: status, failure, steps, analytic orbit, gait path, and the run's settings."""
 
@@ -244,6 +278,7 @@ class WalkReport:
     urdf: str
     summary: WalkSummary
     settings: RunSettings
+    disturbances: tuple[DisturbanceReport, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (non-finite numbers become null)."""
@@ -427,7 +462,7 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
     """`simulate.simulate` with the walk's options; one progress line per step as it lands."""
     on_step = None if progress is None else (lambda record: progress(format_step(record)))
     return sim.simulate(plant, controller, initial, steps=options.steps, dt=options.dt,
-                        control_rate=options.control_rate, mu=options.mu, on_step=on_step)
+                        control_rate=options.control_rate, mu=options.mu, on_step=on_step, pushes=options.pushes)
 
 
 def format_step(st: sim.StepRecord) -> str:
@@ -476,6 +511,11 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
                  f"lambda = {orbit.eigenvalue:.4f}; start sdot = {sdot0:.4f} 1/s, "
                  f"joint errors {options.initial_error:g} rad")
     result = _simulate(plant, controller, initial, options, progress)
+    if progress is not None:
+        for r in result.disturbances:
+            progress(f"push in step {r.push.step} at s = {r.s:.4f} (t = {r.time:.4f} s): P = "
+                     f"({r.push.impulse[0]:+g}, {r.push.impulse[1]:+g}) N s, ground impulse "
+                     f"({r.ground_impulse[0]:+.3f}, {r.ground_impulse[1]:+.3f}) N s")
     steps = step_reports(tuple(result.steps), orbit)
     failure = None
     if result.failure is not None:
@@ -487,7 +527,8 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
         settings=RunSettings(steps=options.steps, dt=options.dt, control_rate=options.control_rate,
                              initial_error=options.initial_error,
                              initial_joint_error=tuple(float(v) for v in error), sdot0=float(sdot0),
-                             mu=options.mu, side=options.side))
+                             mu=options.mu, side=options.side),
+        disturbances=tuple(disturbance_report(r) for r in result.disturbances))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial)
 
 

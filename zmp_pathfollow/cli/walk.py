@@ -16,6 +16,7 @@ from pathlib import Path
 from zmp_pathfollow import walk
 from zmp_pathfollow.cli.parser import OneLineParser
 from zmp_pathfollow.description import DEFAULT_URDF
+from zmp_pathfollow.disturbance import Push
 from zmp_pathfollow.errors import ZmpPathfollowError
 from zmp_pathfollow.gait import DEFAULT_GAIT
 
@@ -50,6 +51,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--sdot0", type=float, default=None, metavar="PER_SECOND",
                    help="initial path rate ds/dt [1/s] (default: up to 12%% off the analytic orbit's rate "
                         "after impact, as far as the first step keeps half the orbit's margins)")
+    p.add_argument("--push", type=_push, action="append", default=[], metavar="K:S:PX[:PZ]",
+                   help="an impulse (PX, PZ) [N s] on the torso centre of mass when step K (0-based) reaches "
+                        "path parameter S in [0, 1]; felt by the plant only (repeatable)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the JSON report here")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG figures here")
     p.add_argument("--html", type=Path, default=None, metavar="FILE",
@@ -58,6 +62,21 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="replay the walk in a live meshcat viewer (prints its URL)")
     p.add_argument("--quiet", action="store_true", help="no progress lines and no summary")
     return p
+
+
+def _push(text: str) -> Push:
+    """K:S:PX[:PZ] -> `Push`; argparse reports a ValueError or ArgumentTypeError on one line."""
+    parts = text.split(":")
+    if len(parts) not in (3, 4):
+        raise argparse.ArgumentTypeError(f"expected K:S:PX[:PZ] (step, path parameter, impulse in N s), got {text!r}")
+    try:
+        step, s, impulse = int(parts[0]), float(parts[1]), tuple(float(v) for v in parts[2:])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer step and numbers in K:S:PX[:PZ], got {text!r}") from None
+    try:
+        return Push(step=step, s=s, impulse=impulse if len(impulse) == 2 else (impulse[0], 0.0))
+    except ZmpPathfollowError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc.args[0].split(': ', 1)[-1]}") from None
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -69,7 +88,7 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
     return walk.WalkOptions(
         gait=args.gait, urdf=args.urdf, steps=args.steps, dt=args.dt, control_rate=args.control_rate,
         initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,
-        html_path=args.html)
+        html_path=args.html, pushes=tuple(args.push))
 
 
 def _say(line: str) -> None:
