@@ -363,17 +363,17 @@ def test_touchdown_search_returns_the_ends_of_the_step_where_no_root_is_inside(p
     low = initial_state_on_path(gait, sdot=1.5, joint_error=-KNEE_ERROR)  # straight knees: swing sole in the floor
     x_low = integ.enter(low.q, low.dq, low.s, low.ds)
     assert integ.swing_height("left", x_low) < 0.0
-    assert run.locate_touchdown("left", x_low, None) == 0.0
+    assert run.locate_touchdown("left", x_low, None, dt) == 0.0
     mid = initial_state_on_path(gait, sdot=1.5, s=0.5)
     x_mid = integ.enter(mid.q, mid.dq, mid.s, mid.ds)
     assert integ.swing_height("left", integ.step("left", x_mid, dt, None).x) > 0.0
-    assert run.locate_touchdown("left", x_mid, None) == dt
+    assert run.locate_touchdown("left", x_mid, None, dt) == dt
     # the last grid step before the planned touchdown: a root strictly inside, at z = 0
     result = simulate(plant, controller, initial_state_on_path(gait, sdot=1.5), steps=1, route=route)
     t_touch = result.steps[0].duration
     k = int(t_touch // dt)
     x_prev = integ.enter(result.log.q[k], result.log.dq[k], result.log.s[k], result.log.ds[k])
-    h = run.locate_touchdown("left", x_prev, None)
+    h = run.locate_touchdown("left", x_prev, None, dt)
     assert 0.0 < h < dt and k * dt + h == pytest.approx(t_touch, abs=1e-12)
     assert abs(integ.swing_height("left", integ.step("left", x_prev, h, None).x)) < 1e-12
 
