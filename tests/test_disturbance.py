@@ -175,3 +175,61 @@ def test_a_push_that_cannot_happen_is_refused_naming_what(kwargs, message):
 def test_pushes_must_be_push_objects():
     with pytest.raises(OptionError, match="pushes: must be a sequence of disturbance.Push"):
         SimulationSettings(pushes=((1, 0.5, (1.0, 0.0)),))
+
+
+def test_a_perturbed_urdf_changes_the_chosen_links_inertial_and_nothing_else(tmp_path):
+    """Read back by yourdfpy (an independent URDF parser) and by Pinocchio: the torso's mass and inertia
+    scaled, its CoM moved by (dx, dz) in its frame, every other link as it was."""
+    import yourdfpy
+
+    from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+    out = perturbed_urdf(DEFAULT_URDF, [LinkChange("torso", mass_scale=1.1, com_shift=(0.02, -0.01)),
+                                        LinkChange("left_tibia", mass_scale=0.9, inertia_scale=1.2)],
+                         tmp_path / "plant.urdf")
+    before, after = (yourdfpy.URDF.load(str(p), load_meshes=False) for p in (DEFAULT_URDF, out))
+    for name, link in before.link_map.items():
+        new = after.link_map[name].inertial
+        if link.inertial is None:
+            assert new is None
+            continue
+        mass, inertia, com = link.inertial.mass, link.inertial.inertia, link.inertial.origin[:3, 3]
+        if name == "torso":
+            assert new.mass == pytest.approx(1.1 * mass, rel=1e-15)
+            np.testing.assert_allclose(new.inertia, 1.1 * inertia, rtol=1e-15)
+            np.testing.assert_allclose(new.origin[:3, 3], com + [0.02, 0.0, -0.01], rtol=0, atol=1e-15)
+        elif name == "left_tibia":
+            assert new.mass == pytest.approx(0.9 * mass, rel=1e-15)
+            np.testing.assert_allclose(new.inertia, 1.2 * inertia, rtol=1e-15)
+        else:
+            assert new.mass == mass and np.array_equal(new.inertia, inertia)
+            np.testing.assert_array_equal(new.origin, link.inertial.origin)
+    plant = Biped(out)
+    assert pin.computeTotalMass(plant.model) == pytest.approx(39.0 + 1.7 - 0.68, rel=1e-14)
+    np.testing.assert_allclose(plant.model.inertias[1].lever, [0.02, 0.0, 0.3125 - 0.01], rtol=0, atol=1e-15)
+
+
+def test_a_perturbed_urdf_names_the_link_it_cannot_change(tmp_path):
+    from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+    from zmp_pathfollow.errors import ModelError
+    with pytest.raises(ModelError, match="link 'tail' is missing") as info:
+        perturbed_urdf(DEFAULT_URDF, [LinkChange("tail", mass_scale=2.0)], tmp_path / "x.urdf")
+    assert info.value.element == "tail" and str(DEFAULT_URDF) in str(info.value)
+    with pytest.raises(OptionError, match="mass_scale of link 'torso' must be positive"):
+        LinkChange("torso", mass_scale=0.0)
+
+
+def test_a_plant_heavier_than_the_controllers_model_walks_off_its_orbit_with_a_real_zmp_error(gait, start,
+                                                                                              tmp_path):
+    """The controller keeps its 17 kg torso; the plant's is 10 % heavier with its CoM 2 cm forward: the
+    ZMP leaves l_d(s) by millimetres (the model error, not round-off) and the walk speeds up."""
+    from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+    plant = Biped(perturbed_urdf(DEFAULT_URDF, [LinkChange("torso", mass_scale=1.1, com_shift=(0.02, 0.0))],
+                                 tmp_path / "plant.urdf"))
+    same = simulate(Biped(), Controller(Biped(), gait), start, steps=2)
+    other = simulate(plant, Controller(Biped(), gait), start, steps=2)
+    assert same.status == other.status == "walking"
+    assert max(r.max_zmp_error for r in same.steps) < 1e-12 < 1e-3 < max(r.max_zmp_error for r in other.steps)
+    assert other.steps[1].sdot_before_impact > same.steps[1].sdot_before_impact

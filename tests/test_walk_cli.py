@@ -374,3 +374,16 @@ def test_a_push_is_applied_recorded_in_the_json_and_said(tmp_path):
 ])
 def test_a_push_that_cannot_happen_is_one_line_with_exit_status_2(push, words):
     assert_bad_input(run_cli("--steps", "4", "--push", push), *words)
+
+
+def test_the_plant_urdf_is_the_simulated_robot_and_the_report_says_so(tmp_path):
+    from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+    plant = perturbed_urdf(DEFAULT_URDF, [LinkChange("torso", mass_scale=1.1)], tmp_path / "plant.urdf")
+    out = tmp_path / "w.json"
+    proc = run_cli("--steps", "1", "--quiet", "--plant-urdf", str(plant), "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(out.read_text())
+    assert report["settings"]["plant_urdf"] == str(plant) and report["urdf"] == str(DEFAULT_URDF)
+    assert report["steps"][0]["max_zmp_error"] > 1e-4  # the controller's model is not the plant
+    assert_bad_input(run_cli("--plant-urdf", str(tmp_path / "none.urdf")), "none.urdf", "URDF file not found")

@@ -12,15 +12,21 @@ ground takes the impulse Λ = (Λ_x, Λ_z, Λ_My) that keeps the foot still: the
 M_f T Δq̇ = J_t,fᵀ P + J_cᵀ Λ. Λ may pull (Λ_z < 0): a real push lasts tens of milliseconds, over
 which the foot's weight-bearing force absorbs it, so that is no failure in itself; the contact checks
 after the push judge the foot. The controller's s and ṡ do not jump.
+
+Model mismatch: a plant with its own URDF (the controller keeps its own); `perturbed_urdf` writes one
+from another with chosen links' masses, inertias and CoM positions scaled or moved (`LinkChange`).
 """
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import OptionError
+from .errors import ModelError, OptionError
 from .model import Biped
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -100,4 +106,65 @@ def push_jump(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, impulse: t
     return dq_jump, ground
 
 
-__all__ = ["Push", "PushRecord", "push_jump", "torso_com_jacobian"]
+@dataclass(frozen=True)
+class LinkChange:
+    """How one link of the plant differs from the URDF: its mass times `mass_scale`, its inertia tensor
+    times `inertia_scale` (None: the mass's scale, a denser link of the same shape), its CoM moved by
+    `com_shift` = (dx, dz) [m] in the link's frame."""
+
+    link: str
+    mass_scale: float = 1.0
+    inertia_scale: float | None = None
+    com_shift: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        for name in ("mass_scale", "inertia_scale"):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0.0):
+                raise OptionError(f"{name} of link '{self.link}' must be positive, got {value}", option=name,
+                                  value=value)
+        shift = tuple(float(v) for v in self.com_shift)
+        if len(shift) != 2 or not all(np.isfinite(shift)):
+            raise OptionError(f"com_shift of link '{self.link}' is (dx, dz) in m, got {self.com_shift!r}",
+                              option="com_shift", value=self.com_shift)
+        object.__setattr__(self, "com_shift", shift)
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(v) for v in text.split()]
+
+
+def perturbed_urdf(source: str | Path, changes: Sequence[LinkChange], out: str | Path) -> Path:
+    """Write to `out` the URDF `source` with each `LinkChange` applied to its link's <inertial>.
+
+    `ModelError` names the file and the link if a link is missing or has no <inertial> to change.
+    """
+    source, out = Path(source), Path(out)
+    try:
+        tree = ET.parse(source)
+    except (OSError, ET.ParseError) as exc:
+        raise ModelError(f"cannot read the URDF to perturb ({exc})", path=str(source)) from None
+    links = {link.get("name"): link for link in tree.getroot().iter("link")}
+    for change in changes:
+        link = links.get(change.link)
+        inertial = link.find("inertial") if link is not None else None
+        if inertial is None:
+            raise ModelError(f"link '{change.link}' {'is missing' if link is None else 'has no <inertial>'}",
+                             path=str(source), element=change.link)
+        mass = inertial.find("mass")
+        mass.set("value", repr(float(mass.get("value")) * change.mass_scale))
+        scale = change.mass_scale if change.inertia_scale is None else change.inertia_scale
+        inertia = inertial.find("inertia")
+        for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+            inertia.set(key, repr(float(inertia.get(key, "0")) * scale))
+        origin = inertial.find("origin")
+        if origin is None:
+            origin = ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
+        x, y, z = _numbers(origin.get("xyz", "0 0 0"))
+        dx, dz = change.com_shift
+        origin.set("xyz", f"{x + dx!r} {y!r} {z + dz!r}")
+    tree.write(out, encoding="unicode", xml_declaration=True)
+    return out
+
+
+__all__ = ["LinkChange", "Push", "PushRecord", "perturbed_urdf", "push_jump", "torso_com_jacobian"]

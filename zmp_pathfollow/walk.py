@@ -95,7 +95,9 @@ class WalkOptions:
     integration step) turns on the sampled-data mode; `initial_error` [rad] is the magnitude of the
     initial joint errors; `sdot0` [1/s] the initial ṡ (None: `default_sdot0`, a few percent off the
     orbit's ṡ after impact); `mu` [-] the friction coefficient; `pushes` impulses on the torso that
-    only the plant feels (`disturbance.Push`, step index within `steps`). Output paths are optional.
+    only the plant feels (`disturbance.Push`, step index within `steps`); `plant_urdf` the simulated
+    robot's own URDF (None: `urdf`, the controller's model; `disturbance.perturbed_urdf` writes one with
+    other masses or CoMs). Output paths are optional.
     """
 
     gait: Path = DEFAULT_GAIT
@@ -111,6 +113,7 @@ class WalkOptions:
     plots_dir: Path | None = None
     html_path: Path | None = None
     pushes: tuple[Push, ...] = ()
+    plant_urdf: Path | None = None
 
     def validate(self) -> None:
         """Raise `OptionError` naming the first unusable option; prepares the output directory."""
@@ -237,6 +240,7 @@ class RunSettings:
     mu: float
     side: str
     roles: tuple[str, ...] = ROLES
+    plant_urdf: str | None = None
 
 
 @dataclass(frozen=True)
@@ -502,7 +506,7 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
     sdot0 = options.sdot0 if options.sdot0 is not None else default_sdot0(biped, gait, orbit, options.mu)
     # The plant and the controller are separate model instances, so the controller cannot read the
     # plant's state from shared Pinocchio data (docs/method.md, "The simulator").
-    plant = Biped(options.urdf)
+    plant = Biped(options.plant_urdf or options.urdf)
     controller = Controller(Biped(options.urdf), gait, ControllerParams())
     error = initial_joint_error(controller, options.side, options.initial_error, sdot0)
     initial = sim.initial_state_on_path(gait, options.side, sdot=sdot0, joint_error=error)
@@ -527,7 +531,8 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
         settings=RunSettings(steps=options.steps, dt=options.dt, control_rate=options.control_rate,
                              initial_error=options.initial_error,
                              initial_joint_error=tuple(float(v) for v in error), sdot0=float(sdot0),
-                             mu=options.mu, side=options.side),
+                             mu=options.mu, side=options.side,
+                             plant_urdf=None if options.plant_urdf is None else str(options.plant_urdf)),
         disturbances=tuple(disturbance_report(r) for r in result.disturbances))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial)
 

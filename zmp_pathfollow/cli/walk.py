@@ -38,6 +38,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="gait file (zmp-pathfollow-gait/1); default: the shipped gait")
     p.add_argument("--urdf", type=Path, default=DEFAULT_URDF, metavar="FILE",
                    help="robot URDF; default: models/biped_planar.urdf")
+    p.add_argument("--plant-urdf", type=Path, default=None, metavar="FILE",
+                   help="the simulated robot's own URDF (model mismatch: the controller keeps --urdf); "
+                        "default: --urdf")
     p.add_argument("--steps", type=int, default=walk.DEFAULT_STEPS, metavar="N",
                    help=f"steps to walk (default {walk.DEFAULT_STEPS})")
     p.add_argument("--dt", type=float, default=walk.DEFAULT_DT, metavar="SECONDS",
@@ -88,7 +91,7 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
     return walk.WalkOptions(
         gait=args.gait, urdf=args.urdf, steps=args.steps, dt=args.dt, control_rate=args.control_rate,
         initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,
-        html_path=args.html, pushes=tuple(args.push))
+        html_path=args.html, pushes=tuple(args.push), plant_urdf=args.plant_urdf)
 
 
 def _say(line: str) -> None:
