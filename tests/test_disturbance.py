@@ -10,7 +10,7 @@ from helpers_native import ROUTES, needs_native
 
 from zmp_pathfollow import Biped, Controller
 from zmp_pathfollow.analysis import analyse
-from zmp_pathfollow.disturbance import Push, push_jump, torso_com_jacobian
+from zmp_pathfollow.disturbance import Delay, Push, SensorNoise, push_jump, torso_com_jacobian
 from zmp_pathfollow.errors import OptionError
 from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
 from zmp_pathfollow.simulate import Run, SimulationSettings, initial_state_on_path, simulate
@@ -233,3 +233,74 @@ def test_a_plant_heavier_than_the_controllers_model_walks_off_its_orbit_with_a_r
     assert same.status == other.status == "walking"
     assert max(r.max_zmp_error for r in same.steps) < 1e-12 < 1e-3 < max(r.max_zmp_error for r in other.steps)
     assert other.steps[1].sdot_before_impact > same.steps[1].sdot_before_impact
+
+
+# -- sensor noise and delay ----------------------------------------------------------------------
+def _control_rows(result) -> np.ndarray:
+    """Rows of the first step's control instants at 1 kHz with dt = 1 ms: every grid sample of step 0
+    but its touchdown sample (the last)."""
+    rows = np.flatnonzero(result.log.step == 0)
+    return rows[:-1]
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_noise_and_delay_of_zero_change_nothing_bit_for_bit(gait, start, route):
+    plain = simulate(Biped(), Controller(Biped(), gait), start, steps=2, control_rate=500.0, route=route)
+    for kwargs in (dict(noise=SensorNoise(0.0, 0.0, seed=3)), dict(delay=Delay(0))):
+        quiet = simulate(Biped(), Controller(Biped(), gait), start, steps=2, control_rate=500.0, route=route,
+                         **kwargs)
+        for name in ("q", "dq", "tau", "zmp"):
+            np.testing.assert_array_equal(getattr(quiet.log, name), getattr(plain.log, name), err_msg=name)
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_the_law_acts_on_the_noisy_measurement_drawn_from_the_seed(gait, start, route):
+    """At each control instant the command is the law at q + n_q, q̇ + n_q̇ with the seed's draws in
+    order (6 for q, then 6 for q̇), s and ṡ exact: recomputed here from the log and a fresh generator."""
+    noise = SensorNoise(q_std=1e-3, dq_std=1e-2, seed=7)
+    ctrl = Controller(Biped(), gait)
+    result = simulate(Biped(), ctrl, start, steps=1, control_rate=1000.0, noise=noise, route=route)
+    rng, log = noise.generator(), result.log
+    for k in _control_rows(result):
+        n_q, n_dq = noise.q_std * rng.standard_normal(6), noise.dq_std * rng.standard_normal(6)
+        tau, _ = ctrl.command("left", log.q[k] + n_q, log.dq[k] + n_dq, log.s[k], log.ds[k])
+        np.testing.assert_allclose(log.tau[k], tau, rtol=1e-12, atol=1e-9)
+
+
+def test_a_seed_gives_one_noisy_run_and_another_seed_another(gait, start):
+    runs = [simulate(Biped(), Controller(Biped(), gait), start, steps=1, control_rate=500.0,
+                     noise=SensorNoise(1e-3, 1e-2, seed=seed)) for seed in (1, 1, 2)]
+    np.testing.assert_array_equal(runs[0].log.q, runs[1].log.q)
+    assert not np.array_equal(runs[0].log.q, runs[2].log.q)
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_a_delayed_law_acts_on_the_measurement_n_periods_old(gait, start, route):
+    """Delay(3) at 1 kHz: the command at instant k is the law at the joints of instant k - 3 (the
+    step's first for k < 3) with the current s and ṡ."""
+    ctrl = Controller(Biped(), gait)
+    result = simulate(Biped(), ctrl, start, steps=1, control_rate=1000.0, delay=Delay(3), route=route)
+    log, rows = result.log, _control_rows(result)
+    for i, k in enumerate(rows):
+        j = rows[max(0, i - 3)]
+        tau, _ = ctrl.command("left", log.q[j], log.dq[j], log.s[k], log.ds[k])
+        np.testing.assert_allclose(log.tau[k], tau, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(noise=SensorNoise(1e-3)), "noise: acts on the controller's measurements"),
+    (dict(delay=Delay(1)), "delay: acts on the controller's measurements"),
+])
+def test_noise_or_delay_in_continuous_mode_is_refused(kwargs, message):
+    with pytest.raises(OptionError, match=message):
+        SimulationSettings(**kwargs)
+
+
+@pytest.mark.parametrize("build, message", [
+    (lambda: SensorNoise(q_std=-1.0), "q_std: must be a standard deviation >= 0"),
+    (lambda: SensorNoise(seed=1.5), "seed: must be an integer"),
+    (lambda: Delay(-1), "delay: must be an integer >= 0"),
+])
+def test_bad_noise_or_delay_is_refused_naming_it(build, message):
+    with pytest.raises(OptionError, match=message):
+        build()

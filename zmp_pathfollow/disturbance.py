@@ -13,6 +13,10 @@ M_f T Δq̇ = J_t,fᵀ P + J_cᵀ Λ. Λ may pull (Λ_z < 0): a real push lasts 
 which the foot's weight-bearing force absorbs it, so that is no failure in itself; the contact checks
 after the push judge the foot. The controller's s and ṡ do not jump.
 
+Sensor noise and delay: the controller measures q and q̇ with seeded Gaussian noise (`SensorNoise`)
+or acts on measurements `Delay.periods` control periods old. Both act at the control instants of
+the sampled-data mode, where a measurement happens; the controller's own s and ṡ are exact.
+
 Model mismatch: a plant with its own URDF (the controller keeps its own); `perturbed_urdf` writes one
 from another with chosen links' masses, inertias and CoM positions scaled or moved (`LinkChange`).
 """
@@ -107,6 +111,42 @@ def push_jump(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, impulse: t
 
 
 @dataclass(frozen=True)
+class SensorNoise:
+    """Gaussian noise of standard deviation `q_std` [rad] and `dq_std` [rad/s] on every joint angle and
+    rate the controller measures, from `numpy.random.default_rng(seed)`: at each control instant one
+    draw of 6 for q, then one of 6 for q̇ (role order), so that a seed gives one run."""
+
+    q_std: float = 0.0
+    dq_std: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("q_std", "dq_std"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                raise OptionError(f"must be a standard deviation >= 0, got {value}", option=name, value=value)
+        if not isinstance(self.seed, (int, np.integer)):
+            raise OptionError(f"must be an integer, got {self.seed!r}", option="seed", value=self.seed)
+
+    def generator(self) -> np.random.Generator:
+        """The run's generator, fresh for each run."""
+        return np.random.default_rng(self.seed)
+
+
+@dataclass(frozen=True)
+class Delay:
+    """The controller acts on measurements `periods` control periods old. Measurements do not cross an
+    impact (the stance leg and the roles change there): for the first `periods` instants of a step the
+    controller uses the step's first measurement."""
+
+    periods: int
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.periods, (int, np.integer)) and self.periods >= 0):
+            raise OptionError(f"must be an integer >= 0, got {self.periods!r}", option="delay", value=self.periods)
+
+
+@dataclass(frozen=True)
 class LinkChange:
     """How one link of the plant differs from the URDF: its mass times `mass_scale`, its inertia tensor
     times `inertia_scale` (None: the mass's scale, a denser link of the same shape), its CoM moved by
@@ -167,4 +207,5 @@ def perturbed_urdf(source: str | Path, changes: Sequence[LinkChange], out: str |
     return out
 
 
-__all__ = ["LinkChange", "Push", "PushRecord", "perturbed_urdf", "push_jump", "torso_com_jacobian"]
+__all__ = ["Delay", "LinkChange", "Push", "PushRecord", "SensorNoise", "perturbed_urdf", "push_jump",
+           "torso_com_jacobian"]

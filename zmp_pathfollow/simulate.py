@@ -58,7 +58,7 @@ from scipy.optimize import brentq
 from . import native
 from .controller import Controller
 from .description import SIDES
-from .disturbance import Push, PushRecord, push_jump
+from .disturbance import Delay, Push, PushRecord, SensorNoise, push_jump
 from .errors import ControlError, OptionError
 from .gait import Gait
 from .impact import DEFAULT_MU, ImpactResult, impact
@@ -251,7 +251,8 @@ class SimulationSettings:
     the stance foot and the impact; `max_step_time` [s]; `log_every` log one grid sample in so many;
     `lift_height` [m], `scuff_tolerance` [m] and `touchdown_window` [-] of the touchdown rules;
     `route` ("native", "reference", or None for the native route when it is built); `pushes`
-    impulses on the torso that only the plant feels (`disturbance.Push`).
+    impulses on the torso that only the plant feels (`disturbance.Push`); `noise` and `delay` on the
+    controller's measurements (`disturbance.SensorNoise`, `Delay`; sampled-data mode only).
     """
 
     dt: float = DEFAULT_DT
@@ -264,6 +265,8 @@ class SimulationSettings:
     touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW
     route: str | None = None
     pushes: tuple[Push, ...] = ()
+    noise: SensorNoise | None = None
+    delay: Delay | None = None
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -285,6 +288,18 @@ class SimulationSettings:
         if not all(isinstance(p, Push) for p in pushes):
             raise OptionError("must be a sequence of disturbance.Push", option="pushes", value=self.pushes)
         object.__setattr__(self, "pushes", pushes)
+        for name, kind in (("noise", SensorNoise), ("delay", Delay)):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, kind):
+                raise OptionError(f"must be a disturbance.{kind.__name__}", option=name, value=value)
+            if value is not None and self.control_rate is None:
+                raise OptionError("acts on the controller's measurements, which the sampled-data mode takes: "
+                                  "give control_rate", option=name, value=value)
+
+    @property
+    def measures(self) -> bool:
+        """Whether the controller acts on measurements other than the state (noise or delay)."""
+        return self.noise is not None or self.delay is not None
 
     @property
     def n_hold(self) -> int | None:
@@ -394,6 +409,10 @@ class ReferenceIntegrator:
         return GridStep(tau, sddot, float(f_x), float(f_z), float(m_y), float(pose[0]), float(pose[1]),
                         float(pose[2])), k1
 
+    def command(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """(τ, s̈) of the law at the (measured) state x."""
+        return self.controller.command(side, x[:6], x[6:12], x[12], x[13])
+
     def sample(self, side: str, x: np.ndarray, hold) -> GridStep:
         """The grid sample at x: the command (computed, or `hold`), the plant's wrench and swing sole."""
         return self._sample(side, x, hold, False)[0]
@@ -481,6 +500,10 @@ class NativeIntegrator:
     @staticmethod
     def _mode(hold) -> tuple:
         return (native.CONTINUOUS,) if hold is None else (native.HOLD, hold[0], hold[1])
+
+    def command(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """(τ_y, s̈) of the law at the (measured) native state x."""
+        return self._laws[_SIDE_INDEX[side]].command(x)
 
     def sample(self, side: str, x: np.ndarray, hold):
         """The grid sample at x (`_stepper.SampleResult`)."""
@@ -661,6 +684,8 @@ class Run:
         self.monitor = ContactMonitor(plant, settings)
         self.log = LogRecorder()
         self.pushes: list[PushRecord] = []
+        #: the measurement noise's generator, one per run (a seed gives one run)
+        self.rng = settings.noise.generator() if settings.noise is not None else None
         self.step = 0
         self.t = 0.0
 
@@ -690,15 +715,21 @@ class Run:
         hold = None
         prev = None
         pending = sorted((p for p in settings.pushes if p.step == self.step), key=lambda p: p.s)
+        measures = settings.measures
+        measurements: list[np.ndarray] = []
         k = 0
         while True:
             self.t = t_start + k * dt
             control_now = n_hold is not None and k % n_hold == 0
             try:
-                out = integ.advance(side, x, dt, hold, control_now)
+                if control_now and measures:  # the law at what the controller measures, then held
+                    hold = integ.command(side, self.measure(side, x, measurements))
+                    out = integ.advance(side, x, dt, hold)
+                else:
+                    out = integ.advance(side, x, dt, hold, control_now)
             except ControlError as exc:
                 raise self.fail("control_singular", str(exc)) from None
-            if control_now:
+            if control_now and not measures:
                 hold = (out.tau, out.sddot)
             z = out.sole_z
             if armed and z <= 0.0:
@@ -727,6 +758,28 @@ class Run:
                 x_next, prev = self.push(side, pending.pop(0), prev, x_next)
             x = x_next
             k += 1
+
+    def measure(self, side: str, x: np.ndarray, measurements: list[np.ndarray]) -> np.ndarray:
+        """The state the controller acts on at a control instant: x with noise on q and q̇ (role order,
+        q's draw first) and, with a delay of N periods, the joints of the measurement N instants back
+        (the step's first while fewer exist); s and ṡ, the controller's own states, are exact."""
+        integ, settings = self.integrator, self.settings
+        q, dq = integ.roles(x)
+        if self.rng is not None:
+            noise = settings.noise
+            q = q + noise.q_std * self.rng.standard_normal(6)
+            dq = dq + noise.dq_std * self.rng.standard_normal(6)
+        measurements.append(integ.enter(q, dq, 0.0, 0.0))
+        if settings.delay is not None:
+            measured = measurements[max(0, len(measurements) - 1 - settings.delay.periods)]
+        else:
+            measured = measurements[-1]
+        if len(measurements) > (settings.delay.periods if settings.delay else 0) + 1:
+            measurements.pop(0)
+        si = integ.S_INDEX
+        out = measured.copy()
+        out[si], out[si + 1] = x[si], x[si + 1]
+        return out
 
     def push(self, side: str, push: Push, prev: tuple, x_end: np.ndarray) -> tuple[np.ndarray, tuple]:
         """Apply `push` inside the step from `prev` = (x, hold, t, length) to `x_end` where s crosses push.s:
@@ -848,7 +901,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
              lift_height: float = DEFAULT_LIFT_HEIGHT, scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE,
              touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW,
              on_step: Callable[[StepRecord], None] | None = None, route: str | None = None,
-             pushes: tuple[Push, ...] = (), settings: SimulationSettings | None = None) -> SimulationResult:
+             pushes: tuple[Push, ...] = (), noise: SensorNoise | None = None, delay: Delay | None = None,
+             settings: SimulationSettings | None = None) -> SimulationResult:
     """Walk `steps` steps of the controller's gait on `plant` from `initial` (module docstring).
 
     Args:
@@ -857,7 +911,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         initial: the start (`initial_state_on_path`).
         steps: number of steps (single support and impact) to walk.
         dt, control_rate, mu, max_step_time, log_every, lift_height, scuff_tolerance, touchdown_window,
-            route, pushes: the fields of `SimulationSettings`, used when `settings` is None.
+            route, pushes, noise, delay: the fields of `SimulationSettings`, used when `settings` is None.
         on_step: called with each `StepRecord` as soon as its impact is computed (progress).
         settings: every run setting at once (then the keyword settings above must keep their defaults).
 
@@ -870,7 +924,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
     given = dict(dt=dt, control_rate=control_rate, mu=mu, max_step_time=max_step_time, log_every=log_every,
                  lift_height=lift_height, scuff_tolerance=scuff_tolerance, touchdown_window=touchdown_window,
-                 route=route, pushes=tuple(pushes))
+                 route=route, pushes=tuple(pushes), noise=noise, delay=delay)
     if settings is None:
         settings = SimulationSettings(**given)
     else:
