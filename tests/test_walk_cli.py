@@ -387,3 +387,26 @@ def test_the_plant_urdf_is_the_simulated_robot_and_the_report_says_so(tmp_path):
     assert report["settings"]["plant_urdf"] == str(plant) and report["urdf"] == str(DEFAULT_URDF)
     assert report["steps"][0]["max_zmp_error"] > 1e-4  # the controller's model is not the plant
     assert_bad_input(run_cli("--plant-urdf", str(tmp_path / "none.urdf")), "none.urdf", "URDF file not found")
+
+
+def test_measurement_noise_and_delay_from_the_command_line_reproduce_by_seed(tmp_path):
+    reports = []
+    for i, seed in enumerate(("4", "4", "5")):
+        out = tmp_path / f"n{i}.json"
+        proc = run_cli("--steps", "1", "--quiet", "--control-rate", "500", "--noise-q", "1e-3", "--noise-dq", "1e-2",
+                       "--delay", "1", "--seed", seed, "--json", str(out))
+        assert proc.returncode == 0, proc.stderr
+        reports.append(json.loads(out.read_text()))
+    s = reports[0]["settings"]
+    assert (s["noise_q"], s["noise_dq"], s["seed"], s["delay"]) == (1e-3, 1e-2, 4, 1)
+    assert reports[0]["steps"] == reports[1]["steps"] != reports[2]["steps"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--noise-q", "1e-3"], ("--noise-q", "give --control-rate")),
+    (["--delay", "2"], ("--delay", "give --control-rate")),
+    (["--control-rate", "500", "--noise-dq", "-1"], ("--noise-dq", "standard deviation >= 0")),
+    (["--control-rate", "500", "--delay", "-1"], ("--delay", "control periods >= 0")),
+])
+def test_noise_or_delay_that_cannot_act_is_one_line_with_exit_status_2(args, words):
+    assert_bad_input(run_cli("--steps", "1", *args), *words)

@@ -25,7 +25,7 @@ from . import simulate as sim
 from .analysis import OrbitAnalysis, analyse
 from .controller import Controller, ControllerParams
 from .description import DEFAULT_URDF, ROLES, SIDES, other_side
-from .disturbance import Push, PushRecord
+from .disturbance import Delay, Push, PushRecord, SensorNoise
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, heel_toe_heights
@@ -97,7 +97,9 @@ class WalkOptions:
     orbit's ṡ after impact); `mu` [-] the friction coefficient; `pushes` impulses on the torso that
     only the plant feels (`disturbance.Push`, step index within `steps`); `plant_urdf` the simulated
     robot's own URDF (None: `urdf`, the controller's model; `disturbance.perturbed_urdf` writes one with
-    other masses or CoMs). Output paths are optional.
+    other masses or CoMs); `noise_q` [rad], `noise_dq` [rad/s], `seed` and `delay` [control periods]
+    act on the controller's measurements in the sampled-data mode (`disturbance.SensorNoise`,
+    `Delay`). Output paths are optional.
     """
 
     gait: Path = DEFAULT_GAIT
@@ -114,6 +116,10 @@ class WalkOptions:
     html_path: Path | None = None
     pushes: tuple[Push, ...] = ()
     plant_urdf: Path | None = None
+    noise_q: float = 0.0
+    noise_dq: float = 0.0
+    seed: int = 0
+    delay: int = 0
 
     def validate(self) -> None:
         """Raise `OptionError` naming the first unusable option; prepares the output directory."""
@@ -150,6 +156,17 @@ class WalkOptions:
             raise OptionError(f"must be positive, got {self.mu}", option="--mu", value=self.mu)
         if self.side not in SIDES:
             raise OptionError(f"must be one of {SIDES}, got {self.side!r}", option="--side", value=self.side)
+        for option, value in (("--noise-q", self.noise_q), ("--noise-dq", self.noise_dq)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise OptionError(f"must be a standard deviation >= 0, got {value}", option=option, value=value)
+        if self.delay < 0:
+            raise OptionError(f"must be a number of control periods >= 0, got {self.delay}", option="--delay",
+                              value=self.delay)
+        if self.control_rate is None:
+            for option, value in (("--noise-q", self.noise_q), ("--noise-dq", self.noise_dq), ("--delay", self.delay)):
+                if value:
+                    raise OptionError("acts on the controller's measurements, which only the sampled-data mode "
+                                      "takes: give --control-rate", option=option, value=value)
         for push in self.pushes:
             if push.step >= self.steps:
                 raise OptionError(f"step {push.step} is beyond the walk's {self.steps} steps (0 to {self.steps - 1})",
@@ -241,6 +258,10 @@ class RunSettings:
     side: str
     roles: tuple[str, ...] = ROLES
     plant_urdf: str | None = None
+    noise_q: float = 0.0
+    noise_dq: float = 0.0
+    seed: int = 0
+    delay: int = 0
 
 
 @dataclass(frozen=True)
@@ -466,7 +487,10 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
     """`simulate.simulate` with the walk's options; one progress line per step as it lands."""
     on_step = None if progress is None else (lambda record: progress(format_step(record)))
     return sim.simulate(plant, controller, initial, steps=options.steps, dt=options.dt,
-                        control_rate=options.control_rate, mu=options.mu, on_step=on_step, pushes=options.pushes)
+                        control_rate=options.control_rate, mu=options.mu, on_step=on_step, pushes=options.pushes,
+                        noise=SensorNoise(options.noise_q, options.noise_dq, options.seed)
+                        if options.noise_q or options.noise_dq else None,
+                        delay=Delay(options.delay) if options.delay else None)
 
 
 def format_step(st: sim.StepRecord) -> str:
@@ -532,7 +556,9 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
                              initial_error=options.initial_error,
                              initial_joint_error=tuple(float(v) for v in error), sdot0=float(sdot0),
                              mu=options.mu, side=options.side,
-                             plant_urdf=None if options.plant_urdf is None else str(options.plant_urdf)),
+                             plant_urdf=None if options.plant_urdf is None else str(options.plant_urdf),
+                             noise_q=options.noise_q, noise_dq=options.noise_dq, seed=options.seed,
+                             delay=options.delay),
         disturbances=tuple(disturbance_report(r) for r in result.disturbances))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial)
 

@@ -57,6 +57,13 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--push", type=_push, action="append", default=[], metavar="K:S:PX[:PZ]",
                    help="an impulse (PX, PZ) [N s] on the torso centre of mass when step K (0-based) reaches "
                         "path parameter S in [0, 1]; felt by the plant only (repeatable)")
+    p.add_argument("--noise-q", type=float, default=0.0, metavar="STD",
+                   help="Gaussian noise on the joint angles the controller measures [rad] (needs --control-rate)")
+    p.add_argument("--noise-dq", type=float, default=0.0, metavar="STD",
+                   help="Gaussian noise on the joint rates the controller measures [rad/s] (needs --control-rate)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the measurement noise (default 0)")
+    p.add_argument("--delay", type=int, default=0, metavar="N",
+                   help="the controller acts on measurements N control periods old (needs --control-rate)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the JSON report here")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG figures here")
     p.add_argument("--html", type=Path, default=None, metavar="FILE",
@@ -91,7 +98,8 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
     return walk.WalkOptions(
         gait=args.gait, urdf=args.urdf, steps=args.steps, dt=args.dt, control_rate=args.control_rate,
         initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,
-        html_path=args.html, pushes=tuple(args.push), plant_urdf=args.plant_urdf)
+        html_path=args.html, pushes=tuple(args.push), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
+        noise_dq=args.noise_dq, seed=args.seed, delay=args.delay)
 
 
 def _say(line: str) -> None:
