@@ -304,3 +304,43 @@ def test_noise_or_delay_in_continuous_mode_is_refused(kwargs, message):
 def test_bad_noise_or_delay_is_refused_naming_it(build, message):
     with pytest.raises(OptionError, match=message):
         build()
+
+
+# -- torque limits -------------------------------------------------------------------------------
+@pytest.mark.parametrize("route", ROUTES)
+def test_an_unreachable_torque_limit_changes_nothing_bit_for_bit(gait, start, route):
+    plain = simulate(Biped(), Controller(Biped(), gait), start, steps=2, route=route)
+    for limit in (1e6, "urdf"):  # the URDF's efforts are 400 N m; this walk needs 37
+        capped = simulate(Biped(), Controller(Biped(), gait), start, steps=2, route=route, torque_limit=limit)
+        assert capped.saturated_samples == 0
+        for name in ("q", "dq", "tau", "zmp"):
+            np.testing.assert_array_equal(getattr(capped.log, name), getattr(plain.log, name), err_msg=name)
+        assert [s.max_abs_torque for s in capped.steps] == [s.max_abs_torque for s in plain.steps]
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_the_plant_receives_the_law_clipped_to_the_limit_and_the_clipped_samples_are_counted(gait, route):
+    """From 0.03 rad joint errors the law asks up to 142 N m; clipped to 130 N m (the walk survives it;
+    120 N m lets the ZMP leave the sole) the plant gets clip(law, ±130) at every logged sample (the law
+    recomputed at the logged state, continuous mode), the step's peak is 130 N m, and the count is the
+    number of samples where clipping changed the command."""
+    start = initial_state_on_path(gait, sdot=analyse(Biped(), gait).sdot_after_impact, joint_error=0.03)
+    ctrl = Controller(Biped(), gait)
+    result = simulate(Biped(), ctrl, start, steps=1, route=route, torque_limit=130.0)
+    assert result.status == "walking"
+    log, clipped = result.log, 0
+    for k in range(len(log) - 1):  # the grid samples (the last row is the touchdown or the failure)
+        law, _ = ctrl.command("left", log.q[k], log.dq[k], log.s[k], log.ds[k])
+        # the C++ law and numpy's agree to 1e-8 N m here, not round-off: ψ amplifies it near e = 0 (as in
+        # test_fastpath); clipping changes the command by up to 12 N m
+        np.testing.assert_allclose(log.tau[k], np.clip(law, -130.0, 130.0), rtol=0, atol=1e-6)
+        clipped += bool(np.any(np.abs(law) > 130.0))
+    assert clipped > 0 and result.steps[0].max_abs_torque == pytest.approx(130.0, rel=1e-12)
+    assert result.saturated_samples == result.steps[0].saturated_samples == clipped
+
+
+@pytest.mark.parametrize("limit, message", [(-1.0, "positive torque"), ((1.0, 2.0), "six of them"),
+                                            ("max", "'urdf'")])
+def test_a_torque_limit_that_cannot_be_is_refused(limit, message):
+    with pytest.raises(OptionError, match=message):
+        SimulationSettings(torque_limit=limit)

@@ -410,3 +410,17 @@ def test_measurement_noise_and_delay_from_the_command_line_reproduce_by_seed(tmp
 ])
 def test_noise_or_delay_that_cannot_act_is_one_line_with_exit_status_2(args, words):
     assert_bad_input(run_cli("--steps", "1", *args), *words)
+
+
+def test_a_torque_limit_is_reported_per_step_and_in_the_summary(tmp_path):
+    """The default start asks up to 116 N m: 110 N m clips it and the walk goes on; 100 N m lets the ZMP
+    off the sole (the fall is the finding, and its samples are counted too)."""
+    out = tmp_path / "t.json"
+    proc = run_cli("--steps", "1", "--quiet", "--torque-limit", "110", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(out.read_text())
+    assert report["settings"]["torque_limit"] == 110.0
+    assert report["steps"][0]["max_abs_torque"] == pytest.approx(110.0, rel=1e-12)
+    assert report["summary"]["saturated_samples"] == report["steps"][0]["saturated_samples"] > 0
+    for limit, words in (("-3", "positive torque in N m or 'urdf'"), ("abc", "expected a torque in N m")):
+        assert_bad_input(run_cli("--torque-limit", limit), "--torque-limit", words)

@@ -22,6 +22,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -223,10 +224,11 @@ struct Plant {
 
 // What one grid sample hands to the Python loop.
 struct Sample {
-  Vec6 tau;
+  Vec6 tau;          // what the plant receives: the command clipped to the torque limit
   double sddot;
   double wrench[3];  // F_x, F_z, M_y at the stance sole
   double pose[3];    // swing sole x, z, pitch relative to the stance sole
+  bool saturated;    // whether the limit clipped the command
 };
 
 enum Mode : int { CONTINUOUS = 0, HOLD = 1, CONTROL_AND_HOLD = 2 };
@@ -248,7 +250,9 @@ Arr tau_array(const Vec6 & tau) {
   {"m_y", "ground moment M_y at the stance sole [N m]"},                \
   {"sole_x", "swing sole x relative to the stance sole [m]"},           \
   {"sole_z", "swing sole height [m]"},                                  \
-  {"pitch", "swing sole pitch [rad]"}
+  {"pitch", "swing sole pitch [rad]"},                                  \
+  {"saturated", "whether the torque limit clipped the command"},        \
+  {"tau_max", "max |tau| the plant receives [N m]"}
 PyStructSequence_Field sample_fields[] = {ZMP_SAMPLE_FIELDS, {nullptr, nullptr}};
 PyStructSequence_Field step_fields[] = {ZMP_SAMPLE_FIELDS,
                                         {"x", "the native state after the RK4 step"},
@@ -257,9 +261,9 @@ PyStructSequence_Field step_fields[] = {ZMP_SAMPLE_FIELDS,
 #undef ZMP_SAMPLE_FIELDS
 PyStructSequence_Desc sample_desc = {"zmp_pathfollow._stepper.SampleResult",
                                      "A grid sample: command, plant wrench at the stance sole, swing sole.",
-                                     sample_fields, 8};
+                                     sample_fields, 10};
 PyStructSequence_Desc step_desc = {"zmp_pathfollow._stepper.StepResult",
-                                   "A grid sample and the RK4 step from it.", step_fields, 10};
+                                   "A grid sample and the RK4 step from it.", step_fields, 12};
 PyTypeObject * sample_type = nullptr;
 PyTypeObject * step_type = nullptr;
 
@@ -270,6 +274,8 @@ PyObject * new_result(PyTypeObject * type, const Sample & s) {
   PyStructSequence_SetItem(r, 0, tau_array(s.tau).release().ptr());
   const double values[] = {s.sddot, s.wrench[0], s.wrench[1], s.wrench[2], s.pose[0], s.pose[1], s.pose[2]};
   for (int i = 0; i < 7; ++i) PyStructSequence_SetItem(r, 1 + i, PyFloat_FromDouble(values[i]));
+  PyStructSequence_SetItem(r, 8, PyBool_FromLong(s.saturated));
+  PyStructSequence_SetItem(r, 9, PyFloat_FromDouble(s.tau.cwiseAbs().maxCoeff()));
   return r;
 }
 
@@ -277,8 +283,8 @@ py::object sample_result(const Sample & s) { return py::reinterpret_steal<py::ob
 
 py::object step_result(const Sample & s, Arr x_new, bool finite) {
   PyObject * r = new_result(step_type, s);
-  PyStructSequence_SetItem(r, 8, x_new.release().ptr());
-  PyStructSequence_SetItem(r, 9, PyBool_FromLong(finite));
+  PyStructSequence_SetItem(r, 10, x_new.release().ptr());
+  PyStructSequence_SetItem(r, 11, PyBool_FromLong(finite));
   return py::reinterpret_steal<py::object>(r);
 }
 
@@ -309,7 +315,18 @@ class Stepper {
       : laws_{std::move(left), std::move(right)},
         plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w),
                 Plant(right_floating, right_welded, right_sole_f, right_sole_w)},
-        shared_(shared) {}
+        shared_(shared) {
+    for (auto & limit : limits_) limit.setConstant(std::numeric_limits<double>::infinity());
+  }
+
+  // |tau_y| <= limit (native order, > 0) on what the plant of stance `side` receives.
+  void set_torque_limit(int side, const Arr & limit) {
+    if (limit.ndim() != 1 || limit.shape(0) != NJ) throw std::invalid_argument("a torque limit has 6 values");
+    for (int i = 0; i < NJ; ++i) {
+      if (!(limit.data()[i] > 0.0)) throw std::invalid_argument("a torque limit must be positive");
+      limits_[check_side(side)][i] = limit.data()[i];
+    }
+  }
 
   // The grid sample at x (controller or held command, the plant's yddot, wrench and swing sole),
   // then one RK4 step of length h from x.
@@ -388,6 +405,16 @@ class Stepper {
   std::array<std::shared_ptr<Law>, 2> laws_;
   std::array<Plant, 2> plants_;
   bool shared_;
+  std::array<Vec6, 2> limits_;
+
+  // tau clipped to the side's limit, in place; whether anything was clipped.
+  bool clip(int side, Vec6 & tau) const {
+    const Vec6 & lim = limits_[side];
+    const Vec6 clipped = tau.cwiseMin(lim).cwiseMax(-lim);
+    const bool saturated = (clipped.array() != tau.array()).any();
+    tau = clipped;
+    return saturated;
+  }
 
   static int check_side(int side) {
     if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
@@ -416,6 +443,7 @@ class Stepper {
     if (control) {
       Law & law = *laws_[check_side(side)];
       sddot = law.command(x.data(), tau.data());
+      clip(side, tau);
       if (shared_) {
         solve_from_terms(law.data.M, law.data.nle, tau, ddy, nullptr);
         fill(x, ddy, sddot, k);
@@ -455,6 +483,7 @@ class Stepper {
       out.tau = held(hold_tau);
       out.sddot = hold_sddot;
     }
+    out.saturated = clip(side, out.tau);
     Vec6 ddy;
     if (control && shared_) {
       solve_from_terms(law.data.M, law.data.nle, out.tau, ddy, out.wrench);
@@ -577,6 +606,7 @@ PYBIND11_MODULE(_stepper, m) {
       .def("step", &Stepper::step, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
            py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
       .def("swing_height", &Stepper::swing_height, py::arg("side"), py::arg("x"))
+      .def("set_torque_limit", &Stepper::set_torque_limit, py::arg("side"), py::arg("limit"))
       .def_property_readonly("shared", &Stepper::shared, "Whether the plant takes the controller's terms.")
       .def("time_calls", &Stepper::time_calls, py::arg("side"), py::arg("x"), py::arg("n") = 20000);
 }

@@ -165,7 +165,9 @@ class StepRecord:
 
     `max_zmp_error` max |l - l_d(s)| [m], `min_normal_force` min R_z [N], `max_friction_ratio`
     max |R_x|/R_z, all over every grid sample of the step (not only the logged ones) and the touchdown
-    state; `length` the landing sole's x minus the stance sole's x [m]; `s_at_touchdown`.
+    state; `length` the landing sole's x minus the stance sole's x [m]; `s_at_touchdown`;
+    `max_abs_torque` the largest |τ| the plant received [N·m] and `saturated_samples` the samples the
+    torque limit clipped, over the same samples.
     """
 
     index: int
@@ -179,6 +181,8 @@ class StepRecord:
     max_zmp_error: float
     min_normal_force: float
     max_friction_ratio: float
+    max_abs_torque: float
+    saturated_samples: int
     impulse: np.ndarray
     impact_admissible: bool
     impact: ImpactResult
@@ -189,7 +193,8 @@ class SimulationResult:
     """`status` "walking" (all steps done) or "fell" (`failure` says why); `final` the state after the
     last impact (None if the run failed); `wall_time` [s] and `rhs_evaluations` (right-hand sides
     evaluated, the same count on both routes: each touchdown re-integration recomputes its first RK4
-    stage); `disturbances` the pushes as they happened (`disturbance.PushRecord`)."""
+    stage); `disturbances` the pushes as they happened (`disturbance.PushRecord`); `saturated_samples`
+    the grid samples whose command the torque limit clipped, every step's (the failed one's too)."""
 
     status: str
     failure: Failure | None
@@ -201,6 +206,7 @@ class SimulationResult:
     wall_time: float
     rhs_evaluations: int
     disturbances: tuple[PushRecord, ...] = ()
+    saturated_samples: int = 0
 
     @property
     def sdot_before_impact(self) -> np.ndarray:
@@ -252,7 +258,9 @@ class SimulationSettings:
     `lift_height` [m], `scuff_tolerance` [m] and `touchdown_window` [-] of the touchdown rules;
     `route` ("native", "reference", or None for the native route when it is built); `pushes`
     impulses on the torso that only the plant feels (`disturbance.Push`); `noise` and `delay` on the
-    controller's measurements (`disturbance.SensorNoise`, `Delay`; sampled-data mode only).
+    controller's measurements (`disturbance.SensorNoise`, `Delay`; sampled-data mode only);
+    `torque_limit` [N·m] what the plant's joints can give: |τ| clipped to one value, to six (role
+    order), or to each joint's URDF effort ("urdf"); None: no limit.
     """
 
     dt: float = DEFAULT_DT
@@ -267,6 +275,7 @@ class SimulationSettings:
     pushes: tuple[Push, ...] = ()
     noise: SensorNoise | None = None
     delay: Delay | None = None
+    torque_limit: float | str | tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -288,6 +297,16 @@ class SimulationSettings:
         if not all(isinstance(p, Push) for p in pushes):
             raise OptionError("must be a sequence of disturbance.Push", option="pushes", value=self.pushes)
         object.__setattr__(self, "pushes", pushes)
+        limit = self.torque_limit
+        if limit is not None and limit != "urdf":
+            try:
+                values = np.asarray(limit, dtype=float).ravel()
+            except (TypeError, ValueError):
+                values = np.empty(0)
+            if values.size not in (1, 6) or not np.all(values > 0.0) or np.ndim(limit) > 1:
+                raise OptionError(f"must be a positive torque [N m], six of them (role order) or 'urdf', "
+                                  f"got {limit!r}", option="torque_limit", value=limit)
+            object.__setattr__(self, "torque_limit", float(values[0]) if values.size == 1 else tuple(values))
         for name, kind in (("noise", SensorNoise), ("delay", Delay)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
@@ -309,6 +328,16 @@ class SimulationSettings:
         return int(round(1.0 / (self.control_rate * self.dt)))
 
 
+def torque_limits(plant: Biped, limit: float | str | tuple[float, ...] | None) -> dict[str, np.ndarray] | None:
+    """|τ| the plant's joints can give with each side standing (role order) for a
+    `SimulationSettings.torque_limit`: "urdf" reads each joint's effort from the plant's model."""
+    if limit is None:
+        return None
+    if limit == "urdf":
+        return {side: np.array(plant.model.effortLimit[plant.joint_indices(side)], dtype=float) for side in SIDES}
+    return {side: np.broadcast_to(np.asarray(limit, dtype=float), (6,)).copy() for side in SIDES}
+
+
 def sample_passes(r_z: float, zmp: float, ratio: float, ds: float, z: float, pitch: float, elapsed: float,
                   s: float, limits: tuple[float, float, float, float, float, float]) -> bool:
     """Whether a grid sample passes every check of `ContactMonitor.check`, with `limits` = (heel_x, toe_x,
@@ -325,8 +354,9 @@ class GridStep:
     """A grid sample and the RK4 step from it, on the reference route: the fields of the extension's
     `StepResult` (the native route's), so that the hybrid loop reads both alike. `tau` and `sddot` are
     the command, (`f_x`, `f_z`, `m_y`) the plant's ground wrench at the stance sole [N, N, N·m],
-    (`sole_x`, `sole_z`, `pitch`) the swing sole relative to the stance sole [m, m, rad], `x` the state
-    after the step (None for a sample alone) and `finite` whether it is."""
+    (`sole_x`, `sole_z`, `pitch`) the swing sole relative to the stance sole [m, m, rad], `saturated`
+    whether the torque limit clipped the command and `tau_max` the largest |τ| the plant receives
+    [N·m], `x` the state after the step (None for a sample alone) and `finite` whether it is."""
 
     tau: np.ndarray
     sddot: float
@@ -336,6 +366,8 @@ class GridStep:
     sole_x: float
     sole_z: float
     pitch: float
+    saturated: bool = False
+    tau_max: float = 0.0
     x: np.ndarray | None = None
     finite: bool = True
 
@@ -351,9 +383,11 @@ class ReferenceIntegrator:
     S_INDEX = 12
     STATE_WIDTH = 14
 
-    def __init__(self, plant: Biped, controller: Controller):
+    def __init__(self, plant: Biped, controller: Controller, limits: dict[str, np.ndarray] | None = None):
         self.plant = plant
         self.controller = controller
+        #: |τ| the plant's joints can give per stance side (role order), None for no limit
+        self.limits = limits
         self.evaluations = 0
 
     def begin_step(self) -> None:
@@ -381,11 +415,16 @@ class ReferenceIntegrator:
     # -- dynamics -----------------------------------------------------------------------------
     def derivative(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None,
                    terms: tuple[np.ndarray, np.ndarray] | None = None
-                   ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-        """(ẋ, τ, s̈, q̈) at x, with (τ, s̈) from the controller (hold None) or held, and the plant's
-        (M, h) at x given as `terms` or formed here."""
+                   ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, bool]:
+        """(ẋ, τ, s̈, q̈, saturated) at x, with (τ, s̈) from the controller (hold None) or held, τ the
+        torque the plant receives (clipped to `limits`: `saturated` says whether that changed it), and
+        the plant's (M, h) at x given as `terms` or formed here."""
         q, dq = x[:6], x[6:12]
         tau, sddot = self.controller.command(side, q, dq, x[12], x[13]) if hold is None else hold
+        saturated = False
+        if self.limits is not None:  # the plant receives the command clipped
+            clipped = np.clip(tau, -self.limits[side], self.limits[side])
+            saturated, tau = not np.array_equal(clipped, tau), clipped
         if terms is None:
             M, h, _, _ = self.plant.stance_model(side).terms(q, dq)
         else:
@@ -397,17 +436,17 @@ class ReferenceIntegrator:
         dx[6:12] = ddq
         dx[12] = x[13]
         dx[13] = sddot
-        return dx, tau, sddot, ddq
+        return dx, tau, sddot, ddq, saturated
 
     def _sample(self, side: str, x: np.ndarray, hold, control_now: bool) -> tuple[GridStep, np.ndarray]:
         if control_now:
             hold = self.controller.command(side, x[:6], x[6:12], x[12], x[13])
         support = self.plant.support(side, x[:6], x[6:12])
-        k1, tau, sddot, ddq = self.derivative(side, x, hold, (support.M, support.h))
+        k1, tau, sddot, ddq, saturated = self.derivative(side, x, hold, (support.M, support.h))
         f_x, f_z, m_y = support.wrench(ddq)
         pose = support.swing_pose
         return GridStep(tau, sddot, float(f_x), float(f_z), float(m_y), float(pose[0]), float(pose[1]),
-                        float(pose[2])), k1
+                        float(pose[2]), saturated, float(np.max(np.abs(tau)))), k1
 
     def command(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
         """(τ, s̈) of the law at the (measured) state x."""
@@ -456,10 +495,13 @@ class NativeIntegrator:
     S_INDEX = native.S_IDX
     STATE_WIDTH = native.STATE_SIZE
 
-    def __init__(self, plant: Biped, controller: Controller, share: bool = True):
+    def __init__(self, plant: Biped, controller: Controller, share: bool = True,
+                 limits: dict[str, np.ndarray] | None = None):
         self.plant = plant
         self.controller = controller
         self.share = share
+        #: |τ| the plant's joints can give per stance side (role order), None for no limit
+        self.limits = limits
         self.evaluations = 0
         self._build()
 
@@ -468,6 +510,9 @@ class NativeIntegrator:
         self.stepper = native.stepper([law.law for law in self._laws], self.plant,
                                       [law.model for law in self._laws], self.share)
         self._advance = self.stepper.advance  # bound once: the loop calls it at every grid sample
+        for i, side in enumerate(SIDES):
+            if self.limits is not None:  # a signed permutation: the limits' magnitudes in native order
+                self.stepper.set_torque_limit(i, np.abs(StanceModel.to_native(self.limits[side])))
 
     def begin_step(self) -> None:
         """Rebuild the extension's loop if the controller was given another gait, gains or model (in
@@ -542,7 +587,8 @@ Integrator = ReferenceIntegrator | NativeIntegrator
 
 class ContactMonitor:
     """The single-support failure checks (module docstring, in that order) and the step's statistics
-    (max ZMP error, min R_z, max friction ratio over every grid sample and the touchdown state)."""
+    (max ZMP error, min R_z, max friction ratio, max |τ| and the samples the torque limit clipped, over
+    every grid sample and the touchdown state)."""
 
     def __init__(self, plant: Biped, settings: SimulationSettings):
         d = plant.description
@@ -559,9 +605,16 @@ class ContactMonitor:
     def reset(self) -> None:
         """Start a step's statistics."""
         self.max_zmp_error, self.min_normal_force, self.max_friction_ratio = 0.0, math.inf, 0.0
+        self.max_abs_torque, self.saturated_samples = 0.0, 0
 
-    def observe(self, r_x: float, r_z: float, m_y: float, l_d: float) -> tuple[float, float]:
-        """The ZMP -M_y/R_z and friction ratio |R_x|/R_z of a sample's ground wrench, into the statistics."""
+    def observe(self, r_x: float, r_z: float, m_y: float, l_d: float, tau_max: float, saturated: bool
+                ) -> tuple[float, float]:
+        """The ZMP -M_y/R_z and friction ratio |R_x|/R_z of a sample's ground wrench, into the statistics
+        with the sample's largest |τ| and whether the torque limit clipped it."""
+        if tau_max > self.max_abs_torque:
+            self.max_abs_torque = tau_max
+        if saturated:
+            self.saturated_samples += 1
         zmp = -m_y / r_z if r_z != 0.0 else math.nan
         err = abs(zmp - l_d)
         if err > self.max_zmp_error:
@@ -694,7 +747,9 @@ class Run:
         """A run of `controller` on `plant` with `settings` (default `SimulationSettings()`), on its route."""
         settings = settings or SimulationSettings()
         route = resolve_route(settings.route)
-        integrator = (NativeIntegrator if route == "native" else ReferenceIntegrator)(plant, controller)
+        limits = torque_limits(plant, settings.torque_limit)
+        integrator = (NativeIntegrator(plant, controller, limits=limits) if route == "native"
+                      else ReferenceIntegrator(plant, controller, limits))
         return cls(plant, controller, settings, integrator)
 
     def fail(self, reason: str, message: str, t: float | None = None) -> _Failed:
@@ -737,7 +792,7 @@ class Run:
             r_x, r_z, pitch = out.f_x, out.f_z, out.pitch
             s, ds = float(x[si]), float(x[si + 1])
             l_d = gait.zmp(s)
-            zmp, ratio = monitor.observe(r_x, r_z, out.m_y, l_d)
+            zmp, ratio = monitor.observe(r_x, r_z, out.m_y, l_d, out.tau_max, out.saturated)
             failure = None
             if not sample_passes(r_z, zmp, ratio, ds, z, pitch, self.t - t_start, s, limits):
                 failure = monitor.check(self.t, self.step, self.t - t_start, s, ds, r_x, r_z, zmp, ratio, z, pitch)
@@ -840,7 +895,7 @@ class Run:
         si = integ.S_INDEX
         s, ds = float(x[si]), float(x[si + 1])
         l_d = self.controller.gait.zmp(s)
-        zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d)
+        zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d, out.tau_max, out.saturated)
         self.log.record(side, x, out, stance_x, self.t, zmp, l_d, self.step)
         # the touchdown instant is the step's last single-support sample: the contact must hold there too
         failure = (monitor.check_contact(self.t, self.step, s, ds, out.f_x, out.f_z, zmp, ratio)
@@ -854,6 +909,7 @@ class Run:
             length=result.stance_x - stance_x, s_at_touchdown=s, sdot_before_impact=ds,
             sdot_after_impact=float(result.sdot), max_zmp_error=float(monitor.max_zmp_error),
             min_normal_force=float(monitor.min_normal_force), max_friction_ratio=float(monitor.max_friction_ratio),
+            max_abs_torque=float(monitor.max_abs_torque), saturated_samples=int(monitor.saturated_samples),
             impulse=result.impulse, impact_admissible=result.admissible, impact=result)
         return record, integ.enter(result.q, result.dq, 0.0, float(result.sdot))
 
@@ -889,10 +945,14 @@ class Run:
         except _Failed as exc:
             failure = exc.failure
         wall = time.perf_counter() - wall
+        saturated = sum(r.saturated_samples for r in records)
+        if failure is not None and len(records) == failure.step:  # failed before its impact: no record
+            saturated += self.monitor.saturated_samples
         return SimulationResult(status="walking" if failure is None else "fell", failure=failure,
                                 log=self.log.freeze(integ, self.plant), steps=tuple(records), final=final,
                                 dt=self.settings.dt, control_rate=self.settings.control_rate, wall_time=wall,
-                                rhs_evaluations=integ.evaluations, disturbances=tuple(self.pushes))
+                                rhs_evaluations=integ.evaluations, disturbances=tuple(self.pushes),
+                                saturated_samples=saturated)
 
 
 def simulate(plant: Biped, controller: Controller, initial: InitialState, steps: int = 10,
@@ -902,6 +962,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
              touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW,
              on_step: Callable[[StepRecord], None] | None = None, route: str | None = None,
              pushes: tuple[Push, ...] = (), noise: SensorNoise | None = None, delay: Delay | None = None,
+             torque_limit: float | str | tuple[float, ...] | None = None,
              settings: SimulationSettings | None = None) -> SimulationResult:
     """Walk `steps` steps of the controller's gait on `plant` from `initial` (module docstring).
 
@@ -911,7 +972,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         initial: the start (`initial_state_on_path`).
         steps: number of steps (single support and impact) to walk.
         dt, control_rate, mu, max_step_time, log_every, lift_height, scuff_tolerance, touchdown_window,
-            route, pushes, noise, delay: the fields of `SimulationSettings`, used when `settings` is None.
+            route, pushes, noise, delay, torque_limit: the fields of `SimulationSettings`, used when
+            `settings` is None.
         on_step: called with each `StepRecord` as soon as its impact is computed (progress).
         settings: every run setting at once (then the keyword settings above must keep their defaults).
 
@@ -924,7 +986,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
     given = dict(dt=dt, control_rate=control_rate, mu=mu, max_step_time=max_step_time, log_every=log_every,
                  lift_height=lift_height, scuff_tolerance=scuff_tolerance, touchdown_window=touchdown_window,
-                 route=route, pushes=tuple(pushes), noise=noise, delay=delay)
+                 route=route, pushes=tuple(pushes), noise=noise, delay=delay, torque_limit=torque_limit)
     if settings is None:
         settings = SimulationSettings(**given)
     else:

@@ -99,7 +99,8 @@ class WalkOptions:
     robot's own URDF (None: `urdf`, the controller's model; `disturbance.perturbed_urdf` writes one with
     other masses or CoMs); `noise_q` [rad], `noise_dq` [rad/s], `seed` and `delay` [control periods]
     act on the controller's measurements in the sampled-data mode (`disturbance.SensorNoise`,
-    `Delay`). Output paths are optional.
+    `Delay`); `torque_limit` [N·m] clips what the plant's joints receive (a value or "urdf": each
+    joint's effort). Output paths are optional.
     """
 
     gait: Path = DEFAULT_GAIT
@@ -120,6 +121,7 @@ class WalkOptions:
     noise_dq: float = 0.0
     seed: int = 0
     delay: int = 0
+    torque_limit: float | str | None = None
 
     def validate(self) -> None:
         """Raise `OptionError` naming the first unusable option; prepares the output directory."""
@@ -167,6 +169,10 @@ class WalkOptions:
                 if value:
                     raise OptionError("acts on the controller's measurements, which only the sampled-data mode "
                                       "takes: give --control-rate", option=option, value=value)
+        if self.torque_limit is not None and self.torque_limit != "urdf" and not (
+                isinstance(self.torque_limit, float) and math.isfinite(self.torque_limit) and self.torque_limit > 0.0):
+            raise OptionError(f"must be a positive torque in N m or 'urdf', got {self.torque_limit!r}",
+                              option="--torque-limit", value=self.torque_limit)
         for push in self.pushes:
             if push.step >= self.steps:
                 raise OptionError(f"step {push.step} is beyond the walk's {self.steps} steps (0 to {self.steps - 1})",
@@ -191,7 +197,8 @@ class FailureReport:
 
 @dataclass(frozen=True)
 class StepReport:
-    """One walked step, SI units: duration [s], length [m], ṡ at impact [1/s], ZMP error [m], forces [N]."""
+    """One walked step, SI units: duration [s], length [m], ṡ at impact [1/s], ZMP error [m], forces [N],
+    the largest |τ| the plant received [N·m] and the samples a torque limit clipped."""
 
     index: int
     stance_side: str
@@ -205,6 +212,8 @@ class StepReport:
     max_friction_ratio: float
     impact_admissible: bool
     predicted_sdot_before_impact: float | None = None
+    max_abs_torque: float | None = None
+    saturated_samples: int = 0
 
 
 @dataclass(frozen=True)
@@ -228,7 +237,8 @@ class OrbitReport:
 class WalkSummary:
     """Measured over the walked steps: mean speed [m/s] over the whole walk (transient included) and
     the last step's speed, length [m] and period [s]; the worst ZMP error [m] and the smallest normal
-    force [N] over the whole walk; the gap between the last ṡ⁻ and the fixed point [1/s]."""
+    force [N] over the whole walk; the gap between the last ṡ⁻ and the fixed point [1/s]; the grid
+    samples a torque limit clipped over the whole walk (the failed step's too)."""
 
     steps_walked: int
     distance: float
@@ -240,6 +250,7 @@ class WalkSummary:
     max_zmp_error: float | None
     min_normal_force: float | None
     sdot_gap_to_fixed_point: float | None
+    saturated_samples: int = 0
 
 
 @dataclass(frozen=True)
@@ -262,6 +273,7 @@ class RunSettings:
     noise_dq: float = 0.0
     seed: int = 0
     delay: int = 0
+    torque_limit: float | str | None = None
 
 
 @dataclass(frozen=True)
@@ -346,11 +358,13 @@ def step_reports(steps: tuple[sim.StepRecord, ...], orbit: OrbitAnalysis) -> tup
             sdot_after_impact=_finite(st.sdot_after_impact), max_zmp_error=float(st.max_zmp_error),
             min_normal_force=float(st.min_normal_force), max_friction_ratio=float(st.max_friction_ratio),
             impact_admissible=bool(st.impact_admissible),
-            predicted_sdot_before_impact=None if pred is None else _finite(pred[k])))
+            predicted_sdot_before_impact=None if pred is None else _finite(pred[k]),
+            max_abs_torque=float(st.max_abs_torque), saturated_samples=int(st.saturated_samples)))
     return tuple(out)
 
 
-def walk_summary(steps: tuple[StepReport, ...], log: sim.SimulationLog, orbit: OrbitAnalysis) -> WalkSummary:
+def walk_summary(steps: tuple[StepReport, ...], log: sim.SimulationLog, orbit: OrbitAnalysis,
+                 saturated_samples: int = 0) -> WalkSummary:
     """Measured numbers of the walk (mean speed over the completed steps, the last step's timing)."""
     done = [s for s in steps if s.sdot_before_impact is not None]
     distance = float(sum(s.length for s in done))
@@ -366,7 +380,8 @@ def walk_summary(steps: tuple[StepReport, ...], log: sim.SimulationLog, orbit: O
         mean_speed=distance / walk_time if walk_time > 0 else None,
         speed=done[-1].length / done[-1].duration if done and done[-1].duration > 0 else None,
         step_length=done[-1].length if done else None, step_period=done[-1].duration if done else None,
-        max_zmp_error=zmp_err, min_normal_force=fz, sdot_gap_to_fixed_point=gap)
+        max_zmp_error=zmp_err, min_normal_force=fz, sdot_gap_to_fixed_point=gap,
+        saturated_samples=int(saturated_samples))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -490,7 +505,7 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
                         control_rate=options.control_rate, mu=options.mu, on_step=on_step, pushes=options.pushes,
                         noise=SensorNoise(options.noise_q, options.noise_dq, options.seed)
                         if options.noise_q or options.noise_dq else None,
-                        delay=Delay(options.delay) if options.delay else None)
+                        delay=Delay(options.delay) if options.delay else None, torque_limit=options.torque_limit)
 
 
 def format_step(st: sim.StepRecord) -> str:
@@ -551,14 +566,15 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
         failure = FailureReport(reason=str(f.reason), message=str(f.message), time=float(f.time), step=int(f.step))
     report = WalkReport(
         status=str(result.status), failure=failure, steps=steps, orbit=orbit_report(orbit),
-        gait=str(options.gait), urdf=str(options.urdf), summary=walk_summary(steps, result.log, orbit),
+        gait=str(options.gait), urdf=str(options.urdf),
+        summary=walk_summary(steps, result.log, orbit, result.saturated_samples),
         settings=RunSettings(steps=options.steps, dt=options.dt, control_rate=options.control_rate,
                              initial_error=options.initial_error,
                              initial_joint_error=tuple(float(v) for v in error), sdot0=float(sdot0),
                              mu=options.mu, side=options.side,
                              plant_urdf=None if options.plant_urdf is None else str(options.plant_urdf),
                              noise_q=options.noise_q, noise_dq=options.noise_dq, seed=options.seed,
-                             delay=options.delay),
+                             delay=options.delay, torque_limit=options.torque_limit),
         disturbances=tuple(disturbance_report(r) for r in result.disturbances))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial)
 

@@ -64,6 +64,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the measurement noise (default 0)")
     p.add_argument("--delay", type=int, default=0, metavar="N",
                    help="the controller acts on measurements N control periods old (needs --control-rate)")
+    p.add_argument("--torque-limit", type=_torque_limit, default=None, metavar="NM|urdf",
+                   help="the plant's joints receive |tau| clipped to NM [N m], or to each joint's URDF effort")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the JSON report here")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG figures here")
     p.add_argument("--html", type=Path, default=None, metavar="FILE",
@@ -89,6 +91,15 @@ def _push(text: str) -> Push:
         raise argparse.ArgumentTypeError(f"{text!r}: {exc.args[0].split(': ', 1)[-1]}") from None
 
 
+def _torque_limit(text: str) -> float | str:
+    if text == "urdf":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a torque in N m or 'urdf', got {text!r}") from None
+
+
 def _terminate(signum: int, frame: object) -> None:
     # SystemExit unwinds the `with` blocks, so a live viewer's meshcat server is stopped too
     raise SystemExit(128 + signum)
@@ -99,7 +110,7 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
         gait=args.gait, urdf=args.urdf, steps=args.steps, dt=args.dt, control_rate=args.control_rate,
         initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,
         html_path=args.html, pushes=tuple(args.push), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
-        noise_dq=args.noise_dq, seed=args.seed, delay=args.delay)
+        noise_dq=args.noise_dq, seed=args.seed, delay=args.delay, torque_limit=args.torque_limit)
 
 
 def _say(line: str) -> None:
