@@ -420,7 +420,7 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
 
     def checks():
         # what `Run.single_support` does with a grid sample that passes every check
-        zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d)
+        zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d, out.tau_max, out.saturated)
         assert sample_passes(out.f_z, zmp, ratio, ds, out.sole_z, out.pitch, 0.5, s, monitor.limits) \
             and monitor.max_zmp_error < 1e-9, "the mid-step benchmark state fails a check"
         return zmp
