@@ -219,3 +219,20 @@ def test_a_failing_samples_non_finite_zmp_leaves_the_error_panels_scale_to_the_f
     log = SimpleNamespace(**{**vars(walk.log), "zmp": zmp})
     ax = plots.zmp(log, walk.steps, RobotDescription()).axes[1]
     assert ax.get_ylim()[1] == pytest.approx(3.0 * 1e-4 * 0.03)
+
+
+def test_the_disturbance_figure_draws_the_zmp_and_sdot_and_a_line_at_each_push(walk, tmp_path):
+    push = SimpleNamespace(push=SimpleNamespace(impulse=(10.0, 0.0)), time=1.234)
+    orbit = SimpleNamespace(**vars(walk.orbit), sdot_after_impact=0.8 * SDOT_STAR)
+    fig = plots.disturbances(walk.log, walk.steps, (push,), RobotDescription(), orbit)
+    top, bottom = fig.axes
+    t, zmp = _unbroken(*_curves(top)["actual ZMP"])
+    assert zmp == pytest.approx(walk.log.zmp) and t == pytest.approx(walk.log.t)
+    t, ds = _unbroken(*_curves(bottom)[r"$\dot s$"])
+    assert ds == pytest.approx(walk.log.ds)
+    for ax in (top, bottom):
+        assert any(np.allclose(line.get_xdata(), 1.234) for line in ax.lines)
+    figs = plots.write_figures(tmp_path, walk.log, walk.steps, walk.gait, RobotDescription(), orbit, (push,))
+    assert "disturbances" in figs.paths and figs.paths["disturbances"].is_file()
+    assert "disturbances" not in plots.write_figures(tmp_path / "none", walk.log, walk.steps, walk.gait,
+                                                     RobotDescription(), walk.orbit).paths

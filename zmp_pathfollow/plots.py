@@ -27,6 +27,7 @@ from .gait import Gait
 
 if TYPE_CHECKING:  # annotations only: the figures read these fields, duck-typed
     from .analysis import OrbitAnalysis
+    from .disturbance import PushRecord
     from .simulate import SimulationLog, StepRecord
 
 #: Figure size [inch] and resolution [dot/inch] of the written PNGs; Fig. 6 is taller (two panels).
@@ -251,8 +252,42 @@ class Figures:
         return iter(self.paths.values())
 
 
+def disturbances(log: SimulationLog, steps: Sequence[StepRecord], records: Sequence[PushRecord],
+                 robot: RobotDescription, orbit: OrbitAnalysis | None = None) -> Figure:
+    """The walk through its pushes: the ZMP against l_d(s) on the sole (top) and ṡ against the orbit's
+    ṡ⁺* … ṡ⁻* band (bottom), a vertical line and the impulse at each push."""
+    fig = Figure(figsize=ZMP_FIG_SIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, ax_s = fig.subplots(2, 1, sharex=True)
+    ax.set_title("ZMP and path rate through the pushes")
+    ax.axhspan(robot.heel_x, robot.toe_x, color="0.92", zorder=0)
+    ax.plot(*_broken_at_impacts(log, log.zmp), color="C3", lw=2.0, label="actual ZMP")
+    ax.plot(*_broken_at_impacts(log, log.zmp_desired), color="k", ls="--", lw=1.0, label="desired $l_d(s)$")
+    ax.set_ylabel("ZMP from the stance ankle [m]")
+    margin = 0.1 * robot.foot_length
+    ax.set_ylim(robot.heel_x - margin, robot.toe_x + margin)
+    ax_s.plot(*_broken_at_impacts(log, log.ds), color="C0", lw=1.5, label=r"$\dot s$")
+    if orbit is not None and np.isfinite(orbit.sdot_before_impact):
+        ax_s.axhspan(orbit.sdot_after_impact, orbit.sdot_before_impact, color="C0", alpha=0.1,
+                     label=r"periodic orbit's $\dot s^+ \ldots \dot s^-$")
+    ax_s.set_ylabel(r"$\dot s$ [1/s]")
+    ax_s.set_xlabel("time [s]")
+    for i, r in enumerate(records):
+        px, pz = r.push.impulse
+        for a in (ax, ax_s):
+            a.axvline(r.time, color="C2", lw=1.2, label="push" if (a is ax and i == 0) else None)
+        ax.annotate(f"P = ({px:+g}, {pz:+g}) N s", (r.time, robot.toe_x), xytext=(4, -12),
+                    textcoords="offset points", fontsize=8, color="C2")
+    for a in (ax, ax_s):
+        a.grid(True, alpha=0.3)
+        _step_boundaries(a, steps)
+        a.legend(loc="upper right", fontsize=8)
+    return fig
+
+
 def write_figures(directory: str | Path, log: SimulationLog, steps: Sequence[StepRecord], gait: Gait,
-                  robot: RobotDescription, orbit: OrbitAnalysis | None = None) -> Figures:
+                  robot: RobotDescription, orbit: OrbitAnalysis | None = None,
+                  pushes: Sequence[PushRecord] = ()) -> Figures:
     """Draw every figure and save it as `<directory>/<name>.png` (directory created if needed)."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
@@ -266,6 +301,8 @@ def write_figures(directory: str | Path, log: SimulationLog, steps: Sequence[Ste
     }
     if orbit is not None:
         figures["return_map"] = lambda: return_map(steps, orbit)
+    if pushes:
+        figures["disturbances"] = lambda: disturbances(log, steps, pushes, robot, orbit)
     paths = {}
     for name, draw in figures.items():
         path = out / f"{name}.png"

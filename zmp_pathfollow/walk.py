@@ -612,7 +612,7 @@ def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
             from .plots import write_figures
 
             figures = tuple(write_figures(options.plots_dir, log, tuple(outcome.result.steps), outcome.gait,
-                                          outcome.biped.description, outcome.orbit))
+                                          outcome.biped.description, outcome.orbit, outcome.result.disturbances))
         elif options.plots_dir is not None:
             skipped.append(f"--plots: no figures written to '{options.plots_dir}': the walk logged {n} "
                            "sample(s), too few to draw a curve")
