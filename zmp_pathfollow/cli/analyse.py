@@ -16,11 +16,10 @@ from pathlib import Path
 
 from zmp_pathfollow import poincare
 from zmp_pathfollow.analysis import OrbitAnalysis, analyse
-from zmp_pathfollow.cli.parser import OneLineParser
+from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.controller import Controller
-from zmp_pathfollow.description import DEFAULT_URDF
 from zmp_pathfollow.errors import OptionError, ZmpPathfollowError
-from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+from zmp_pathfollow.gait import load_gait
 from zmp_pathfollow.model import Biped
 from zmp_pathfollow.simulate import DEFAULT_DT, SimulationSettings
 from zmp_pathfollow.walk import check_output_file, orbit_report
@@ -40,10 +39,7 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                     "point of the simulated step-to-step map by Newton and the eigenvalues of its Jacobian.",
         epilog="Exit status: 0 every analytic condition holds; 1 one fails (printed); 2 bad input or a "
                "Poincare map that cannot be evaluated (one line on stderr).")
-    p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE",
-                   help="gait file (zmp-pathfollow-gait/1); default: the shipped gait")
-    p.add_argument("--urdf", type=Path, default=DEFAULT_URDF, metavar="FILE",
-                   help="robot URDF; default: models/biped_planar.urdf")
+    add_model_options(p)
     p.add_argument("--poincare", action="store_true",
                    help="also linearise the full-order Poincare map at its fixed point (about 100 simulated "
                         "steps)")

@@ -14,11 +14,9 @@ import sys
 from pathlib import Path
 
 from zmp_pathfollow import walk
-from zmp_pathfollow.cli.parser import OneLineParser
-from zmp_pathfollow.description import DEFAULT_URDF
+from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.disturbance import Push
 from zmp_pathfollow.errors import ZmpPathfollowError
-from zmp_pathfollow.gait import DEFAULT_GAIT
 
 #: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
 PROG = "zmp-walk"
@@ -34,10 +32,7 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                     "start and compare the walk with the gait's analytic periodic orbit.",
         epilog="Exit status: 0 the robot walked every step; 1 it fell (the reason is printed, and the "
                "JSON, figures and HTML keep what was computed); 2 bad input (one line on stderr).")
-    p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE",
-                   help="gait file (zmp-pathfollow-gait/1); default: the shipped gait")
-    p.add_argument("--urdf", type=Path, default=DEFAULT_URDF, metavar="FILE",
-                   help="robot URDF; default: models/biped_planar.urdf")
+    add_model_options(p)
     p.add_argument("--plant-urdf", type=Path, default=None, metavar="FILE",
                    help="the simulated robot's own URDF (model mismatch: the controller keeps --urdf); "
                         "default: --urdf")
