@@ -825,14 +825,10 @@ class Run:
             q = q + noise.q_std * self.rng.standard_normal(6)
             dq = dq + noise.dq_std * self.rng.standard_normal(6)
         measurements.append(integ.enter(q, dq, 0.0, 0.0))
-        if settings.delay is not None:
-            measured = measurements[max(0, len(measurements) - 1 - settings.delay.periods)]
-        else:
-            measured = measurements[-1]
         if len(measurements) > (settings.delay.periods if settings.delay else 0) + 1:
-            measurements.pop(0)
+            measurements.pop(0)  # keep the last N + 1: the oldest is the one the controller acts on
         si = integ.S_INDEX
-        out = measured.copy()
+        out = measurements[0].copy()
         out[si], out[si + 1] = x[si], x[si + 1]
         return out
 
