@@ -339,6 +339,16 @@ def test_the_plant_receives_the_law_clipped_to_the_limit_and_the_clipped_samples
     assert result.saturated_samples == result.steps[0].saturated_samples == clipped
 
 
+@needs_native
+def test_both_routes_clip_alike_and_count_the_same_samples(gait):
+    start = initial_state_on_path(gait, sdot=analyse(Biped(), gait).sdot_after_impact, joint_error=0.03)
+    fast, ref = (simulate(Biped(), Controller(Biped(), gait), start, steps=1, route=route, torque_limit=130.0)
+                 for route in ("native", "reference"))
+    assert fast.saturated_samples == ref.saturated_samples > 0
+    assert fast.steps[0].max_abs_torque == pytest.approx(ref.steps[0].max_abs_torque, rel=1e-12)
+    np.testing.assert_allclose(fast.log.tau, ref.log.tau, rtol=0, atol=1e-6)
+
+
 @pytest.mark.parametrize("limit, message", [(-1.0, "positive torque"), ((1.0, 2.0), "six of them"),
                                             ("max", "'urdf'")])
 def test_a_torque_limit_that_cannot_be_is_refused(limit, message):

@@ -95,17 +95,12 @@ def fixed_point(plant: Biped, controller: Controller, z0: np.ndarray, step: floa
     """
     z = np.asarray(z0, dtype=float).copy()
     step_matrix = np.eye(SECTION_SIZE) - jacobian(plant, controller, z, step, side, settings)
-    residual = np.inf
-    for iteration in range(1, max_iterations + 1):
+    for iteration in range(max_iterations + 1):
         gap = z - step_map(plant, controller, z, side, settings)
         residual = float(np.max(np.abs(gap)))
         if residual <= tol:
-            return z, residual, iteration - 1
+            return z, residual, iteration
         z = z - np.linalg.solve(step_matrix, gap)
-    gap = z - step_map(plant, controller, z, side, settings)
-    residual = float(np.max(np.abs(gap)))
-    if residual <= tol:
-        return z, residual, max_iterations
     raise PoincareError(f"Newton on z = P(z) did not converge in {max_iterations} iterations "
                         f"(max |P(z) - z| = {residual:.3e})", reason="no_convergence")
 

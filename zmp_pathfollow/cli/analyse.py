@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 from zmp_pathfollow import poincare
-from zmp_pathfollow.analysis import OrbitAnalysis, analyse
+from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.controller import Controller
 from zmp_pathfollow.errors import OptionError, ZmpPathfollowError
@@ -49,10 +49,6 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     return p
 
 
-def _finite(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
 def poincare_record(result: poincare.PoincareAnalysis) -> dict:
     """The `poincare` object of the JSON output (docs: the README's "Command line")."""
     return {
@@ -69,11 +65,6 @@ def poincare_record(result: poincare.PoincareAnalysis) -> dict:
     }
 
 
-def _orbit_record(orbit: OrbitAnalysis) -> dict:
-    report = orbit_report(orbit)
-    out = {name: getattr(report, name) for name in report.__dataclass_fields__}
-    out["failed_conditions"] = list(out["failed_conditions"])
-    return {k: _finite(v) if isinstance(v, float) else v for k, v in out.items()}
 
 
 def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
@@ -87,7 +78,7 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
         gait = load_gait(args.gait, biped.description)
         orbit = analyse(biped, gait)
         print(orbit.summary(), flush=True)
-        record = {"gait": str(args.gait), "urdf": str(args.urdf), "orbit": _orbit_record(orbit)}
+        record = {"gait": str(args.gait), "urdf": str(args.urdf), "orbit": asdict(orbit_report(orbit))}
         if args.poincare:
             result = poincare.analyse_poincare(Biped(args.urdf), Controller(biped, gait), orbit,
                                                SimulationSettings(dt=args.dt))
