@@ -20,7 +20,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("controller", "disturbance", "impact"),
     ("analysis", "simulate"),
     ("design", "peer", "plots", "poincare", "viz"),
-    ("walk", "bench"),
+    ("walk", "bench", "robustness"),
     ("cli",),
 )
 _LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
