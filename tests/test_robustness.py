@@ -80,6 +80,7 @@ def test_push_edges_bracket_a_survived_and_a_failed_walk_within_the_resolution(m
         # every magnitude tried up to the edge survived: the edge bounds the survived interval around 0
         tried = [p for p in by_impulse if sign * p > 0 and abs(p) <= abs(edge)]
         assert tried and all(by_impulse[p].survived for p in tried)
+    assert [row.index for row in result.rows] == list(range(len(result.rows)))
     # the first row is the unpushed walk, which survives (else no edge would be meaningful)
     assert result.rows[0].param("phase") is None and result.rows[0].outcome.survived
 
@@ -266,6 +267,51 @@ def test_bad_input_is_one_line_and_exit_status_2(args, word, tmp_path, capsys):
     line = _bad([*args, "--json", str(tmp_path / "out.json")], capsys)
     assert word in line, line
     assert not (tmp_path / "out.json").exists()
+
+
+def _on_a_terminal(argv: list[str]) -> bytes:
+    """What `python -m scripts.robustness argv` writes to stderr when stderr is a 100-column terminal."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 100, 0, 0))
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "scripts.robustness", *argv], cwd=ROOT, stdin=slave,
+                                stdout=subprocess.DEVNULL, stderr=slave)
+    finally:
+        os.close(slave)
+    data = b""
+    try:
+        while chunk := os.read(master, 4096):
+            data += chunk
+    except OSError:  # the terminal closes with the process
+        pass
+    finally:
+        os.close(master)
+    assert proc.wait(timeout=120) == 0
+    return data
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a pseudo-terminal as on Linux")
+def test_a_terminal_shows_a_progress_bar_unless_quiet(tmp_path):
+    pytest.importorskip("tqdm")
+    argv = ["grid", "--controller", "zmp", "--phases", "0.5", "--impulses", "-4", "4", "--steps-after", "0",
+            "--json", str(tmp_path / "g.json")]
+    assert b"2/2 [" in _on_a_terminal(argv)
+    assert _on_a_terminal([*argv, "--quiet"]) == b""
+
+
+@pytest.mark.skipif(not rb.push_duration_available(), reason="disturbance.Push has no duration in this version")
+def test_a_finite_push_reaches_the_simulation_as_a_force_over_its_duration(model):
+    impulsive = rb.GridStudy(model, phases=("0.5",), impulses=(8.0,), steps_after=1)
+    finite = rb.GridStudy(model, phases=("0.5",), impulses=(8.0,), steps_after=1, duration=0.1)
+    (case,) = finite.cases(rb.context(model).orbit)
+    assert case.pushes[0].duration == 0.1 and dict(case.params)["duration"] == 0.1
+    a, b = impulsive.run(rb.Runner()).rows[0].outcome, finite.run(rb.Runner()).rows[0].outcome
+    assert a.final_sdot_before_impact != b.final_sdot_before_impact  # the same impulse, spread: another walk
 
 
 def test_the_repository_wrapper_runs_the_command():

@@ -58,7 +58,7 @@ from . import controller as control
 from .analysis import OrbitAnalysis, analyse
 from .description import DEFAULT_URDF, N_JOINTS
 from .disturbance import LinkChange, Push, SensorNoise, perturbed_urdf
-from .errors import DependencyError, GaitError, ModelError, OptionError
+from .errors import DependencyError, GaitError, ModelError, OptionError, ZmpPathfollowError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped
 from .simulate import DEFAULT_DT, SimulationResult, SimulationSettings, initial_state_on_path, simulate
@@ -88,15 +88,15 @@ DEFAULT_GRID_PHASES: tuple[str, ...] = ("0.1", "0.2", "0.3", "0.4", "0.5", "0.6"
 DEFAULT_GRID_IMPULSES: tuple[float, ...] = tuple(float(v) for v in range(-20, 21, 2))
 #: The mismatch study's torso mass scales [-] and forward torso CoM shifts [m] by default.
 DEFAULT_MASS_SCALES: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2)
-DEFAULT_COM_SHIFTS: tuple[float, ...] = (-0.02, -0.01, 0.0, 0.01, 0.02)
+DEFAULT_COM_SHIFTS: tuple[float, ...] = (-0.01, -0.005, 0.0, 0.005, 0.01)
 #: The noise study's standard deviations of q [rad] and q̇ [rad/s], seeds and control rate [Hz].
-DEFAULT_NOISE_Q: tuple[float, ...] = (0.0, 0.002, 0.005)
-DEFAULT_NOISE_DQ: tuple[float, ...] = (0.0, 0.02, 0.05)
+DEFAULT_NOISE_Q: tuple[float, ...] = (0.0, 0.00025, 0.0005, 0.001)
+DEFAULT_NOISE_DQ: tuple[float, ...] = (0.0, 0.005, 0.01, 0.02)
 DEFAULT_SEEDS = 4
 DEFAULT_CONTROL_RATE = 500.0
 #: The initial study's ṡ fractions of ṡ⁺* [-] and joint error magnitudes [rad] by default.
 DEFAULT_SDOT_FRACTIONS: tuple[float, ...] = (0.8, 0.85, 0.88, 0.9, 0.92, 0.95, 1.0, 1.1, 1.2, 1.3)
-DEFAULT_JOINT_ERRORS: tuple[float, ...] = (0.0, 0.02, 0.05)
+DEFAULT_JOINT_ERRORS: tuple[float, ...] = (0.0, 0.01, 0.03, 0.05)
 #: Walk steps of the throughput case [-] and its cases per worker [-] (after as many warm-up cases).
 THROUGHPUT_STEPS = 10
 THROUGHPUT_CASES_PER_WORKER = 8
@@ -461,13 +461,16 @@ def _noop(x: int) -> int:
 
 class DaskRunner(Runner):
     """Cases on a Dask cluster through `dask.distributed`: `Client.map` sends a batch, `as_completed`
-    collects it. `address` is the scheduler's (tcp://HOST:PORT), or pass a `client`. The workers must
-    have this package (same version) installed; the model and gait go inside the cases."""
+    collects it. `address` is the scheduler's (tcp://HOST:PORT; connecting may take `timeout` [s] and
+    at least one worker must join within `worker_timeout` [s]), or pass a `client`. The workers must
+    have this package (same version) installed; the model and gait go inside the cases. A case that
+    fails on the cluster for another reason than the package's own errors (a worker without the
+    package, a lost worker) becomes an `OptionError` on --scheduler naming the case."""
 
     name = "dask"
 
     def __init__(self, address: str | None = None, client: Any = None, progress: Progress | None = None,
-                 timeout: float = 10.0):
+                 timeout: float = 10.0, worker_timeout: float = 60.0):
         super().__init__(progress)
         try:
             from dask.distributed import Client
@@ -484,6 +487,12 @@ class DaskRunner(Runner):
             except (OSError, TimeoutError) as exc:
                 raise OptionError(f"cannot reach the Dask scheduler at {address} ({exc})", option="--scheduler",
                                   value=address) from None
+            try:
+                client.wait_for_workers(1, timeout=worker_timeout)
+            except TimeoutError:
+                client.close()
+                raise OptionError(f"no worker joined the scheduler at {address} within {worker_timeout:g} s",
+                                  option="--scheduler", value=address) from None
         self.client = client
 
     def completed(self, cases: Sequence[Case]) -> Iterator[tuple[int, Outcome]]:
@@ -494,7 +503,14 @@ class DaskRunner(Runner):
         futures = self.client.map(run_case, list(cases), pure=False)
         index = {future.key: i for i, future in enumerate(futures)}
         for future in dask_completed(futures):
-            yield index[future.key], future.result()
+            try:
+                result = future.result()
+            except ZmpPathfollowError:
+                raise
+            except Exception as exc:  # a worker without the package, a lost worker, ...
+                raise OptionError(f"case {index[future.key]} failed on the cluster: {type(exc).__name__}: {exc}",
+                                  option="--scheduler") from None
+            yield index[future.key], result
 
     def close(self) -> None:
         """Close the client if this runner opened it."""
@@ -735,8 +751,9 @@ class PushStudy:
 
         def batch(cases: list[Case]) -> list[Outcome]:
             outs = runner.run(cases)
-            rows.extend(Row(len(rows) + i, c.study, c.controller, c.params, o)
-                        for i, (c, o) in enumerate(zip(cases, outs, strict=True)))
+            first = len(rows)
+            rows.extend([Row(first + i, c.study, c.controller, c.params, o)
+                         for i, (c, o) in enumerate(zip(cases, outs, strict=True))])
             return outs
 
         # the unpushed walk of each controller: an edge is only meaningful if it survives
@@ -1024,8 +1041,8 @@ ErrorPattern = Callable[[Any, str, float, float], np.ndarray]
 @dataclass(frozen=True)
 class InitialStudy:
     """The start: ṡ(0) = `sdot_fractions` × the orbit's ṡ⁺* [-] × every joint off the path by
-    `joint_errors` [rad] (signs from `error_pattern` on the zmp controller, the same errors for every
-    controller; None: all positive), `steps` walked."""
+    `joint_errors` [rad] (signs from `error_pattern` on the zmp controller at the orbit's ṡ⁺*, one
+    pattern per magnitude for every ṡ and every controller; None: all positive), `steps` walked."""
 
     model: ModelSource
     controllers: tuple[str, ...] = ("zmp",)
@@ -1050,17 +1067,18 @@ class InitialStudy:
             if f * sdot_plus * dt > 0.05:
                 raise OptionError(f"{f:g} x sdot+ would cross a step in fewer than 20 steps of dt = {dt:g} s",
                                   option="--sdot-fractions", value=f)
+        # one sign pattern per magnitude, chosen at the orbit's start, so that along a row of the map
+        # only the initial speed changes
         vectors = {}
-        for f in fractions:
-            for e in errors:
-                if self.error_pattern is None or e == 0.0:
-                    vectors[f, e] = tuple(float(e) for _ in range(N_JOINTS))
-                else:
-                    law = make_controller("zmp", ctx)
-                    vectors[f, e] = tuple(float(v) for v in self.error_pattern(law, ctx.orbit.side, e, f * sdot_plus))
+        for e in errors:
+            if self.error_pattern is None or e == 0.0:
+                vectors[e] = tuple(float(e) for _ in range(N_JOINTS))
+            else:
+                law = make_controller("zmp", ctx)
+                vectors[e] = tuple(float(v) for v in self.error_pattern(law, ctx.orbit.side, e, sdot_plus))
         return [Case(study=self.name, controller=c,
                      params=(("joint_error", e), ("sdot_fraction", f), ("sdot0", f * sdot_plus)),
-                     model=self.model, steps=self.steps, dt=dt, sdot_fraction=f, joint_error=vectors[f, e])
+                     model=self.model, steps=self.steps, dt=dt, sdot_fraction=f, joint_error=vectors[e])
                 for c in controllers for e in errors for f in fractions]
 
     def run(self, runner: Runner) -> StudyResult:
