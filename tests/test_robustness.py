@@ -220,7 +220,7 @@ def test_zmp_robustness_on_a_dask_scheduler_and_worker_started_as_processes(grid
 
 
 def test_throughput_is_a_rate_of_walked_cases(model):
-    rate = rb.throughput(1, cases=2, model=model, steps=2)
+    rate = rb.throughput(1, cases=2, model=model, steps=2, repeats=1)
     assert 0.0 < rate < 1000.0 and np.isfinite(rate)
 
 

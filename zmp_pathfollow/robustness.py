@@ -97,9 +97,11 @@ DEFAULT_CONTROL_RATE = 500.0
 #: The initial study's ṡ fractions of ṡ⁺* [-] and joint error magnitudes [rad] by default.
 DEFAULT_SDOT_FRACTIONS: tuple[float, ...] = (0.8, 0.85, 0.88, 0.9, 0.92, 0.95, 1.0, 1.1, 1.2, 1.3)
 DEFAULT_JOINT_ERRORS: tuple[float, ...] = (0.0, 0.01, 0.03, 0.05)
-#: Walk steps of the throughput case [-] and its cases per worker [-] (after as many warm-up cases).
+#: Walk steps of the throughput case [-] and its cases per worker and timed batch [-].
 THROUGHPUT_STEPS = 10
 THROUGHPUT_CASES_PER_WORKER = 8
+#: Timed batches of `throughput`, the best kept [-].
+THROUGHPUT_REPEATS = 3
 
 _ZERO_ERROR: tuple[float, ...] = (0.0,) * N_JOINTS
 
@@ -1137,26 +1139,30 @@ def throughput_case(model: ModelSource | None = None, steps: int = THROUGHPUT_ST
 
 
 def throughput(workers: int, cases: int | None = None, model: ModelSource | None = None,
-               steps: int = THROUGHPUT_STEPS) -> float:
+               steps: int = THROUGHPUT_STEPS, repeats: int = THROUGHPUT_REPEATS) -> float:
     """Cases per second [1/s] of a pool of `workers` processes on `throughput_case`.
 
     The pool is started and warmed first (each process builds its model and runs cases: a first
-    batch of as many cases as are timed, untimed); then `cases` cases (default
+    batch of as many cases as are timed, untimed); then, `repeats` times, `cases` cases (default
     `THROUGHPUT_CASES_PER_WORKER` per worker) are submitted at once and timed with `time.perf_counter`
-    from submission to the last result: rate = cases / wall. One worker runs in a pool too, so that
-    both rates pay the same transport. On a shared machine the rate is that of the cores left over.
+    from submission to the last result: rate = cases / wall, the best of the repeats (the one least
+    slowed by other processes: on a shared machine the rate is that of the cores left over). One
+    worker runs in a pool too, so that both rates pay the same transport.
     """
     _check_positive_int(workers, "workers")
+    _check_positive_int(repeats, "repeats")
     n = THROUGHPUT_CASES_PER_WORKER * workers if cases is None else _check_positive_int(cases, "cases")
     case = throughput_case(model, steps)
+    best = 0.0
     with PoolRunner(workers) as runner:
         runner.run([case] * n)
-        start = time.perf_counter()
-        outs = runner.run([case] * n)
-        wall = time.perf_counter() - start
-    if not all(o.survived for o in outs):
-        raise GaitError("the throughput case did not walk its steps", path=case.model.gait_name)
-    return n / wall
+        for _ in range(repeats):
+            start = time.perf_counter()
+            outs = runner.run([case] * n)
+            best = max(best, n / (time.perf_counter() - start))
+            if not all(o.survived for o in outs):
+                raise GaitError("the throughput case did not walk its steps", path=case.model.gait_name)
+    return best
 
 
 # ------------------------------------------------------------------------------------------------
