@@ -14,7 +14,7 @@ from zmp_pathfollow import native
 from zmp_pathfollow.controller import Controller, ControllerParams
 from zmp_pathfollow.errors import ControlError, ModelError, OptionError
 from zmp_pathfollow.gait import Gait
-from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel
+from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel, heel_toe_heights
 from zmp_pathfollow.simulate import (
     NativeIntegrator,
     ReferenceIntegrator,
@@ -166,7 +166,8 @@ def test_the_hot_path_test_passes_exactly_the_samples_check_passes(biped, rng):
             values[rng.choice([0, 1, 2, 3, 4, 6])] = rng.choice(specials)
         r_x, r_z, zmp, ds, z, pitch, s = values
         ratio = abs(r_x) / r_z if r_z > 0.0 else np.inf
-        ok = sample_passes(r_z, zmp, ratio, ds, z, pitch, t, s, limits)
+        ok = sample_passes(r_z, zmp, ratio, ds, min(heel_toe_heights(z, pitch, monitor.heel_x, monitor.toe_x)), t, s,
+                           limits)
         failure = monitor.check(t, 0, t, s, ds, r_x, r_z, zmp, ratio, z, pitch)
         assert not (ok and failure is not None), (values, failure)
         if np.all(np.isfinite(values)):

@@ -395,6 +395,55 @@ def test_a_landing_that_is_not_flat_or_too_early_is_scuffing_naming_the_corner(p
     assert early.reason == "scuffing" and "reached the ground early, at s = 0.8500" in early.message
 
 
+class _Lowered:
+    """A grid sample with the swing sole `drop` [m] lower than the plant puts it."""
+
+    def __init__(self, out, drop: float):
+        self._out, self.sole_z = out, out.sole_z - drop
+
+    def __getattr__(self, name):
+        return getattr(self._out, name)
+
+
+def _bumped_run(plant, controller, route: str, s_bump: float, depth: float, width: float = 2e-3) -> Run:
+    """A run whose swing sole is lowered by depth (1 - ((s - s_bump) / width)²) where that is positive
+    (a smooth bump of ground under the foot, seen by every sample, RK4 sub-step and search alike)."""
+    run = Run.create(plant, controller, SimulationSettings(route=route))
+    integ, si = run.integrator, run.integrator.S_INDEX
+    advance, swing_pose, swing_height = integ.advance, integ.swing_pose, integ.swing_height
+
+    def drop(x) -> float:
+        return depth * max(0.0, 1.0 - ((float(x[si]) - s_bump) / width) ** 2)
+
+    integ.advance = lambda side, x, *args, **kw: _Lowered(advance(side, x, *args, **kw), drop(x))
+    integ.swing_pose = lambda side, x: (lambda p: (p[0], p[1] - drop(x), p[2]))(swing_pose(side, x))
+    integ.swing_height = lambda side, x: swing_height(side, x) - drop(x)
+    return run
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_a_swing_foot_that_grazes_the_ground_between_two_samples_is_scuffing_located_there(plant, route):
+    """A parabolic bump of ground 4e-3 wide in s (under 3 grid steps), centred between two grid samples
+    of the early swing, reaching 1.5 mm above the swing foot's lowest point there: no sample sees the
+    foot more than 1 mm below the ground (the bump's sides), the search between them finds the 1.5 mm
+    and the time where s is at the bump; 0.5 mm above instead, within the tolerance, it walks on."""
+    controller = Controller(plant, load_gait(DEFAULT_GAIT))
+    start = initial_state_on_path(controller.gait, sdot=analyse(plant, controller.gait).sdot_after_impact)
+    plain = simulate(plant, controller, start, steps=1, route=route)
+    log, d = plain.log, plant.description
+    k = int(np.searchsorted(log.s, 0.1))
+    s_bump = 0.5 * (log.s[k] + log.s[k + 1])
+    lowest = min(log.swing_pose[k, 1] - np.sin(log.swing_pose[k, 2]) * x for x in (d.heel_x, d.toe_x))
+    assert lowest > 0.01  # the foot is well clear of the ground there
+    grazed = _bumped_run(plant, controller, route, s_bump, lowest + 1.5e-3).walk(start, 1)
+    f = _failure(grazed, "scuffing")
+    assert "between two samples (grazing)" in f.message and log.t[k] < f.time < log.t[k + 1]
+    depth_mm = float(f.message.split("swing foot ")[1].split(" mm")[0])
+    assert 1.2 < depth_mm < 1.6
+    assert grazed.log.t[-1] in (log.t[k + 1], log.t[k + 2])  # found at the sample after the lowest one
+    assert _bumped_run(plant, controller, route, s_bump, lowest + 0.5e-3).walk(start, 1).status == "walking"
+
+
 @pytest.mark.parametrize("route", ROUTES)
 def test_a_non_finite_state_after_an_rk4_step_ends_the_run_and_keeps_the_log(plant, controller, route):
     """An RK4 step that leaves the finite numbers (made so by the integrator reporting it) ends the run as

@@ -376,6 +376,34 @@ def test_a_push_that_cannot_happen_is_one_line_with_exit_status_2(push, words):
     assert_bad_input(run_cli("--steps", "4", "--push", push), *words)
 
 
+def test_a_force_and_a_finite_push_are_applied_recorded_in_the_json_and_said(tmp_path):
+    """`--force 0.2:0.05:40:-10` and `--push 1:0.5:4:-8 --push-duration 0.02`: one record each, where
+    they began, with the force over its duration (the push's P / duration) and no velocity jump."""
+    out = tmp_path / "force.json"
+    proc = run_cli("--steps", "2", "--force", "0.2:0.05:40:-10", "--push", "1:0.5:4:-8", "--push-duration", "0.02",
+                   "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "force F = (+40, -10) N for 0.05 s, starting in step 0" in proc.stderr
+    assert "push of P = (+4, -8) N s as F = (+200, -400) N for 0.02 s, starting in step 1 at s = 0.5000" in proc.stderr
+    force, push = json.loads(out.read_text())["disturbances"]
+    assert (force["kind"], force["step"], force["time"], force["force"], force["duration"]) == (
+        "force", 0, 0.2, [40.0, -10.0], 0.05)
+    assert force["impulse"] is None and force["dq_jump"] is None and force["ground_impulse"] is None
+    assert (push["kind"], push["step"], push["impulse"], push["duration"]) == ("push", 1, [4.0, -8.0], 0.02)
+    assert push["force"] == pytest.approx([200.0, -400.0]) and push["s"] == pytest.approx(0.5, abs=1e-12)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--force", "0.2:0.05"], ("--force", "expected T0:DURATION:FX[:FZ]")),
+    (["--force", "0.2:x:3"], ("--force", "expected numbers")),
+    (["--force", "0.2:0:3"], ("--force", "duration must be positive")),
+    (["--force=-1:0.1:3"], ("--force", "start time must be >= 0")),
+    (["--push", "0:0.5:3", "--push-duration", "-0.01"], ("--push-duration", "duration >= 0 in seconds")),
+])
+def test_a_force_or_push_duration_that_cannot_be_is_one_line_with_exit_status_2(args, words):
+    assert_bad_input(run_cli("--steps", "1", *args), *words)
+
+
 def test_the_plant_urdf_is_the_simulated_robot_and_the_report_says_so(tmp_path):
     from zmp_pathfollow.description import DEFAULT_URDF
     from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf

@@ -197,21 +197,35 @@ struct Law {
   }
 };
 
-// The plant of one stance side: its re-rooted floating model (ground wrench, swing sole) and the
-// welded one (ABA with the stance foot fixed).
+// The plant of one stance side: its re-rooted floating model (ground wrench, swing sole, the torso
+// CoM's Jacobian) and the welded one (ABA with the stance foot fixed).
 struct Plant {
   Model floating, welded;
-  Data fdata, wdata;
-  pin::FrameIndex sole_floating, sole_welded;
-  Eigen::VectorXd q9, v9, y, dy, tau;
+  Data fdata, jdata, wdata;
+  pin::FrameIndex sole_floating, sole_welded, torso_floating;
+  Eigen::VectorXd q9, v9, qj, y, dy, tau;
+  Eigen::Matrix<double, 6, Eigen::Dynamic> J;
+  Eigen::Matrix<double, 9, 1> g;  // J_t^T F on the floating model: root rows, then y's
 
-  Plant(const Model & f, const Model & w, int sole_f, int sole_w)
-      : floating(f), welded(w), fdata(f), wdata(w), sole_floating(static_cast<pin::FrameIndex>(sole_f)),
-        sole_welded(static_cast<pin::FrameIndex>(sole_w)), q9(Eigen::VectorXd::Zero(9)),
-        v9(Eigen::VectorXd::Zero(9)), y(NJ), dy(NJ), tau(NJ) {
+  Plant(const Model & f, const Model & w, int sole_f, int sole_w, int torso_f)
+      : floating(f), welded(w), fdata(f), jdata(f), wdata(w), sole_floating(static_cast<pin::FrameIndex>(sole_f)),
+        sole_welded(static_cast<pin::FrameIndex>(sole_w)), torso_floating(static_cast<pin::FrameIndex>(torso_f)),
+        q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)), qj(Eigen::VectorXd::Zero(9)), y(NJ), dy(NJ),
+        tau(NJ), J(6, 9),
+        g(Eigen::Matrix<double, 9, 1>::Zero()) {
     if (floating.nv != 9 || welded.nv != NJ) throw ModelError("the plant models must have nv = 9 and 6");
-    if (sole_floating >= floating.frames.size() || sole_welded >= welded.frames.size())
-      throw ModelError("swing sole frame index out of range");
+    if (sole_floating >= floating.frames.size() || sole_welded >= welded.frames.size()
+        || torso_floating >= floating.frames.size())
+      throw ModelError("swing sole or torso frame index out of range");
+  }
+
+  // g = J_t,f^T F at x: the x and z rows of the torso CoM frame's Jacobian (LOCAL_WORLD_ALIGNED, on
+  // its own Data so that the floating model's crba and nle results stay untouched).
+  const Eigen::Matrix<double, 9, 1> & torso_force(const double * x, const double * force) {
+    for (int i = 0; i < NJ; ++i) qj[3 + i] = x[Y0 + i];
+    zmp_stepper::frame_jacobian(floating, jdata, qj, torso_floating, J);
+    g = J.row(0).transpose() * force[0] + J.row(2).transpose() * force[1];
+    return g;
   }
 
   void load(const double * x) {
@@ -310,11 +324,12 @@ void swing_pose(const Model & model, Data & data, pin::FrameIndex frame, double 
 class Stepper {
  public:
   Stepper(std::shared_ptr<Law> left, std::shared_ptr<Law> right, const Model & left_floating,
-          const Model & left_welded, int left_sole_f, int left_sole_w, const Model & right_floating,
-          const Model & right_welded, int right_sole_f, int right_sole_w, bool shared)
+          const Model & left_welded, int left_sole_f, int left_sole_w, int left_torso_f,
+          const Model & right_floating, const Model & right_welded, int right_sole_f, int right_sole_w,
+          int right_torso_f, bool shared)
       : laws_{std::move(left), std::move(right)},
-        plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w),
-                Plant(right_floating, right_welded, right_sole_f, right_sole_w)},
+        plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w, left_torso_f),
+                Plant(right_floating, right_welded, right_sole_f, right_sole_w, right_torso_f)},
         shared_(shared) {
     for (auto & limit : limits_) limit.setConstant(std::numeric_limits<double>::infinity());
   }
@@ -364,7 +379,35 @@ class Stepper {
     return pose[1];
   }
 
+  // Swing sole (x, z, pitch) relative to the stance sole (plant kinematics on the welded model).
+  py::tuple swing_pose_at(int side, const Arr & x_in) {
+    const State x = load(x_in);
+    Plant & p = plant(side);
+    p.load(x.data());
+    zmp_stepper::forward_kinematics(p.welded, p.wdata, p.y);
+    double pose[3];
+    swing_pose(p.welded, p.wdata, p.sole_welded, pose);
+    return py::make_tuple(pose[0], pose[1], pose[2]);
+  }
+
   bool shared() const { return shared_; }
+
+  // A constant force F = (F_x, F_z) [N] on the torso CoM in the plant's dynamics from now on (both
+  // sides; (0, 0) removes it): M_y yddot + h_y = tau_y + g_y and the ground wrench loses g[:3].
+  void set_force(double fx, double fz) {
+    if (!std::isfinite(fx) || !std::isfinite(fz)) throw std::invalid_argument("a force must be finite");
+    force_[0] = fx;
+    force_[1] = fz;
+    forced_ = fx != 0.0 || fz != 0.0;
+  }
+
+  py::tuple force() const { return py::make_tuple(force_[0], force_[1]); }
+
+  // g = J_t,f^T F (9 values, root rows first) of the force now set, at x with `side` standing.
+  Eigen::VectorXd generalized_force(int side, const Arr & x_in) {
+    const State x = load(x_in);
+    return plant(side).torso_force(x.data(), force_);
+  }
 
   // Mean cost [µs] of each Pinocchio call of a step made from C++ at x, over n calls: the floor of
   // this route (no Python between the calls).
@@ -406,6 +449,8 @@ class Stepper {
   std::array<Plant, 2> plants_;
   bool shared_;
   std::array<Vec6, 2> limits_;
+  double force_[2] = {0.0, 0.0};
+  bool forced_ = false;
 
   // tau clipped to the side's limit, in place; whether anything was clipped.
   bool clip(int side, Vec6 & tau) const {
@@ -438,21 +483,24 @@ class Stepper {
   // xdot at x with (tau, sddot) from the law (`control`) or as given; the plant's yddot by a Cholesky
   // solve on the law's M_f, h_f when plant and controller share one model and the law was just
   // evaluated at x, by ABA on the welded model otherwise.
+  // A force on the torso (`set_force`) adds g_y = (J_t^T F)_y to what the plant's joints receive.
   void derivative(int side, const State & x, bool control, Vec6 & tau, double & sddot, State & k) {
     Vec6 ddy;
+    Plant & p = plant(side);
     if (control) {
       Law & law = *laws_[check_side(side)];
       sddot = law.command(x.data(), tau.data());
       clip(side, tau);
       if (shared_) {
-        solve_from_terms(law.data.M, law.data.nle, tau, ddy, nullptr);
+        solve_from_terms(law.data.M, law.data.nle, forced_ ? Vec6(tau + p.torso_force(x.data(), force_).tail<NJ>()) : tau,
+                         ddy, nullptr);
         fill(x, ddy, sddot, k);
         return;
       }
     }
-    Plant & p = plant(side);
     p.load(x.data());
     p.tau = tau;
+    if (forced_) p.tau += p.torso_force(x.data(), force_).tail<NJ>();
     ddy = zmp_stepper::aba(p.welded, p.wdata, p.y, p.dy, p.tau);
     fill(x, ddy, sddot, k);
   }
@@ -484,9 +532,10 @@ class Stepper {
       out.sddot = hold_sddot;
     }
     out.saturated = clip(side, out.tau);
-    Vec6 ddy;
+    Vec6 ddy, applied = out.tau;  // what moves the joints: the actuators' tau, and a force's g_y
+    if (forced_) applied += p.torso_force(x.data(), force_).tail<NJ>();
     if (control && shared_) {
-      solve_from_terms(law.data.M, law.data.nle, out.tau, ddy, out.wrench);
+      solve_from_terms(law.data.M, law.data.nle, applied, ddy, out.wrench);
       swing_pose(law.model, law.data, p.sole_floating, out.pose);
     } else {
       for (int i = 0; i < NJ; ++i) {
@@ -495,9 +544,11 @@ class Stepper {
       }
       zmp_stepper::crba(p.floating, p.fdata, p.q9);
       zmp_stepper::nonlinear_effects(p.floating, p.fdata, p.q9, p.v9);
-      solve_from_terms(p.fdata.M, p.fdata.nle, out.tau, ddy, out.wrench);
+      solve_from_terms(p.fdata.M, p.fdata.nle, applied, ddy, out.wrench);
       swing_pose(p.floating, p.fdata, p.sole_floating, out.pose);
     }
+    if (forced_)  // the root rows: M_f[:3] a + h_f[:3] = lambda + g[:3]
+      for (int r = 0; r < 3; ++r) out.wrench[r] -= p.g[r];
     fill(x, ddy, out.sddot, k1);
   }
 
@@ -594,11 +645,12 @@ PYBIND11_MODULE(_stepper, m) {
   m.attr("StepResult") = py::reinterpret_borrow<py::object>(reinterpret_cast<PyObject *>(step_type));
 
   py::class_<Stepper>(m, "Stepper", "Grid samples and RK4 steps of the closed loop, both stance sides.")
-      .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const Model &, const Model &, int, int,
-                    const Model &, const Model &, int, int, bool>(),
+      .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const Model &, const Model &, int, int, int,
+                    const Model &, const Model &, int, int, int, bool>(),
            py::arg("left").none(false), py::arg("right").none(false), py::arg("left_floating"), py::arg("left_welded"),
-           py::arg("left_sole_floating"), py::arg("left_sole_welded"), py::arg("right_floating"),
-           py::arg("right_welded"), py::arg("right_sole_floating"), py::arg("right_sole_welded"), py::arg("shared"))
+           py::arg("left_sole_floating"), py::arg("left_sole_welded"), py::arg("left_torso_floating"),
+           py::arg("right_floating"), py::arg("right_welded"), py::arg("right_sole_floating"),
+           py::arg("right_sole_welded"), py::arg("right_torso_floating"), py::arg("shared"))
       .def("advance", &Stepper::advance, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
            py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
       .def("sample", &Stepper::sample, py::arg("side"), py::arg("x"), py::arg("mode"),
@@ -606,7 +658,11 @@ PYBIND11_MODULE(_stepper, m) {
       .def("step", &Stepper::step, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
            py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
       .def("swing_height", &Stepper::swing_height, py::arg("side"), py::arg("x"))
+      .def("swing_pose", &Stepper::swing_pose_at, py::arg("side"), py::arg("x"))
       .def("set_torque_limit", &Stepper::set_torque_limit, py::arg("side"), py::arg("limit"))
+      .def("set_force", &Stepper::set_force, py::arg("fx"), py::arg("fz"))
+      .def_property_readonly("force", &Stepper::force, "The force (F_x, F_z) [N] on the torso CoM now set.")
+      .def("generalized_force", &Stepper::generalized_force, py::arg("side"), py::arg("x"))
       .def_property_readonly("shared", &Stepper::shared, "Whether the plant takes the controller's terms.")
       .def("time_calls", &Stepper::time_calls, py::arg("side"), py::arg("x"), py::arg("n") = 20000);
 }

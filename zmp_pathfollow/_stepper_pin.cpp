@@ -4,6 +4,7 @@
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
@@ -29,6 +30,12 @@ void forward_kinematics(const Model & model, Data & data, const Eigen::VectorXd 
 
 const pin::SE3 & frame_placement(const Model & model, Data & data, pin::FrameIndex frame) {
   return pin::updateFramePlacement(model, data, frame);
+}
+
+void frame_jacobian(const Model & model, Data & data, const Eigen::VectorXd & q, pin::FrameIndex frame,
+                    Eigen::Matrix<double, 6, Eigen::Dynamic> & J) {
+  J.setZero();
+  pin::computeFrameJacobian(model, data, q, frame, pin::LOCAL_WORLD_ALIGNED, J);
 }
 
 }  // namespace zmp_stepper

@@ -47,7 +47,7 @@ using JointModel = pin::JointModelTpl<double, 0, AxisJointCollectionTpl>;
 using JointModelComposite = pin::JointModelCompositeTpl<double, 0, AxisJointCollectionTpl>;
 
 // Pinocchio's crba (WORLD convention: upper triangle of data.M), nonLinearEffects (data.nle), aba
-// (WORLD; data.ddq), forwardKinematics and updateFramePlacement.
+// (WORLD; data.ddq), forwardKinematics, updateFramePlacement and computeFrameJacobian.
 void crba(const Model & model, Data & data, const Eigen::VectorXd & q);
 const Eigen::VectorXd & nonlinear_effects(const Model & model, Data & data, const Eigen::VectorXd & q,
                                           const Eigen::VectorXd & v);
@@ -55,5 +55,8 @@ const Eigen::VectorXd & aba(const Model & model, Data & data, const Eigen::Vecto
                             const Eigen::VectorXd & tau);
 void forward_kinematics(const Model & model, Data & data, const Eigen::VectorXd & q);
 const pin::SE3 & frame_placement(const Model & model, Data & data, pin::FrameIndex frame);
+// Pinocchio's computeFrameJacobian (LOCAL_WORLD_ALIGNED) of `frame` at q into J (6 x nv, zeroed first).
+void frame_jacobian(const Model & model, Data & data, const Eigen::VectorXd & q, pin::FrameIndex frame,
+                    Eigen::Matrix<double, 6, Eigen::Dynamic> & J);
 
 }  // namespace zmp_stepper

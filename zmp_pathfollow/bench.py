@@ -48,7 +48,7 @@ from .controller import Controller
 from .description import SIDES
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
-from .model import Biped
+from .model import Biped, heel_toe_heights
 from .simulate import (
     DEFAULT_DT,
     NativeIntegrator,
@@ -421,7 +421,8 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTi
     def checks():
         # what `Run.single_support` does with a grid sample that passes every check
         zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d, out.tau_max, out.saturated)
-        assert sample_passes(out.f_z, zmp, ratio, ds, out.sole_z, out.pitch, 0.5, s, monitor.limits) \
+        low = min(heel_toe_heights(out.sole_z, out.pitch, monitor.heel_x, monitor.toe_x))
+        assert sample_passes(out.f_z, zmp, ratio, ds, low, 0.5, s, monitor.limits) \
             and monitor.max_zmp_error < 1e-9, "the mid-step benchmark state fails a check"
         return zmp
 

@@ -1,4 +1,4 @@
-"""Disturbances that only the plant feels (the controller never sees them): pushes on the torso.
+"""Disturbances that only the plant feels (the controller never sees them): pushes and forces on the torso.
 
 `Push`: an impulse P = (P_x, P_z) [N·s] on the torso at its centre of mass, at the instant the path
 parameter of step k crosses s. It is impulsive with the stance foot held: on the single-support
@@ -12,6 +12,10 @@ ground takes the impulse Λ = (Λ_x, Λ_z, Λ_My) that keeps the foot still: the
 M_f T Δq̇ = J_t,fᵀ P + J_cᵀ Λ. Λ may pull (Λ_z < 0): a real push lasts tens of milliseconds, over
 which the foot's weight-bearing force absorbs it, so that is no failure in itself; the contact checks
 after the push judge the foot. The controller's s and ṡ do not jump.
+
+`Force`: a constant force on the torso CoM over a time window, in the plant's dynamics (RK4 sees it
+at every stage, the ground wrench includes it); a `Push` with a duration is the same force P / duration
+from the instant its step reaches s.
 
 Sensor noise and delay: the controller measures q and q̇ with seeded Gaussian noise (`SensorNoise`)
 or acts on measurements `Delay.periods` control periods old. Both act at the control instants of
@@ -40,11 +44,16 @@ _TORSO_JOINT = 1
 
 @dataclass(frozen=True)
 class Push:
-    """An impulse `impulse` = (P_x, P_z) [N·s] on the torso CoM when step `step` (0-based) reaches s."""
+    """An impulse `impulse` = (P_x, P_z) [N·s] on the torso CoM when step `step` (0-based) reaches s.
+
+    `duration` [s] 0 makes it impulsive (the joint velocities jump, `push_jump`); a positive duration
+    spreads it as the constant force P / duration on the torso CoM from that instant (`Force`).
+    """
 
     step: int
     s: float
     impulse: tuple[float, float]
+    duration: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.step, (int, np.integer)) and self.step >= 0):
@@ -58,6 +67,64 @@ class Push:
             raise OptionError(f"a push's impulse is (P_x, P_z) in N·s, finite, got {self.impulse!r}", option="push",
                               value=self.impulse)
         object.__setattr__(self, "impulse", impulse)
+        if not (np.isfinite(self.duration) and self.duration >= 0.0):
+            raise OptionError(f"a push's duration must be >= 0 s, got {self.duration}", option="push_duration",
+                              value=self.duration)
+
+    @property
+    def force(self) -> tuple[float, float]:
+        """The constant force P / duration [N] of a finite push (`duration` > 0)."""
+        return (self.impulse[0] / self.duration, self.impulse[1] / self.duration)
+
+
+@dataclass(frozen=True)
+class Force:
+    """A constant force `force` = (F_x, F_z) [N] on the torso CoM from time `t0` [s] (of the run's clock)
+    for `duration` [s], in the plant's dynamics: on single support
+
+        M q̈ + h = τ + J_tᵀ F,
+
+    J_t the planar position Jacobian of the torso CoM, so that every RK4 stage sees it; the ground
+    wrench the stance foot takes changes by the base rows of J_t,fᵀ F on the floating model. The
+    integrator splits its steps at t0 and t0 + duration, so that each piece is smooth."""
+
+    t0: float
+    duration: float
+    force: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.t0) and self.t0 >= 0.0):
+            raise OptionError(f"a force's start time must be >= 0 s, got {self.t0}", option="force", value=self.t0)
+        if not (np.isfinite(self.duration) and self.duration > 0.0):
+            raise OptionError(f"a force's duration must be positive, got {self.duration} s", option="force",
+                              value=self.duration)
+        force = tuple(float(v) for v in self.force)
+        if len(force) != 2 or not all(np.isfinite(force)):
+            raise OptionError(f"a force is (F_x, F_z) in N, finite, got {self.force!r}", option="force",
+                              value=self.force)
+        object.__setattr__(self, "force", force)
+
+
+@dataclass(frozen=True)
+class ForceRecord:
+    """A force on the torso as it began: its `source` (a `Force`, or a `Push` with a duration), the
+    constant `force` [N], its start `time` and `duration` [s], the `step` and path parameter `s` there,
+    and the state at its start (`q`, `dq`, role order, `stance_side`)."""
+
+    source: Force | Push
+    force: tuple[float, float]
+    time: float
+    duration: float
+    step: int
+    s: float
+    stance_side: str
+    q: np.ndarray
+    dq: np.ndarray
+
+    @property
+    def kind(self) -> str:
+        """"push" for a finite push, "force" for a `Force`."""
+        return "push" if isinstance(self.source, Push) else "force"
 
 
 @dataclass(frozen=True)
@@ -75,6 +142,14 @@ class PushRecord:
     dq: np.ndarray
     dq_jump: np.ndarray
     ground_impulse: np.ndarray
+
+    #: an impulsive push (`ForceRecord.kind` tells a finite push from a force)
+    kind = "push"
+
+    @property
+    def step(self) -> int:
+        """The step it happened in."""
+        return self.push.step
 
 
 def torso_com_jacobian(biped: Biped, q_f: np.ndarray) -> np.ndarray:
@@ -207,5 +282,5 @@ def perturbed_urdf(source: str | Path, changes: Sequence[LinkChange], out: str |
     return out
 
 
-__all__ = ["Delay", "LinkChange", "Push", "PushRecord", "SensorNoise", "perturbed_urdf", "push_jump",
-           "torso_com_jacobian"]
+__all__ = ["Delay", "Force", "ForceRecord", "LinkChange", "Push", "PushRecord", "SensorNoise", "perturbed_urdf",
+           "push_jump", "torso_com_jacobian"]

@@ -335,9 +335,14 @@ class SingleSupport:
         return self.M @ ddq + self.h
 
 
+#: Name of the stance models' frame at the torso's centre of mass (where pushes and forces act).
+TORSO_COM_FRAME = "torso_com"
+
+
 def _reversed_tree(fixed: pin.Model, description: RobotDescription, side: str,
-                   floating: bool) -> tuple[pin.Model, int]:
-    """The URDF tree re-rooted at the `side` sole, and the frame id of the other (swing) sole.
+                   floating: bool) -> tuple[pin.Model, int, int]:
+    """The URDF tree re-rooted at the `side` sole, and the frame ids of the other (swing) sole and of
+    the torso's centre of mass (`TORSO_COM_FRAME`, axes parallel to the torso's).
 
     `floating`: a planar root joint (PX, PZ, RY) sits at the stance sole; otherwise the stance foot is
     welded to the universe (its inertia then lies in `model.inertias[0]`, out of every algorithm), so the
@@ -366,7 +371,8 @@ def _reversed_tree(fixed: pin.Model, description: RobotDescription, side: str,
     model.appendBodyToJoint(j_knee, place[knee].inverse().act(fixed.inertias[hip]), pin.SE3.Identity())
     j_hip = model.addJoint(j_knee, pin.JointModelRY(), place[knee].inverse(), "reversed_" + fixed.names[hip])
     torso_parent = fixed.parents[hip]
-    model.appendBodyToJoint(j_hip, place[hip].inverse().act(fixed.inertias[torso_parent]), pin.SE3.Identity())
+    torso = place[hip].inverse().act(fixed.inertias[torso_parent])
+    model.appendBodyToJoint(j_hip, torso, pin.SE3.Identity())
     parent, offset = j_hip, place[hip].inverse()
     for jid in swing_ids:
         parent = model.addJoint(parent, pin.JointModelRY(), offset * place[jid], fixed.names[jid])
@@ -374,7 +380,9 @@ def _reversed_tree(fixed: pin.Model, description: RobotDescription, side: str,
         offset = pin.SE3.Identity()
     swing_sole = fixed.frames[fixed.getFrameId(description.sole(other_side(side)))]
     frame = model.addFrame(pin.Frame(swing_sole.name, parent, swing_sole.placement, pin.FrameType.OP_FRAME))
-    return model, frame
+    com = model.addFrame(pin.Frame(TORSO_COM_FRAME, j_hip, pin.SE3(place[hip].rotation.T, torso.lever),
+                                   pin.FrameType.OP_FRAME))
+    return model, frame, com
 
 
 class StanceModel:
@@ -406,9 +414,9 @@ class StanceModel:
 
     def __init__(self, fixed: pin.Model, description: RobotDescription, side: str):
         self.side = side
-        self.model, self.swing_sole_id = _reversed_tree(fixed, description, side, floating=True)
+        self.model, self.swing_sole_id, self.torso_com_id = _reversed_tree(fixed, description, side, floating=True)
         self.data = self.model.createData()
-        self.welded, self.welded_swing_sole_id = _reversed_tree(fixed, description, side, floating=False)
+        self.welded, self.welded_swing_sole_id, _ = _reversed_tree(fixed, description, side, floating=False)
         self.welded_data = self.welded.createData()
         self._q = np.zeros(self.model.nq)
         self._v = np.zeros(self.model.nv)
@@ -467,6 +475,20 @@ class StanceModel:
     def native_wrench(self, q9: np.ndarray, v9: np.ndarray, a9: np.ndarray) -> np.ndarray:
         """RNEA on the floating model with the root at rest: (λ, τ_y) = M_f a9 + h_f, with a9 = (0, 0, 0, ÿ)."""
         return pin.rnea(self.model, self.data, q9, v9, a9)
+
+    def torso_force(self, q: np.ndarray, force: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """A force F = (F_x, F_z) [N] on the torso CoM at q (role order): its generalized force J_tᵀ F on
+        the joints (role order, added to τ in M q̈ + h = τ + J_tᵀ F) and on the root (3), which the ground
+        wrench loses: λ = W q̈ + w - (J_t,fᵀ F)[:3]."""
+        self._q[self._sel] = self.SIGN * q
+        g = self.native_torso_force(self._q, force)
+        return self.SIGN * g[self._sel], g[:3]
+
+    def native_torso_force(self, q9: np.ndarray, force: tuple[float, float]) -> np.ndarray:
+        """J_t,fᵀ F on the floating model at q9: the x and z rows of the torso CoM frame's Jacobian
+        (LOCAL_WORLD_ALIGNED) weighted by (F_x, F_z); the extension's `Stepper.set_force` computes this."""
+        J = pin.computeFrameJacobian(self.model, self.data, q9, self.torso_com_id, _LWA)
+        return J[0] * force[0] + J[2] * force[1]
 
     def native_forward_dynamics(self, y: np.ndarray, dy: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """ÿ = M_y⁻¹ (τ_y - h_y) by Pinocchio's ABA on the welded model (stance foot fixed)."""

@@ -170,5 +170,6 @@ def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[p
     for side, law_model in zip(SIDES, law_models, strict=True):
         st = plant.stance_model(side)
         shared = shared and same_dynamics(st.model, law_model)
-        plants += [native_model(st.model), native_model(st.welded), st.swing_sole_id, st.welded_swing_sole_id]
+        plants += [native_model(st.model), native_model(st.welded), st.swing_sole_id, st.welded_swing_sole_id,
+                   st.torso_com_id]
     return _stepper.Stepper(*laws, *plants, shared)

@@ -27,7 +27,7 @@ from .gait import Gait
 
 if TYPE_CHECKING:  # annotations only: the figures read these fields, duck-typed
     from .analysis import OrbitAnalysis
-    from .disturbance import PushRecord
+    from .disturbance import ForceRecord, PushRecord
     from .simulate import SimulationLog, StepRecord
 
 #: Figure size [inch] and resolution [dot/inch] of the written PNGs; Fig. 6 is taller (two panels).
@@ -252,10 +252,11 @@ class Figures:
         return iter(self.paths.values())
 
 
-def disturbances(log: SimulationLog, steps: Sequence[StepRecord], records: Sequence[PushRecord],
+def disturbances(log: SimulationLog, steps: Sequence[StepRecord], records: Sequence[PushRecord | ForceRecord],
                  robot: RobotDescription, orbit: OrbitAnalysis | None = None) -> Figure:
-    """The walk through its pushes: the ZMP against l_d(s) on the sole (top) and ṡ against the orbit's
-    ṡ⁺* … ṡ⁻* band (bottom), a vertical line and the impulse at each push."""
+    """The walk through its pushes and forces: the ZMP against l_d(s) on the sole (top) and ṡ against
+    the orbit's ṡ⁺* … ṡ⁻* band (bottom), a vertical line and the impulse at each impulsive push, a
+    shaded window and the force over each finite push or force."""
     fig = Figure(figsize=ZMP_FIG_SIZE, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     ax, ax_s = fig.subplots(2, 1, sharex=True)
@@ -272,12 +273,20 @@ def disturbances(log: SimulationLog, steps: Sequence[StepRecord], records: Seque
                      label=r"periodic orbit's $\dot s^+ \ldots \dot s^-$")
     ax_s.set_ylabel(r"$\dot s$ [1/s]")
     ax_s.set_xlabel("time [s]")
-    for i, r in enumerate(records):
-        px, pz = r.push.impulse
-        for a in (ax, ax_s):
-            a.axvline(r.time, color="C2", lw=1.2, label="push" if (a is ax and i == 0) else None)
-        ax.annotate(f"P = ({px:+g}, {pz:+g}) N s", (r.time, robot.toe_x), xytext=(4, -12),
-                    textcoords="offset points", fontsize=8, color="C2")
+    labelled = set()
+    for r in records:
+        if not hasattr(r, "duration"):  # an impulsive push (`PushRecord`)
+            label, text = "push", "P = ({:+g}, {:+g}) N s".format(*r.push.impulse)
+            for a in (ax, ax_s):
+                a.axvline(r.time, color="C2", lw=1.2, label=label if a is ax and label not in labelled else None)
+        else:
+            label, text = "force on the torso", "F = ({:+.4g}, {:+.4g}) N".format(*r.force)
+            for a in (ax, ax_s):
+                a.axvspan(r.time, r.time + r.duration, color="C2", alpha=0.25,
+                          label=label if a is ax and label not in labelled else None)
+        labelled.add(label)
+        ax.annotate(text, (r.time, robot.toe_x), xytext=(4, -12), textcoords="offset points", fontsize=8,
+                    color="C2")
     for a in (ax, ax_s):
         a.grid(True, alpha=0.3)
         _step_boundaries(a, steps)
@@ -287,7 +296,7 @@ def disturbances(log: SimulationLog, steps: Sequence[StepRecord], records: Seque
 
 def write_figures(directory: str | Path, log: SimulationLog, steps: Sequence[StepRecord], gait: Gait,
                   robot: RobotDescription, orbit: OrbitAnalysis | None = None,
-                  pushes: Sequence[PushRecord] = ()) -> Figures:
+                  pushes: Sequence[PushRecord | ForceRecord] = ()) -> Figures:
     """Draw every figure and save it as `<directory>/<name>.png` (directory created if needed)."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)

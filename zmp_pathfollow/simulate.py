@@ -23,6 +23,10 @@ stance model's ABA and its wrench from its own terms. Role order only in the log
 the end) and at impacts. "reference" is the role-ordered numpy route (`Controller.command`,
 `Biped.support`, Cholesky). `tests/test_fastpath.py` shows the two agree to round-off, step by step.
 
+Forces on the torso (`disturbance.Force`, and a `Push` with a duration) act in the plant's dynamics
+at every RK4 stage: a grid step that a force's start or end falls in is split there, so that each
+piece integrates smooth dynamics; the grid and the control instants do not move.
+
 Touchdown: the swing sole origin's height z (flat landing: z is the sole's height) crosses 0 while
 descending, once the swing sole has risen above `lift_height` (or at once for a start with s > 0 and
 the swing sole above the ground). It is located inside the RK4 step by
@@ -35,8 +39,10 @@ Failures (`FAILURE_REASONS`) end the run and keep the log up to the failing samp
 - "slip": |R_x| > μ R_z;
 - "fell_back": ṡ <= 0 (the robot falls back along its path);
 - "scuffing": the swing foot touches the ground early, i.e. its heel or toe is below the ground by more
-  than `scuff_tolerance` before the touchdown event, or the sole origin reaches the ground at
-  s < 1 - `touchdown_window`, or it lands with heel or toe below the ground by more than
+  than `scuff_tolerance` before the touchdown event (at a grid sample, or between two: where the
+  samples' lowest sole points have a local minimum near the ground, the lowest point of the RK4 map
+  over the two steps is found as the touchdown is, and judged), or the sole origin reaches the ground
+  at s < 1 - `touchdown_window`, or it lands with heel or toe below the ground by more than
   `scuff_tolerance` (not flat). At s = 0 the swing foot still rests on the ground: that is not scuffing;
 - "no_touchdown": no touchdown within `max_step_time` of the step's start, or s > 1 + `touchdown_window`;
 - "non_finite": a non-finite state;
@@ -53,12 +59,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
-from scipy.optimize import brentq
+from scipy.optimize import brentq, minimize_scalar
 
 from . import native
 from .controller import Controller
 from .description import SIDES
-from .disturbance import Delay, Push, PushRecord, SensorNoise, push_jump
+from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNoise, push_jump
 from .errors import ControlError, OptionError
 from .gait import Gait
 from .impact import DEFAULT_MU, ImpactResult, impact
@@ -82,6 +88,10 @@ DEFAULT_TOUCHDOWN_WINDOW = 0.1
 ROUTES: tuple[str, ...] = ("native", "reference")
 #: Absolute tolerance of the touchdown time [s].
 TOUCHDOWN_XTOL = 1e-14
+#: A force's start or end closer than this to a grid sample [s] acts at the sample (no sliver of a step).
+EDGE_TOL = 1e-12
+#: Absolute tolerance of the time of a swing foot's lowest point between two samples [s].
+GRAZE_XTOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -193,7 +203,8 @@ class SimulationResult:
     """`status` "walking" (all steps done) or "fell" (`failure` says why); `final` the state after the
     last impact (None if the run failed); `wall_time` [s] and `rhs_evaluations` (right-hand sides
     evaluated, the same count on both routes: each touchdown re-integration recomputes its first RK4
-    stage); `disturbances` the pushes as they happened (`disturbance.PushRecord`); `saturated_samples`
+    stage); `disturbances` the pushes and forces as they happened, in time order
+    (`disturbance.PushRecord`, `ForceRecord`); `saturated_samples`
     the grid samples whose command the torque limit clipped, every step's (the failed one's too)."""
 
     status: str
@@ -205,7 +216,7 @@ class SimulationResult:
     control_rate: float | None
     wall_time: float
     rhs_evaluations: int
-    disturbances: tuple[PushRecord, ...] = ()
+    disturbances: tuple[PushRecord | ForceRecord, ...] = ()
     saturated_samples: int = 0
 
     @property
@@ -257,7 +268,8 @@ class SimulationSettings:
     the stance foot and the impact; `max_step_time` [s]; `log_every` log one grid sample in so many;
     `lift_height` [m], `scuff_tolerance` [m] and `touchdown_window` [-] of the touchdown rules;
     `route` ("native", "reference", or None for the native route when it is built); `pushes`
-    impulses on the torso that only the plant feels (`disturbance.Push`); `noise` and `delay` on the
+    impulses on the torso that only the plant feels (`disturbance.Push`), `forces` constant forces
+    on it over time windows (`disturbance.Force`); `noise` and `delay` on the
     controller's measurements (`disturbance.SensorNoise`, `Delay`; sampled-data mode only);
     `torque_limit` [N·m] what the plant's joints can give: |τ| clipped to one value, to six (role
     order), or to each joint's URDF effort ("urdf"); None: no limit.
@@ -273,6 +285,7 @@ class SimulationSettings:
     touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW
     route: str | None = None
     pushes: tuple[Push, ...] = ()
+    forces: tuple[Force, ...] = ()
     noise: SensorNoise | None = None
     delay: Delay | None = None
     torque_limit: float | str | tuple[float, ...] | None = None
@@ -297,6 +310,10 @@ class SimulationSettings:
         if not all(isinstance(p, Push) for p in pushes):
             raise OptionError("must be a sequence of disturbance.Push", option="pushes", value=self.pushes)
         object.__setattr__(self, "pushes", pushes)
+        forces = tuple(self.forces)
+        if not all(isinstance(f, Force) for f in forces):
+            raise OptionError("must be a sequence of disturbance.Force", option="forces", value=self.forces)
+        object.__setattr__(self, "forces", forces)
         limit = self.torque_limit
         if limit is not None and limit != "urdf":
             try:
@@ -338,15 +355,15 @@ def torque_limits(plant: Biped, limit: float | str | tuple[float, ...] | None) -
     return {side: np.broadcast_to(np.asarray(limit, dtype=float), (6,)).copy() for side in SIDES}
 
 
-def sample_passes(r_z: float, zmp: float, ratio: float, ds: float, z: float, pitch: float, elapsed: float,
+def sample_passes(r_z: float, zmp: float, ratio: float, ds: float, low: float, elapsed: float,
                   s: float, limits: tuple[float, float, float, float, float, float]) -> bool:
-    """Whether a grid sample passes every check of `ContactMonitor.check`, with `limits` = (heel_x, toe_x,
-    μ, scuff tolerance, max step time, s_high): the hot path's test, so that only a sample that may fail
-    pays for `check`, which alone decides and names the failure (NaN makes this False, not `check`)."""
+    """Whether a grid sample passes every check of `ContactMonitor.check`, with `low` the swing sole's
+    lowest point (the lower of `heel_toe_heights`) and `limits` = (heel_x, toe_x, μ, scuff tolerance,
+    max step time, s_high): the hot path's test, so that only a sample that may fail pays for
+    `check`, which alone decides and names the failure (NaN makes this False, not `check`)."""
     heel_x, toe_x, mu, scuff, max_step_time, s_high = limits
-    heel_z, toe_z = heel_toe_heights(z, pitch, heel_x, toe_x)
     return (r_z > 0.0 and heel_x <= zmp <= toe_x and ratio <= mu and ds > 0.0
-            and min(heel_z, toe_z) >= -scuff and elapsed <= max_step_time and s <= s_high)
+            and low >= -scuff and elapsed <= max_step_time and s <= s_high)
 
 
 @dataclass(slots=True)
@@ -388,10 +405,16 @@ class ReferenceIntegrator:
         self.controller = controller
         #: |τ| the plant's joints can give per stance side (role order), None for no limit
         self.limits = limits
+        #: the force (F_x, F_z) [N] on the torso CoM now, None for none (`set_force`)
+        self.force: tuple[float, float] | None = None
         self.evaluations = 0
 
     def begin_step(self) -> None:
         """Nothing to refresh: this route reads the controller at every call."""
+
+    def set_force(self, force: tuple[float, float]) -> None:
+        """The constant force (F_x, F_z) [N] on the torso CoM from now on ((0, 0): none)."""
+        self.force = None if force == (0.0, 0.0) else force
 
     # -- state layout -------------------------------------------------------------------------
     def enter(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
@@ -429,7 +452,9 @@ class ReferenceIntegrator:
             M, h, _, _ = self.plant.stance_model(side).terms(q, dq)
         else:
             M, h = terms
-        ddq = solve_spd(M, tau - h)
+        # M q̈ + h = τ + J_tᵀ F: a force on the torso moves the joints beside the actuators' τ
+        applied = tau if self.force is None else tau + self.plant.stance_model(side).torso_force(q, self.force)[0]
+        ddq = solve_spd(M, applied - h)
         self.evaluations += 1
         dx = np.empty(14)
         dx[:6] = dq
@@ -444,6 +469,8 @@ class ReferenceIntegrator:
         support = self.plant.support(side, x[:6], x[6:12])
         k1, tau, sddot, ddq, saturated = self.derivative(side, x, hold, (support.M, support.h))
         f_x, f_z, m_y = support.wrench(ddq)
+        if self.force is not None:  # the ground takes what the force does not: λ = W q̈ + w - (J_t,fᵀ F)[:3]
+            f_x, f_z, m_y = np.array((f_x, f_z, m_y)) - self.plant.stance_model(side).torso_force(x[:6], self.force)[1]
         pose = support.swing_pose
         return GridStep(tau, sddot, float(f_x), float(f_z), float(m_y), float(pose[0]), float(pose[1]),
                         float(pose[2]), saturated, float(np.max(np.abs(tau)))), k1
@@ -480,6 +507,11 @@ class ReferenceIntegrator:
         pose, _ = self.plant.stance_model(side).swing_sole(x[:6], x[6:12])
         return float(pose[1])
 
+    def swing_pose(self, side: str, x: np.ndarray) -> tuple[float, float, float]:
+        """Swing sole (x, z, pitch) relative to the stance sole [m, m, rad] (plant kinematics)."""
+        pose, _ = self.plant.stance_model(side).swing_sole(x[:6], x[6:12])
+        return float(pose[0]), float(pose[1]), float(pose[2])
+
 
 class NativeIntegrator:
     """The closed loop on the native route: each grid sample and its RK4 step one call of the extension.
@@ -503,12 +535,15 @@ class NativeIntegrator:
         #: |τ| the plant's joints can give per stance side (role order), None for no limit
         self.limits = limits
         self.evaluations = 0
+        self.stepper = None
         self._build()
 
     def _build(self) -> None:
+        force = (0.0, 0.0) if self.stepper is None else self.stepper.force  # a rebuild keeps the force on
         self._laws = [self.controller.native(side) for side in SIDES]
         self.stepper = native.stepper([law.law for law in self._laws], self.plant,
                                       [law.model for law in self._laws], self.share)
+        self.stepper.set_force(*force)
         self._advance = self.stepper.advance  # bound once: the loop calls it at every grid sample
         for i, side in enumerate(SIDES):
             if self.limits is not None:  # a signed permutation: the limits' magnitudes in native order
@@ -580,6 +615,14 @@ class NativeIntegrator:
     def swing_height(self, side: str, x: np.ndarray) -> float:
         """Height of the swing sole origin [m] (plant kinematics)."""
         return self.stepper.swing_height(_SIDE_INDEX[side], x)
+
+    def swing_pose(self, side: str, x: np.ndarray) -> tuple[float, float, float]:
+        """Swing sole (x, z, pitch) relative to the stance sole [m, m, rad] (plant kinematics)."""
+        return self.stepper.swing_pose(_SIDE_INDEX[side], x)
+
+    def set_force(self, force: tuple[float, float]) -> None:
+        """The constant force (F_x, F_z) [N] on the torso CoM from now on ((0, 0): none), in the extension."""
+        self.stepper.set_force(*force)
 
 
 Integrator = ReferenceIntegrator | NativeIntegrator
@@ -719,6 +762,52 @@ class LogRecorder:
         return SimulationLog(**fields)
 
 
+class ForceSchedule:
+    """The forces on the torso over a run: windows [t_on, t_off) of constant force (each `Force`, and
+    each finite `Push` once it starts), summed where they overlap. Times within `EDGE_TOL` of an edge
+    count as at the edge."""
+
+    def __init__(self, forces: tuple[Force, ...] = ()):
+        self.windows: list[tuple[float, float, tuple[float, float], Force | Push]] = []
+        self.edges: list[float] = []
+        self._started: set[int] = set()
+        for f in forces:
+            self.add(f.t0, f.duration, f.force, f)
+
+    def add(self, t_on: float, duration: float, force: tuple[float, float], source: Force | Push) -> None:
+        """A constant `force` [N] from `t_on` for `duration` [s]."""
+        self.windows.append((t_on, t_on + duration, force, source))
+        self.edges = sorted({e for on, off, _, _ in self.windows for e in (on, off)})
+
+    def at(self, t: float) -> tuple[float, float]:
+        """The total force (F_x, F_z) [N] acting from t on (until the next edge)."""
+        fx = fz = 0.0
+        for on, off, (wx, wz), _ in self.windows:
+            if on - EDGE_TOL <= t < off - EDGE_TOL:
+                fx, fz = fx + wx, fz + wz
+        return fx, fz
+
+    def next_edge(self, t: float) -> float:
+        """The first start or end after t [s] (inf if none)."""
+        for e in self.edges:
+            if e > t + EDGE_TOL:
+                return e
+        return math.inf
+
+    def starting(self, t: float) -> list[tuple[tuple[float, float], float, Force | Push]]:
+        """(force, duration, source) of each window that starts at t and was not reported before."""
+        found = []
+        for i, (on, _, force, source) in enumerate(self.windows):
+            if i not in self._started and abs(on - t) <= EDGE_TOL:
+                self._started.add(i)
+                found.append((force, source.duration, source))
+        return found
+
+
+#: A piece of a grid step: (x at its start, the held command or None, its start time [s], its length [s]).
+Piece = tuple[np.ndarray, tuple | None, float, float]
+
+
 class _Failed(Exception):
     def __init__(self, failure: Failure):
         self.failure = failure
@@ -736,11 +825,16 @@ class Run:
         self.integrator = integrator
         self.monitor = ContactMonitor(plant, settings)
         self.log = LogRecorder()
-        self.pushes: list[PushRecord] = []
+        self.disturbances: list[PushRecord | ForceRecord] = []
+        self.forces = ForceSchedule(settings.forces)
+        #: the force the integrator applies now, and the next time it may change [s]
+        self.force_now = (0.0, 0.0)
+        self.next_edge = math.inf
         #: the measurement noise's generator, one per run (a seed gives one run)
         self.rng = settings.noise.generator() if settings.noise is not None else None
         self.step = 0
         self.t = 0.0
+        self.stance_x = 0.0
 
     @classmethod
     def create(cls, plant: Biped, controller: Controller, settings: SimulationSettings | None = None) -> "Run":
@@ -766,38 +860,55 @@ class Run:
         dt, n_hold, log_every = settings.dt, settings.n_hold, settings.log_every
         limits = monitor.limits
         si = integ.S_INDEX
+        # the swing sole's lowest point at the last two samples; a local minimum m between neighbours
+        # m + d0 and m + d2 is no lower than m - max(d0, d2) / 8 between them (a parabola through the
+        # three), so 2 m - max(m + d0, m + d2) < -scuff / 2 asks for a search, with a margin of 4
+        heel_x, toe_x = monitor.heel_x, monitor.toe_x
+        graze_band = -0.5 * monitor.scuff
+        low_1 = low_2 = -math.inf  # no minimum at the step's first sample: the swing foot rests there
         armed = False
         hold = None
-        prev = None
+        pieces: list[Piece] = []
+        last: list[Piece] = []
         pending = sorted((p for p in settings.pushes if p.step == self.step), key=lambda p: p.s)
         measures = settings.measures
         measurements: list[np.ndarray] = []
+        self.stance_x = stance_x
+        self.apply_force(side, x, t_start)
         k = 0
         while True:
-            self.t = t_start + k * dt
+            self.t = t = t_start + k * dt
+            if self.next_edge <= t + EDGE_TOL:
+                self.apply_force(side, x, t)
+            # a force that starts or ends inside this grid step splits it there
+            h = dt if self.next_edge >= t + dt - EDGE_TOL else self.next_edge - t
             control_now = n_hold is not None and k % n_hold == 0
             try:
                 if control_now and measures:  # the law at what the controller measures, then held
                     hold = integ.command(side, self.measure(side, x, measurements))
-                    out = integ.advance(side, x, dt, hold)
+                    out = integ.advance(side, x, h, hold)
                 else:
-                    out = integ.advance(side, x, dt, hold, control_now)
+                    out = integ.advance(side, x, h, hold, control_now)
             except ControlError as exc:
                 raise self.fail("control_singular", str(exc)) from None
             if control_now and not measures:
                 hold = (out.tau, out.sddot)
             z = out.sole_z
             if armed and z <= 0.0:
-                return self.touchdown(side, prev, stance_x, t_start)
+                return self.touchdown(side, pieces, stance_x, t_start)
             r_x, r_z, pitch = out.f_x, out.f_z, out.pitch
             s, ds = float(x[si]), float(x[si + 1])
             l_d = gait.zmp(s)
             zmp, ratio = monitor.observe(r_x, r_z, out.m_y, l_d, out.tau_max, out.saturated)
             failure = None
-            if not sample_passes(r_z, zmp, ratio, ds, z, pitch, self.t - t_start, s, limits):
-                failure = monitor.check(self.t, self.step, self.t - t_start, s, ds, r_x, r_z, zmp, ratio, z, pitch)
+            low = min(heel_toe_heights(z, pitch, heel_x, toe_x))
+            if not sample_passes(r_z, zmp, ratio, ds, low, t - t_start, s, limits):
+                failure = monitor.check(t, self.step, t - t_start, s, ds, r_x, r_z, zmp, ratio, z, pitch)
+            if failure is None and low_1 < low_2 and low_1 <= low and 2.0 * low_1 - max(low_2, low) < graze_band:
+                failure = self.graze(side, last + pieces)  # a local minimum near the ground: between the samples?
+            low_2, low_1 = low_1, low
             if failure is not None or k % log_every == 0:
-                log.record(side, x, out, stance_x, self.t, zmp, l_d, self.step)
+                log.record(side, x, out, stance_x, t, zmp, l_d, self.step)
             if failure is not None:
                 raise _Failed(failure)
             # Right after an impact (s = 0) the swing foot rests on the ground and must first lift; a
@@ -805,14 +916,94 @@ class Run:
             if not armed and (z > settings.lift_height or (k == 0 and s > 0.0 and z > 0.0)):
                 armed = True
             if not out.finite:
-                raise self.fail("non_finite", f"non-finite state after the RK4 step from t = {self.t:.6f} s",
-                                self.t + dt)
-            prev = (x, hold, self.t, dt)
+                raise self.fail("non_finite", f"non-finite state after the RK4 step from t = {t:.6f} s", t + h)
+            last, pieces = pieces, [(x, hold, t, h)]
             x_next = out.x
+            if h < dt:
+                x_next = self.integrate(side, x_next, hold, t + h, dt - h, pieces)
             while pending and float(x_next[si]) >= pending[0].s:  # s crosses a push's s in this grid step
-                x_next, prev = self.push(side, pending.pop(0), prev, x_next)
+                x_next, pieces = self.push(side, pending.pop(0), pieces, x_next)
             x = x_next
             k += 1
+
+    def apply_force(self, side: str, x: np.ndarray, t: float) -> None:
+        """Set the integrator's force to the schedule's at time t (state x there), note the next edge,
+        and record each force that starts at t."""
+        force = self.forces.at(t)
+        if force != self.force_now:
+            self.integrator.set_force(force)
+            self.force_now = force
+        self.next_edge = self.forces.next_edge(t)
+        for value, duration, source in self.forces.starting(t):
+            q, dq = self.integrator.roles(x)
+            self.disturbances.append(ForceRecord(source=source, force=value, time=t, duration=duration,
+                                                 step=self.step, s=float(x[self.integrator.S_INDEX]),
+                                                 stance_side=side, q=q, dq=dq))
+
+    def integrate(self, side: str, x: np.ndarray, hold, t: float, length: float, pieces: list[Piece]) -> np.ndarray:
+        """x integrated from time t over `length` [s] under `hold`, in pieces split at the forces' edges
+        (appended to `pieces`); the state at the end."""
+        while length > EDGE_TOL:
+            self.apply_force(side, x, t)
+            if self.force_now != (0.0, 0.0):  # the contact is judged where a force starts, not only on the grid
+                self.check_contact_at(side, x, hold, t)
+            h = length if self.next_edge >= t + length - EDGE_TOL else self.next_edge - t
+            pieces.append((x, hold, t, h))
+            try:
+                out = self.integrator.step(side, x, h, hold)
+            except ControlError as exc:
+                raise self.fail("control_singular", str(exc)) from None
+            if not out.finite:
+                raise self.fail("non_finite", f"non-finite state after the RK4 step from t = {t:.6f} s", t + h)
+            x, t, length = out.x, t + h, length - h
+        return x
+
+    def check_contact_at(self, side: str, x: np.ndarray, hold, t: float) -> None:
+        """The stance foot's contact checks (`ContactMonitor.check_contact`) at state x, time t between
+        grid samples; a failing sample is logged and ends the run."""
+        monitor, si = self.monitor, self.integrator.S_INDEX
+        try:
+            out = self.integrator.sample(side, x, hold)
+        except ControlError as exc:
+            raise self.fail("control_singular", str(exc), t) from None
+        s, ds = float(x[si]), float(x[si + 1])
+        r_z = out.f_z
+        zmp = -out.m_y / r_z if r_z != 0.0 else math.nan
+        ratio = abs(out.f_x) / r_z if r_z > 0.0 else math.inf
+        failure = monitor.check_contact(t, self.step, s, ds, out.f_x, r_z, zmp, ratio)
+        if failure is not None:
+            l_d = self.controller.gait.zmp(s)
+            self.log.record(side, x, out, self.stance_x, t, zmp, l_d, self.step)
+            raise _Failed(failure)
+
+    def graze(self, side: str, pieces: list[Piece]) -> Failure | None:
+        """The swing foot's lowest point over `pieces` (the last two grid steps) by bounded Brent
+        minimisation of the heel's and toe's heights along each piece's RK4 map; a `Failure` if it
+        dips below the ground by more than the scuff tolerance."""
+        integ, monitor = self.integrator, self.monitor
+
+        def lowest(h: float, x0: np.ndarray, hold) -> float:
+            x = integ.step(side, x0, h, hold).x if h > 0.0 else x0
+            _, z, pitch = integ.swing_pose(side, x)
+            return min(heel_toe_heights(z, pitch, monitor.heel_x, monitor.toe_x))
+
+        failure = None
+        try:
+            for x0, hold, t0, length in pieces:
+                self.apply_force(side, x0, t0)
+                best = minimize_scalar(lowest, bounds=(0.0, length), args=(x0, hold), method="bounded",
+                                       options={"xatol": GRAZE_XTOL})
+                if best.fun < -monitor.scuff:
+                    x = integ.step(side, x0, float(best.x), hold).x
+                    s = float(x[integ.S_INDEX])
+                    failure = Failure("scuffing", f"swing foot {-best.fun * 1e3:.3g} mm below the ground between "
+                                      f"two samples (grazing) at s = {s:.4f}", t0 + float(best.x), self.step)
+                    break
+        except ControlError as exc:
+            raise self.fail("control_singular", str(exc)) from None
+        x0, _, t0, _ = pieces[-1]
+        self.apply_force(side, x0, t0)  # the force of the grid step that goes on
+        return failure
 
     def measure(self, side: str, x: np.ndarray, measurements: list[np.ndarray]) -> np.ndarray:
         """The state the controller acts on at a control instant: x with noise on q and q̇ (role order,
@@ -832,39 +1023,50 @@ class Run:
         out[si], out[si + 1] = x[si], x[si + 1]
         return out
 
-    def push(self, side: str, push: Push, prev: tuple, x_end: np.ndarray) -> tuple[np.ndarray, tuple]:
-        """Apply `push` inside the step from `prev` = (x, hold, t, length) to `x_end` where s crosses push.s:
-        the crossing by Brent's method on the re-integrated s(h), the jump of the joint velocities there
-        (`disturbance.push_jump`, the plant's model), then the rest of the step. Returns the state at
-        the step's end and the new start of what remains of it (for the touchdown search). A zero
-        impulse is recorded and changes nothing (the step is not split: the undisturbed run, bit for bit)."""
+    def push(self, side: str, push: Push, pieces: list[Piece], x_end: np.ndarray) -> tuple[np.ndarray, list[Piece]]:
+        """Apply `push` inside the grid step made of `pieces` (ending at `x_end`) where s crosses push.s:
+        the crossing by Brent's method on the re-integrated s(h) in the piece that reaches it, there the
+        jump of the joint velocities (`disturbance.push_jump`, the plant's model) or, for a finite push,
+        the start of its force, then the rest of the step. Returns the state at the step's end and its
+        pieces (for the touchdown search). A zero impulse is recorded and changes nothing (the step is
+        not split: the undisturbed run, bit for bit)."""
         integ, si = self.integrator, self.integrator.S_INDEX
-        x0, hold, t0, length = prev
+        ends = [p[0] for p in pieces[1:]] + [x_end]
+        i = next(j for j, xe in enumerate(ends) if float(xe[si]) >= push.s)
+        x0, hold, t0, length = pieces[i]
+        rest = sum(p[3] for p in pieces[i + 1:])  # what the later pieces integrate, after this one's
 
         def gap(h: float) -> float:
             return float(integ.step(side, x0, h, hold).x[si]) - push.s
 
         try:
+            self.apply_force(side, x0, t0)
             h = 0.0 if float(x0[si]) >= push.s else brentq(gap, 0.0, length, xtol=TOUCHDOWN_XTOL,
                                                              rtol=4 * np.finfo(float).eps, maxiter=200)
             x_p = integ.step(side, x0, h, hold).x if h > 0.0 else x0
-            q, dq = integ.roles(x_p)
-            dq_jump, ground = push_jump(self.plant, side, q, dq, push.impulse)
-            self.pushes.append(PushRecord(push=push, time=t0 + h, s=float(x_p[si]), stance_side=side, q=q, dq=dq,
-                                          dq_jump=dq_jump, ground_impulse=ground))
-            if not any(push.impulse):
-                return x_end, prev
-            x_p = integ.jump_velocity(x_p, dq_jump)
-            rest = integ.step(side, x_p, length - h, hold)
+            t_p = t0 + h
+            kept = pieces[:i] + ([(x0, hold, t0, h)] if h > 0.0 else [])
+            if push.duration > 0.0:
+                self.forces.add(t_p, push.duration, push.force, push)
+                self.apply_force(side, x_p, t_p)
+            else:
+                q, dq = integ.roles(x_p)
+                dq_jump, ground = push_jump(self.plant, side, q, dq, push.impulse)
+                self.disturbances.append(PushRecord(push=push, time=t_p, s=float(x_p[si]), stance_side=side, q=q,
+                                                    dq=dq, dq_jump=dq_jump, ground_impulse=ground))
+                if not any(push.impulse):
+                    x1, _, ta, _ = pieces[-1]
+                    self.apply_force(side, x1, ta)
+                    return x_end, pieces
+                x_p = integ.jump_velocity(x_p, dq_jump)
         except ControlError as exc:
             raise self.fail("control_singular", str(exc)) from None
-        if not rest.finite:
-            raise self.fail("non_finite", f"non-finite state after the push at t = {t0 + h:.6f} s", t0 + length)
-        return rest.x, (x_p, hold, t0 + h, length - h)
+        x_end = self.integrate(side, x_p, hold, t_p, (length - h) + rest, kept)
+        return x_end, kept
 
     def locate_touchdown(self, side: str, x_prev: np.ndarray, hold, dt: float) -> float:
         """h in [0, dt] where the RK4 step of length h from x_prev puts the swing sole at z = 0 (dt the
-        length of the step from x_prev: the grid's, or what a push left of it)."""
+        length of the step from x_prev: the grid's, or a piece of it)."""
         integ = self.integrator
 
         def height(h: float) -> float:
@@ -876,12 +1078,16 @@ class Run:
             return dt
         return brentq(height, 0.0, dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
 
-    def touchdown(self, side: str, prev: tuple, stance_x: float, t_start: float) -> tuple[StepRecord, np.ndarray]:
-        """The touchdown inside the RK4 step from `prev` = (x, hold, t, length): its state, last checks and
-        impact."""
+    def touchdown(self, side: str, pieces: list[Piece], stance_x: float, t_start: float
+                  ) -> tuple[StepRecord, np.ndarray]:
+        """The touchdown inside the grid step made of `pieces`, in the first piece that ends at or below
+        the ground: its state, last checks and impact."""
         integ, monitor = self.integrator, self.monitor
-        x_prev, hold_prev, t_prev, length = prev
         try:
+            i = next((j for j in range(len(pieces) - 1) if integ.swing_height(side, pieces[j + 1][0]) <= 0.0),
+                     len(pieces) - 1)
+            x_prev, hold_prev, t_prev, length = pieces[i]
+            self.apply_force(side, x_prev, t_prev)
             h = self.locate_touchdown(side, x_prev, hold_prev, length)
             x = integ.step(side, x_prev, h, hold_prev).x if h > 0.0 else x_prev
             self.t = t_prev + h
@@ -947,7 +1153,8 @@ class Run:
         return SimulationResult(status="walking" if failure is None else "fell", failure=failure,
                                 log=self.log.freeze(integ, self.plant), steps=tuple(records), final=final,
                                 dt=self.settings.dt, control_rate=self.settings.control_rate, wall_time=wall,
-                                rhs_evaluations=integ.evaluations, disturbances=tuple(self.pushes),
+                                rhs_evaluations=integ.evaluations,
+                                disturbances=tuple(sorted(self.disturbances, key=lambda r: r.time)),
                                 saturated_samples=saturated)
 
 
@@ -957,7 +1164,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
              lift_height: float = DEFAULT_LIFT_HEIGHT, scuff_tolerance: float = DEFAULT_SCUFF_TOLERANCE,
              touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW,
              on_step: Callable[[StepRecord], None] | None = None, route: str | None = None,
-             pushes: tuple[Push, ...] = (), noise: SensorNoise | None = None, delay: Delay | None = None,
+             pushes: tuple[Push, ...] = (), forces: tuple[Force, ...] = (), noise: SensorNoise | None = None,
+             delay: Delay | None = None,
              torque_limit: float | str | tuple[float, ...] | None = None,
              settings: SimulationSettings | None = None) -> SimulationResult:
     """Walk `steps` steps of the controller's gait on `plant` from `initial` (module docstring).
@@ -968,7 +1176,7 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         initial: the start (`initial_state_on_path`).
         steps: number of steps (single support and impact) to walk.
         dt, control_rate, mu, max_step_time, log_every, lift_height, scuff_tolerance, touchdown_window,
-            route, pushes, noise, delay, torque_limit: the fields of `SimulationSettings`, used when
+            route, pushes, forces, noise, delay, torque_limit: the fields of `SimulationSettings`, used when
             `settings` is None.
         on_step: called with each `StepRecord` as soon as its impact is computed (progress).
         settings: every run setting at once (then the keyword settings above must keep their defaults).
@@ -982,7 +1190,8 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
     given = dict(dt=dt, control_rate=control_rate, mu=mu, max_step_time=max_step_time, log_every=log_every,
                  lift_height=lift_height, scuff_tolerance=scuff_tolerance, touchdown_window=touchdown_window,
-                 route=route, pushes=tuple(pushes), noise=noise, delay=delay, torque_limit=torque_limit)
+                 route=route, pushes=tuple(pushes), forces=tuple(forces), noise=noise, delay=delay,
+                 torque_limit=torque_limit)
     if settings is None:
         settings = SimulationSettings(**given)
     else:

@@ -25,7 +25,7 @@ from . import simulate as sim
 from .analysis import OrbitAnalysis, analyse
 from .controller import Controller, ControllerParams
 from .description import DEFAULT_URDF, ROLES, SIDES, other_side
-from .disturbance import Delay, Push, PushRecord, SensorNoise
+from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNoise
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, heel_toe_heights
@@ -95,7 +95,8 @@ class WalkOptions:
     integration step) turns on the sampled-data mode; `initial_error` [rad] is the magnitude of the
     initial joint errors; `sdot0` [1/s] the initial ṡ (None: `default_sdot0`, a few percent off the
     orbit's ṡ after impact); `mu` [-] the friction coefficient; `pushes` impulses on the torso that
-    only the plant feels (`disturbance.Push`, step index within `steps`); `plant_urdf` the simulated
+    only the plant feels (`disturbance.Push`, step index within `steps`), `forces` constant forces on
+    it over time windows (`disturbance.Force`); `plant_urdf` the simulated
     robot's own URDF (None: `urdf`, the controller's model; `disturbance.perturbed_urdf` writes one with
     other masses or CoMs); `noise_q` [rad], `noise_dq` [rad/s], `seed` and `delay` [control periods]
     act on the controller's measurements in the sampled-data mode (`disturbance.SensorNoise`,
@@ -116,6 +117,7 @@ class WalkOptions:
     plots_dir: Path | None = None
     html_path: Path | None = None
     pushes: tuple[Push, ...] = ()
+    forces: tuple[Force, ...] = ()
     plant_urdf: Path | None = None
     noise_q: float = 0.0
     noise_dq: float = 0.0
@@ -278,29 +280,49 @@ class RunSettings:
 
 @dataclass(frozen=True)
 class DisturbanceReport:
-    """One disturbance as it happened (`kind` "push"): its `step`, `s`, `time` [s] and `impulse`
-    (P_x, P_z) [N·s]; the state just before it (`q`, `dq`, role order, `stance_side`), the joint-rate
-    jump `dq_jump` [rad/s] and the `ground_impulse` (Λ_x, Λ_z, Λ_My) the stance foot took."""
+    """One disturbance as it happened (`kind` "push" or "force"): its `step`, `s` and `time` [s] (where
+    it began), the `impulse` (P_x, P_z) [N·s] of a push (None for a force), the `force` (F_x, F_z) [N]
+    over `duration` [s] of a force or finite push (None and 0 for an impulsive push); the state just
+    before it (`q`, `dq`, role order, `stance_side`); for an impulsive push the joint-rate jump
+    `dq_jump` [rad/s] and the `ground_impulse` (Λ_x, Λ_z, Λ_My) the stance foot took (None otherwise)."""
 
     kind: str
     step: int
     s: float
     time: float
-    impulse: tuple[float, float]
+    impulse: tuple[float, float] | None
+    force: tuple[float, float] | None
+    duration: float
     stance_side: str
     q: tuple[float, ...]
     dq: tuple[float, ...]
-    dq_jump: tuple[float, ...]
-    ground_impulse: tuple[float, float, float]
+    dq_jump: tuple[float, ...] | None
+    ground_impulse: tuple[float, float, float] | None
 
 
-def disturbance_report(record: PushRecord) -> DisturbanceReport:
-    """A push's record for the report."""
-    return DisturbanceReport(kind="push", step=int(record.push.step), s=float(record.s), time=float(record.time),
-                             impulse=tuple(record.push.impulse), stance_side=record.stance_side,
-                             q=tuple(map(float, record.q)), dq=tuple(map(float, record.dq)),
-                             dq_jump=tuple(map(float, record.dq_jump)),
-                             ground_impulse=tuple(map(float, record.ground_impulse)))
+def disturbance_report(record: PushRecord | ForceRecord) -> DisturbanceReport:
+    """A push's or force's record for the report."""
+    common = dict(kind=record.kind, step=int(record.step), s=float(record.s), time=float(record.time),
+                  stance_side=record.stance_side, q=tuple(map(float, record.q)), dq=tuple(map(float, record.dq)))
+    if isinstance(record, PushRecord):
+        return DisturbanceReport(**common, impulse=tuple(record.push.impulse), force=None, duration=0.0,
+                                 dq_jump=tuple(map(float, record.dq_jump)),
+                                 ground_impulse=tuple(map(float, record.ground_impulse)))
+    impulse = tuple(record.source.impulse) if isinstance(record.source, Push) else None
+    return DisturbanceReport(**common, impulse=impulse, force=tuple(record.force), duration=float(record.duration),
+                             dq_jump=None, ground_impulse=None)
+
+
+def disturbance_line(record: PushRecord | ForceRecord) -> str:
+    """One progress line for a push or force as it happened."""
+    where = f"in step {record.step} at s = {record.s:.4f} (t = {record.time:.4f} s)"
+    if isinstance(record, PushRecord):
+        (px, pz), g = record.push.impulse, record.ground_impulse
+        return (f"push {where}: P = ({px:+g}, {pz:+g}) N s, ground impulse ({g[0]:+.3f}, {g[1]:+.3f}) N s")
+    fx, fz = record.force
+    what = ("push of P = ({:+g}, {:+g}) N s as".format(*record.source.impulse) if record.kind == "push"
+            else "force")
+    return f"{what} F = ({fx:+.4g}, {fz:+.4g}) N for {record.duration:g} s, starting {where}"
 
 
 @dataclass(frozen=True)
@@ -503,6 +525,7 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
     on_step = None if progress is None else (lambda record: progress(format_step(record)))
     return sim.simulate(plant, controller, initial, steps=options.steps, dt=options.dt,
                         control_rate=options.control_rate, mu=options.mu, on_step=on_step, pushes=options.pushes,
+                        forces=options.forces,
                         noise=SensorNoise(options.noise_q, options.noise_dq, options.seed)
                         if options.noise_q or options.noise_dq else None,
                         delay=Delay(options.delay) if options.delay else None, torque_limit=options.torque_limit)
@@ -556,9 +579,7 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
     result = _simulate(plant, controller, initial, options, progress)
     if progress is not None:
         for r in result.disturbances:
-            progress(f"push in step {r.push.step} at s = {r.s:.4f} (t = {r.time:.4f} s): P = "
-                     f"({r.push.impulse[0]:+g}, {r.push.impulse[1]:+g}) N s, ground impulse "
-                     f"({r.ground_impulse[0]:+.3f}, {r.ground_impulse[1]:+.3f}) N s")
+            progress(disturbance_line(r))
     steps = step_reports(tuple(result.steps), orbit)
     failure = None
     if result.failure is not None:

@@ -9,13 +9,15 @@ stderr, nothing simulated).
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import signal
 import sys
 from pathlib import Path
 
 from zmp_pathfollow import walk
 from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
-from zmp_pathfollow.disturbance import Push
+from zmp_pathfollow.disturbance import Force, Push
 from zmp_pathfollow.errors import ZmpPathfollowError
 
 #: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
@@ -52,6 +54,12 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--push", type=_push, action="append", default=[], metavar="K:S:PX[:PZ]",
                    help="an impulse (PX, PZ) [N s] on the torso centre of mass when step K (0-based) reaches "
                         "path parameter S in [0, 1]; felt by the plant only (repeatable)")
+    p.add_argument("--push-duration", type=_duration, default=0.0, metavar="SECONDS",
+                   help="spread every --push over this time as the constant force P / SECONDS (default 0: "
+                        "impulsive, the joint rates jump)")
+    p.add_argument("--force", type=_force, action="append", default=[], metavar="T0:DURATION:FX[:FZ]",
+                   help="a constant force (FX, FZ) [N] on the torso centre of mass from time T0 [s] for "
+                        "DURATION [s], in the plant's dynamics only (repeatable)")
     p.add_argument("--noise-q", type=float, default=0.0, metavar="STD",
                    help="Gaussian noise on the joint angles the controller measures [rad] (needs --control-rate)")
     p.add_argument("--noise-dq", type=float, default=0.0, metavar="STD",
@@ -86,6 +94,32 @@ def _push(text: str) -> Push:
         raise argparse.ArgumentTypeError(f"{text!r}: {exc.args[0].split(': ', 1)[-1]}") from None
 
 
+def _duration(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"expected a duration >= 0 in seconds, got {text!r}")
+    return value
+
+
+def _force(text: str) -> Force:
+    """T0:DURATION:FX[:FZ] -> `Force`."""
+    parts = text.split(":")
+    if len(parts) not in (3, 4):
+        raise argparse.ArgumentTypeError(f"expected T0:DURATION:FX[:FZ] (start [s], duration [s], force in N), "
+                                         f"got {text!r}")
+    try:
+        t0, duration, *force = (float(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers in T0:DURATION:FX[:FZ], got {text!r}") from None
+    try:
+        return Force(t0=t0, duration=duration, force=(force[0], force[1] if len(force) == 2 else 0.0))
+    except ZmpPathfollowError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc.args[0].split(': ', 1)[-1]}") from None
+
+
 def _torque_limit(text: str) -> float | str:
     if text == "urdf":
         return text
@@ -104,7 +138,8 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
     return walk.WalkOptions(
         gait=args.gait, urdf=args.urdf, steps=args.steps, dt=args.dt, control_rate=args.control_rate,
         initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,
-        html_path=args.html, pushes=tuple(args.push), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
+        html_path=args.html, pushes=tuple(dataclasses.replace(p, duration=args.push_duration) for p in args.push),
+        forces=tuple(args.force), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
         noise_dq=args.noise_dq, seed=args.seed, delay=args.delay, torque_limit=args.torque_limit)
 
 
