@@ -725,7 +725,7 @@ class PushStudy:
         _check_push_duration(self.duration, orbit.step_duration)
         _check_dt(self.dt)
         for option, value in (("--push-max", self.push_max), ("--push-scan", self.scan),
-                              ("--push-resolution", self.resolution)):
+                              ("resolution", self.resolution)):
             if not (math.isfinite(value) and value > 0.0):
                 raise OptionError(f"must be a positive impulse in N s, got {value}", option=option, value=value)
         if self.scan > self.push_max:
