@@ -1,6 +1,6 @@
 """zmp_pathfollow: ZMP path-following control of a planar biped with feet, on Pinocchio."""
 from .analysis import OrbitAnalysis, analyse
-from .controller import Controller, ControllerParams
+from .controller import Controller, ControllerParams, TimeTracking
 from .description import DEFAULT_URDF, ROLES, SIDES, RobotDescription
 from .errors import ControlError, DependencyError, GaitError, ModelError, OptionError, ZmpPathfollowError
 from .gait import DEFAULT_GAIT, Gait, load_gait, save_gait
@@ -13,6 +13,7 @@ from .simulate import InitialState, SimulationResult, SimulationSettings, initia
 __all__ = [
     "DEFAULT_GAIT", "DEFAULT_URDF", "ROLES", "SIDES", "Biped", "ControlError", "Controller",
     "ControllerParams", "DependencyError", "Gait", "GaitError", "InitialState", "ModelError", "OptionError",
-    "OrbitAnalysis", "RobotDescription", "SimulationResult", "SimulationSettings", "ZmpPathfollowError", "analyse",
+    "OrbitAnalysis", "RobotDescription", "SimulationResult", "SimulationSettings", "TimeTracking",
+    "ZmpPathfollowError", "analyse",
     "initial_state_on_path", "load_gait", "save_gait", "swap_roles",
 ]

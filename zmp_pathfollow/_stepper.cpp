@@ -125,19 +125,23 @@ Model build_model(const std::vector<JointSpec> & joints, const std::vector<Frame
 
 inline double sign(double v) { return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0); }
 
-// The controller of one stance side on its re-rooted floating model (`controller.NativeLaw`).
+// The controller of one stance side on its re-rooted floating model (`controller.NativeLaw`): the ZMP
+// law, or with `clock` the time-tracking baseline (`controller.TimeTracking`), whose sddot is the
+// orbit's own zero dynamics, eq. 28 at the path's state (y_d(s), y_d'(s) sdot) with v = y_d'' sdot^2.
 struct Law {
   Model model;
   Data data;
   Eigen::MatrixXd stack;  // 18 x (d+1), highest power first: rows y_d, y_d', y_d''
   double zmp_start, zmp_slope, nu, epsilon, singular_tol;
+  bool clock;
   double last_den = 0.0, last_scale = 0.0, last_s = 0.0;  // of the last evaluation
   Eigen::VectorXd q9, v9;
 
   Law(const Model & m, const Eigen::MatrixXd & stack_, double zmp_start_, double zmp_slope_, double nu_,
-      double epsilon_, double singular_tol_)
+      double epsilon_, double singular_tol_, bool clock_)
       : model(m), data(m), stack(stack_), zmp_start(zmp_start_), zmp_slope(zmp_slope_), nu(nu_),
-        epsilon(epsilon_), singular_tol(singular_tol_), q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)) {
+        epsilon(epsilon_), singular_tol(singular_tol_), clock(clock_), q9(Eigen::VectorXd::Zero(9)),
+        v9(Eigen::VectorXd::Zero(9)) {
     if (model.nq != 9 || model.nv != 9) throw ModelError("the controller model must have nq = nv = 9");
     if (stack.rows() != 18 || stack.cols() < 1) throw ModelError("the path stack must be 18 x (degree + 1)");
   }
@@ -145,19 +149,38 @@ struct Law {
   // M_f (upper triangle, as crba leaves it) at (i, j).
   double M(int i, int j) const { return i <= j ? data.M(i, j) : data.M(j, i); }
 
-  // Eqs. 17-29 at x: one crba and one nonLinearEffects, then
-  //   e = y_d(s) - y, edot = y_d' sdot - ydot, v = y_d'' sdot^2 + psi(e, edot),
-  //   a = M_f[2, 3:] + l_d M_f[1, 3:], b = h_f[2] + l_d h_f[1]   (M_y + l_d F_z = a yddot + b),
-  //   sddot = -(a.v + b) / (a.y_d'),  tau_y = M_f[3:, 3:] (y_d' sddot + v) + h_f[3:].
-  // Throws Singular when |a.y_d'| <= tol |a| |y_d'|. Leaves M_f, h_f in `data` for the plant.
-  double command(const double * x, double * tau) {
+  // crba and nonLinearEffects at q9 = (0, 0, 0, y), v9 = (0, 0, 0, ydot) into `data`.
+  void terms(const double * y, const double * dy) {
     for (int i = 0; i < NJ; ++i) {
-      q9[3 + i] = x[Y0 + i];
-      v9[3 + i] = x[DY0 + i];
+      q9[3 + i] = y[i];
+      v9[3 + i] = dy[i];
     }
     zmp_stepper::crba(model, data, q9);
     zmp_stepper::nonlinear_effects(model, data, q9, v9);
+  }
+
+  // Eq. 28 on the terms in `data`: sddot = -(a.v + b) / (a.y_d') with a = M_f[2, 3:] + l_d M_f[1, 3:],
+  // b = h_f[2] + l_d h_f[1] (M_y + l_d F_z = a yddot + b). Throws Singular when |a.y_d'| <= tol |a| |y_d'|.
+  double path_acceleration(const double * dyd, const double * v, double l_d) {
     const Eigen::VectorXd & hf = data.nle;
+    double den = 0.0, num = hf[2] + l_d * hf[1], aa = 0.0, tt = 0.0;
+    for (int j = 0; j < NJ; ++j) {
+      const double a = M(2, 3 + j) + l_d * M(1, 3 + j);
+      den += a * dyd[j];
+      num += a * v[j];
+      aa += a * a;
+      tt += dyd[j] * dyd[j];
+    }
+    last_den = den;
+    last_scale = std::sqrt(aa * tt);
+    if (!(std::fabs(den) > singular_tol * last_scale)) throw Singular("eq. 28 denominator vanishes");
+    return -num / den;
+  }
+
+  // Eqs. 17-29 at x: e = y_d(s) - y, edot = y_d' sdot - ydot, v = y_d'' sdot^2 + psi(e, edot), sddot of
+  // eq. 28 (at x, or with `clock` at the path's state), tau_y = M_f[3:, 3:] (y_d' sddot + v) + h_f[3:]
+  // at x. One crba and one nonLinearEffects (two with `clock`); leaves x's M_f, h_f in `data` for the plant.
+  double command(const double * x, double * tau) {
     const double s = x[S_IDX], ds = x[DS_IDX];
     last_s = s;
     double p[18];
@@ -168,9 +191,19 @@ struct Law {
       p[r] = acc;
     }
     const double l_d = zmp_start + zmp_slope * s;
+    double sddot = 0.0;
+    if (clock) {
+      double dy_path[NJ], ff[NJ];
+      for (int j = 0; j < NJ; ++j) {
+        dy_path[j] = p[6 + j] * ds;
+        ff[j] = p[12 + j] * (ds * ds);
+      }
+      terms(p, dy_path);
+      sddot = path_acceleration(p + 6, ff, l_d);
+    }
+    terms(x + Y0, x + DY0);
     const double e2 = 2.0 - nu, inv_eps2 = 1.0 / (epsilon * epsilon);
     double v[NJ];
-    double den = 0.0, num = hf[2] + l_d * hf[1], aa = 0.0, tt = 0.0;
     for (int j = 0; j < NJ; ++j) {
       const double e = p[j] - x[Y0 + j];
       const double de = p[6 + j] * ds - x[DY0 + j];
@@ -178,16 +211,9 @@ struct Law {
       const double phi = e + sy * std::pow(ay, e2) / e2;
       const double psi = (sy * std::pow(ay, nu) + sign(phi) * std::pow(std::fabs(phi), nu / e2)) * inv_eps2;
       v[j] = p[12 + j] * (ds * ds) + psi;
-      const double a = M(2, 3 + j) + l_d * M(1, 3 + j);
-      den += a * p[6 + j];
-      num += a * v[j];
-      aa += a * a;
-      tt += p[6 + j] * p[6 + j];
     }
-    last_den = den;
-    last_scale = std::sqrt(aa * tt);
-    if (!(std::fabs(den) > singular_tol * last_scale)) throw Singular("eq. 28 denominator vanishes");
-    const double sddot = -num / den;
+    if (!clock) sddot = path_acceleration(p + 6, v, l_d);
+    const Eigen::VectorXd & hf = data.nle;
     for (int i = 0; i < NJ; ++i) {
       double acc = hf[3 + i];
       for (int j = 0; j < NJ; ++j) acc += M(3 + i, 3 + j) * (p[6 + j] * sddot + v[j]);
@@ -625,9 +651,9 @@ PYBIND11_MODULE(_stepper, m) {
           });
 
   py::class_<Law, std::shared_ptr<Law>>(m, "Law", "Eqs. 17-29 for one stance side (`controller.NativeLaw`).")
-      .def(py::init<const Model &, const Eigen::MatrixXd &, double, double, double, double, double>(),
+      .def(py::init<const Model &, const Eigen::MatrixXd &, double, double, double, double, double, bool>(),
            py::arg("model"), py::arg("stack"), py::arg("zmp_start"), py::arg("zmp_slope"), py::arg("nu"),
-           py::arg("epsilon"), py::arg("singular_tol"))
+           py::arg("epsilon"), py::arg("singular_tol"), py::arg("clock") = false)
       .def("command", [](Law & law, const Arr & x) {
             if (x.ndim() != 1 || x.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
             Arr tau(NJ);

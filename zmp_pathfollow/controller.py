@@ -113,21 +113,24 @@ class Controller:
             law = self._native[side] = NativeLaw(self, side)
         return law
 
-    def _law(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float, M: np.ndarray, h: np.ndarray,
+    #: whether s̈ is the orbit's clock (`TimeTracking`) rather than the ZMP row at the state
+    tracks_time = False
+
+    def _law(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float, M: np.ndarray, h: np.ndarray,
              W: np.ndarray, w: np.ndarray):
-        """Eqs. 17-29 from the reduced dynamics (M, h) and the ground wrench λ = W q̈ + w."""
+        """Eqs. 17-29 from the reduced dynamics (M, h) and the ground wrench λ = W q̈ + w at the state."""
         p = self.params
         qd, dqd, ddqd = self.gait.path(s)
         e = qd - q
         de = dqd * ds - dq
-        v = ddqd * (ds * ds) + finite_time_feedback(e, de, p.nu, p.epsilon)
+        feedforward = ddqd * (ds * ds)
+        v = feedforward + finite_time_feedback(e, de, p.nu, p.epsilon)
         l_d = self.gait.zmp(s)
-        a, b = zmp_row(W, w, l_d)
-        den = float(a @ dqd)
-        scale = math.sqrt(float(a @ a) * float(dqd @ dqd))
-        if not abs(den) > p.singular_tol * scale:
-            raise singular_error(float(s), den, scale, p.singular_tol)
-        sddot = -(float(a @ v) + b) / den
+        if self.tracks_time:  # eq. 28 on the path's own state, where e = ė = 0 and v = q_d'' ṡ²
+            _, _, W, w = self.biped.stance_model(side).terms(qd, dqd * ds)
+            sddot, den = path_acceleration(W, w, l_d, dqd, feedforward, s, p.singular_tol)
+        else:
+            sddot, den = path_acceleration(W, w, l_d, dqd, v, s, p.singular_tol)
         ddq = dqd * sddot + v
         tau = M @ ddq + h
         return tau, sddot, ddq, e, de, l_d, den
@@ -135,7 +138,7 @@ class Controller:
     def compute(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> ControlOutput:
         """τ and s̈ at the actual state (eqs. 17-29); `ControlError` if eq. 28's denominator vanishes."""
         support = self.biped.support(side, q, dq)
-        tau, sddot, ddq, e, de, l_d, den = self._law(np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
+        tau, sddot, ddq, e, de, l_d, den = self._law(side, np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
                                                      s, ds, support.M, support.h, support.W, support.w)
         return ControlOutput(tau=tau, sddot=sddot, ddq=ddq, error=e, error_rate=de, zmp_desired=float(l_d),
                              denominator=den, support=support)
@@ -143,8 +146,38 @@ class Controller:
     def command(self, side: str, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> tuple[np.ndarray, float]:
         """(τ, s̈) of `compute`, from the same model terms, without the diagnostics."""
         M, h, W, w = self.biped.stance_model(side).terms(q, dq)
-        tau, sddot, *_ = self._law(q, dq, s, ds, M, h, W, w)
+        tau, sddot, *_ = self._law(side, q, dq, s, ds, M, h, W, w)
         return tau, sddot
+
+    def sdot_after_impact(self, sdot: float) -> float:
+        """The ṡ⁺ the law starts a step with, given eq. 32's ṡ⁺ on the plant's post-impact state: that."""
+        return sdot
+
+
+class TimeTracking(Controller):
+    """The classical baseline: computed torque on the same joint path q_d(s(t)) and the same feedback ψ,
+    with s(t) the analytic periodic orbit's own timing and no ZMP regulation.
+
+    The clock is the orbit's zero dynamics: s̈ = -[(N_0 + l_d N_L) q_d'' ṡ² + h_0 + l_d h_l] /
+    [(N_0 + l_d N_L) q_d'] (eq. 28) evaluated on the path's own state (q_d(s), q_d'(s) ṡ) of the
+    controller's model, i.e. s̈ = α(s) ṡ² + β(s), restarted at each touchdown at s = 0, ṡ = `sdot_plus`
+    (the orbit's ṡ⁺*), so that ṡ² follows w*(s) whatever the robot does. The torque is eq. 29 at the
+    actual state, τ = M (q_d' s̈ + q_d'' ṡ² + ψ(e, ė)) + h: on the nominal model from the orbit, with no
+    error, it is the ZMP law's τ and the walk is the same; off it, the ZMP goes where the dynamics put it.
+    """
+
+    tracks_time = True
+
+    def __init__(self, biped: Biped, gait: Gait, sdot_plus: float, params: ControllerParams | None = None):
+        if not (math.isfinite(sdot_plus) and sdot_plus > 0.0):
+            raise ControlError(f"the orbit's sdot+ = {sdot_plus} 1/s must be positive", value=sdot_plus)
+        super().__init__(biped, gait, params)
+        #: ṡ⁺* [1/s], where the clock restarts at each touchdown
+        self.sdot_plus = float(sdot_plus)
+
+    def sdot_after_impact(self, sdot: float) -> float:
+        """The clock restarts at the orbit's ṡ⁺*, whatever eq. 32 gives on the plant's state."""
+        return self.sdot_plus
 
 
 class NativeLaw:
@@ -164,7 +197,8 @@ class NativeLaw:
         self.singular_tol = float(p.singular_tol)
         #: the stance model the law was built on (`native.stepper` shares its terms with an identical plant)
         self.model = controller.biped.stance_model(side).model
-        self.law = native.law(self.model, controller.gait, p.nu, p.epsilon, self.singular_tol)
+        self.law = native.law(self.model, controller.gait, p.nu, p.epsilon, self.singular_tol,
+                              clock=controller.tracks_time)
 
     def command(self, x: np.ndarray) -> tuple[np.ndarray, float]:
         """(τ_y, s̈) at the native state x; `ControlError` as `Controller.compute` if eq. 28 is singular."""
@@ -177,6 +211,18 @@ class NativeLaw:
         """The error `Controller.compute` raises, for the law's last evaluation (where eq. 28's
         denominator vanished: `native.Singular`)."""
         return singular_error(self.law.last_s, self.law.last_den, self.law.last_scale, self.singular_tol)
+
+
+def path_acceleration(W: np.ndarray, w: np.ndarray, l_d: float, dqd: np.ndarray, v: np.ndarray, s: float,
+                      tol: float) -> tuple[float, float]:
+    """(s̈, den) of eq. 28, s̈ = -(a·v + b) / den with (a, b) = `zmp_row`(W, w, l_d) and den = a·q_d';
+    `ControlError` when |den| <= tol |a| |q_d'| (the denominator vanishes)."""
+    a, b = zmp_row(W, w, l_d)
+    den = float(a @ dqd)
+    scale = math.sqrt(float(a @ a) * float(dqd @ dqd))
+    if not abs(den) > tol * scale:
+        raise singular_error(float(s), den, scale, tol)
+    return -(float(a @ v) + b) / den, den
 
 
 def singular_error(s: float, den: float, scale: float, tol: float) -> ControlError:

@@ -148,11 +148,13 @@ def path_stack(gait: Gait) -> np.ndarray:
     return np.ascontiguousarray(native.reshape(18, -1))
 
 
-def law(model: pin.Model, gait: Gait, nu: float, epsilon: float, singular_tol: float) -> "_stepper.Law":
-    """The extension's eqs. 17-29 on its copy of a stance `model`, for `gait` and the feedback gains."""
+def law(model: pin.Model, gait: Gait, nu: float, epsilon: float, singular_tol: float,
+        clock: bool = False) -> "_stepper.Law":
+    """The extension's eqs. 17-29 on its copy of a stance `model`, for `gait` and the feedback gains;
+    `clock`: s̈ of eq. 28 on the path's state (`controller.TimeTracking`) instead of the actual one."""
     require()
     return _stepper.Law(native_model(model), path_stack(gait), gait.zmp_start, gait.zmp_slope, nu, epsilon,
-                        singular_tol)
+                        singular_tol, clock)
 
 
 def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[pin.Model],

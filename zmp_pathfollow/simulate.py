@@ -1106,14 +1106,16 @@ class Run:
             raise _Failed(failure)
         q, dq = integ.roles(x)
         result = impact(self.plant, side, q, dq, stance_x, mu=self.settings.mu, gait=self.controller.gait)
+        # the law's own restart: eq. 32 on the post-impact state (`Controller`), or a clock's (`TimeTracking`)
+        sdot_plus = self.controller.sdot_after_impact(float(result.sdot))
         record = StepRecord(
             index=self.step, stance_side=side, t_start=t_start, duration=self.t - t_start,
             length=result.stance_x - stance_x, s_at_touchdown=s, sdot_before_impact=ds,
-            sdot_after_impact=float(result.sdot), max_zmp_error=float(monitor.max_zmp_error),
+            sdot_after_impact=sdot_plus, max_zmp_error=float(monitor.max_zmp_error),
             min_normal_force=float(monitor.min_normal_force), max_friction_ratio=float(monitor.max_friction_ratio),
             max_abs_torque=float(monitor.max_abs_torque), saturated_samples=int(monitor.saturated_samples),
             impulse=result.impulse, impact_admissible=result.admissible, impact=result)
-        return record, integ.enter(result.q, result.dq, 0.0, float(result.sdot))
+        return record, integ.enter(result.q, result.dq, 0.0, sdot_plus)
 
     def walk(self, initial: InitialState, steps: int,
              on_step: Callable[[StepRecord], None] | None = None) -> SimulationResult:
