@@ -157,6 +157,19 @@ def test_both_controllers_walk_the_nominal_model_from_the_orbit(model):
         assert r.outcome.final_speed_ratio == pytest.approx(1.0, abs=1e-4)  # the same gait, the same timing
 
 
+@needs_baseline
+def test_an_off_orbit_start_moves_the_joints_at_its_speed_and_the_baseline_clock_at_the_orbits(model):
+    ctx = rb.context(model)
+    (zmp_case,) = rb.InitialStudy(model, sdot_fractions=(0.95,), joint_errors=(0.0,), steps=1).cases()
+    tt_case = rb.Case(**{**zmp_case.__dict__, "controller": "time_tracking"})
+    dqd = ctx.gait.path(0.0)[1]
+    sdot0, sdot_plus = 0.95 * ctx.orbit.sdot_after_impact, ctx.orbit.sdot_after_impact
+    for case, clock in ((zmp_case, sdot0), (tt_case, sdot_plus)):
+        start = rb.initial_state(case, ctx, rb.make_controller(case.controller, ctx))
+        assert start.ds == clock and start.s == 0.0
+        np.testing.assert_allclose(start.dq, dqd * sdot0, rtol=0, atol=1e-14)
+
+
 # -- parallel and distributed ------------------------------------------------------------------------
 def test_a_local_pool_gives_the_rows_of_a_serial_run_bit_for_bit(grid, grid_serial):
     with rb.open_runner(workers=2) as runner:

@@ -61,7 +61,14 @@ from .disturbance import LinkChange, Push, SensorNoise, perturbed_urdf
 from .errors import DependencyError, GaitError, ModelError, OptionError, ZmpPathfollowError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped
-from .simulate import DEFAULT_DT, SimulationResult, SimulationSettings, initial_state_on_path, simulate
+from .simulate import (
+    DEFAULT_DT,
+    InitialState,
+    SimulationResult,
+    SimulationSettings,
+    initial_state_on_path,
+    simulate,
+)
 
 #: The controllers a study compares (`make_controller`).
 CONTROLLERS: tuple[str, ...] = ("zmp", "time_tracking")
@@ -241,10 +248,11 @@ class Case:
     """One simulated walk of a study.
 
     `params` are the study's parameters as (name, value) pairs, for the table; the rest say what is
-    simulated: `controller` (`CONTROLLERS`), `steps` walked at `dt` [s] from s = 0 with ṡ =
-    `sdot_fraction` × the orbit's ṡ⁺* and the joint errors `joint_error` e = q_d(0) - q [rad] (role
-    order); `pushes` on the torso, `plant_changes` of the plant's links, `control_rate` [Hz] (None:
-    continuous controller) and measurement `noise`.
+    simulated: `controller` (`CONTROLLERS`), `steps` walked at `dt` [s] from s = 0, the joints at
+    q = q_d(0) - `joint_error` [rad] (role order) moving at q̇ = q_d'(0) ṡ0, ṡ0 = `sdot_fraction` × the
+    orbit's ṡ⁺* (the law's own ṡ starts at `sdot_after_impact(ṡ0)`: ṡ0 for the ZMP law, ṡ⁺* for the
+    time-tracking clock); `pushes` on the torso, `plant_changes` of the plant's links, `control_rate`
+    [Hz] (None: continuous controller) and measurement `noise`.
     """
 
     study: str
@@ -311,13 +319,25 @@ def outcome(result: SimulationResult, orbit: OrbitAnalysis) -> Outcome:
         min_normal_force=_finite(min(fz)) if fz else None)
 
 
+def initial_state(case: Case, ctx: Context, law: Any) -> InitialState:
+    """The start of `case` for the controller `law`: s = 0, q = q_d(0) - e₀, q̇ = q_d'(0) ṡ0 with
+    ṡ0 = `sdot_fraction` ṡ⁺*, and the law's own path rate at `law.sdot_after_impact(ṡ0)`."""
+    sdot0 = case.sdot_fraction * ctx.orbit.sdot_after_impact
+    # The law's path state starts where it would after a touchdown at ṡ0: ṡ0 for the ZMP law, the
+    # orbit's ṡ⁺* for the time-tracking clock (its reference is the orbit's timing from the first
+    # instant; joints that move at ṡ0 then lag or lead it: ė₀ = q_d'(0) (ṡ - ṡ0)).
+    clock = float(law.sdot_after_impact(sdot0))
+    dqd = ctx.gait.path(0.0)[1]
+    return initial_state_on_path(ctx.gait, ctx.orbit.side, sdot=clock, joint_error=np.array(case.joint_error),
+                                 joint_rate_error=dqd * (clock - sdot0))
+
+
 def run_case(case: Case) -> Outcome:
     """Simulate `case` (a pure function of it: every input is in the case, the controller is fresh)."""
     ctx = context(case.model)
     plant = ctx.plant_for(case.plant_changes)
     law = make_controller(case.controller, ctx)
-    sdot0 = case.sdot_fraction * ctx.orbit.sdot_after_impact
-    initial = initial_state_on_path(ctx.gait, ctx.orbit.side, sdot=sdot0, joint_error=np.array(case.joint_error))
+    initial = initial_state(case, ctx, law)
     settings = SimulationSettings(dt=case.dt, control_rate=case.control_rate, pushes=case.pushes, noise=case.noise)
     # a falling robot's last samples can overflow; the simulator reports that as a failure reason
     with np.errstate(all="ignore"):
