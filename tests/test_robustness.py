@@ -267,6 +267,7 @@ def _bad(argv: list[str], capsys) -> str:
     (["push", "--phases", "1.5", "--controller", "zmp"], "--phases"),
     (["push", "--phases", "x", "--controller", "zmp"], "--phases"),
     (["grid", "--push-duration", "-1", "--controller", "zmp"], "--push-duration"),
+    (["push", "--push-resolution", "0", "--controller", "zmp"], "--push-resolution"),
     (["noise", "--control-rate", "300", "--controller", "zmp"], "--control-rate"),
     (["mismatch", "--mass-scales", "0", "--controller", "zmp"], "--mass-scales"),
     (["initial", "--joint-errors", "-0.1", "--controller", "zmp"], "--joint-errors"),

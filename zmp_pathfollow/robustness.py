@@ -100,7 +100,9 @@ DEFAULT_COM_SHIFTS: tuple[float, ...] = (-0.01, -0.005, 0.0, 0.005, 0.01)
 DEFAULT_NOISE_Q: tuple[float, ...] = (0.0, 0.00025, 0.0005, 0.001)
 DEFAULT_NOISE_DQ: tuple[float, ...] = (0.0, 0.005, 0.01, 0.02)
 DEFAULT_SEEDS = 4
-DEFAULT_CONTROL_RATE = 500.0
+# 1 kHz: the time-tracking baseline falls undisturbed at 500 Hz (ZMP off the sole in step 1), the ZMP law
+# does not; at 1 kHz both walk the noise-free case, so that the noise is what the study varies
+DEFAULT_CONTROL_RATE = 1000.0
 #: The initial study's ṡ fractions of ṡ⁺* [-] and joint error magnitudes [rad] by default.
 DEFAULT_SDOT_FRACTIONS: tuple[float, ...] = (0.8, 0.85, 0.88, 0.9, 0.92, 0.95, 1.0, 1.1, 1.2, 1.3)
 DEFAULT_JOINT_ERRORS: tuple[float, ...] = (0.0, 0.01, 0.03, 0.05)
@@ -745,7 +747,7 @@ class PushStudy:
         _check_push_duration(self.duration, orbit.step_duration)
         _check_dt(self.dt)
         for option, value in (("--push-max", self.push_max), ("--push-scan", self.scan),
-                              ("resolution", self.resolution)):
+                              ("--push-resolution", self.resolution)):
             if not (math.isfinite(value) and value > 0.0):
                 raise OptionError(f"must be a positive impulse in N s, got {value}", option=option, value=value)
         if self.scan > self.push_max:

@@ -27,7 +27,7 @@ EXIT_DONE, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 2, 130
 #: The options that belong to some studies only, and their studies.
 STUDY_OPTIONS: dict[str, tuple[str, ...]] = {
     "phases": ("push", "grid"), "push_step": ("push", "grid"), "steps_after": ("push", "grid"),
-    "push_duration": ("push", "grid"), "push_max": ("push",), "push_scan": ("push",),
+    "push_duration": ("push", "grid"), "push_max": ("push",), "push_scan": ("push",), "push_resolution": ("push",),
     "impulses": ("grid",), "mass_scales": ("mismatch",), "com_shifts": ("mismatch",), "all_links": ("mismatch",),
     "noise_q": ("noise",), "noise_dq": ("noise",), "seeds": ("noise",), "control_rate": ("noise",),
     "sdot_fractions": ("initial",), "joint_errors": ("initial",), "steps": ("mismatch", "noise", "initial"),
@@ -73,6 +73,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help=f"push: the largest magnitude tried [N s] (default {rb.DEFAULT_PUSH_MAX:g})")
     g.add_argument("--push-scan", type=float, default=None, metavar="NS",
                    help=f"push: spacing of the scan from 0 before bisection [N s] (default {rb.DEFAULT_PUSH_SCAN:g})")
+    g.add_argument("--push-resolution", type=float, default=None, metavar="NS",
+                   help=f"push: bisection stops when the edge is known to this [N s] (default {rb.PUSH_RESOLUTION:g})")
     g.add_argument("--impulses", type=float, nargs="+", default=None, metavar="NS",
                    help="grid: the push impulses P_x [N s], signed (default -20 to 20 by 2)")
     g = p.add_argument_group("mismatch")
@@ -125,7 +127,8 @@ def build_study(args: argparse.Namespace) -> rb.Study:
     common = dict(model=model, controllers=controllers, dt=args.dt)
     if args.study == "push":
         return rb.PushStudy(**common, **_given(args, phases="phases", push_step="push_step", steps_after="steps_after",
-                                               duration="push_duration", push_max="push_max", scan="push_scan"))
+                                               duration="push_duration", push_max="push_max", scan="push_scan",
+                                               resolution="push_resolution"))
     if args.study == "grid":
         return rb.GridStudy(**common, **_given(args, phases="phases", push_step="push_step", steps_after="steps_after",
                                                duration="push_duration", impulses="impulses"))
