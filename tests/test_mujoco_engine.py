@@ -1,0 +1,244 @@
+"""The package's controller walking in MuJoCo (`zmp_pathfollow.mujoco_engine`): the plant against
+Pinocchio, the contact wrench by two routes, a short walk within the bounds the module documents,
+falls detected with their reason."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+mujoco = pytest.importorskip("mujoco", exc_type=ImportError)
+
+from zmp_pathfollow import simulate as sim  # noqa: E402
+from zmp_pathfollow import walk as wk  # noqa: E402
+from zmp_pathfollow.analysis import analyse  # noqa: E402
+from zmp_pathfollow.controller import Controller  # noqa: E402
+from zmp_pathfollow.description import SIDES  # noqa: E402
+from zmp_pathfollow.errors import OptionError  # noqa: E402
+from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait  # noqa: E402
+from zmp_pathfollow.model import Biped  # noqa: E402
+from zmp_pathfollow.mujoco_engine import (  # noqa: E402
+    ENGINE_FAILURE_REASONS,
+    ContactSettings,
+    EngineSettings,
+    MujocoPlant,
+    MujocoWalk,
+    mujoco_walk,
+    mujoco_walk_timing,
+)
+
+#: The bounds of issue 14 that a walk in MuJoCo keeps (docs/mujoco.md).
+FOOT_PITCH_MAX = 5e-3  # rad
+FOOT_SLIP_MAX = 1e-3  # m per step
+COP_ERROR_MAX = 2e-3  # m, beyond the touchdown transient
+SDOT_RIGID_RTOL = 0.02  # ṡ⁻ against the rigid simulator's from the same start
+PENETRATION_MAX = 1e-3  # m
+
+
+@pytest.fixture(scope="module")
+def gait(biped):
+    return load_gait(DEFAULT_GAIT, biped.description)
+
+
+@pytest.fixture(scope="module")
+def plant(biped):
+    return MujocoPlant(Biped())
+
+
+@pytest.fixture(scope="module")
+def walk_start(biped, gait):
+    """The start of `scripts.walk`: the default ṡ off the orbit's and 0.03 rad joint errors."""
+    orbit = analyse(biped, gait)
+    sdot0 = wk.default_sdot0(biped, gait, orbit, wk.DEFAULT_MU)
+    error = wk.initial_joint_error(Controller(Biped(), gait), "left", wk.DEFAULT_INITIAL_ERROR, sdot0)
+    return sim.initial_state_on_path(gait, "left", sdot=sdot0, joint_error=error)
+
+
+def test_mujoco_mass_matrix_and_bias_forces_equal_pinocchio_at_random_states(plant, rng):
+    """mj_fullM = crba, qfrc_bias = nonLinearEffects and, at rest, = computeGeneralizedGravity, on the
+    floating planar model, in Pinocchio's coordinate order: the URDF's inertias reach MuJoCo untouched
+    and no armature is added."""
+    m, d = plant.model, plant.data
+    pm = plant.biped.model
+    pd = pm.createData()
+    assert np.all(m.dof_armature == 0.0) and np.all(m.dof_damping == 0.0)
+    idx = plant.pin_q_index
+    M = np.zeros((m.nv, m.nv))
+    for _ in range(20):
+        q_f = rng.uniform(-1.0, 1.0, pm.nq)
+        q_f[1] += 3.0  # well above the floor: no contact
+        v_f = rng.uniform(-3.0, 3.0, pm.nv)
+        d.qpos[idx], d.qvel[idx] = q_f, v_f
+        mujoco.mj_forward(m, d)
+        assert d.ncon == 0
+        mujoco.mj_fullM(m, d, M)
+        M_pin = pin.crba(pm, pd, q_f)
+        np.testing.assert_allclose(M[np.ix_(idx, idx)], M_pin, rtol=0, atol=1e-12 * np.abs(M_pin).max())
+        h = pin.nonLinearEffects(pm, pd, q_f, v_f)
+        np.testing.assert_allclose(d.qfrc_bias[idx], h, rtol=0, atol=1e-12 * np.abs(h).max())
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        g = pin.computeGeneralizedGravity(pm, pd, q_f)
+        np.testing.assert_allclose(d.qfrc_bias[idx], g, rtol=0, atol=1e-12 * np.abs(g).max())
+
+
+def test_plant_has_sole_boxes_from_the_description_motors_on_the_joints_and_the_urdf_masses(plant):
+    m, desc = plant.model, plant.biped.description
+    assert m.body_mass.sum() == pytest.approx(plant.biped.mass, rel=1e-15)
+    for side in SIDES:
+        gid = plant.foot_geom[side]
+        assert m.geom_type[gid] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_bodyid[gid] == plant.sole_body[side]
+        half, centre = m.geom_size[gid], m.geom_pos[gid]  # in the sole frame
+        assert centre[0] - half[0] == pytest.approx(desc.heel_x, abs=1e-15)
+        assert centre[0] + half[0] == pytest.approx(desc.toe_x, abs=1e-15)
+        assert centre[2] - half[2] == pytest.approx(0.0, abs=1e-15)  # the bottom face is the sole plane
+        assert m.geom_friction[gid][0] == plant.contact.mu
+        acts = plant.ctrl_index[side]
+        assert np.all(m.actuator_trntype[acts] == mujoco.mjtTrn.mjTRN_JOINT)
+        assert np.all(m.actuator_gear[acts, 0] == 1.0) and not m.actuator_ctrllimited[acts].any()
+        joints = m.actuator_trnid[acts, 0]
+        assert [m.joint(j).name for j in joints] == list(desc.joints(side) + desc.joints(
+            "right" if side == "left" else "left"))
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+
+
+def test_floor_wrenches_equal_the_sum_over_the_contact_list(plant, gait, rng):
+    """The feet's wrenches from cfrc_ext equal those summed from mj_contactForce per contact, on a
+    robot standing on both feet (s = 0) settling under zero torque."""
+    q0, _, _ = gait.path(0.0)
+    plant.set_state("left", q0, np.zeros(6))
+    plant.data.ctrl[:] = 0.0
+    checked = 0
+    for _ in range(40):
+        mujoco.mj_step(plant.model, plant.data)
+        w = plant.floor_wrenches()
+        w2 = plant.wrenches_from_contacts()
+        np.testing.assert_allclose(w, w2[:2], rtol=0, atol=1e-9 * max(1.0, np.abs(w2).max()))
+        checked += int(w[:, 1].min() > 0.0)
+    assert checked > 30  # both feet carried weight in most of the samples
+
+
+@pytest.fixture(scope="module")
+def short_walk(gait, walk_start):
+    controller = Controller(Biped(), gait)
+    result = mujoco_walk(controller, walk_start, steps=4)
+    rigid = sim.simulate(Biped(), Controller(Biped(), gait), walk_start, steps=4, dt=5e-4, control_rate=1000.0)
+    return result, rigid
+
+
+def test_short_walk_keeps_the_foot_flat_still_and_the_cop_on_the_zmp_path(short_walk):
+    result, rigid = short_walk
+    assert result.status == "walking" and len(result.steps) == 4, result.failure
+    for st in result.steps:
+        assert st.max_foot_pitch < FOOT_PITCH_MAX, st
+        assert st.max_foot_slip < FOOT_SLIP_MAX, st
+        assert st.max_penetration < PENETRATION_MAX, st
+        # the hand-over is over within a few MuJoCo steps: impact, switch, lift-off
+        assert 0.0 <= st.impact_time <= st.transient_time < 0.02, st
+    # every step after the first starts at a touchdown: its CoP follows l_d once the transient is over
+    for st in result.steps[1:]:
+        assert st.max_cop_error < COP_ERROR_MAX, st
+    np.testing.assert_allclose(result.sdot_before_impact, rigid.sdot_before_impact, rtol=SDOT_RIGID_RTOL)
+
+
+def test_short_walk_reports_in_the_rigid_walks_format(short_walk, biped, gait):
+    """walk.format_step and walk.step_reports read the engine's steps; the log converts to the rigid
+    simulator's log type with one floating configuration per row."""
+    result, _ = short_walk
+    orbit = analyse(biped, gait)
+    lines = [wk.format_step(st) for st in result.steps]
+    assert lines[0].startswith("step  0 (left  stance)")
+    reports = wk.step_reports(result.steps, orbit)
+    assert [r.sdot_before_impact for r in reports] == list(result.sdot_before_impact)
+    log = result.log.simulation_log()
+    assert isinstance(log, sim.SimulationLog) and log.q_f.shape == (len(result.log), biped.model.nq)
+    assert np.all(np.diff(log.t) > 0.0) and set(np.unique(log.step)) == {0, 1, 2, 3, 4}
+
+
+class _Limp(Controller):
+    """No torque at all, and every step restarted at ṡ = 1 whatever eq. 32 says: the robot collapses."""
+
+    def command(self, side, q, dq, s, ds):
+        return np.zeros(6), 0.0
+
+    def sdot_after_impact(self, sdot):
+        return 1.0
+
+
+def test_a_robot_without_torque_drops_its_swing_foot_early(gait, walk_start):
+    result = mujoco_walk(_Limp(Biped(), gait), walk_start, steps=2, settings=EngineSettings(route="reference"))
+    assert result.status == "fell" and not result.steps
+    f = result.failure
+    assert f.reason == "scuffing" and f.reason in ENGINE_FAILURE_REASONS and f.step == 0
+    assert f.message.startswith("the right foot carries") and f.time < 0.1
+
+
+def test_a_robot_without_torque_that_takes_any_landing_falls_on_its_knees(gait, walk_start):
+    """With every early landing accepted as a touchdown, the limp robot goes down until a leg hits."""
+    settings = EngineSettings(route="reference", touchdown_window=1.0)
+    result = mujoco_walk(_Limp(Biped(), gait), walk_start, steps=20, settings=settings)
+    assert result.status == "fell" and result.failure.reason == "body_contact", result.failure
+    assert "femur" in result.failure.message or "tibia" in result.failure.message
+
+
+def test_a_push_on_the_stance_hip_tips_the_stance_foot_over(gait, walk_start):
+    dq = walk_start.dq.copy()
+    dq[0] -= 4.0  # rad/s on the stance hip at the start: a shove the flat foot cannot hold
+    pushed = sim.InitialState(side="left", q=walk_start.q, dq=dq, s=0.0, ds=walk_start.ds)
+    result = mujoco_walk(Controller(Biped(), gait), pushed, steps=2)
+    assert result.status == "fell" and result.failure.reason == "foot_rotation", result.failure
+    assert "left stance foot pitched" in result.failure.message and result.failure.time < 0.2
+    assert len(result.log) > 0 and np.abs(result.log.stance_pose[:, 2]).max() > 0.05
+
+
+def test_a_start_too_slow_to_cross_the_step_falls_back(gait, walk_start):
+    slow = sim.InitialState(side="left", q=walk_start.q, dq=0.3 * walk_start.dq, s=0.0, ds=0.3 * walk_start.ds)
+    result = mujoco_walk(Controller(Biped(), gait), slow, steps=1)
+    assert result.status == "fell" and result.failure.reason == "fell_back", result.failure
+    assert "sdot" in result.failure.message
+
+
+@pytest.mark.parametrize("kwargs, option", [
+    (dict(control_rate=700.0), "control_rate"),
+    (dict(switch="later"), "switch"),
+    (dict(timestep=0.0), "timestep"),
+    (dict(route="gpu"), "route"),
+    (dict(transient=-1.0), "transient"),
+])
+def test_engine_settings_refuse_what_they_cannot_run_naming_the_option(kwargs, option):
+    with pytest.raises(OptionError) as info:
+        EngineSettings(**kwargs)
+    assert info.value.option == option
+
+
+def test_contact_settings_refuse_an_impedance_outside_0_1():
+    with pytest.raises(OptionError) as info:
+        ContactSettings(solimp=(0.9, 1.2, 1e-3, 0.5, 2.0))
+    assert info.value.option == "solimp"
+
+
+def test_native_and_reference_laws_command_the_same_torque(plant, gait, walk_start):
+    """The loop's native law (MuJoCo's arrays to native coordinates) equals Controller.command."""
+    controller = Controller(Biped(), gait)
+    laws = {route: MujocoWalk(plant, controller, EngineSettings(route=route)) for route in ("native", "reference")}
+    plant.set_state("left", walk_start.q, walk_start.dq)
+    for side in SIDES:
+        out = {}
+        for route, law in laws.items():
+            plant.data.ctrl[:] = 0.0
+            sddot = law.command(side, 0.2, 1.1)
+            out[route] = (plant.data.ctrl.copy(), sddot)
+        np.testing.assert_allclose(out["native"][0], out["reference"][0], rtol=1e-10, atol=1e-9)
+        assert out["native"][1] == pytest.approx(out["reference"][1], rel=1e-10)
+
+
+def test_walk_timing_reports_its_median_run(gait):
+    timing = mujoco_walk_timing(gait, steps=2, repeats=3)
+    assert timing.status == "walking" and timing.steps == 2 and len(timing.samples) == 3
+    wall = timing.us_per_step * timing.mujoco_steps * 1e-6
+    assert wall == pytest.approx(sorted(timing.samples)[1], rel=1e-12)
+    assert timing.rtf == pytest.approx(timing.simulated_time / wall, rel=1e-12)
+    assert timing.simulated_time == pytest.approx(timing.mujoco_steps * timing.timestep, rel=1e-12)
+    assert math.isfinite(timing.rtf) and timing.rtf > 0.0

@@ -1,0 +1,920 @@
+"""The package's controller walking in MuJoCo, on unilateral foot contact that can lift, rotate and slip.
+
+The rigid simulator (`simulate`) holds the stance sole by a bilateral constraint and makes every impact
+instantaneous. Here the same `Controller`, unchanged, runs on MuJoCo's measured state, and the feet
+only push on the floor (docs/mujoco.md has the measurements and the commands that made them).
+
+Plant (`MujocoPlant`). The URDF as it is, with a planar root on the torso (slide x, slide z, hinge y:
+Pinocchio's PX + PZ + RY), the URDF's inertias untouched (`inertiafromgeom="false"`, no
+`balanceinertia`, no armature): MuJoCo's mass matrix and bias forces equal Pinocchio's `crba` and
+`nonLinearEffects` to round-off (tests). Each sole is a box from heel_x to toe_x of
+`Biped.description` and from the sole plane up to the ankle; femurs, tibias and torso carry capsules,
+so that a fall hits the floor; only robot-floor pairs collide. A `<motor>` per joint takes τ [N·m].
+
+Contact. Coulomb friction μ = 0.7 on an elliptic cone (condim 3). MuJoCo's soft contact drives each
+contact's penetration r towards r̈ = -b ṙ - k r with b = 2/(d tc), k = 1/(d² tc² ζ²) (solref
+(tc, ζ), impedance d from solimp). The rigid model's impact is perfectly inelastic, so the contact is
+made stiff and overdamped: tc = 1 ms, the smallest MuJoCo admits at its 0.5 ms step, and ζ = 4. A
+critically damped contact (ζ = 1) makes the landing foot rebound off the floor and the centre of
+pressure (CoP) leave l_d by tens of millimetres for 30-40 ms; ζ = 4 stops the landing sole in about
+1/b = 0.5 ms without rebound. Penetration: 0.1-0.2 mm standing, 0.2-0.6 mm at a landing.
+
+Loop (`MujocoWalk`). Sampled data: at every control instant (`control_rate`, default 1 kHz, a whole
+number of MuJoCo steps) the law is evaluated on MuJoCo's joint state in role order and the
+controller's own (s, ṡ); τ is held over the period, and s, ṡ advance at every MuJoCo step under the
+held s̈ (exact for a constant s̈), as in the rigid simulator's sampled-data mode. The law's switch
+to the new stance leg (and a re-estimate of ṡ) is a control instant at the next MuJoCo step after
+the event that asks for it: the control clock restarts there.
+The law is the extension's (`Controller.native`, fed straight from MuJoCo's arrays in native
+coordinates) when it is built, `Controller.command` otherwise; they agree to round-off (tests).
+
+Touchdown and hand-over (`EngineSettings`; the alternatives and what they do are measured in
+docs/mujoco.md). A touchdown is the swing foot's normal force reaching `touchdown_force` (20 N), once
+its sole has risen `lift_height` above the floor. The soft impact follows: for about 2 ms the landing
+foot carries kilonewtons while the joint rates jump. Eq. 32 read in the middle of it is wrong (it
+even comes out negative), so by default (`switch="impact"`, `hold`) the old law's last torque is held
+and s, ṡ are frozen until the impact is over, i.e. until the landing foot is back below
+`impact_end_ratio` (1.5) robot weights; then the law takes the new stance leg with s = 0 and ṡ⁺ of
+eq. 32 (`Gait.path_sdot`, through `Controller.sdot_after_impact`) on MuJoCo's joint rates in the new
+role order at that instant. The new law's swing path lifts the old stance foot, which leaves the floor
+2-8 ms after the touchdown: that is the double support. Keeping the old law past the touchdown
+("liftoff") falls back (its s̈ reverses ṡ once the new foot carries the robot).
+
+Transient. A step's transient runs from its touchdown until the impact is over, the law has
+switched and the old foot has left the floor, plus `transient` (10 ms): in those 10 ms the landing's
+excess penetration relaxes towards the standing one with the contact's slow time constant
+b/k = 2 d tc ζ² ≈ 30 ms, and the robot riding on it shifts the CoP by up to about 3 mm (less than
+1.2 mm after the 10 ms). `max_cop_error` is the CoP error after the transient; `max_zmp_error`
+includes it (the impact's own centre of pressure lies elsewhere than l_d: 50-80 mm off).
+
+Results (`EngineResult`): `EngineStep` per step (the rigid `StepRecord`'s fields where they mean the
+same, with the foot's pitch and slip, the CoP error, the hand-over's timing and the penetration), an
+`EngineLog` (convertible to `simulate.SimulationLog` for the figures and the viewer), and a status
+"walking" or "fell" with an `EngineFailure` whose reason is one of `ENGINE_FAILURE_REASONS`:
+"body_contact" (the floor touches the torso or a leg segment), "foot_rotation" (the stance foot
+pitches beyond `foot_rotation_limit`), "foot_lift" (neither foot on the floor for `MAX_FLIGHT_TIME`),
+"no_touchdown" (no landing within `max_step_time` or by s = 1 + `touchdown_window`), "no_liftoff"
+(the old foot still loaded `max_double_support` after the touchdown), "scuffing" (the swing foot
+lands at s < 1 - `touchdown_window`), "fell_back" (ṡ <= 0), "control_singular", "non_finite".
+
+`mujoco_walk_timing` times a walk for the benchmark (µs per MuJoCo step, real-time factor).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import native
+from .analysis import analyse
+from .controller import Controller
+from .description import SIDES, other_side
+from .errors import ControlError, DependencyError, GaitError, OptionError
+from .gait import Gait
+from .model import Biped, StanceModel, heel_toe_heights
+from .simulate import DEFAULT_LIFT_HEIGHT, InitialState, SimulationLog, initial_state_on_path
+
+#: MuJoCo's time step [s].
+DEFAULT_TIMESTEP = 5e-4
+#: Rate of the sampled-data controller [Hz].
+DEFAULT_CONTROL_RATE = 1000.0
+#: Coulomb friction coefficient of sole and floor [-] (the rigid simulator's `impact.DEFAULT_MU`).
+DEFAULT_MU = 0.7
+#: Time constant [s] and damping ratio [-] of MuJoCo's soft contact (geom `solref`).
+DEFAULT_CONTACT_TIMECONST = 1e-3
+DEFAULT_CONTACT_DAMPRATIO = 4.0
+#: MuJoCo's contact impedance (geom `solimp`: d0, d_width, width [m], midpoint, power).
+DEFAULT_CONTACT_SOLIMP = (0.9, 0.95, 1e-3, 0.5, 2.0)
+#: Ratio of frictional to normal constraint impedance (MuJoCo `impratio`) [-].
+DEFAULT_IMPRATIO = 1.0
+#: Normal force on the swing foot that counts as its touchdown [N].
+DEFAULT_TOUCHDOWN_FORCE = 20.0
+#: Width of the foot boxes across the sagittal plane [m] (no effect on the sagittal dynamics).
+FOOT_WIDTH = 0.09
+#: Radius of the leg segments' collision capsules [m] and of the torso's [m].
+LEG_RADIUS = 0.03
+TORSO_RADIUS = 0.06
+#: Stance-foot pitch beyond which the foot counts as rotating over its edge [rad].
+DEFAULT_FOOT_ROTATION_LIMIT = 0.1
+#: Longest step [s] before "no_touchdown" (the rigid simulator's default).
+DEFAULT_MAX_STEP_TIME = 3.0
+#: Touchdown counts as the planned one for |s - 1| <= this [-] (the rigid simulator's default).
+DEFAULT_TOUCHDOWN_WINDOW = 0.1
+#: Longest time with neither foot on the floor [s] before "foot_lift" (a fall, not a bounce).
+MAX_FLIGHT_TIME = 0.02
+#: Longest double support [s] before "no_liftoff".
+DEFAULT_MAX_DOUBLE_SUPPORT = 0.2
+
+ENGINE_FAILURE_REASONS: tuple[str, ...] = (
+    "body_contact", "foot_rotation", "foot_lift", "no_touchdown", "no_liftoff", "scuffing", "fell_back",
+    "control_singular", "non_finite",
+)
+_CONTACT_COLLIDES, _GROUND_COLLIDES = 2, 1
+
+
+def require_mujoco():
+    """The `mujoco` module; `DependencyError` naming the extra if it is not installed."""
+    try:
+        import mujoco
+    except ImportError:
+        raise DependencyError("the MuJoCo engine needs the 'mujoco' package: pip install zmp_pathfollow[bench]",
+                              dependency="mujoco") from None
+    return mujoco
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """MuJoCo's contact model for sole and floor: friction `mu` [-] on an elliptic cone, the soft
+    contact's time constant `timeconst` [s] and damping ratio `dampratio` [-] (`solref`), its
+    impedance `solimp` (d0, d_width, width [m], midpoint, power) and `impratio` [-]."""
+
+    mu: float = DEFAULT_MU
+    timeconst: float = DEFAULT_CONTACT_TIMECONST
+    dampratio: float = DEFAULT_CONTACT_DAMPRATIO
+    solimp: tuple[float, float, float, float, float] = DEFAULT_CONTACT_SOLIMP
+    impratio: float = DEFAULT_IMPRATIO
+
+    def __post_init__(self) -> None:
+        for name in ("mu", "timeconst", "dampratio", "impratio"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise OptionError(f"must be positive, got {value}", option=name, value=value)
+        imp = tuple(float(v) for v in self.solimp)
+        if len(imp) != 5 or not (0.0 < imp[0] < 1.0 and 0.0 < imp[1] < 1.0 and imp[2] >= 0.0):
+            raise OptionError(f"must be (d0, d_width, width, midpoint, power) with 0 < d < 1, got {self.solimp}",
+                              option="solimp", value=self.solimp)
+        object.__setattr__(self, "solimp", imp)
+
+
+_COMPILER = ('<mujoco><compiler discardvisual="true" fusestatic="false" angle="radian" '
+             'inertiafromgeom="false"/></mujoco>')
+#: MuJoCo integrators by the names `MujocoPlant` takes.
+INTEGRATORS = ("Euler", "implicitfast", "RK4")
+
+
+def _joint_body_frames(biped: Biped, side: str) -> list[tuple[str, np.ndarray]]:
+    """(joint, child joint origin in the joint's frame) for the hip and the knee of one leg: the
+    segment each of them moves runs from its origin to that point (femur: hip to knee; tibia: knee
+    to ankle)."""
+    fixed = biped.fixed_model
+    names = biped.description.joints(side)
+    return [(parent, np.array(fixed.jointPlacements[fixed.getJointId(child)].translation))
+            for parent, child in zip(names[:-1], names[1:], strict=True)]
+
+
+class MujocoPlant:
+    """The biped of a `Biped`'s URDF in MuJoCo, with unilateral contact on a ground plane.
+
+    Built from the URDF as it is (inertias untouched: `inertiafromgeom="false"` keeps the URDF's, and
+    no `balanceinertia`), then: a planar root on the torso (slide x, slide z, hinge y: Pinocchio's
+    PX + PZ + RY), a box on each sole spanning [heel_x, toe_x] of `Biped.description` along the sole
+    frame's x, from the sole plane up to the ankle, `FOOT_WIDTH` across; a capsule on each femur and
+    tibia (joint to joint, `LEG_RADIUS`) and on the torso (`TORSO_RADIUS`, from the hips to twice its
+    centre of mass height), so that a fall hits the floor; a ground plane at z = 0. Only robot-floor
+    pairs collide (contype/conaffinity), with `ContactSettings` on every geom (condim 3, elliptic
+    cone). A `<motor>` actuator per joint (gear 1, unlimited) takes the torque [N·m].
+
+    Index maps: `q_index[side]` / `v_index[side]` / `ctrl_index[side]` address qpos, qvel and ctrl
+    in role order for that stance side (`Biped.joint_indices`' order); `pin_q_index` the qpos of each
+    coordinate of Pinocchio's floating q_f (the same for qvel).
+    """
+
+    def __init__(self, biped: Biped, timestep: float = DEFAULT_TIMESTEP, contact: ContactSettings | None = None,
+                 integrator: str = "Euler"):
+        mujoco = require_mujoco()
+        if not (math.isfinite(timestep) and timestep > 0.0):
+            raise OptionError(f"must be a positive time step in seconds, got {timestep}", option="timestep",
+                              value=timestep)
+        if integrator not in INTEGRATORS:
+            raise OptionError(f"must be one of {INTEGRATORS}, got {integrator!r}", option="integrator",
+                              value=integrator)
+        self.mujoco = mujoco
+        self.biped = biped
+        self.contact = contact or ContactSettings()
+        self.timestep = float(timestep)
+        self.integrator = integrator
+        self.model = mujoco.MjSpec.compile(self._spec())
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        desc = biped.description
+        qadr = {n: int(m.jnt_qposadr[m.joint(n).id]) for s in SIDES for n in desc.joints(s)}
+        vadr = {n: int(m.jnt_dofadr[m.joint(n).id]) for s in SIDES for n in desc.joints(s)}
+        act = {m.actuator(i).name: i for i in range(m.nu)}
+        roles = {side: desc.joints(side) + desc.joints(other_side(side)) for side in SIDES}
+        self.q_index = {side: np.array([qadr[n] for n in roles[side]]) for side in SIDES}
+        self.v_index = {side: np.array([vadr[n] for n in roles[side]]) for side in SIDES}
+        self.ctrl_index = {side: np.array([act[n] for n in roles[side]]) for side in SIDES}
+        pm = biped.model
+        pin_q = np.empty(pm.nq, dtype=int)
+        pin_q[:3] = [m.jnt_qposadr[m.joint(n).id] for n in ("root_x", "root_z", "root_pitch")]
+        for jid in range(2, pm.njoints):
+            pin_q[pm.joints[jid].idx_q] = qadr[pm.names[jid]]
+        self.pin_q_index = pin_q
+        self.foot_geom = {side: m.geom(f"{side}_foot").id for side in SIDES}
+        self.sole_body = {side: m.body(desc.sole(side)).id for side in SIDES}
+        self.ground_geom = m.geom("ground").id
+        #: per geom: 0 left foot, 1 right foot, 2 any other robot geom, 3 the ground
+        slot = np.full(m.ngeom, 2, dtype=int)
+        slot[self.foot_geom["left"]], slot[self.foot_geom["right"]], slot[self.ground_geom] = 0, 1, 3
+        self.geom_slot = slot
+        self._soles = np.array([self.sole_body[side] for side in SIDES])
+        self._tree_root = int(m.body_rootid[self._soles[0]])
+        self._segments = np.array(sorted({int(m.geom_bodyid[g]) for g in range(m.ngeom) if slot[g] == 2}))
+        self._heel_x, self._toe_x = desc.heel_x, desc.toe_x
+
+    def _spec(self):
+        mujoco, biped, c = self.mujoco, self.biped, self.contact
+        text = Path(biped.urdf_path).read_text()
+        end = text.index(">", text.index("<robot")) + 1  # MuJoCo reads <mujoco> inside <robot>
+        spec = mujoco.MjSpec.from_string(text[:end] + "\n  " + _COMPILER + text[end:])
+        for body in spec.bodies:  # the URDF's collision geometry is replaced by the boxes and capsules below
+            for geom in list(body.geoms):
+                spec.delete(geom)
+        desc = biped.description
+        torso = spec.worldbody.first_body()
+        torso.add_joint(name="root_x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
+        torso.add_joint(name="root_z", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1])
+        torso.add_joint(name="root_pitch", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
+
+        def contact_geom(body, **kwargs):
+            geom = body.add_geom(**kwargs)
+            geom.friction = [c.mu, 0.0, 0.0]
+            geom.solref = [c.timeconst, c.dampratio]
+            geom.solimp = list(c.solimp)
+            geom.condim = 3
+            geom.contype, geom.conaffinity = _CONTACT_COLLIDES, _GROUND_COLLIDES
+            return geom
+
+        fixed = biped.fixed_model
+        for side in SIDES:
+            sole = spec.body(desc.sole(side))
+            ankle_height = -float(fixed.frames[fixed.getFrameId(desc.sole(side))].placement.translation[2])
+            contact_geom(sole, name=f"{side}_foot", type=mujoco.mjtGeom.mjGEOM_BOX,
+                         size=[0.5 * (desc.toe_x - desc.heel_x), 0.5 * FOOT_WIDTH, 0.5 * ankle_height],
+                         pos=[0.5 * (desc.toe_x + desc.heel_x), 0.0, 0.5 * ankle_height])
+            for joint, end in _joint_body_frames(biped, side):
+                body = spec.joint(joint).parent
+                length = float(np.linalg.norm(end))
+                tip = end * (1.0 - LEG_RADIUS / length) if body.name == spec.joint(desc.joints(side)[1]).parent.name \
+                    else end
+                contact_geom(body, name=f"{body.name}_capsule", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                             fromto=[0.0, 0.0, 0.0, *tip], size=[LEG_RADIUS, 0.0, 0.0])
+        top = 2.0 * np.array(torso.ipos)
+        contact_geom(torso, name="torso_capsule", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0.0, 0.0, 0.0, *top],
+                     size=[TORSO_RADIUS, 0.0, 0.0])
+        ground = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50.0, 50.0, 0.1])
+        ground.friction = [c.mu, 0.0, 0.0]
+        ground.solref = [c.timeconst, c.dampratio]
+        ground.solimp = list(c.solimp)
+        ground.condim = 3
+        ground.contype, ground.conaffinity = _GROUND_COLLIDES, _CONTACT_COLLIDES
+        for side in SIDES:
+            for name in desc.joints(side):
+                actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+                actuator.set_to_motor()
+        opt = spec.option
+        opt.timestep = self.timestep
+        opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        opt.impratio = c.impratio
+        opt.integrator = {"Euler": mujoco.mjtIntegrator.mjINT_EULER,
+                          "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+                          "RK4": mujoco.mjtIntegrator.mjINT_RK4}[self.integrator]
+        return spec
+
+    # -- state --------------------------------------------------------------------------------
+    def set_state(self, side: str, q: np.ndarray, dq: np.ndarray, stance_x: float = 0.0) -> None:
+        """Put the robot at (q, q̇) (role order) with the `side` sole flat at (stance_x, 0) and still."""
+        biped = self.biped
+        q_f = biped.configuration(side, np.asarray(q, dtype=float), stance_x)
+        v_f = biped.velocity_map(side, q_f) @ np.asarray(dq, dtype=float)
+        self.data.qpos[self.pin_q_index] = q_f
+        self.data.qvel[self.pin_q_index] = v_f
+        self.mujoco.mj_forward(self.model, self.data)
+
+    def floating(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q_f, v_f) in Pinocchio's floating order (PX, PZ, RY, then the joints)."""
+        return self.data.qpos[self.pin_q_index].copy(), self.data.qvel[self.pin_q_index].copy()
+
+    def joints(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇) in role order for stance `side`."""
+        return self.data.qpos[self.q_index[side]], self.data.qvel[self.v_index[side]]
+
+    def sole_pose(self, side: str) -> tuple[float, float, float]:
+        """World (x, z, pitch) of a sole frame; pitch from R = R_y(pitch), R[0, 2] = sin(pitch)."""
+        b = self.sole_body[side]
+        pos, r = self.data.xpos[b], self.data.xmat[b]
+        return float(pos[0]), float(pos[2]), math.atan2(r[2], r[0])
+
+    def floor_wrenches(self) -> np.ndarray:
+        """(F_x, F_z, M_y) of the floor on the left foot (row 0) and the right foot (row 1), world axes,
+        M_y about the world origin [N, N, N·m], in MuJoCo's last time step.
+
+        From `mj_rnePostConstraint`'s `cfrc_ext`: the external wrench (torque, force) on each sole body
+        about the subtree centre of mass c of the robot, so M_O = n_c + (c × f) and
+        M_y = n_y + c_z f_x - c_x f_z. `wrenches_from_contacts` sums the same from the contact list.
+        """
+        d = self.data
+        self.mujoco.mj_rnePostConstraint(self.model, d)
+        ext = d.cfrc_ext[self._soles]
+        c = d.subtree_com[self._tree_root]
+        out = np.empty((2, 3))
+        out[:, 0] = ext[:, 3]
+        out[:, 1] = ext[:, 5]
+        out[:, 2] = ext[:, 1] + c[2] * ext[:, 3] - c[0] * ext[:, 5]
+        return out
+
+    def body_touches(self) -> bool:
+        """Whether the floor pushes on the torso or a leg segment (after `floor_wrenches`)."""
+        return bool(self.data.cfrc_ext[self._segments].any())
+
+    def wrenches_from_contacts(self) -> np.ndarray:
+        """`floor_wrenches` by another route, with a third row for every other robot geom: each
+        contact's force from `mj_contactForce` (in the contact frame, on geom2 from geom1), turned into
+        the world by the contact frame and summed per foot with its moment r × f about the world origin."""
+        mujoco, m, d = self.mujoco, self.model, self.data
+        out = np.zeros((3, 3))
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            con = d.contact[i]
+            if con.efc_address < 0:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            force = con.frame.reshape(3, 3).T @ f6[:3]
+            g1, g2 = int(con.geom[0]), int(con.geom[1])
+            robot, sign = (g2, 1.0) if g1 == self.ground_geom else (g1, -1.0)
+            force *= sign
+            row = self.geom_slot[robot]
+            out[row] += (force[0], force[2], con.pos[2] * force[0] - con.pos[0] * force[2])
+        return out
+
+    def penetration(self) -> float:
+        """The deepest point of either foot box below the floor [m] (0 if none is), from the sole poses:
+        the box's bottom edges are the heel and toe, at z - sin(pitch) x."""
+        deepest = 0.0
+        for side in SIDES:
+            _, z, pitch = self.sole_pose(side)
+            deepest = min(deepest, *heel_toe_heights(z, pitch, self._heel_x, self._toe_x))
+        return -deepest
+
+
+# ------------------------------------------------------------------------------------------------
+# The walk
+# ------------------------------------------------------------------------------------------------
+#: When the law takes the new stance leg after a touchdown (`EngineSettings.switch`).
+SWITCH_RULES = ("impact", "touchdown", "weight", "liftoff")
+#: The impact is over once the landing foot's normal force is back below this many robot weights [-].
+DEFAULT_IMPACT_END_RATIO = 1.5
+#: Centre-of-pressure samples this long after a hand-over still belong to its transient [s].
+DEFAULT_TRANSIENT = 0.01
+#: Routes of the law: the C++ extension's (`Controller.native`) or the numpy reference (`Controller.command`).
+ROUTES = ("native", "reference")
+
+
+def _positive(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0.0
+
+
+@dataclass(frozen=True)
+class EngineSettings:
+    """How `mujoco_walk` runs (module docstring, "Touchdown").
+
+    `timestep` MuJoCo's step [s]; `control_rate` [Hz], whose period must be a whole number of time
+    steps; `contact` the floor's contact model; `integrator` MuJoCo's (`INTEGRATORS`);
+    `touchdown_force` [N] the swing foot's normal force that is its touchdown; `impact_end_ratio` [-]
+    the impact is over once the landing foot carries at most this many robot weights; `switch`
+    (`SWITCH_RULES`) when the law takes the new stance leg: at the impact's end ("impact"), at the
+    touchdown, once the new foot carries at least as much as the old ("weight"), or once the old foot
+    has left the floor ("liftoff"); `hold`: until the switch the old law's last torque is held (False:
+    the old law goes on); `reestimate`: a switch before the impact's end takes eq. 32 again there;
+    `transient` [s] after the hand-over (impact over, law switched, old foot lifted) still left out
+    of `max_cop_error`; `foot_rotation_limit` [rad]; `max_step_time` [s], `touchdown_window` [-] and
+    `max_double_support` [s] bound a step, where its touchdown may fall and its double support; a
+    touchdown counts once the swing sole has risen above `lift_height` [m] (the rigid simulator's);
+    `route` the law's (`ROUTES`; None: native when the extension is built)."""
+
+    timestep: float = DEFAULT_TIMESTEP
+    control_rate: float = DEFAULT_CONTROL_RATE
+    contact: ContactSettings = field(default_factory=ContactSettings)
+    integrator: str = "Euler"
+    touchdown_force: float = DEFAULT_TOUCHDOWN_FORCE
+    impact_end_ratio: float = DEFAULT_IMPACT_END_RATIO
+    switch: str = "impact"
+    hold: bool = True
+    reestimate: bool = False
+    transient: float = DEFAULT_TRANSIENT
+    foot_rotation_limit: float = DEFAULT_FOOT_ROTATION_LIMIT
+    max_step_time: float = DEFAULT_MAX_STEP_TIME
+    touchdown_window: float = DEFAULT_TOUCHDOWN_WINDOW
+    max_double_support: float = DEFAULT_MAX_DOUBLE_SUPPORT
+    lift_height: float = DEFAULT_LIFT_HEIGHT
+    route: str | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("timestep", "control_rate", "touchdown_force", "impact_end_ratio", "foot_rotation_limit",
+                     "max_step_time", "max_double_support"):
+            value = getattr(self, name)
+            if not _positive(value):
+                raise OptionError(f"must be positive, got {value!r}", option=name, value=value)
+        for name in ("transient", "touchdown_window", "lift_height"):
+            value = getattr(self, name)
+            if not (_positive(value) or value == 0.0):
+                raise OptionError(f"must be >= 0, got {value!r}", option=name, value=value)
+        ratio = 1.0 / (self.control_rate * self.timestep)
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise OptionError(f"the control period 1/{self.control_rate:g} s is not a whole number of MuJoCo "
+                              f"time steps of {self.timestep:g} s", option="control_rate", value=self.control_rate)
+        for name, allowed in (("switch", SWITCH_RULES), ("integrator", INTEGRATORS)):
+            if getattr(self, name) not in allowed:
+                raise OptionError(f"must be one of {allowed}, got {getattr(self, name)!r}", option=name,
+                                  value=getattr(self, name))
+        if self.route is not None and self.route not in ROUTES:
+            raise OptionError(f"must be one of {ROUTES}, got {self.route!r}", option="route", value=self.route)
+        if not isinstance(self.contact, ContactSettings):
+            raise OptionError("must be a ContactSettings", option="contact", value=self.contact)
+
+    @property
+    def substeps(self) -> int:
+        """MuJoCo steps per control period."""
+        return int(round(1.0 / (self.control_rate * self.timestep)))
+
+
+@dataclass(frozen=True)
+class EngineFailure:
+    """Why a MuJoCo walk ended early: `reason` (one of `ENGINE_FAILURE_REASONS`), a one-line `message`
+    with the values, simulated `time` [s] and `step` index."""
+
+    reason: str
+    message: str
+    time: float
+    step: int
+
+    def __post_init__(self) -> None:
+        if self.reason not in ENGINE_FAILURE_REASONS:
+            raise OptionError(f"unknown failure reason {self.reason!r}", option="reason", value=self.reason)
+
+
+@dataclass(frozen=True)
+class EngineStep:
+    """One step in MuJoCo, from the touchdown of its stance foot (t = 0 for the first step) to the
+    touchdown of the other, and the hand-over that follows; `simulate.StepRecord`'s fields where they
+    mean the same.
+
+    `s_at_touchdown` and `sdot_before_impact` [1/s] are the controller's at the touchdown (the swing
+    foot's normal force reaches `touchdown_force`), `sdot_after_impact` the ṡ⁺ the next step starts
+    from (eq. 32 at the switch, or at the impact's end with `reestimate`); `length` the landing sole's
+    x at touchdown minus the stance sole's at its own [m]. Over the step, of its stance foot:
+    `max_zmp_error` max |CoP - l_d(s)| [m] from its touchdown (impact included; s = 0 until the law
+    takes this foot), `max_cop_error` the same after the transient (the impact, the switch and the old
+    foot's lift-off all past, plus `EngineSettings.transient`), `min_normal_force` [N] and
+    `max_friction_ratio` [-] after the transient, `max_foot_pitch` [rad] and `max_foot_slip` [m] (|x -
+    x at touchdown| of the sole origin) while it carries weight; `max_abs_torque` [N·m] the largest
+    commanded |τ|; `max_penetration` [m] the deepest contact. Of the touchdown that ends the step [s,
+    from it]: `impact_time` (until the landing foot is back below `impact_end_ratio` weights),
+    `switch_delay` (the law's switch), `double_support_time` (the old stance foot's lift-off),
+    `transient_time` (the end of the next step's transient). `impact_admissible` True (the hand-over
+    happened: the rigid walk's report reads it), `saturated_samples` 0 (MuJoCo's motors are not
+    limited)."""
+
+    index: int
+    stance_side: str
+    t_start: float
+    duration: float
+    length: float
+    s_at_touchdown: float
+    sdot_before_impact: float
+    sdot_after_impact: float
+    max_zmp_error: float
+    min_normal_force: float
+    max_friction_ratio: float
+    max_abs_torque: float
+    max_foot_pitch: float
+    max_foot_slip: float
+    max_cop_error: float
+    double_support_time: float
+    switch_delay: float
+    impact_time: float
+    transient_time: float
+    max_penetration: float
+    impact_admissible: bool = True
+    saturated_samples: int = 0
+
+
+@dataclass(frozen=True)
+class EngineLog:
+    """One row per control instant, measured in the MuJoCo step that applies its command (contact
+    forces of that step, poses at its start). `simulate.SimulationLog`'s fields with the same meaning:
+    `t` [s]; `q`, `dq`, `tau` in the law's role order; `s`, `ds` the controller's; `zmp` the centre of
+    pressure of the law's stance foot's contact forces from its sole origin along the ground [m] (NaN
+    without force), `zmp_desired` l_d(s); `reaction` (F_x, F_z) on that foot [N]; `swing_pose` world
+    (x, z, pitch) of the other sole; `stance_side` 0 left, 1 right; `stance_x` the stance sole's x at
+    its touchdown [m]; `step` the law's step; `q_f` MuJoCo's floating configuration in Pinocchio's
+    order (for the viewer). Besides: `stance_pose` world (x, z, pitch) of the stance sole,
+    `swing_force` the normal force on the other foot [N], `penetration` the deepest contact [m],
+    `transient` whether the sample lies in a touchdown's transient (or its hand-over)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    s: np.ndarray
+    ds: np.ndarray
+    tau: np.ndarray
+    zmp: np.ndarray
+    zmp_desired: np.ndarray
+    reaction: np.ndarray
+    swing_pose: np.ndarray
+    stance_side: np.ndarray
+    stance_x: np.ndarray
+    step: np.ndarray
+    q_f: np.ndarray
+    stance_pose: np.ndarray
+    swing_force: np.ndarray
+    penetration: np.ndarray
+    transient: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def simulation_log(self) -> SimulationLog:
+        """The same rows as the rigid simulator's log type (its figures and the viewer read it)."""
+        return SimulationLog(t=self.t, q=self.q, dq=self.dq, s=self.s, ds=self.ds, tau=self.tau, zmp=self.zmp,
+                             zmp_desired=self.zmp_desired, reaction=self.reaction, swing_pose=self.swing_pose,
+                             stance_side=self.stance_side, stance_x=self.stance_x, step=self.step, q_f=self.q_f)
+
+
+@dataclass(frozen=True)
+class EngineResult:
+    """A MuJoCo walk: `status` "walking" (every step done) or "fell" (`failure` says why), the steps,
+    the log, `wall_time` [s] of the loop, the `mujoco_steps` it took and the `settings`."""
+
+    status: str
+    failure: EngineFailure | None
+    steps: tuple[EngineStep, ...]
+    log: EngineLog
+    wall_time: float
+    mujoco_steps: int
+    settings: EngineSettings
+
+    @property
+    def sdot_before_impact(self) -> np.ndarray:
+        """ṡ⁻ of every completed step [1/s]."""
+        return np.array([r.sdot_before_impact for r in self.steps])
+
+    @property
+    def simulated_time(self) -> float:
+        """Simulated time [s]."""
+        return self.mujoco_steps * self.settings.timestep
+
+
+class _Failed(Exception):
+    def __init__(self, failure: EngineFailure):
+        self.failure = failure
+
+
+_SIDE_INDEX = {side: i for i, side in enumerate(SIDES)}
+#: y = S q with y[ORDER[i]] = SIGN[i] q[i]: y[j] = SIGN[INV[j]] q[INV[j]]
+_INV = np.argsort(StanceModel.ORDER)
+
+
+class _StepStats:
+    """The running statistics of one step (`EngineStep`), from its stance foot's touchdown."""
+
+    def __init__(self, index: int, side: str, t_start: float, stance_x: float):
+        self.index, self.side, self.t_start, self.stance_x = index, side, t_start, stance_x
+        self.max_zmp_error = self.max_cop_error = self.max_friction_ratio = 0.0
+        self.max_abs_torque = self.max_foot_pitch = self.max_foot_slip = self.max_penetration = 0.0
+        self.min_normal_force = math.inf
+        #: (t, s, ṡ, landing sole x) of the touchdown that ends the step
+        self.touchdown: tuple[float, float, float, float] | None = None
+        self.sdot_after: float | None = None
+        self.impact_time: float | None = None
+        self.switch_time: float | None = None
+        self.liftoff_time: float | None = None
+        self.reestimated = False
+
+    def handed_over(self, reestimate: bool) -> bool:
+        """Whether the hand-over after the touchdown is complete: impact over, law switched (and ṡ
+        estimated again at the impact's end, if asked), old foot lifted."""
+        return (self.impact_time is not None and self.switch_time is not None and self.liftoff_time is not None
+                and (self.reestimated or not reestimate or self.switch_time >= self.impact_time))
+
+    def record(self, transient: float) -> EngineStep:
+        t_td, s_td, sd_td, x_land = self.touchdown
+        end = max(self.impact_time, self.switch_time, self.liftoff_time) + transient
+        return EngineStep(
+            index=self.index, stance_side=self.side, t_start=self.t_start, duration=t_td - self.t_start,
+            length=x_land - self.stance_x, s_at_touchdown=s_td, sdot_before_impact=sd_td,
+            sdot_after_impact=float(self.sdot_after), max_zmp_error=self.max_zmp_error,
+            min_normal_force=self.min_normal_force, max_friction_ratio=self.max_friction_ratio,
+            max_abs_torque=self.max_abs_torque, max_foot_pitch=self.max_foot_pitch,
+            max_foot_slip=self.max_foot_slip, max_cop_error=self.max_cop_error,
+            double_support_time=self.liftoff_time - t_td, switch_delay=self.switch_time - t_td,
+            impact_time=self.impact_time - t_td, transient_time=end - t_td, max_penetration=self.max_penetration)
+
+
+class MujocoWalk:
+    """One walk of `controller` on a `MujocoPlant` (module docstring): the sampled-data loop, the
+    touchdown and hand-over, the failure checks, the statistics and the log."""
+
+    def __init__(self, plant: MujocoPlant, controller: Controller, settings: EngineSettings | None = None):
+        self.plant = plant
+        self.controller = controller
+        self.settings = settings or EngineSettings()
+        route = self.settings.route or ("native" if native.AVAILABLE else "reference")
+        if route == "native":
+            native.require()
+            self._laws = {side: controller.native(side) for side in SIDES}
+        self.route = route
+        p = plant
+        self._y_q = {side: p.q_index[side][_INV] for side in SIDES}
+        self._y_v = {side: p.v_index[side][_INV] for side in SIDES}
+        self._y_ctrl = {side: p.ctrl_index[side][_INV] for side in SIDES}
+        self._y_sign = StanceModel.SIGN[_INV]
+        self._x = np.zeros(native.STATE_SIZE)
+        self._weight = plant.biped.mass * plant.biped.gravity
+
+    def command(self, side: str, s: float, ds: float) -> float:
+        """The law at MuJoCo's joint state (role order for stance `side`) and the controller's (s, ṡ):
+        τ into MuJoCo's `ctrl`, s̈ returned. `ControlError` where eq. 28 is singular."""
+        d = self.plant.data
+        if self.route == "native":  # native coordinates straight from MuJoCo's arrays, y = S q
+            x, sign = self._x, self._y_sign
+            x[native.Y0:native.Y0 + 6] = sign * d.qpos[self._y_q[side]]
+            x[native.DY0:native.DY0 + 6] = sign * d.qvel[self._y_v[side]]
+            x[native.S_IDX], x[native.DS_IDX] = s, ds
+            tau_y, sddot = self._laws[side].command(x)
+            d.ctrl[self._y_ctrl[side]] = sign * tau_y
+            return float(sddot)
+        q, dq = self.plant.joints(side)
+        tau, sddot = self.controller.command(side, q, dq, s, ds)
+        d.ctrl[self.plant.ctrl_index[side]] = tau
+        return float(sddot)
+
+    def sdot_estimate(self, side: str, s: float) -> float:
+        """ṡ by eq. 32 on MuJoCo's joint rates in role order for stance `side`, at path parameter s."""
+        return float(self.controller.sdot_after_impact(self.controller.gait.path_sdot(self.plant.joints(side)[1], s)))
+
+    def run(self, initial: InitialState, steps: int, on_step: Callable[[EngineStep], None] | None = None
+            ) -> EngineResult:
+        """Walk `steps` steps from `initial` (its stance sole flat on the floor at its x, still)."""
+        if not (isinstance(steps, int) and steps >= 1):
+            raise OptionError(f"must be a positive integer, got {steps}", option="steps", value=steps)
+        mujoco = self.plant.mujoco
+        plant, settings, gait = self.plant, self.settings, self.controller.gait
+        m, d = plant.model, plant.data
+        mujoco.mj_resetData(m, d)
+        plant.set_state(initial.side, initial.q, initial.dq, initial.stance_x)
+        dt, n_sub = settings.timestep, settings.substeps
+        f_touchdown, f_impact_end = settings.touchdown_force, settings.impact_end_ratio * self._weight
+        s_low, s_high = 1.0 - settings.touchdown_window, 1.0 + settings.touchdown_window
+        rule, hold, reestimate = settings.switch, settings.hold, settings.reestimate
+        side, s, ds, sddot = initial.side, float(initial.s), float(initial.ds), 0.0
+        law_step = 0
+        x0 = plant.sole_pose(side)[0]
+        stats = _StepStats(0, side, 0.0, x0)  # the step whose stance foot touched down last
+        prev: _StepStats | None = None        # the step whose hand-over is under way
+        stance_x = {side: x0, other_side(side): math.nan}
+        armed = False                         # the swing foot has risen off the floor since the switch
+        pending_switch = pending_estimate = False
+        transient_end = last_support = 0.0
+        records: list[EngineStep] = []
+        rows: list[tuple] = []
+        failure = None
+        countdown = 0
+        j = 0
+        wall = time.perf_counter()
+        try:
+            while True:
+                t = j * dt
+                control = countdown == 0
+                if control:
+                    if pending_switch:  # the law takes the new stance leg, s = 0, ṡ⁺ of eq. 32 now
+                        side, s, law_step = stats.side, 0.0, law_step + 1
+                        ds = prev.sdot_after = self.sdot_estimate(side, 0.0)
+                        prev.switch_time, prev.reestimated = t, prev.impact_time is not None
+                        pending_switch, armed = False, False
+                    elif pending_estimate:  # eq. 32 again now that the impact is over
+                        ds = prev.sdot_after = self.sdot_estimate(side, s)
+                        prev.reestimated, pending_estimate = True, False
+                    if hold and prev is not None and prev.switch_time is None:
+                        sddot = 0.0  # the impact: the old law's last torque held, the path state frozen
+                    else:
+                        try:
+                            sddot = self.command(side, s, ds)
+                        except ControlError as exc:
+                            raise _Failed(EngineFailure("control_singular", str(exc), t, law_step)) from None
+                    countdown = n_sub
+                mujoco.mj_step(m, d)
+                countdown -= 1
+                w = plant.floor_wrenches()
+                swing = other_side(side)
+                f_swing = w[_SIDE_INDEX[swing], 1]
+                # -- touchdown of the swing foot: the step ends, the next one's stance foot has landed
+                if stats.side == side and stats.touchdown is None:
+                    if not armed and f_swing == 0.0 and plant.sole_pose(swing)[1] > settings.lift_height:
+                        armed = True  # a foot that bounces back while it leaves the floor is not landing
+                    if armed and f_swing >= f_touchdown:
+                        if s < s_low:
+                            raise _Failed(EngineFailure("scuffing", f"the {swing} foot carries {f_swing:.4g} N at "
+                                                        f"s = {s:.4f} < {s_low}", t, law_step))
+                        x_land = plant.sole_pose(swing)[0]
+                        stats.touchdown = (t, s, ds, x_land)
+                        prev, stats = stats, _StepStats(stats.index + 1, swing, t, x_land)
+                        stance_x[swing] = x_land
+                        if rule == "touchdown":
+                            pending_switch, countdown = True, 0
+                    elif t - stats.t_start > settings.max_step_time:
+                        raise _Failed(EngineFailure("no_touchdown", f"no touchdown within {settings.max_step_time} s "
+                                                    f"(s = {s:.4f})", t, law_step))
+                    elif s > s_high:
+                        raise _Failed(EngineFailure("no_touchdown", f"s = {s:.4f} > {s_high} without touchdown",
+                                                    t, law_step))
+                # -- the hand-over: the impact's end, the old foot's lift-off, the law's switch
+                if prev is not None:
+                    f_new, f_old = w[_SIDE_INDEX[stats.side], 1], w[_SIDE_INDEX[prev.side], 1]
+                    if prev.impact_time is None and f_new <= f_impact_end:
+                        prev.impact_time = t
+                        if reestimate and prev.switch_time is not None:
+                            pending_estimate, countdown = True, 0
+                    if prev.liftoff_time is None and f_old == 0.0:
+                        prev.liftoff_time = t
+                    if prev.switch_time is None and not pending_switch and (
+                            (rule == "impact" and prev.impact_time is not None)
+                            or (rule == "weight" and f_new >= f_old)
+                            or (rule == "liftoff" and prev.liftoff_time is not None)):
+                        pending_switch, countdown = True, 0
+                    if prev.liftoff_time is None and t - prev.touchdown[0] > settings.max_double_support:
+                        raise _Failed(EngineFailure(
+                            "no_liftoff", f"the {prev.side} foot still carries {f_old:.4g} N "
+                            f"{settings.max_double_support} s after the touchdown", t, law_step))
+                    if prev.handed_over(reestimate):
+                        record = prev.record(settings.transient)
+                        records.append(record)
+                        transient_end = record.t_start + record.duration + record.transient_time
+                        prev = None
+                        if on_step is not None:
+                            on_step(record)
+                        if len(records) == steps:
+                            break
+                in_transient = prev is not None or t <= transient_end
+                # -- the statistics of the step whose stance foot is stats.side
+                foot = stats.side
+                pose = plant.sole_pose(foot)
+                f_x, f_z, m_y = w[_SIDE_INDEX[foot]]
+                l_d = gait.zmp(s if foot == side else 0.0)
+                cop = -m_y / f_z - pose[0] if f_z > 0.0 else math.nan
+                if f_z > 0.0:
+                    err = abs(cop - l_d)
+                    stats.max_zmp_error = max(stats.max_zmp_error, err)
+                    stats.max_foot_pitch = max(stats.max_foot_pitch, abs(pose[2]))
+                    stats.max_foot_slip = max(stats.max_foot_slip, abs(pose[0] - stance_x[foot]))
+                    if not in_transient:
+                        stats.max_cop_error = max(stats.max_cop_error, err)
+                        stats.min_normal_force = min(stats.min_normal_force, f_z)
+                        stats.max_friction_ratio = max(stats.max_friction_ratio, abs(f_x) / f_z)
+                penetration = plant.penetration()
+                stats.max_penetration = max(stats.max_penetration, penetration)
+                stance_pose = pose if foot == side else plant.sole_pose(side)
+                if control:
+                    stats.max_abs_torque = max(stats.max_abs_torque, float(np.max(np.abs(d.ctrl))))
+                    f_law = w[_SIDE_INDEX[side]]
+                    rows.append((t, side, law_step, s, ds, gait.zmp(s),
+                                 -f_law[2] / f_law[1] - stance_pose[0] if f_law[1] > 0.0 else math.nan,
+                                 f_law[0], f_law[1], plant.sole_pose(swing), stance_pose, stance_x[side], f_swing,
+                                 penetration, in_transient, d.qpos.copy(), d.qvel.copy(), d.ctrl.copy()))
+                    if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+                        raise _Failed(EngineFailure("non_finite", "MuJoCo's state is not finite", t, law_step))
+                # -- failures
+                if plant.body_touches():
+                    raise _Failed(self.body_contact(t, law_step))
+                if abs(stance_pose[2]) > settings.foot_rotation_limit:
+                    raise _Failed(EngineFailure("foot_rotation", f"the {side} stance foot pitched {stance_pose[2]:.4g} "
+                                                f"rad (limit {settings.foot_rotation_limit} rad)", t, law_step))
+                if w[0, 1] > 0.0 or w[1, 1] > 0.0:
+                    last_support = t
+                elif t - last_support > MAX_FLIGHT_TIME:
+                    raise _Failed(EngineFailure("foot_lift", f"neither foot has touched the floor for "
+                                                f"{t - last_support:.4g} s", t, law_step))
+                if not ds > 0.0:
+                    raise _Failed(EngineFailure("fell_back", f"sdot = {ds:.4g} 1/s <= 0 at s = {s:.4f}", t, law_step))
+                # -- the controller's path state under the held s̈ (exact for a constant s̈)
+                s += ds * dt + 0.5 * sddot * dt * dt
+                ds += sddot * dt
+                j += 1
+            j += 1
+        except _Failed as exc:
+            failure = exc.failure
+        wall = time.perf_counter() - wall
+        return EngineResult(status="walking" if failure is None else "fell", failure=failure, steps=tuple(records),
+                            log=self.freeze(rows), wall_time=wall, mujoco_steps=j, settings=settings)
+
+    def body_contact(self, t: float, step: int) -> EngineFailure:
+        """The failure of a floor contact on the torso or a leg segment, naming the bodies."""
+        m, d = self.plant.model, self.plant.data
+        names = sorted({m.body(m.geom_bodyid[g]).name for pair in d.contact.geom for g in pair
+                        if self.plant.geom_slot[g] == 2})
+        return EngineFailure("body_contact", f"the floor touches the {', '.join(names)}", t, step)
+
+    def freeze(self, rows: list[tuple]) -> EngineLog:
+        """The log's arrays (read-only) from the rows the loop kept."""
+        p = self.plant
+        n = len(rows)
+        if n:
+            (t, side, step, s, ds, l_d, cop, f_x, f_z, swing_pose, stance_pose, stance_x, f_swing, pen, tr,
+             qpos, qvel, ctrl) = zip(*rows, strict=True)
+            side_idx = np.array([_SIDE_INDEX[v] for v in side], dtype=int)
+            qpos, qvel, ctrl = np.array(qpos), np.array(qvel), np.array(ctrl)
+            q, dq, tau = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
+            for i, sd in enumerate(SIDES):
+                r = side_idx == i
+                q[r] = qpos[r][:, p.q_index[sd]]
+                dq[r] = qvel[r][:, p.v_index[sd]]
+                tau[r] = ctrl[r][:, p.ctrl_index[sd]]
+            fields = dict(t=np.array(t), q=q, dq=dq, s=np.array(s), ds=np.array(ds), tau=tau, zmp=np.array(cop),
+                          zmp_desired=np.array(l_d), reaction=np.column_stack((f_x, f_z)),
+                          swing_pose=np.array(swing_pose), stance_side=side_idx, stance_x=np.array(stance_x),
+                          step=np.array(step, dtype=int), q_f=qpos[:, p.pin_q_index],
+                          stance_pose=np.array(stance_pose), swing_force=np.array(f_swing),
+                          penetration=np.array(pen), transient=np.array(tr, dtype=bool))
+        else:
+            e6, e3 = np.empty((0, 6)), np.empty((0, 3))
+            fields = dict(t=np.empty(0), q=e6, dq=e6, s=np.empty(0), ds=np.empty(0), tau=e6, zmp=np.empty(0),
+                          zmp_desired=np.empty(0), reaction=np.empty((0, 2)), swing_pose=e3,
+                          stance_side=np.empty(0, dtype=int), stance_x=np.empty(0), step=np.empty(0, dtype=int),
+                          q_f=np.empty((0, p.biped.model.nq)), stance_pose=e3, swing_force=np.empty(0),
+                          penetration=np.empty(0), transient=np.empty(0, dtype=bool))
+        for arr in fields.values():
+            arr.setflags(write=False)
+        return EngineLog(**fields)
+
+
+def mujoco_walk(controller: Controller, initial: InitialState, steps: int = 10,
+                settings: EngineSettings | None = None, plant: Biped | None = None,
+                on_step: Callable[[EngineStep], None] | None = None) -> EngineResult:
+    """Walk `steps` steps of the controller's gait in MuJoCo from `initial` (module docstring).
+
+    `plant` is the robot MuJoCo simulates (its own `Biped`; default: a fresh one from the controller's
+    URDF and description); `on_step` is called with each step as soon as its hand-over is complete."""
+    settings = settings or EngineSettings()
+    biped = plant or Biped(controller.biped.urdf_path, controller.biped.description)
+    mj_plant = MujocoPlant(biped, settings.timestep, settings.contact, settings.integrator)
+    return MujocoWalk(mj_plant, controller, settings).run(initial, steps, on_step)
+
+
+# ------------------------------------------------------------------------------------------------
+# Timing (the benchmark's fair peer)
+# ------------------------------------------------------------------------------------------------
+#: Walking steps of `mujoco_walk_timing` [-].
+TIMING_STEPS = 10
+
+
+@dataclass(frozen=True)
+class MujocoWalkTiming:
+    """Cost of the controller walking in MuJoCo (`mujoco_walk_timing`): `us_per_step` wall time per
+    MuJoCo time step [µs] (the whole loop: the law, `mj_step`, the contact wrenches, the hand-over,
+    the checks, the statistics and the log), `rtf` simulated seconds per wall second, of the median
+    of `samples` (each run's wall time [s]); the walk's `status`, `steps` walked, `mujoco_steps`,
+    `simulated_time` [s], MuJoCo's `timestep` [s], the `control_rate` [Hz] and MuJoCo's `version`."""
+
+    us_per_step: float
+    rtf: float
+    status: str
+    steps: int
+    mujoco_steps: int
+    simulated_time: float
+    timestep: float
+    control_rate: float
+    version: str
+    samples: tuple[float, ...]
+
+
+def mujoco_walk_timing(gait: Gait, steps: int = TIMING_STEPS, urdf: str | Path | None = None,
+                       settings: EngineSettings | None = None, repeats: int = 1,
+                       initial: InitialState | None = None) -> MujocoWalkTiming:
+    """Time `steps` steps of `gait` walked in MuJoCo by the package's controller, the median of
+    `repeats` runs on one compiled model (the compile is not timed). The walk starts as the
+    benchmark's rigid walks do, on the analytic orbit at s = 0 with its ṡ⁺ (or from `initial`)."""
+    if not (isinstance(repeats, int) and repeats >= 1):
+        raise OptionError(f"must be a positive integer, got {repeats}", option="repeats", value=repeats)
+    settings = settings or EngineSettings()
+    mujoco = require_mujoco()
+    biped = Biped(urdf) if urdf is not None else Biped()
+    controller = Controller(Biped(biped.urdf_path, biped.description), gait)
+    if initial is None:
+        orbit = analyse(biped, gait)
+        if not (math.isfinite(orbit.sdot_after_impact) and orbit.sdot_after_impact > 0.0):
+            raise GaitError("the gait has no periodic orbit to start the timed walk on", path=gait.source)
+        initial = initial_state_on_path(gait, sdot=orbit.sdot_after_impact)
+    walk = MujocoWalk(MujocoPlant(biped, settings.timestep, settings.contact, settings.integrator), controller,
+                      settings)
+    runs = [walk.run(initial, steps) for _ in range(repeats)]
+    samples = tuple(r.wall_time for r in runs)
+    run = sorted(runs, key=lambda r: r.wall_time)[len(runs) // 2]
+    return MujocoWalkTiming(us_per_step=run.wall_time / run.mujoco_steps * 1e6,
+                            rtf=run.simulated_time / run.wall_time, status=run.status, steps=len(run.steps),
+                            mujoco_steps=run.mujoco_steps, simulated_time=run.simulated_time,
+                            timestep=settings.timestep, control_rate=settings.control_rate,
+                            version=mujoco.__version__, samples=samples)
