@@ -12,7 +12,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -222,10 +221,12 @@ def test_zmp_robustness_on_a_dask_scheduler_and_worker_started_as_processes(grid
         with Client(address, timeout=30) as client:
             client.wait_for_workers(2, timeout=60)
         out = tmp_path / "grid.json"
-        start = time.perf_counter()
-        status = cli.main(["grid", "--controller", "zmp", "--phases", "0.2", "0.8", "--impulses", "-4", "4",
-                           "--steps-after", str(STEPS_AFTER), "--json", str(out), "--scheduler", address, "--quiet"])
-        assert status == 0 and time.perf_counter() - start < 120
+        # the command in a process of its own, so that a cluster that stops answering cannot hang the suite
+        proc = subprocess.run([sys.executable, "-m", "scripts.robustness", "grid", "--controller", "zmp", "--phases",
+                               "0.2", "0.8", "--impulses", "-4", "4", "--steps-after", str(STEPS_AFTER), "--json",
+                               str(out), "--scheduler", address, "--quiet"], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
         assert json.loads(out.read_text())["rows"] == json.loads(grid_serial.to_json())["rows"]
     finally:
         for proc in reversed(procs):
