@@ -443,7 +443,8 @@ def _single_threaded_worker() -> None:
 
 class PoolRunner(Runner):
     """Cases on a local pool of `workers` processes (spawned, so each imports the package afresh,
-    with `OMP_NUM_THREADS=1` in its environment from the start)."""
+    with `OMP_NUM_THREADS=1` in its environment from the start). Spawned processes import the main
+    script: a script that opens a pool keeps its work under `if __name__ == "__main__":`."""
 
     name = "pool"
 
@@ -757,7 +758,7 @@ class PushStudy:
     def case(self, controller: str, phase: tuple[str, float] | None, direction: str, magnitude: float) -> Case:
         """The walk with a push of `magnitude` [N·s] in `direction` at `phase` (None with magnitude 0:
         the unpushed walk)."""
-        sign = 1.0 if direction == "forward" else -1.0
+        sign = -1.0 if direction == "backward" else 1.0
         impulse = sign * magnitude
         pushes = () if phase is None else (_push(self.push_step, phase[1], impulse, self.duration),)
         params = (("phase", None if phase is None else phase[0]), ("phase_value", None if phase is None else phase[1]),
