@@ -19,7 +19,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("native",),
     ("controller", "disturbance", "impact"),
     ("analysis", "simulate"),
-    ("design", "mujoco_engine", "peer", "plots", "poincare", "viz"),
+    ("design", "mujoco_engine", "peer", "plots", "poincare", "speed", "viz"),
     ("walk", "bench", "robustness"),
     ("cli",),
 )

@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # annotations only: the figures read these fields, duck-typed
     from .analysis import OrbitAnalysis
     from .disturbance import ForceRecord, PushRecord
     from .simulate import SimulationLog, StepRecord
+    from .speed import SpeedDecision
 
 #: Figure size [inch] and resolution [dot/inch] of the written PNGs; Fig. 6 is taller (two panels).
 FIG_SIZE = (7.0, 4.2)
@@ -294,9 +295,36 @@ def disturbances(log: SimulationLog, steps: Sequence[StepRecord], records: Seque
     return fig
 
 
+def speed_regulation(steps: Sequence[StepRecord], decisions: Sequence[SpeedDecision],
+                     robot: RobotDescription) -> Figure:
+    """The regulated walk step by step: each step's speed (length / duration) against its target
+    (top), and the ZMP path the regulator chose for it, start and end, on the sole (bottom)."""
+    fig = Figure(figsize=ZMP_FIG_SIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, ax_z = fig.subplots(2, 1, sharex=True)
+    chosen = {d.step: d for d in decisions}
+    k = np.array([st.index for st in steps if st.index in chosen])
+    speed = np.array([st.length / st.duration for st in steps if st.index in chosen])
+    ax.set_title("Speed regulated through the ZMP path")
+    ax.step(k, [chosen[i].target_speed for i in k], where="mid", color="k", ls="--", lw=1.0, label="target")
+    ax.plot(k, speed, "o-", color="C0", ms=4, label="step speed (length / duration)")
+    ax.set_ylabel("speed [m/s]")
+    ax_z.axhspan(robot.heel_x, robot.toe_x, color="0.92", zorder=0, label="sole")
+    ax_z.plot(k, [chosen[i].zmp_start for i in k], "s-", color="C2", ms=4, label="ZMP path start $l_d(0)$")
+    ax_z.plot(k, [chosen[i].zmp_end for i in k], "^-", color="C3", ms=4, label="ZMP path end $l_d(1)$")
+    ax_z.set_ylabel("ZMP from the stance ankle [m]")
+    ax_z.set_xlabel("step")
+    ax_z.xaxis.set_major_locator(MaxNLocator(integer=True))
+    for a in (ax, ax_z):
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best", fontsize=8)
+    return fig
+
+
 def write_figures(directory: str | Path, log: SimulationLog, steps: Sequence[StepRecord], gait: Gait,
                   robot: RobotDescription, orbit: OrbitAnalysis | None = None,
-                  pushes: Sequence[PushRecord | ForceRecord] = ()) -> Figures:
+                  pushes: Sequence[PushRecord | ForceRecord] = (),
+                  decisions: Sequence[SpeedDecision] = ()) -> Figures:
     """Draw every figure and save it as `<directory>/<name>.png` (directory created if needed)."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
@@ -312,6 +340,8 @@ def write_figures(directory: str | Path, log: SimulationLog, steps: Sequence[Ste
         figures["return_map"] = lambda: return_map(steps, orbit)
     if pushes:
         figures["disturbances"] = lambda: disturbances(log, steps, pushes, robot, orbit)
+    if decisions:
+        figures["speed_regulation"] = lambda: speed_regulation(steps, decisions, robot)
     paths = {}
     for name, draw in figures.items():
         path = out / f"{name}.png"

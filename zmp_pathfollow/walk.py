@@ -29,6 +29,7 @@ from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNois
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, heel_toe_heights
+from .speed import SpeedDecision, SpeedRegulator, simulate_regulated, zmp_family, zmp_line
 
 #: Steps walked by default [-].
 DEFAULT_STEPS = 10
@@ -101,7 +102,9 @@ class WalkOptions:
     other masses or CoMs); `noise_q` [rad], `noise_dq` [rad/s], `seed` and `delay` [control periods]
     act on the controller's measurements in the sampled-data mode (`disturbance.SensorNoise`,
     `Delay`); `torque_limit` [N·m] clips what the plant's joints receive (a value or "urdf": each
-    joint's effort). Output paths are optional.
+    joint's effort); `target_speed` [m/s] or `speed_schedule` ((step, speed) pairs from step 0)
+    regulate the speed step to step through the ZMP path (`speed.SpeedRegulator`). Output paths are
+    optional.
     """
 
     gait: Path = DEFAULT_GAIT
@@ -124,6 +127,13 @@ class WalkOptions:
     seed: int = 0
     delay: int = 0
     torque_limit: float | str | None = None
+    target_speed: float | None = None
+    speed_schedule: tuple[tuple[int, float], ...] = ()
+
+    @property
+    def schedule(self) -> tuple[tuple[int, float], ...]:
+        """The regulator's (step, target speed) pairs; () for an unregulated walk."""
+        return ((0, self.target_speed),) if self.target_speed is not None else self.speed_schedule
 
     def validate(self) -> None:
         """Raise `OptionError` naming the first unusable option; prepares the output directory."""
@@ -175,6 +185,20 @@ class WalkOptions:
                 isinstance(self.torque_limit, float) and math.isfinite(self.torque_limit) and self.torque_limit > 0.0):
             raise OptionError(f"must be a positive torque in N m or 'urdf', got {self.torque_limit!r}",
                               option="--torque-limit", value=self.torque_limit)
+        if self.target_speed is not None and self.speed_schedule:
+            raise OptionError("give --target-speed or --speed-schedule, not both", option="--speed-schedule",
+                              value=self.speed_schedule)
+        for option, pairs in (("--target-speed", ((0, self.target_speed),) if self.target_speed is not None else ()),
+                              ("--speed-schedule", self.speed_schedule)):
+            for step, speed in pairs:
+                if not (math.isfinite(speed) and speed > 0.0):
+                    raise OptionError(f"must be a positive speed in m/s, got {speed}", option=option, value=speed)
+                if not 0 <= step < self.steps:
+                    raise OptionError(f"step {step} is beyond the walk's {self.steps} steps (0 to {self.steps - 1})",
+                                      option=option, value=step)
+        if self.speed_schedule and min(k for k, _ in self.speed_schedule) != 0:
+            raise OptionError("the schedule must give the speed from step 0 (0:V first)", option="--speed-schedule",
+                              value=self.speed_schedule)
         for push in self.pushes:
             if push.step >= self.steps:
                 raise OptionError(f"step {push.step} is beyond the walk's {self.steps} steps (0 to {self.steps - 1})",
@@ -200,7 +224,9 @@ class FailureReport:
 @dataclass(frozen=True)
 class StepReport:
     """One walked step, SI units: duration [s], length [m], ṡ at impact [1/s], ZMP error [m], forces [N],
-    the largest |τ| the plant received [N·m] and the samples a torque limit clipped."""
+    the largest |τ| the plant received [N·m] and the samples a torque limit clipped; its `speed`
+    (length / duration) [m/s], the ZMP path it walked (`zmp_start`, `zmp_end` [m]) and, under speed
+    regulation, its `target_speed` [m/s] (and `predicted_sdot_before_impact` then the regulator's)."""
 
     index: int
     stance_side: str
@@ -216,6 +242,10 @@ class StepReport:
     predicted_sdot_before_impact: float | None = None
     max_abs_torque: float | None = None
     saturated_samples: int = 0
+    speed: float | None = None
+    zmp_start: float | None = None
+    zmp_end: float | None = None
+    target_speed: float | None = None
 
 
 @dataclass(frozen=True)
@@ -366,22 +396,33 @@ def orbit_report(orbit: OrbitAnalysis) -> OrbitReport:
         failed_conditions=tuple(c.name for c in orbit.failed))
 
 
-def step_reports(steps: tuple[sim.StepRecord, ...], orbit: OrbitAnalysis) -> tuple[StepReport, ...]:
-    """Step records of the simulation, with the return map's prediction of ṡ⁻ from the first step."""
+def step_reports(steps: tuple[sim.StepRecord, ...], orbit: OrbitAnalysis, gait: Gait | None = None,
+                 decisions: tuple[SpeedDecision, ...] = ()) -> tuple[StepReport, ...]:
+    """Step records of the simulation, with the return map's prediction of ṡ⁻ from the first step and
+    the ZMP path of `gait`, or under regulation the regulator's `decisions` (one per step)."""
     pred: np.ndarray | None = None
     if steps and steps[0].sdot_before_impact is not None and math.isfinite(steps[0].sdot_before_impact):
         pred = orbit.predict_sdot_before_impact(float(steps[0].sdot_before_impact), len(steps) - 1)
+    chosen = {d.step: d for d in decisions}
     out = []
     for k, st in enumerate(steps):
+        d = chosen.get(int(st.index))
+        if d is not None:
+            zmp, target, predicted = (d.zmp_start, d.zmp_end), d.target_speed, d.predicted_sdot_before_impact
+        else:
+            zmp = (gait.zmp_start, gait.zmp_end) if gait is not None else (None, None)
+            target, predicted = None, None if pred is None else _finite(pred[k])
         out.append(StepReport(
             index=int(st.index), stance_side=str(st.stance_side), t_start=float(st.t_start),
             duration=float(st.duration),
             length=float(st.length), sdot_before_impact=_finite(st.sdot_before_impact),
             sdot_after_impact=_finite(st.sdot_after_impact), max_zmp_error=float(st.max_zmp_error),
             min_normal_force=float(st.min_normal_force), max_friction_ratio=float(st.max_friction_ratio),
-            impact_admissible=bool(st.impact_admissible),
-            predicted_sdot_before_impact=None if pred is None else _finite(pred[k]),
-            max_abs_torque=float(st.max_abs_torque), saturated_samples=int(st.saturated_samples)))
+            impact_admissible=bool(st.impact_admissible), predicted_sdot_before_impact=predicted,
+            max_abs_torque=float(st.max_abs_torque), saturated_samples=int(st.saturated_samples),
+            speed=float(st.length / st.duration) if st.duration > 0 else None,
+            zmp_start=None if zmp[0] is None else float(zmp[0]), zmp_end=None if zmp[1] is None else float(zmp[1]),
+            target_speed=None if target is None else float(target)))
     return tuple(out)
 
 
@@ -419,6 +460,8 @@ class WalkOutcome:
     orbit: OrbitAnalysis
     biped: Biped
     initial: sim.InitialState
+    #: the speed regulator's choice for every step (empty for an unregulated walk)
+    decisions: tuple[SpeedDecision, ...] = ()
 
     @property
     def fell(self) -> bool:
@@ -520,15 +563,25 @@ def default_sdot0(biped: Biped, gait: Gait, orbit: OrbitAnalysis, mu: float) -> 
 
 
 def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, options: WalkOptions,
-              progress: Progress | None) -> sim.SimulationResult:
-    """`simulate.simulate` with the walk's options; one progress line per step as it lands."""
-    on_step = None if progress is None else (lambda record: progress(format_step(record)))
-    return sim.simulate(plant, controller, initial, steps=options.steps, dt=options.dt,
-                        control_rate=options.control_rate, mu=options.mu, on_step=on_step, pushes=options.pushes,
-                        forces=options.forces,
-                        noise=SensorNoise(options.noise_q, options.noise_dq, options.seed)
-                        if options.noise_q or options.noise_dq else None,
-                        delay=Delay(options.delay) if options.delay else None, torque_limit=options.torque_limit)
+              progress: Progress | None, regulator: SpeedRegulator | None = None) -> sim.SimulationResult:
+    """`simulate.simulate` (or `speed.simulate_regulated`) with the walk's options; one progress line
+    per step as it lands."""
+    settings = sim.SimulationSettings(
+        dt=options.dt, control_rate=options.control_rate, mu=options.mu, pushes=options.pushes, forces=options.forces,
+        noise=SensorNoise(options.noise_q, options.noise_dq, options.seed) if options.noise_q or options.noise_dq
+        else None, delay=Delay(options.delay) if options.delay else None, torque_limit=options.torque_limit)
+    on_step = None
+    if progress is not None:
+        def on_step(record: sim.StepRecord) -> None:
+            line = format_step(record)
+            if regulator is not None:
+                d = next(x for x in regulator.decisions if x.step == record.index)
+                line += (f", target {d.target_speed:.3f} m/s, speed {record.length / record.duration:.3f} m/s, "
+                         f"ZMP path ({d.zmp_start:+.4f}, {d.zmp_end:+.4f}) m")
+            progress(line)
+    if regulator is not None:
+        return simulate_regulated(plant, controller, initial, options.steps, regulator, settings, on_step)
+    return sim.simulate(plant, controller, initial, options.steps, on_step=on_step, settings=settings)
 
 
 def format_step(st: sim.StepRecord) -> str:
@@ -572,15 +625,24 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
     controller = Controller(Biped(options.urdf), gait, ControllerParams())
     error = initial_joint_error(controller, options.side, options.initial_error, sdot0)
     initial = sim.initial_state_on_path(gait, options.side, sdot=sdot0, joint_error=error)
+    regulator = None
+    if options.schedule:  # refused before anything is said or simulated if a target is out of reach
+        family = zmp_family(controller.biped, gait, options.side, options.mu)
+        regulator = SpeedRegulator(family, zmp_line(family), options.schedule)
     if progress is not None:
         progress(f"gait {options.gait}: orbit sdot- = {orbit.sdot_before_impact:.4f} 1/s, "
                  f"lambda = {orbit.eigenvalue:.4f}; start sdot = {sdot0:.4f} 1/s, "
                  f"joint errors {options.initial_error:g} rad")
-    result = _simulate(plant, controller, initial, options, progress)
+    if progress is not None and regulator is not None:
+        line = regulator.line
+        progress(f"speed regulation through the ZMP path ({line.direction[0]:g}, {line.direction[1]:g}) "
+                 f"x theta: {line.min_speed:.3f} to {line.max_speed:.3f} m/s; targets "
+                 + ", ".join(f"{v:g} m/s from step {k}" for k, v in regulator.schedule))
+    result = _simulate(plant, controller, initial, options, progress, regulator)
     if progress is not None:
         for r in result.disturbances:
             progress(disturbance_line(r))
-    steps = step_reports(tuple(result.steps), orbit)
+    steps = step_reports(tuple(result.steps), orbit, gait, tuple(regulator.decisions) if regulator else ())
     failure = None
     if result.failure is not None:
         f = result.failure
@@ -597,7 +659,8 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
                              noise_q=options.noise_q, noise_dq=options.noise_dq, seed=options.seed,
                              delay=options.delay, torque_limit=options.torque_limit),
         disturbances=tuple(disturbance_report(r) for r in result.disturbances))
-    return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial)
+    return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial,
+                       decisions=tuple(regulator.decisions) if regulator else ())
 
 
 @dataclass(frozen=True)
@@ -633,7 +696,8 @@ def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
             from .plots import write_figures
 
             figures = tuple(write_figures(options.plots_dir, log, tuple(outcome.result.steps), outcome.gait,
-                                          outcome.biped.description, outcome.orbit, outcome.result.disturbances))
+                                          outcome.biped.description, outcome.orbit, outcome.result.disturbances,
+                                          outcome.decisions))
         elif options.plots_dir is not None:
             skipped.append(f"--plots: no figures written to '{options.plots_dir}': the walk logged {n} "
                            "sample(s), too few to draw a curve")

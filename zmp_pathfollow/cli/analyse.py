@@ -1,6 +1,6 @@
 """`zmp-analyse`: a gait's analytic periodic orbit and every condition, and its full-order Poincaré map.
 
-    zmp-analyse [--gait FILE] [--urdf FILE] [--poincare] [--dt SECONDS] [--json FILE]
+    zmp-analyse [--gait FILE] [--urdf FILE] [--poincare] [--dt SECONDS] [--speed-range] [--json FILE]
 
 (`python -m scripts.analyse` from the repository runs the same command.) Exit status: 0 every
 analytic condition holds, 1 one fails (printed), 2 bad input or a Poincaré map that cannot be
@@ -14,7 +14,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from zmp_pathfollow import poincare
+from zmp_pathfollow import poincare, speed
 from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.controller import Controller
@@ -45,6 +45,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "steps)")
     p.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="SECONDS",
                    help=f"integration step of the simulated map [s] (default {DEFAULT_DT})")
+    p.add_argument("--speed-range", action="store_true",
+                   help="also sweep the linear ZMP paths over the sole (within the design's margin) and print the "
+                        "speeds the gait's joint path walks at through its ZMP path, with the path of each")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the results here as JSON")
     return p
 
@@ -67,6 +70,16 @@ def poincare_record(result: poincare.PoincareAnalysis) -> dict:
 
 
 
+def speed_range_record(result: speed.SpeedRange) -> dict:
+    """The `speed_range` object of the JSON output."""
+    return {
+        "min": result.min, "max": result.max, "candidates": result.candidates, "admissible": result.admissible,
+        "zmp_bounds": list(result.zmp_bounds), "spacing": result.spacing,
+        "rows": [{"speed": r.speed, "zmp_start": r.zmp_start, "zmp_end": r.zmp_end, "eigenvalue": r.eigenvalue,
+                  "step_duration": r.step_duration} for r in result.rows],
+    }
+
+
 def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     """Run `zmp-analyse` with `argv` (default: the process's arguments); returns the exit status."""
     args = parser(prog).parse_args(argv)
@@ -84,6 +97,10 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
                                                SimulationSettings(dt=args.dt))
             print(result.summary(), flush=True)
             record["poincare"] = poincare_record(result)
+        if args.speed_range:
+            result = speed.speed_range(speed.zmp_family(biped, gait))
+            print(result.summary(), flush=True)
+            record["speed_range"] = speed_range_record(result)
         if args.json is not None:
             args.json.write_text(json.dumps(record, indent=2, allow_nan=False) + "\n")
     except ZmpPathfollowError as exc:

@@ -69,6 +69,11 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="the controller acts on measurements N control periods old (needs --control-rate)")
     p.add_argument("--torque-limit", type=_torque_limit, default=None, metavar="NM|urdf",
                    help="the plant's joints receive |tau| clipped to NM [N m], or to each joint's URDF effort")
+    p.add_argument("--target-speed", type=float, default=None, metavar="M_PER_S",
+                   help="regulate the walking speed [m/s] step to step through the ZMP path (refused, with the "
+                        "range, outside the speeds the gait's joint path can walk at)")
+    p.add_argument("--speed-schedule", type=_schedule, default=(), metavar="K:V[,K:V...]",
+                   help="regulated target speeds: from step K on, V [m/s] (the first K is 0)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the JSON report here")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG figures here")
     p.add_argument("--html", type=Path, default=None, metavar="FILE",
@@ -120,6 +125,21 @@ def _force(text: str) -> Force:
         raise argparse.ArgumentTypeError(f"{text!r}: {exc.args[0].split(': ', 1)[-1]}") from None
 
 
+def _schedule(text: str) -> tuple[tuple[int, float], ...]:
+    """K:V[,K:V...] -> ((K, V), ...)."""
+    pairs = []
+    for item in text.split(","):
+        parts = item.split(":")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            pairs.append((int(parts[0]), float(parts[1])))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected K:V[,K:V...] (from step K, speed V in m/s), got {text!r}") \
+                from None
+    return tuple(pairs)
+
+
 def _torque_limit(text: str) -> float | str:
     if text == "urdf":
         return text
@@ -140,7 +160,8 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
         initial_error=args.initial_error, sdot0=args.sdot0, json_path=args.json, plots_dir=args.plots,
         html_path=args.html, pushes=tuple(dataclasses.replace(p, duration=args.push_duration) for p in args.push),
         forces=tuple(args.force), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
-        noise_dq=args.noise_dq, seed=args.seed, delay=args.delay, torque_limit=args.torque_limit)
+        noise_dq=args.noise_dq, seed=args.seed, delay=args.delay, torque_limit=args.torque_limit,
+        target_speed=args.target_speed, speed_schedule=args.speed_schedule)
 
 
 def _say(line: str) -> None:
