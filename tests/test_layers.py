@@ -19,8 +19,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("native",),
     ("controller", "disturbance", "impact"),
     ("analysis", "simulate"),
-    ("design", "mujoco_engine", "peer", "plots", "poincare", "speed", "viz"),
-    ("walk", "bench", "robustness"),
+    ("design", "mujoco_engine", "peer", "plots", "poincare", "robustness", "speed", "viz"),
+    ("walk", "bench"),
     ("cli",),
 )
 _LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
