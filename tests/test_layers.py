@@ -19,7 +19,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("native",),
     ("controller", "disturbance", "impact"),
     ("analysis", "simulate"),
-    ("design", "mujoco_engine", "peer", "plots", "poincare", "robustness", "speed", "viz"),
+    ("speed",),
+    ("design", "mujoco_engine", "peer", "plots", "poincare", "robustness", "viz"),
     ("walk", "bench"),
     ("cli",),
 )
