@@ -21,7 +21,7 @@ from zmp_pathfollow.model import Biped
 ROOT = Path(__file__).resolve().parents[1]
 ISSUE_KEYS = {"rtf_continuous", "rtf_sampled", "us_per_step_continuous", "us_per_step_sampled",
               "pinocchio_floor_us_per_step", "mujoco_us_per_step", "mujoco_ratio", "return_map_ms", "design_s",
-              "poincare_step_ms", "machine", "versions"}
+              "poincare_step_ms", "cases_per_s_1", "cases_per_s_2", "machine", "versions"}
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def quick() -> bench.BenchResult:
     pytest.importorskip("mujoco", exc_type=ImportError)
     if not native.AVAILABLE:
         pytest.skip("the benchmark times the native route: the C++ extension is not built")
-    return bench.run_benchmark(repeats=1, with_design=False, steps=1)
+    return bench.run_benchmark(repeats=1, with_design=False, steps=1, with_throughput=False)
 
 
 def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
@@ -37,9 +37,10 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
     bench.write_json(quick, path)
     out = json.loads(path.read_text())
     assert ISSUE_KEYS <= set(out)
-    for key in ISSUE_KEYS - {"machine", "versions", "design_s"}:
+    for key in ISSUE_KEYS - {"machine", "versions", "design_s", "cases_per_s_1", "cases_per_s_2"}:
         assert math.isfinite(out[key]) and out[key] > 0.0, key
     assert out["design_s"] is None and out["design_status"] == "skipped"
+    assert out["cases_per_s_1"] is None and out["cases_per_s_2"] is None  # skipped here: timed in test_robustness
     c, s = quick.continuous, quick.sampled
     assert c.status == s.status == "walking" and c.steps == s.steps == 1
     # the timed walks are the gait's periodic orbit (they start on it): one step lasts the analytic period
@@ -96,7 +97,7 @@ def test_parser_defaults_are_the_issues_benchmark():
 def test_missing_mujoco_is_a_one_line_error_naming_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)  # makes `import mujoco` raise ImportError
     with pytest.raises(OptionError, match=r"zmp_pathfollow\[bench\]"):
-        bench.run_benchmark(repeats=1, with_design=False, steps=1)
+        bench.run_benchmark(repeats=1, with_design=False, steps=1, with_throughput=False)
 
 
 def test_a_gait_without_a_periodic_orbit_is_a_one_line_error(tmp_path):

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import analysis, design, native, peer, poincare
+from . import analysis, design, native, peer, poincare, robustness
 from .controller import Controller
 from .description import SIDES
 from .errors import GaitError, OptionError
@@ -193,6 +193,9 @@ class BenchResult:
     design_status: str
     poincare_step_ms: float
     reference: tuple[WalkTiming, WalkTiming] | None = None
+    #: robustness cases (10-step walks from the orbit) per second on 1 and 2 worker processes
+    cases_per_s_1: float | None = None
+    cases_per_s_2: float | None = None
 
     @property
     def mujoco_ratio(self) -> float:
@@ -218,6 +221,8 @@ class BenchResult:
             "design_s": self.design_s,
             "design_status": self.design_status,
             "poincare_step_ms": self.poincare_step_ms,
+            "cases_per_s_1": self.cases_per_s_1,
+            "cases_per_s_2": self.cases_per_s_2,
             "machine": asdict(self.machine),
             "versions": self.versions,
             "repeats": self.repeats,
@@ -283,6 +288,10 @@ class BenchResult:
             f"analytic return map: {self.return_map_ms:.2f} ms per gait",
             f"gait design (step {DESIGN_STEP_LENGTH} m, ZMP travel {DESIGN_ZMP_TRAVEL} m): {design_s}",
             f"full-order Poincare map (one step from the impact state): {self.poincare_step_ms:.1f} ms",
+            "robustness cases (10-step walks) per second: " + (
+                "skipped" if self.cases_per_s_1 is None else
+                f"{self.cases_per_s_1:.2f} on 1 worker, {self.cases_per_s_2:.2f} on 2 "
+                f"({self.cases_per_s_2 / self.cases_per_s_1:.2f}x)"),
         ]
         return "\n".join(rows)
 
@@ -461,9 +470,11 @@ def poincare_step_ms(plant: Biped, controller: Controller, orbit: analysis.Orbit
 
 def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design_repeats: int = 1,
                   with_design: bool = True, steps: int = WALK_STEPS, with_reference: bool = False,
-                  progress: Callable[[str], None] | None = None) -> BenchResult:
+                  progress: Callable[[str], None] | None = None, with_throughput: bool = True) -> BenchResult:
     """Measure every timing of the module docstring in one process; `with_reference` also times the
-    role-ordered numpy route (`simulate(..., route="reference")`), about 10 times slower."""
+    role-ordered numpy route (`simulate(..., route="reference")`), about 10 times slower;
+    `with_throughput` the robustness studies' cases per second on 1 and 2 worker processes
+    (`robustness.throughput`: pools of spawned processes, a few seconds)."""
     if repeats < 1:
         raise OptionError(f"must be >= 1, got {repeats}", option="repeats", value=repeats)
     if design_repeats < 1:
@@ -509,10 +520,14 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     if with_design:
         say("gait design")
         design_s, design_status = design_seconds(plant, design_repeats)
+    cases = (None, None)
+    if with_throughput:
+        say("robustness cases on 1 and 2 workers")
+        cases = (robustness.throughput(1), robustness.throughput(2))
     return BenchResult(machine=machine(), versions=versions(), repeats=repeats, continuous=cont, sampled=samp,
                        breakdown_continuous=bc, breakdown_sampled=bs, floor=floor, mujoco_rk4=m4,
                        mujoco_euler=me, return_map_ms=rmap, design_s=design_s, design_status=design_status,
-                       poincare_step_ms=pstep, reference=reference)
+                       poincare_step_ms=pstep, reference=reference, cases_per_s_1=cases[0], cases_per_s_2=cases[1])
 
 
 def median_peer(gait: Gait, step_duration: float, steps: int, integrator: str, repeats: int) -> peer.PeerTiming:

@@ -1,6 +1,7 @@
 """`zmp-bench`: time the walking simulation against its Pinocchio floor and MuJoCo, and the analysis.
 
     zmp-bench [--json FILE] [--repeats N] [--design-repeats N] [--no-design] [--reference] [--steps N]
+              [--no-throughput]
 
 (`python -m scripts.bench` from the repository runs the same command.) Prints the machine, the library
 versions and the table of `zmp_pathfollow.bench` (medians of measured timings and their ratios);
@@ -52,6 +53,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="also time the role-ordered numpy reference route (about 2 s per 10-step walk)")
     p.add_argument("--steps", type=_positive_int, default=bench.WALK_STEPS, metavar="N",
                    help=f"steps per benchmark walk (default {bench.WALK_STEPS})")
+    p.add_argument("--no-throughput", action="store_true",
+                   help="skip the robustness cases per second on 1 and 2 worker processes")
     p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE", help="gait file (default: shipped)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -69,7 +72,7 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
             check_output_file(Path(args.json), "--json")
         result = bench.run_benchmark(repeats=args.repeats, gait_path=args.gait, design_repeats=args.design_repeats,
                                      with_design=not args.no_design, steps=args.steps,
-                                     with_reference=args.reference,
+                                     with_reference=args.reference, with_throughput=not args.no_throughput,
                                      progress=None if args.quiet else say)
         print(result.table(), flush=True)
         if args.json is not None:
