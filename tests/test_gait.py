@@ -10,7 +10,16 @@ import pytest
 
 from zmp_pathfollow.description import ROLES, RobotDescription
 from zmp_pathfollow.errors import GaitError
-from zmp_pathfollow.gait import DEFAULT_GAIT, FORMAT, Gait, gait_from_dict, load_gait, save_gait
+from zmp_pathfollow.gait import (
+    DEFAULT_GAIT,
+    FORMAT,
+    FORMAT_V2,
+    FootRotation,
+    Gait,
+    gait_from_dict,
+    load_gait,
+    save_gait,
+)
 
 
 def _valid() -> dict:
@@ -150,7 +159,7 @@ def test_sole_extent_comes_from_the_robot_description(tmp_path):
 
 
 @pytest.mark.parametrize("mutate, key", [
-    (lambda o: o.__setitem__("format", "zmp-pathfollow-gait/2"), "format"),
+    (lambda o: o.__setitem__("format", "zmp-pathfollow-gait/3"), "format"),
     (lambda o: o["joint_path"].__setitem__("basis", "chebyshev"), "joint_path.basis"),
     (lambda o: o.__setitem__("description", 3), "description"),
     (lambda o: o.__setitem__("joint_path", [1, 2]), "joint_path"),
@@ -194,3 +203,73 @@ def test_a_key_given_twice_is_refused_naming_it(tmp_path):
     with pytest.raises(GaitError, match="key 'start' appears twice") as info:
         load_gait(path)
     assert info.value.key == "start" and str(path) in str(info.value)
+
+
+# -- version 2: the foot-rotation phase ---------------------------------------------------------------
+def _rotation(start: float = 0.8, coefficients: list | None = None) -> dict:
+    obj = _valid()
+    obj["format"] = FORMAT_V2
+    obj["zmp_path"] = {"start": -0.02}
+    obj["foot_rotation"] = {"start": start, "coefficients": [1.5, 0.4] if coefficients is None else coefficients}
+    return obj
+
+
+def test_a_version_2_gait_with_rotation_runs_the_zmp_to_the_toe_and_turns_the_foot_after_s_r(tmp_path):
+    robot = RobotDescription()
+    gait = load_gait(_write(tmp_path, _rotation()), robot)
+    assert gait.version == 2 and gait.foot_rotation == FootRotation(0.8, (1.5, 0.4))
+    assert gait.zmp_end == robot.toe_x  # l_d reaches the toe at s_r and stays there
+    s = np.array([0.0, 0.4, 0.8, 0.9, 1.0])
+    np.testing.assert_allclose(gait.zmp(s), [-0.02, -0.02 + 0.5 * (robot.toe_x + 0.02), robot.toe_x, robot.toe_x,
+                                             robot.toe_x], rtol=0, atol=1e-15)
+    theta, dtheta, ddtheta = gait.foot_rotation.pitch(s)
+    sigma = np.maximum(s - 0.8, 0.0)
+    np.testing.assert_allclose(theta, 1.5 * sigma ** 3 + 0.4 * sigma ** 2, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(dtheta, 4.5 * sigma ** 2 + 0.8 * sigma, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ddtheta, np.where(s >= 0.8, 9.0 * sigma + 0.8, 0.0), rtol=0, atol=1e-15)
+
+
+def test_version_2_round_trips_and_version_1_files_stay_version_1(tmp_path):
+    rotation = load_gait(_write(tmp_path, _rotation(), "r.json"))
+    save_gait(rotation, tmp_path / "r2.json")
+    written = json.loads((tmp_path / "r2.json").read_text())
+    assert written["format"] == FORMAT_V2 and written["zmp_path"] == {"start": -0.02}
+    assert written["foot_rotation"] == {"start": 0.8, "coefficients": [1.5, 0.4]}
+    again = load_gait(tmp_path / "r2.json")
+    np.testing.assert_array_equal(again.coefficients, rotation.coefficients)
+    assert (again.foot_rotation, again.zmp_start, again.zmp_end, again.version) == (
+        rotation.foot_rotation, rotation.zmp_start, rotation.zmp_end, 2)
+    flat2 = _valid()
+    flat2["format"] = FORMAT_V2  # a version-2 file without rotation is a flat-foot gait
+    gait = load_gait(_write(tmp_path, flat2, "f2.json"))
+    assert gait.foot_rotation is None and gait.version == 2 and gait.zmp_end == 0.12
+    save_gait(load_gait(DEFAULT_GAIT), tmp_path / "v1.json")
+    assert json.loads((tmp_path / "v1.json").read_text())["format"] == FORMAT
+    assert json.loads((tmp_path / "v1.json").read_text()) == json.loads(DEFAULT_GAIT.read_text())
+
+
+@pytest.mark.parametrize("mutate, key, words", [
+    (lambda o: o["foot_rotation"].__setitem__("start", 1.0), "foot_rotation.start", "must lie in (0, 1)"),
+    (lambda o: o["foot_rotation"].__setitem__("start", 0.0), "foot_rotation.start", "must lie in (0, 1)"),
+    (lambda o: o["foot_rotation"].__setitem__("coefficients", []), "foot_rotation.coefficients", "non-empty"),
+    (lambda o: o["foot_rotation"].__setitem__("coefficients", [1.0, "x"]), "foot_rotation.coefficients[1]",
+     "finite number"),
+    (lambda o: o["foot_rotation"].pop("coefficients"), "foot_rotation.coefficients", "missing key"),
+    (lambda o: o["zmp_path"].__setitem__("end", 0.1), "zmp_path.end", "unknown key"),
+    (lambda o: o.__setitem__("format", FORMAT), "foot_rotation", "unknown key"),
+])
+def test_a_bad_rotation_is_named_by_its_key(tmp_path, mutate, key, words):
+    obj = _rotation()
+    mutate(obj)
+    error = _error(tmp_path, obj)
+    assert error.key == key and words in str(error) and str(tmp_path) in str(error)
+
+
+def test_tools_that_take_flat_feet_only_refuse_a_rotation_gait_naming_it(tmp_path):
+    from zmp_pathfollow import Biped, Controller
+    from zmp_pathfollow.analysis import analyse
+    gait = load_gait(_write(tmp_path, _rotation()))
+    for build, what in ((lambda: Controller(Biped(), gait), "the controller"), (lambda: analyse(Biped(), gait),
+                                                                                 "the analysis")):
+        with pytest.raises(GaitError, match=f"foot-rotation phase from s = 0.8, which {what} does not take"):
+            build()

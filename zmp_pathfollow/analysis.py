@@ -149,6 +149,7 @@ def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | 
     wrench (0, m g, -m g x_G): tests/test_analysis.py checks it). The torso pitch is minus the sum of
     the stance leg's angles (unrotated joint frames, `model.validate_urdf`).
     """
+    gait.require_flat_foot("the analysis")
     s = spectral_grid(DEFAULT_NODES).s if s is None else np.asarray(s, dtype=float)
     q, dq, ddq = gait.path_grid(s)
     zmp = np.asarray(gait.zmp(s), dtype=float)

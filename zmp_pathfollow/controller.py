@@ -97,6 +97,7 @@ class Controller:
     """
 
     def __init__(self, biped: Biped, gait: Gait, params: ControllerParams | None = None):
+        gait.require_flat_foot("the controller")
         self.biped = biped
         self.gait = gait
         self.params = params or ControllerParams()

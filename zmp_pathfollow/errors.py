@@ -16,7 +16,8 @@ class ModelError(ZmpPathfollowError):
 
 
 class GaitError(ZmpPathfollowError):
-    """A gait file that does not follow `zmp-pathfollow-gait/1`: names the file and the key."""
+    """A gait file that does not follow `zmp-pathfollow-gait/1` or `/2`, or a gait a tool cannot take: names
+    the file and the key."""
 
     def __init__(self, message: str, *, path: str | None = None, key: str | None = None):
         self.path = path

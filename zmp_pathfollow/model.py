@@ -340,9 +340,12 @@ TORSO_COM_FRAME = "torso_com"
 
 
 def _reversed_tree(fixed: pin.Model, description: RobotDescription, side: str,
-                   floating: bool) -> tuple[pin.Model, int, int]:
+                   floating: bool, pivot_x: float = 0.0) -> tuple[pin.Model, int, int]:
     """The URDF tree re-rooted at the `side` sole, and the frame ids of the other (swing) sole and of
     the torso's centre of mass (`TORSO_COM_FRAME`, axes parallel to the torso's).
+
+    `pivot_x` [m]: the root sits at that point of the sole's x axis (the toe edge for the rotation
+    phase, `ToeModel`) instead of the sole origin.
 
     `floating`: a planar root joint (PX, PZ, RY) sits at the stance sole; otherwise the stance foot is
     welded to the universe (its inertia then lies in `model.inertias[0]`, out of every algorithm), so the
@@ -364,6 +367,8 @@ def _reversed_tree(fixed: pin.Model, description: RobotDescription, side: str,
     # each body's inertia is re-expressed in the frame of the reversed joint that now carries it
     root = model.addJoint(0, planar_root_joint(), pin.SE3.Identity(), "stance_sole_root") if floating else 0
     sole_inv = sole.placement.inverse()
+    if pivot_x != 0.0:  # root_M_ankle = pivot_M_sole sole_M_ankle
+        sole_inv = pin.SE3(np.eye(3), np.array([-pivot_x, 0.0, 0.0])) * sole_inv
     model.appendBodyToJoint(root, sole_inv.act(fixed.inertias[ankle]), pin.SE3.Identity())
     j_ankle = model.addJoint(root, pin.JointModelRY(), sole_inv, "reversed_" + fixed.names[ankle])
     model.appendBodyToJoint(j_ankle, place[ankle].inverse().act(fixed.inertias[knee]), pin.SE3.Identity())
@@ -500,6 +505,53 @@ class StanceModel:
         return planar_pose(pin.updateFramePlacement(self.welded, self.welded_data, self.welded_swing_sole_id))
 
 
+class ToeModel:
+    """The rotation phase: the biped pivoting on the stance foot's toe edge (7 DOF).
+
+    The tree of `StanceModel` re-rooted at the toe edge (x = toe_x on the stance sole) instead of the
+    sole origin: a planar root (PX, PZ, RY) whose translation is held at rest at the toe and whose
+    rotation is the stance foot's absolute pitch θ_f (positive: heel up), then the six joints. With
+    Q = (θ_f, q) (q in role order) one `crba` and one `nonLinearEffects` give
+
+        M₇ Q̈ + h₇ = (0, τ)        (the pivot transmits no moment: row 0 is the angular momentum
+                                     balance about the toe, dL_toe/dt = moment of gravity about it)
+        R = W Q̈ + w                (the toe reaction (R_x, R_z) [N], world axes)
+
+    with M₇ = M_f[2:, 2:] and W = M_f[:2, 2:] (signs and order of the joints as `StanceModel`).
+    """
+
+    def __init__(self, fixed: pin.Model, description: RobotDescription, side: str):
+        self.side = side
+        self.model, self.swing_sole_id, self.torso_com_id = _reversed_tree(
+            fixed, description, side, floating=True, pivot_x=description.toe_x)
+        self.data = self.model.createData()
+        self._q = np.zeros(self.model.nq)
+        self._v = np.zeros(self.model.nv)
+        self._sel = np.concatenate(([2], 3 + StanceModel.ORDER))
+        self._sign = np.concatenate(([1.0], StanceModel.SIGN))
+
+    def _load(self, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray) -> None:
+        self._q[self._sel] = self._sign * np.concatenate(([theta], q))
+        self._v[self._sel] = self._sign * np.concatenate(([dtheta], dq))
+
+    def terms(self, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(M₇, h₇, W, w) at the foot pitch θ_f [rad] and joints q (role order) and their rates."""
+        self._load(theta, q, dtheta, dq)
+        Mf = pin.crba(self.model, self.data, self._q)
+        Mf = np.triu(Mf) + np.triu(Mf, 1).T
+        hf = pin.nonLinearEffects(self.model, self.data, self._q, self._v)
+        sel, sign = self._sel, self._sign
+        M7 = Mf[np.ix_(sel, sel)] * np.outer(sign, sign)
+        return M7, hf[sel] * sign, Mf[:2][:, sel] * sign, hf[:2].copy()
+
+    def swing_sole(self, theta: float, q: np.ndarray) -> np.ndarray:
+        """Swing sole (x, z, pitch) relative to the toe edge on the ground."""
+        self._load(theta, q, 0.0, np.zeros(len(q)))
+        pin.forwardKinematics(self.model, self.data, self._q)
+        return planar_pose(pin.updateFramePlacement(self.model, self.data, self.swing_sole_id))
+
+
 @dataclass(frozen=True)
 class Centroidal:
     """Centre of mass and angular momentum about the point A0 below the stance ankle (the paper's route).
@@ -584,6 +636,7 @@ class Biped:
         if description is None:
             self.description = self._description_from_soles()
         self._stance = {side: StanceModel(self.fixed_model, self.description, side) for side in SIDES}
+        self._toe: dict[str, ToeModel] = {}
         self._stance_chain = {side: self._planar_chain(side) for side in SIDES}
 
     def _description_from_soles(self) -> RobotDescription:
@@ -723,6 +776,12 @@ class Biped:
         return FootPoints(heel=pts[0][0], toe=pts[1][0], heel_velocity=pts[0][1], toe_velocity=pts[1][1])
 
     # -- dynamics -----------------------------------------------------------------------------
+    def toe_model(self, side: str) -> ToeModel:
+        """The rotation phase's model on the `side` foot's toe edge (`ToeModel`), built when first asked."""
+        if side not in self._toe:
+            self._toe[side] = ToeModel(self.fixed_model, self.description, side)
+        return self._toe[side]
+
     def stance_model(self, side: str) -> StanceModel:
         """The model re-rooted at the `side` sole (the fast route to single-support dynamics)."""
         return self._stance[side]
