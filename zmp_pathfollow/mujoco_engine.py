@@ -17,7 +17,8 @@ contact's penetration r towards r̈ = -b ṙ - k r with b = 2/(d tc), k = 1/(d²
 made stiff and overdamped: tc = 1 ms, the smallest MuJoCo admits at its 0.5 ms step, and ζ = 4. A
 critically damped contact (ζ = 1) makes the landing foot rebound off the floor and the centre of
 pressure (CoP) leave l_d by tens of millimetres for 30-40 ms; ζ = 4 stops the landing sole in about
-1/b = 0.5 ms without rebound. Penetration: 0.1-0.2 mm standing, 0.2-0.6 mm at a landing.
+1/b = 0.5 ms without rebound. Penetration: 0.07 mm standing on both feet, 0.2-0.6 mm at a
+landing (1.1 mm where a hard landing comes down heel first).
 
 Loop (`MujocoWalk`). Sampled data: at every control instant (`control_rate`, default 1 kHz, a whole
 number of MuJoCo steps) the law is evaluated on MuJoCo's joint state in role order and the
@@ -34,18 +35,19 @@ its sole has risen `lift_height` above the floor. The soft impact follows: for a
 foot carries kilonewtons while the joint rates jump. Eq. 32 read in the middle of it is wrong (it
 even comes out negative), so by default (`switch="impact"`, `hold`) the old law's last torque is held
 and s, ṡ are frozen until the impact is over, i.e. until the landing foot is back below
-`impact_end_ratio` (1.5) robot weights; then the law takes the new stance leg with s = 0 and ṡ⁺ of
+`impact_end_ratio` (1.5) robot weights after its peak; then the law takes the new stance leg with s = 0 and ṡ⁺ of
 eq. 32 (`Gait.path_sdot`, through `Controller.sdot_after_impact`) on MuJoCo's joint rates in the new
 role order at that instant. The new law's swing path lifts the old stance foot, which leaves the floor
-2-8 ms after the touchdown: that is the double support. Keeping the old law past the touchdown
+1.5-7.5 ms after the touchdown: that is the double support. Keeping the old law past the touchdown
 ("liftoff") falls back (its s̈ reverses ṡ once the new foot carries the robot).
 
 Transient. A step's transient runs from its touchdown until the impact is over, the law has
 switched and the old foot has left the floor, plus `transient` (10 ms): in those 10 ms the landing's
 excess penetration relaxes towards the standing one with the contact's slow time constant
 b/k = 2 d tc ζ² ≈ 30 ms, and the robot riding on it shifts the CoP by up to about 3 mm (less than
-1.2 mm after the 10 ms). `max_cop_error` is the CoP error after the transient; `max_zmp_error`
-includes it (the impact's own centre of pressure lies elsewhere than l_d: 50-80 mm off).
+1.2 mm after the 10 ms). The start puts the first stance foot on the floor at rest, at zero
+penetration: its first `transient` is a transient too. `max_cop_error` is the CoP error after the
+transient; `max_zmp_error` includes it (the impact's own centre of pressure is 50-80 mm off l_d).
 
 Results (`EngineResult`): `EngineStep` per step (the rigid `StepRecord`'s fields where they mean the
 same, with the foot's pitch and slip, the CoP error, the hand-over's timing and the penetration), an
@@ -385,7 +387,8 @@ class EngineSettings:
     `timestep` MuJoCo's step [s]; `control_rate` [Hz], whose period must be a whole number of time
     steps; `contact` the floor's contact model; `integrator` MuJoCo's (`INTEGRATORS`);
     `touchdown_force` [N] the swing foot's normal force that is its touchdown; `impact_end_ratio` [-]
-    the impact is over once the landing foot carries at most this many robot weights; `switch`
+    the impact is over once the landing foot's force, past its peak, is down to this many robot
+    weights; `switch`
     (`SWITCH_RULES`) when the law takes the new stance leg: at the impact's end ("impact"), at the
     touchdown, once the new foot carries at least as much as the old ("weight"), or once the old foot
     has left the floor ("liftoff"); `hold`: until the switch the old law's last torque is held (False:
@@ -593,6 +596,8 @@ class _StepStats:
         self.impact_time: float | None = None
         self.switch_time: float | None = None
         self.liftoff_time: float | None = None
+        #: the landing foot's largest normal force since the touchdown [N]
+        self.peak_force = 0.0
         self.reestimated = False
 
     def handed_over(self, reestimate: bool) -> bool:
@@ -679,7 +684,8 @@ class MujocoWalk:
         stance_x = {side: x0, other_side(side): math.nan}
         armed = False                         # the swing foot has risen off the floor since the switch
         pending_switch = pending_estimate = False
-        transient_end = last_support = 0.0
+        # the start puts the stance foot on the floor at rest: its contact settles as after a touchdown
+        transient_end, last_support = settings.transient, 0.0
         records: list[EngineStep] = []
         rows: list[tuple] = []
         failure = None
@@ -735,8 +741,9 @@ class MujocoWalk:
                 # -- the hand-over: the impact's end, the old foot's lift-off, the law's switch
                 if prev is not None:
                     f_new, f_old = w[_SIDE_INDEX[stats.side], 1], w[_SIDE_INDEX[prev.side], 1]
-                    if prev.impact_time is None and f_new <= f_impact_end:
-                        prev.impact_time = t
+                    prev.peak_force = max(prev.peak_force, f_new)
+                    if prev.impact_time is None and f_new < prev.peak_force and f_new <= f_impact_end:
+                        prev.impact_time = t  # past the landing force's peak and back near the weight
                         if reestimate and prev.switch_time is not None:
                             pending_estimate, countdown = True, 0
                     if prev.liftoff_time is None and f_old == 0.0:
