@@ -268,8 +268,9 @@ def test_a_bad_rotation_is_named_by_its_key(tmp_path, mutate, key, words):
 def test_tools_that_take_flat_feet_only_refuse_a_rotation_gait_naming_it(tmp_path):
     from zmp_pathfollow import Biped, Controller
     from zmp_pathfollow.analysis import analyse
+    from zmp_pathfollow.simulate import Run
     gait = load_gait(_write(tmp_path, _rotation()))
-    for build, what in ((lambda: Controller(Biped(), gait), "the controller"), (lambda: analyse(Biped(), gait),
-                                                                                 "the analysis")):
+    for build, what in ((lambda: Run.create(Biped(), Controller(Biped(), gait)), "the simulator"),
+                        (lambda: analyse(Biped(), gait), "the analysis")):
         with pytest.raises(GaitError, match=f"foot-rotation phase from s = 0.8, which {what} does not take"):
             build()

@@ -2,17 +2,20 @@
 independent route: the floating model rooted at the torso with the stance toe edge held by a hinge
 (KKT, two constraints), its foot pitch and joint accelerations and toe reaction to round-off; the
 pivot row as the angular momentum balance about the toe and the reaction as Newton's law for the
-centre of mass; at zero pitch, the flat-foot model's joints and the ZMP-at-the-toe row."""
+centre of mass; at zero pitch, the flat-foot model's joints and the ZMP-at-the-toe row; the rotation
+phase's law, whose torques make the plant move as commanded with the pivot free of moment."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from zmp_pathfollow import Biped
-from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+from zmp_pathfollow import Biped, Controller
+from zmp_pathfollow.errors import ControlError
+from zmp_pathfollow.gait import DEFAULT_GAIT, FootRotation, load_gait
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -118,3 +121,26 @@ def test_at_zero_pitch_the_joints_move_as_on_the_flat_foot_and_the_pivot_row_is_
     Q_dd = np.concatenate(([0.0], ddq))
     np.testing.assert_allclose(W @ Q_dd + w, (f_x, f_z), rtol=0, atol=1e-10)
     assert M7[0] @ Q_dd + h7[0] == pytest.approx(m_y + biped.description.toe_x * f_z, abs=1e-10)
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_the_rotation_law_moves_the_plant_as_commanded_with_the_pivot_free_of_moment(biped, gait, rng, side):
+    """`Controller.compute_rotation` on the 7-D path (θ_d, q_d) with the pivot row for eq. 28: the
+    toe model driven by its τ accelerates exactly as commanded (Q̈ = Q_d' s̈ + v), so its pivot row
+    vanishes (the ZMP stays at the toe) and the toe reaction is the law's, each to round-off."""
+    rotating = dataclasses.replace(gait, foot_rotation=FootRotation(0.8, (1.5, 0.4)), zmp_end=biped.description.toe_x)
+    law = Controller(biped, rotating)
+    for _ in range(3):
+        s, ds = rng.uniform(0.8, 1.0), rng.uniform(0.8, 2.0)
+        theta, q, dtheta, dq, _ = _state(gait, rng)
+        out = law.compute_rotation(side, theta, q, dtheta, dq, s, ds)
+        M7, h7, W, w = biped.toe_model(side).terms(theta, q, dtheta, dq)
+        Q_dd = np.linalg.solve(M7, np.concatenate(([0.0], out.tau)) - h7)
+        np.testing.assert_allclose(Q_dd, out.ddQ, rtol=0, atol=1e-10)
+        assert M7[0] @ out.ddQ + h7[0] == pytest.approx(0.0, abs=1e-10)
+        np.testing.assert_allclose(W @ Q_dd + w, out.reaction, rtol=0, atol=1e-9)
+        th, dth, _ = rotating.foot_rotation.pitch(s)
+        qd, dqd, _ = rotating.path(s)
+        np.testing.assert_allclose(out.error, np.concatenate(([th], qd)) - np.concatenate(([theta], q)), atol=1e-15)
+    with pytest.raises(ControlError, match="no foot-rotation phase"):
+        Controller(biped, gait).compute_rotation(side, 0.0, q, 0.0, dq, 0.9, 1.0)

@@ -97,7 +97,6 @@ class Controller:
     """
 
     def __init__(self, biped: Biped, gait: Gait, params: ControllerParams | None = None):
-        gait.require_flat_foot("the controller")
         self.biped = biped
         self.gait = gait
         self.params = params or ControllerParams()
@@ -153,6 +152,56 @@ class Controller:
     def sdot_after_impact(self, sdot: float) -> float:
         """The ṡ⁺ the law starts a step with, given eq. 32's ṡ⁺ on the plant's post-impact state: that."""
         return sdot
+
+    def compute_rotation(self, side: str, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray, s: float,
+                         ds: float) -> RotationOutput:
+        """The law in the rotation phase (s >= s_r of a gait with `foot_rotation`), on the 7-D path
+        Q_d = (θ_d, q_d) of the stance foot's pitch and the joints, with the pivot row of `ToeModel`
+        in place of the ZMP row (docs/method.md, "The rotation phase's model"):
+
+            E = Q_d - Q,  Ė = Q_d' ṡ - Q̇,  v = Q_d'' ṡ² + ψ(E, Ė)          (eqs. 17-24 in 7-D)
+            s̈ = -(m₀·v + h₇[0]) / (m₀·Q_d'),   m₀ = M₇[0, :]               (eq. 28, pivot row)
+            τ = M₇[1:, :] (Q_d' s̈ + v) + h₇[1:]                             (eq. 29)
+
+        so that the commanded Q̈ = Q_d' s̈ + v leaves the pivot without moment: the ZMP stays at the toe.
+        `ControlError` where m₀·Q_d' vanishes (the singularity guard of eq. 28)."""
+        rotation = self.gait.foot_rotation
+        if rotation is None:
+            raise ControlError("the gait has no foot-rotation phase", s=s)
+        p = self.params
+        qd, dqd, ddqd = self.gait.path(s)
+        th, dth, ddth = (float(v) for v in rotation.pitch(s))
+        Qd, dQd, ddQd = np.r_[th, qd], np.r_[dth, dqd], np.r_[ddth, ddqd]
+        Q, dQ = np.r_[theta, q], np.r_[dtheta, dq]
+        e, de = Qd - Q, dQd * ds - dQ
+        v = ddQd * (ds * ds) + finite_time_feedback(e, de, p.nu, p.epsilon)
+        M7, h7, W, w = self.biped.toe_model(side).terms(theta, q, dtheta, dq)
+        m0 = M7[0]
+        den = float(m0 @ dQd)
+        scale = math.sqrt(float(m0 @ m0) * float(dQd @ dQd))
+        if not abs(den) > p.singular_tol * scale:
+            raise singular_error(float(s), den, scale, p.singular_tol)
+        sddot = -(float(m0 @ v) + float(h7[0])) / den
+        ddQ = dQd * sddot + v
+        tau = M7[1:] @ ddQ + h7[1:]
+        return RotationOutput(tau=tau, sddot=sddot, ddQ=ddQ, error=e, error_rate=de, denominator=den,
+                              reaction=W @ ddQ + w)
+
+
+@dataclass(frozen=True)
+class RotationOutput:
+    """One evaluation of the rotation phase's law (`Controller.compute_rotation`): `tau` (6, role order)
+    [N·m], `sddot` [1/s²], the commanded `ddQ` = (θ̈_f, q̈) [rad/s²], the 7-D errors `error`,
+    `error_rate`, eq. 28's `denominator` (pivot row), and the toe `reaction` (R_x, R_z) [N] the
+    commanded motion asks of the ground."""
+
+    tau: np.ndarray
+    sddot: float
+    ddQ: np.ndarray
+    error: np.ndarray
+    error_rate: np.ndarray
+    denominator: float
+    reaction: np.ndarray
 
 
 class TimeTracking(Controller):

@@ -840,6 +840,7 @@ class Run:
     def create(cls, plant: Biped, controller: Controller, settings: SimulationSettings | None = None) -> "Run":
         """A run of `controller` on `plant` with `settings` (default `SimulationSettings()`), on its route."""
         settings = settings or SimulationSettings()
+        controller.gait.require_flat_foot("the simulator")
         route = resolve_route(settings.route)
         limits = torque_limits(plant, settings.torque_limit)
         integrator = (NativeIntegrator(plant, controller, limits=limits) if route == "native"
