@@ -219,6 +219,13 @@ def test_contact_settings_refuse_an_impedance_outside_0_1():
     assert info.value.option == "solimp"
 
 
+def test_plant_refuses_a_contact_time_constant_mujoco_would_change(biped):
+    """MuJoCo silently raises a time constant below two steps to two steps: refused, naming it."""
+    with pytest.raises(OptionError) as info:
+        MujocoPlant(biped, timestep=1e-3, contact=ContactSettings(timeconst=1e-3))
+    assert info.value.option == "timeconst" and "two MuJoCo steps" in str(info.value)
+
+
 def test_native_and_reference_laws_command_the_same_torque(plant, gait, walk_start):
     """The loop's native law (MuJoCo's arrays to native coordinates) equals Controller.command."""
     controller = Controller(Biped(), gait)

@@ -86,8 +86,11 @@ DEFAULT_TIMESTEP = 5e-4
 DEFAULT_CONTROL_RATE = 1000.0
 #: Coulomb friction coefficient of sole and floor [-] (the rigid simulator's `impact.DEFAULT_MU`).
 DEFAULT_MU = 0.7
-#: Time constant [s] and damping ratio [-] of MuJoCo's soft contact (geom `solref`).
+#: Time constant [s] of MuJoCo's soft contact (geom `solref`): the smallest MuJoCo admits at
+#: `DEFAULT_TIMESTEP` (two steps), the stiffest contact there.
 DEFAULT_CONTACT_TIMECONST = 1e-3
+#: Damping ratio [-] of the soft contact: overdamped, so that a landing foot stops without rebounding
+#: (the rigid model's impact is perfectly inelastic; docs/mujoco.md compares 1, 2, 4 and 6).
 DEFAULT_CONTACT_DAMPRATIO = 4.0
 #: MuJoCo's contact impedance (geom `solimp`: d0, d_width, width [m], midpoint, power).
 DEFAULT_CONTACT_SOLIMP = (0.9, 0.95, 1e-3, 0.5, 2.0)
@@ -115,6 +118,7 @@ ENGINE_FAILURE_REASONS: tuple[str, ...] = (
     "body_contact", "foot_rotation", "foot_lift", "no_touchdown", "no_liftoff", "scuffing", "fell_back",
     "control_singular", "non_finite",
 )
+#: contype/conaffinity bits: robot geoms collide with the ground only, never with each other
 _CONTACT_COLLIDES, _GROUND_COLLIDES = 2, 1
 
 
@@ -194,9 +198,13 @@ class MujocoPlant:
         if integrator not in INTEGRATORS:
             raise OptionError(f"must be one of {INTEGRATORS}, got {integrator!r}", option="integrator",
                               value=integrator)
+        c = contact or ContactSettings()
+        if c.timeconst < 2.0 * timestep * (1.0 - 1e-12):  # MuJoCo would raise it to 2 steps without a word
+            raise OptionError(f"the contact time constant {c.timeconst:g} s is below two MuJoCo steps of "
+                              f"{timestep:g} s", option="timeconst", value=c.timeconst)
         self.mujoco = mujoco
         self.biped = biped
-        self.contact = contact or ContactSettings()
+        self.contact = c
         self.timestep = float(timestep)
         self.integrator = integrator
         self.model = mujoco.MjSpec.compile(self._spec())
@@ -570,6 +578,16 @@ class EngineResult:
     def simulated_time(self) -> float:
         """Simulated time [s]."""
         return self.mujoco_steps * self.settings.timestep
+
+    @property
+    def timestep(self) -> float:
+        """MuJoCo's time step [s]."""
+        return self.settings.timestep
+
+    @property
+    def control_rate(self) -> float:
+        """The controller's rate [Hz]."""
+        return self.settings.control_rate
 
 
 class _Failed(Exception):
