@@ -21,7 +21,8 @@ from zmp_pathfollow.model import Biped
 ROOT = Path(__file__).resolve().parents[1]
 ISSUE_KEYS = {"rtf_continuous", "rtf_sampled", "us_per_step_continuous", "us_per_step_sampled",
               "pinocchio_floor_us_per_step", "mujoco_us_per_step", "mujoco_ratio", "return_map_ms", "design_s",
-              "poincare_step_ms", "cases_per_s_1", "cases_per_s_2", "machine", "versions"}
+              "poincare_step_ms", "cases_per_s_1", "cases_per_s_2", "mujoco_walk_us_per_step", "mujoco_walk_rtf",
+              "machine", "versions"}
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +42,7 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
         assert math.isfinite(out[key]) and out[key] > 0.0, key
     assert out["design_s"] is None and out["design_status"] == "skipped"
     assert out["cases_per_s_1"] is None and out["cases_per_s_2"] is None  # skipped here: timed in test_robustness
+    assert out["mujoco_walk_rtf"] == quick.mujoco_walk.rtf and quick.mujoco_walk.status == "walking"
     c, s = quick.continuous, quick.sampled
     assert c.status == s.status == "walking" and c.steps == s.steps == 1
     # the timed walks are the gait's periodic orbit (they start on it): one step lasts the analytic period

@@ -452,3 +452,22 @@ def test_a_torque_limit_is_reported_per_step_and_in_the_summary(tmp_path):
     assert report["summary"]["saturated_samples"] == report["steps"][0]["saturated_samples"] > 0
     for limit, words in (("-3", "positive torque in N m or 'urdf'"), ("abc", "expected a torque in N m")):
         assert_bad_input(run_cli("--torque-limit", limit), "--torque-limit", words)
+
+
+def test_the_walk_in_mujoco_reports_the_foot_and_the_centre_of_pressure(tmp_path):
+    """`--engine mujoco`: the same report, with each step's stance-foot pitch and slip, CoP error beyond
+    the touchdown transient and double support; the rigid simulator's disturbances are refused."""
+    pytest.importorskip("mujoco", exc_type=ImportError)
+    out = tmp_path / "mj.json"
+    proc = run_cli("--engine", "mujoco", "--steps", "2", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    steps = json.loads(out.read_text())["steps"]
+    assert len(steps) == 2 and "max |CoP err|" in proc.stderr and "max CoP error beyond" in proc.stdout
+    for st in steps:
+        assert 0.0 <= st["max_foot_pitch"] < 5e-3 and 0.0 <= st["max_foot_slip"] < 1e-3
+        assert st["max_cop_error"] is not None and st["double_support_time"] > 0.0
+    assert steps[1]["max_cop_error"] < 2e-3
+    rigid = tmp_path / "rigid.json"
+    assert run_cli("--steps", "1", "--quiet", "--json", str(rigid)).returncode == 0
+    assert json.loads(rigid.read_text())["steps"][0]["max_foot_pitch"] is None
+    assert_bad_input(run_cli("--engine", "mujoco", "--push", "0:0.5:3"), "--engine", "does not take --push")

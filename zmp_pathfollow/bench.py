@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import analysis, design, native, peer, poincare, robustness
+from . import analysis, design, mujoco_engine, native, peer, poincare, robustness
 from .controller import Controller
 from .description import SIDES
 from .errors import GaitError, OptionError
@@ -196,6 +196,8 @@ class BenchResult:
     #: robustness cases (10-step walks from the orbit) per second on 1 and 2 worker processes
     cases_per_s_1: float | None = None
     cases_per_s_2: float | None = None
+    #: the package's controller walking in MuJoCo (unilateral contact, 0.5 ms, control at 1 kHz)
+    mujoco_walk: mujoco_engine.MujocoWalkTiming | None = None
 
     @property
     def mujoco_ratio(self) -> float:
@@ -221,6 +223,8 @@ class BenchResult:
             "design_s": self.design_s,
             "design_status": self.design_status,
             "poincare_step_ms": self.poincare_step_ms,
+            "mujoco_walk_us_per_step": None if self.mujoco_walk is None else self.mujoco_walk.us_per_step,
+            "mujoco_walk_rtf": None if self.mujoco_walk is None else self.mujoco_walk.rtf,
             "cases_per_s_1": self.cases_per_s_1,
             "cases_per_s_2": self.cases_per_s_2,
             "machine": asdict(self.machine),
@@ -276,6 +280,10 @@ class BenchResult:
             f"   (its robot {'falls' if m4.fell else 'stays up'}: a joint PD loop does not balance it)",
             f"{'  ratio ours / MuJoCo RK4':34s}{c.us_per_step / m4.us_per_step:13.2f}x"
             f"{s.us_per_step / m4.us_per_step:15.2f}x",
+            *([] if self.mujoco_walk is None else [
+                f"{'MuJoCo, our controller [us/step]':34s}{self.mujoco_walk.us_per_step:14.1f}"
+                f"   ({self.mujoco_walk.timestep * 1e3:g} ms steps, {self.mujoco_walk.rtf:.1f}x real time, "
+                f"{self.mujoco_walk.status})"]),
             f"{'MuJoCo Euler PD loop [us/step]':34s}{me.us_per_step:14.1f}",
             f"{'  ratio ours / MuJoCo Euler':34s}{c.us_per_step / me.us_per_step:13.2f}x"
             f"{s.us_per_step / me.us_per_step:15.2f}x",
@@ -508,6 +516,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     duration = cont.simulated_time / max(cont.steps, 1)
     m4 = median_peer(gait, duration, steps, "RK4", repeats)
     me = median_peer(gait, duration, steps, "Euler", repeats)
+    mj_walk = mujoco_engine.mujoco_walk_timing(gait, steps=steps, repeats=repeats)
     say("return map and Poincaré step")
     rmap = return_map_ms(plant, gait, repeats)
     pstep = poincare_step_ms(plant, controller, orbit, repeats)
@@ -527,7 +536,8 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     return BenchResult(machine=machine(), versions=versions(), repeats=repeats, continuous=cont, sampled=samp,
                        breakdown_continuous=bc, breakdown_sampled=bs, floor=floor, mujoco_rk4=m4,
                        mujoco_euler=me, return_map_ms=rmap, design_s=design_s, design_status=design_status,
-                       poincare_step_ms=pstep, reference=reference, cases_per_s_1=cases[0], cases_per_s_2=cases[1])
+                       poincare_step_ms=pstep, reference=reference, cases_per_s_1=cases[0], cases_per_s_2=cases[1],
+                       mujoco_walk=mj_walk)
 
 
 def median_peer(gait: Gait, step_duration: float, steps: int, integrator: str, repeats: int) -> peer.PeerTiming:

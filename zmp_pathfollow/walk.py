@@ -29,7 +29,13 @@ from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNois
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, heel_toe_heights
+from .mujoco_engine import DEFAULT_CONTROL_RATE as ENGINE_CONTROL_RATE
+from .mujoco_engine import DEFAULT_TIMESTEP as ENGINE_TIMESTEP
+from .mujoco_engine import EngineSettings, EngineStep, mujoco_walk
 from .speed import SpeedDecision, SpeedRegulator, simulate_regulated, zmp_family, zmp_line
+
+#: Engines a walk runs on: the package's rigid simulator, or MuJoCo with unilateral foot contact.
+ENGINES: tuple[str, ...] = ("rigid", "mujoco")
 
 #: Steps walked by default [-].
 DEFAULT_STEPS = 10
@@ -103,7 +109,9 @@ class WalkOptions:
     act on the controller's measurements in the sampled-data mode (`disturbance.SensorNoise`,
     `Delay`); `torque_limit` [N·m] clips what the plant's joints receive (a value or "urdf": each
     joint's effort); `target_speed` [m/s] or `speed_schedule` ((step, speed) pairs from step 0)
-    regulate the speed step to step through the ZMP path (`speed.SpeedRegulator`). Output paths are
+    regulate the speed step to step through the ZMP path (`speed.SpeedRegulator`); `engine` "rigid"
+    (the package's simulator) or "mujoco" (`mujoco_engine`, unilateral contact; sampled at
+    `control_rate`, default 1 kHz, none of the disturbances or the regulator yet). Output paths are
     optional.
     """
 
@@ -129,6 +137,7 @@ class WalkOptions:
     torque_limit: float | str | None = None
     target_speed: float | None = None
     speed_schedule: tuple[tuple[int, float], ...] = ()
+    engine: str = "rigid"
 
     @property
     def schedule(self) -> tuple[tuple[int, float], ...]:
@@ -185,6 +194,21 @@ class WalkOptions:
                 isinstance(self.torque_limit, float) and math.isfinite(self.torque_limit) and self.torque_limit > 0.0):
             raise OptionError(f"must be a positive torque in N m or 'urdf', got {self.torque_limit!r}",
                               option="--torque-limit", value=self.torque_limit)
+        if self.engine not in ENGINES:
+            raise OptionError(f"must be one of {', '.join(ENGINES)}, got {self.engine!r}", option="--engine",
+                              value=self.engine)
+        if self.engine == "mujoco":
+            taken = [name for name, given in (("--push", self.pushes), ("--force", self.forces),
+                                              ("--noise-q", self.noise_q), ("--noise-dq", self.noise_dq),
+                                              ("--delay", self.delay), ("--torque-limit", self.torque_limit),
+                                              ("--target-speed", self.target_speed),
+                                              ("--speed-schedule", self.speed_schedule)) if given]
+            if taken:
+                raise OptionError(f"--engine mujoco does not take {', '.join(taken)} (the rigid simulator's)",
+                                  option="--engine", value=taken)
+            if self.dt != DEFAULT_DT:
+                raise OptionError(f"is the rigid simulator's step; MuJoCo steps at {ENGINE_TIMESTEP * 1e3:g} ms",
+                                  option="--dt", value=self.dt)
         if self.target_speed is not None and self.speed_schedule:
             raise OptionError("give --target-speed or --speed-schedule, not both", option="--speed-schedule",
                               value=self.speed_schedule)
@@ -226,7 +250,9 @@ class StepReport:
     """One walked step, SI units: duration [s], length [m], ṡ at impact [1/s], ZMP error [m], forces [N],
     the largest |τ| the plant received [N·m] and the samples a torque limit clipped; its `speed`
     (length / duration) [m/s], the ZMP path it walked (`zmp_start`, `zmp_end` [m]) and, under speed
-    regulation, its `target_speed` [m/s] (and `predicted_sdot_before_impact` then the regulator's)."""
+    regulation, its `target_speed` [m/s] (and `predicted_sdot_before_impact` then the regulator's); in
+    MuJoCo also the stance foot's largest pitch [rad] and slip [m], the centre of pressure's largest
+    error against l_d(s) beyond the touchdown transient [m] and the double support's duration [s]."""
 
     index: int
     stance_side: str
@@ -246,6 +272,10 @@ class StepReport:
     zmp_start: float | None = None
     zmp_end: float | None = None
     target_speed: float | None = None
+    max_foot_pitch: float | None = None
+    max_foot_slip: float | None = None
+    max_cop_error: float | None = None
+    double_support_time: float | None = None
 
 
 @dataclass(frozen=True)
@@ -422,8 +452,13 @@ def step_reports(steps: tuple[sim.StepRecord, ...], orbit: OrbitAnalysis, gait: 
             max_abs_torque=float(st.max_abs_torque), saturated_samples=int(st.saturated_samples),
             speed=float(st.length / st.duration) if st.duration > 0 else None,
             zmp_start=None if zmp[0] is None else float(zmp[0]), zmp_end=None if zmp[1] is None else float(zmp[1]),
-            target_speed=None if target is None else float(target)))
+            target_speed=None if target is None else float(target),
+            **{name: _finite(getattr(st, name)) for name in _ENGINE_STEP_FIELDS if hasattr(st, name)}))
     return tuple(out)
+
+
+#: What a step in MuJoCo reports beyond the rigid simulator's (`mujoco_engine.EngineStep`).
+_ENGINE_STEP_FIELDS = ("max_foot_pitch", "max_foot_slip", "max_cop_error", "double_support_time")
 
 
 def walk_summary(steps: tuple[StepReport, ...], log: sim.SimulationLog, orbit: OrbitAnalysis,
@@ -433,7 +468,8 @@ def walk_summary(steps: tuple[StepReport, ...], log: sim.SimulationLog, orbit: O
     distance = float(sum(s.length for s in done))
     walk_time = float(sum(s.duration for s in done))
     n = len(np.asarray(log.t))
-    zmp_err = float(np.max(np.abs(np.asarray(log.zmp) - np.asarray(log.zmp_desired)))) if n else None
+    # nan where a foot carries nothing (MuJoCo's contact can leave the stance foot unloaded for a sample)
+    zmp_err = float(np.nanmax(np.abs(np.asarray(log.zmp) - np.asarray(log.zmp_desired)))) if n else None
     fz = float(np.min(np.asarray(log.reaction)[:, 1])) if n else None
     gap = None
     if done and math.isfinite(orbit.sdot_before_impact):
@@ -581,17 +617,36 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
             progress(line)
     if regulator is not None:
         return simulate_regulated(plant, controller, initial, options.steps, regulator, settings, on_step)
+    if options.engine == "mujoco":
+        return _in_mujoco(plant, controller, initial, options, on_step)
     return sim.simulate(plant, controller, initial, options.steps, on_step=on_step, settings=settings)
 
 
-def format_step(st: sim.StepRecord) -> str:
-    """One progress line for a walked step."""
+def _in_mujoco(plant: Biped, controller: Controller, initial: sim.InitialState, options: WalkOptions,
+               on_step: Callable[[EngineStep], None] | None) -> sim.SimulationResult:
+    """The walk in MuJoCo (`mujoco_engine.mujoco_walk`), as the rigid walk's result type: its steps
+    (`EngineStep`, the `StepRecord` fields and MuJoCo's own), its log as a `SimulationLog`, its failure
+    (`EngineFailure`, reasons of `mujoco_engine.ENGINE_FAILURE_REASONS`)."""
+    settings = EngineSettings(control_rate=options.control_rate or ENGINE_CONTROL_RATE)
+    result = mujoco_walk(controller, initial, options.steps, settings, plant=plant, on_step=on_step)
+    return sim.SimulationResult(status=result.status, failure=result.failure, log=result.log.simulation_log(),
+                                steps=result.steps, final=None, dt=settings.timestep,
+                                control_rate=settings.control_rate, wall_time=result.wall_time,
+                                rhs_evaluations=result.mujoco_steps)
+
+
+def format_step(st: sim.StepRecord | EngineStep) -> str:
+    """One progress line for a walked step (in MuJoCo: the CoP error beyond the touchdown transient,
+    the foot's pitch and slip, for the ZMP error that includes the soft impact)."""
     side = st.stance_side
     sdm = st.sdot_before_impact
     sdm_txt = f"{sdm:.4f} 1/s" if sdm is not None and math.isfinite(sdm) else "-"
-    return (f"step {st.index:2d} ({side:5s} stance): T = {st.duration:.3f} s, L = {st.length:.3f} m, "
-            f"sdot- = {sdm_txt}, max |ZMP err| = {st.max_zmp_error:.1e} m, "
-            f"min Fz = {st.min_normal_force:.0f} N, impact {'ok' if st.impact_admissible else 'NOT admissible'}")
+    head = f"step {st.index:2d} ({side:5s} stance): T = {st.duration:.3f} s, L = {st.length:.3f} m, sdot- = {sdm_txt}, "
+    if isinstance(st, EngineStep):
+        return head + (f"max |CoP err| = {st.max_cop_error:.1e} m, foot pitch {st.max_foot_pitch * 1e3:.2f} mrad, "
+                       f"slip {st.max_foot_slip * 1e3:.2f} mm, min Fz = {st.min_normal_force:.0f} N")
+    return head + (f"max |ZMP err| = {st.max_zmp_error:.1e} m, min Fz = {st.min_normal_force:.0f} N, "
+                   f"impact {'ok' if st.impact_admissible else 'NOT admissible'}")
 
 
 def check_control_period(control_rate: float | None, orbit: OrbitAnalysis) -> None:
@@ -741,6 +796,12 @@ def format_summary(report: WalkReport) -> str:
     lines.append(f"lambda (return-map eigenvalue): {o.eigenvalue:.5f}"
                  + ("" if o.stable else "  (NOT in [0, 1): no stable orbit)"))
     lines.append(f"max ZMP error: {num(s.max_zmp_error, '.2e')} m")
+    cop = [st.max_cop_error for st in report.steps if st.max_cop_error is not None]
+    if cop:  # MuJoCo: the centre of pressure beyond each touchdown transient, and the foot's motion
+        lines.append(f"max CoP error beyond the touchdown transient: {max(cop):.2e} m (steps 1 on: "
+                     f"{max(cop[1:], default=math.nan):.2e} m); stance foot pitch <= "
+                     f"{max(st.max_foot_pitch for st in report.steps) * 1e3:.2f} mrad, slip <= "
+                     f"{max(st.max_foot_slip for st in report.steps) * 1e3:.2f} mm per step")
     lines.append(f"min normal force: {num(s.min_normal_force, '.1f')} N")
     return "\n".join(lines)
 

@@ -38,6 +38,10 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--plant-urdf", type=Path, default=None, metavar="FILE",
                    help="the simulated robot's own URDF (model mismatch: the controller keeps --urdf); "
                         "default: --urdf")
+    p.add_argument("--engine", choices=walk.ENGINES, default="rigid",
+                   help="rigid: the package's simulator (bilateral flat stance foot, rigid impacts; default); "
+                        "mujoco: MuJoCo with unilateral foot contact that can lift, rotate and slip (the bench "
+                        "extra), the controller sampled at --control-rate (default 1000 Hz)")
     p.add_argument("--steps", type=int, default=walk.DEFAULT_STEPS, metavar="N",
                    help=f"steps to walk (default {walk.DEFAULT_STEPS})")
     p.add_argument("--dt", type=float, default=walk.DEFAULT_DT, metavar="SECONDS",
@@ -161,7 +165,7 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
         html_path=args.html, pushes=tuple(dataclasses.replace(p, duration=args.push_duration) for p in args.push),
         forces=tuple(args.force), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
         noise_dq=args.noise_dq, seed=args.seed, delay=args.delay, torque_limit=args.torque_limit,
-        target_speed=args.target_speed, speed_schedule=args.speed_schedule)
+        target_speed=args.target_speed, speed_schedule=args.speed_schedule, engine=args.engine)
 
 
 def _say(line: str) -> None:
