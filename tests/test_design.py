@@ -352,3 +352,127 @@ def test_the_repository_wrapper_runs_the_same_command_under_its_own_name():
     assert p.returncode == 0 and p.stdout.startswith("usage: python -m scripts.design_gait ")
     assert p.stdout.split("\n", 1)[1] == design_cli.parser("python -m scripts.design_gait").format_help().split(
         "\n", 1)[1]
+
+
+# -- exact derivatives (zmp_pathfollow.derivatives) against central differences --------------------
+def _central4(f, h: float):
+    """Fourth-order central difference (-f(2h) + 8 f(h) - 8 f(-h) + f(-2h)) / 12h: truncation h⁴ f⁽⁵⁾/30,
+    so at h = 1e-3 it resolves a first derivative to about 1e-10 relative on these smooth maps."""
+    return (-f(2 * h) + 8 * f(h) - 8 * f(-h) + f(-2 * h)) / (12 * h)
+
+
+#: The partials' largest error against `_central4` at h = 1e-3, relative to the partial's largest entry
+#: (measured: 4e-10 on the path terms, 5e-10 on the impact terms).
+DERIVATIVE_RTOL = 1e-8
+
+
+def offset_urdf(tmp_dir: Path) -> Path:
+    """The shipped URDF with legs that are not in line: hips 0.03 m forward and 0.02 m down of the
+    torso's origin, knees 0.02 m forward of the hips, ankles 0.015 m behind the knees, the sole frame
+    0.01 m forward of the ankle (both legs alike, so the leg swap still maps a step onto the next)."""
+    import xml.etree.ElementTree as ET
+
+    from zmp_pathfollow.description import DEFAULT_URDF
+
+    tree = ET.parse(DEFAULT_URDF)
+    moves = {"hip": (0.03, -0.02), "knee": (0.02, -0.4), "ankle": (-0.015, -0.4), "sole_joint": (0.01, -0.08)}
+    for joint in tree.getroot().findall("joint"):
+        name = joint.get("name")
+        for key, (x, z) in moves.items():
+            if name.endswith(key):
+                origin = joint.find("origin")
+                y = origin.get("xyz").split()[1]
+                origin.set("xyz", f"{x} {y} {z}")
+    path = tmp_dir / "offset_legs.urdf"
+    tree.write(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def offset_biped(tmp_path_factory):
+    from zmp_pathfollow.model import Biped
+
+    return Biped(offset_urdf(tmp_path_factory.mktemp("urdf")))
+
+
+def test_path_terms_equal_the_path_dynamics_and_their_partials_central_differences(biped, shipped):
+    """α, β, a·q_d' and the w-affine wrench and torques of `derivatives.path_terms` equal
+    `analysis.path_dynamics` to round-off, and every partial (in q, q', q'', l) equals a fourth-order
+    central difference to DERIVATIVE_RTOL."""
+    from zmp_pathfollow import derivatives
+
+    s = np.linspace(0.05, 0.95, 5)
+    q, dq, ddq = shipped.path_grid(s)
+    l = shipped.zmp(s)
+    terms = derivatives.path_terms(biped, "left", q, dq, ddq, l)
+    ref = analysis.path_dynamics(biped, shipped, "left", s)
+    for mine, theirs in ((terms.alpha, ref.alpha), (terms.beta, ref.beta), (terms.denominator, ref.denominator),
+                         (terms.f_w[:, 3:], ref.tau_w), (terms.f_0[:, 3:], ref.tau_0),
+                         (terms.f_w[:, :3], ref.wrench_w), (terms.f_0[:, :3], ref.wrench_0)):
+        np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-12 * max(1.0, np.abs(theirs).max()))
+    names = ("denominator", "alpha", "beta", "f_w", "f_0")
+    # a partial that vanishes identically (∂(a·q_d')/∂q'') is held to the scale of its siblings
+    scales = {n: max(np.abs(p[n]).max() for p in (terms.d_q, terms.d_dq, terms.d_ddq)) for n in names}
+    for which, partials in enumerate((terms.d_q, terms.d_dq, terms.d_ddq)):
+        for k in range(6):
+            def moved(e, name, which=which, k=k):
+                args = [q.copy(), dq.copy(), ddq.copy()]
+                args[which][:, k] += e
+                return getattr(derivatives.path_terms(biped, "left", *args, l), name)
+            for name in names:
+                scale = scales[name]
+                err = np.abs(_central4(lambda e, name=name: moved(e, name), 1e-3) - partials[name][..., k]).max()
+                assert err <= DERIVATIVE_RTOL * scale, (which, k, name, err / scale)
+    for name in names:
+        num = _central4(lambda e, name=name: getattr(derivatives.path_terms(biped, "left", q, dq, ddq, l + e), name),
+                        1e-3)
+        assert np.abs(num - terms.d_l[name]).max() <= DERIVATIVE_RTOL * np.abs(terms.d_l[name]).max(), name
+
+
+@pytest.mark.parametrize("which", ["shipped", "offset"])
+def test_impact_terms_equal_the_impact_map_and_their_derivative_central_differences(biped, offset_biped, shipped,
+                                                                                     which):
+    """The re-rooted KKT impact of `derivatives.impact_terms` equals `analysis.impact_map` (the floating
+    model's) to round-off, in-line legs or offset ones, and its derivative in q equals central
+    differences."""
+    from zmp_pathfollow import derivatives
+
+    robot = biped if which == "shipped" else offset_biped
+    q1 = shipped.path(1.0)[0]
+    terms = derivatives.impact_terms(robot, "left", q1)
+    ref = analysis.impact_map(robot, "left", q1)
+    for name in ("Delta", "impulse", "old_stance_rate", "landing_rate"):
+        np.testing.assert_allclose(getattr(terms, name), getattr(ref, name), rtol=0, atol=1e-11)
+        d = getattr(terms, "d_" + name)
+        for k in range(6):
+            def moved(e, name=name, k=k):
+                qq = q1.copy()
+                qq[k] += e
+                return getattr(derivatives.impact_terms(robot, "left", qq), name)
+            err = np.abs(_central4(moved, 1e-3) - d[..., k]).max()
+            assert err <= DERIVATIVE_RTOL * np.abs(d).max(), (name, k, err)
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_planar_chain_is_pinocchios_kinematics_for_in_line_and_offset_legs(biped, offset_biped, rng, side):
+    """The chain read from the URDF's placements gives the swing sole's pose (Pinocchio's frame
+    placement), its rate J q' (Pinocchio's frame velocity), the torso pitch (the floating base's) and
+    ∂J/∂q (central differences of J), for the shipped legs and for offset ones."""
+    from zmp_pathfollow.derivatives import PlanarChain
+
+    for robot in (biped, offset_biped):
+        chain = PlanarChain.of(robot, side)
+        q = rng.uniform(-0.6, 0.6, (4, 6))
+        dq = rng.normal(0.0, 1.0, (4, 6))
+        c = chain.poses(q, hessian=True)
+        for qi, dqi, pose, J, torso in zip(q, dq, c.pose, c.jacobian, c.torso_pitch, strict=True):
+            q_f = robot.configuration(side, qi)
+            np.testing.assert_allclose(pose, robot.sole_pose(other_side(side), q_f), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(J @ dqi, robot.support(side, qi, dqi).swing_velocity, rtol=0, atol=1e-13)
+            assert torso == pytest.approx(q_f[2], abs=1e-14)
+        for k in range(6):
+            def jac(e, k=k, q=q, chain=chain):
+                qq = q.copy()
+                qq[:, k] += e
+                return chain.poses(qq).jacobian
+            assert np.abs(_central4(jac, 1e-3) - c.hessian[..., k]).max() <= 1e-9
