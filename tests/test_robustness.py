@@ -333,3 +333,14 @@ def test_the_repository_wrapper_runs_the_command():
     proc = subprocess.run([sys.executable, "-m", "scripts.robustness", "--help"], cwd=ROOT, capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0 and "python -m scripts.robustness" in proc.stdout and "--scheduler" in proc.stdout
+
+
+def test_the_regulated_zmp_law_holds_the_designed_speed_on_a_plant_the_plain_law_speeds_up_on(model):
+    """A torso 20 % heavier: the plain ZMP law ends 10 steps 41 % above the orbit's speed, the speed
+    regulator's ZMP paths bring it back to it (measured within 0.1 %)."""
+    study = rb.MismatchStudy(model, controllers=("zmp", "zmp_regulated"), mass_scales=(1.2,), com_shifts=(0.0,),
+                             steps=10)
+    plain, regulated = study.run(rb.Runner()).rows
+    assert plain.outcome.survived and regulated.outcome.survived
+    assert plain.outcome.final_speed_ratio > 1.3
+    assert regulated.outcome.final_speed_ratio == pytest.approx(1.0, abs=0.01)

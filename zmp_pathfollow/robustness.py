@@ -69,9 +69,10 @@ from .simulate import (
     initial_state_on_path,
     simulate,
 )
+from .speed import SpeedRegulator, ZmpFamily, ZmpLine, simulate_regulated, zmp_family, zmp_line
 
 #: The controllers a study compares (`make_controller`).
-CONTROLLERS: tuple[str, ...] = ("zmp", "time_tracking")
+CONTROLLERS: tuple[str, ...] = ("zmp", "time_tracking", "zmp_regulated")
 #: The studies, by their command-line name.
 STUDIES: tuple[str, ...] = ("push", "grid", "mismatch", "noise", "initial")
 #: Phases s of the pushed step where the push study finds its edges [-].
@@ -187,6 +188,14 @@ class Context:
                             key="joint_path")
         self.plant = Biped(self.urdf_path)
         self._plants: dict[tuple[LinkChange, ...], Biped] = {(): self.plant}
+        self._speed: tuple[ZmpFamily, ZmpLine] | None = None
+
+    def regulator(self) -> SpeedRegulator:
+        """A fresh speed regulator holding the orbit's speed (its family and line built once)."""
+        if self._speed is None:
+            family = zmp_family(self.biped, self.gait)
+            self._speed = (family, zmp_line(family))
+        return SpeedRegulator(*self._speed, ((0, self.orbit.speed),))
 
     def plant_for(self, changes: tuple[LinkChange, ...]) -> Biped:
         """The plant with `changes` applied to its links (`disturbance.perturbed_urdf`), built once."""
@@ -231,8 +240,10 @@ def push_duration_available() -> bool:
 
 def make_controller(name: str, ctx: Context) -> Any:
     """A fresh controller `name` (`CONTROLLERS`) on the context's model: "zmp" the ZMP path-following
-    law, "time_tracking" the baseline on the orbit's own timing (its ṡ⁺ = the orbit's ṡ⁺*)."""
-    if name == "zmp":
+    law, "time_tracking" the baseline on the orbit's own timing (its ṡ⁺ = the orbit's ṡ⁺*),
+    "zmp_regulated" the ZMP law whose ZMP path a `speed.SpeedRegulator` chooses step by step to hold
+    the orbit's speed (`run_case` runs it through `speed.simulate_regulated`)."""
+    if name in ("zmp", "zmp_regulated"):
         return control.Controller(ctx.biped, ctx.gait)
     if name == "time_tracking":
         if not time_tracking_available():
@@ -343,7 +354,10 @@ def run_case(case: Case) -> Outcome:
     settings = SimulationSettings(dt=case.dt, control_rate=case.control_rate, pushes=case.pushes, noise=case.noise)
     # a falling robot's last samples can overflow; the simulator reports that as a failure reason
     with np.errstate(all="ignore"):
-        result = simulate(plant, law, initial, steps=case.steps, settings=settings)
+        if case.controller == "zmp_regulated":
+            result = simulate_regulated(plant, law, initial, case.steps, ctx.regulator(), settings)
+        else:
+            result = simulate(plant, law, initial, steps=case.steps, settings=settings)
     return outcome(result, ctx.orbit)
 
 

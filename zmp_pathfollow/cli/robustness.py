@@ -1,7 +1,8 @@
 """`zmp-robustness`: survival maps of the ZMP controller and the time-tracking baseline under disturbances.
 
     zmp-robustness STUDY [--gait FILE] [--urdf FILE] --json OUT [--csv OUT] [--plots DIR]
-                   [--controller zmp|time_tracking|both] [--workers N | --scheduler tcp://HOST:PORT] ...
+                   [--controller zmp|time_tracking|zmp_regulated|both|all]
+                   [--workers N | --scheduler tcp://HOST:PORT] ...
 
 STUDY is push, grid, mismatch, noise or initial (`zmp_pathfollow.robustness`). (`python -m
 scripts.robustness` from the repository runs the same command.) Exit status: 0 the study ran (a case
@@ -48,8 +49,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="write the study's table and summary here")
     p.add_argument("--csv", type=Path, default=None, metavar="OUT", help="also write the table as CSV here")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the study's figures (PNG) here")
-    p.add_argument("--controller", choices=("zmp", "time_tracking", "both"), default="both",
-                   help="the ZMP controller, the time-tracking baseline or both (default both)")
+    p.add_argument("--controller", choices=("zmp", "time_tracking", "zmp_regulated", "both", "all"), default="both",
+                   help="the ZMP controller, the time-tracking baseline, the ZMP controller with the speed "
+                        "regulator holding the orbit's speed, both of the first two (default) or all three")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None, metavar="N",
                        help="run the cases on a local pool of N processes (default: in this process)")
@@ -123,7 +125,7 @@ def build_study(args: argparse.Namespace) -> rb.Study:
     """The study the arguments ask for (validated when it runs)."""
     _check_options(args)
     model = rb.ModelSource.from_files(args.urdf, args.gait)
-    controllers = rb.CONTROLLERS if args.controller == "both" else (args.controller,)
+    controllers = {"both": rb.CONTROLLERS[:2], "all": rb.CONTROLLERS}.get(args.controller, (args.controller,))
     common = dict(model=model, controllers=controllers, dt=args.dt)
     if args.study == "push":
         return rb.PushStudy(**common, **_given(args, phases="phases", push_step="push_step", steps_after="steps_after",
