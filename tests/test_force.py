@@ -4,6 +4,9 @@ same force, a finite push converging to the impulsive one as it shortens, both r
 contact judged where a force starts between samples, and bad forces refused."""
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
 from helpers_native import ROUTES, needs_native
@@ -84,13 +87,13 @@ def test_a_force_moves_the_joints_and_the_ground_as_the_floating_base_problem_sa
         ahead, behind = (integ.roles(integ.step("left", x, step, hold).x)[1] for step in (h, -h))
         return (ahead - behind) / (2 * h)
 
-    free, free_rate = integ.sample("left", x, hold), rate_change()
+    free, free_rate, free_law = integ.sample("left", x, hold), rate_change(), integ.sample("left", x, None)
     integ.set_force(F)
-    forced, forced_rate = integ.sample("left", x, hold), rate_change()
+    forced, forced_rate, forced_law = integ.sample("left", x, hold), rate_change(), integ.sample("left", x, None)
     integ.set_force((0.0, 0.0))
     np.testing.assert_allclose(np.subtract((forced.f_x, forced.f_z, forced.m_y), (free.f_x, free.f_z, free.m_y)),
                                d_wrench, rtol=0, atol=1e-10)
-    np.testing.assert_array_equal(forced.tau, free.tau)  # the actuators give the same torque
+    np.testing.assert_array_equal(forced_law.tau, free_law.tau)  # the law, evaluated at x, does not feel it
     np.testing.assert_allclose(forced_rate - free_rate, dq_rate, rtol=0, atol=2e-7)  # O(h²): 8.8e-8 measured
 
 
@@ -110,9 +113,9 @@ def _independent_rhs(biped: Biped, controller: Controller, force: np.ndarray):
 def test_a_forced_walk_follows_an_independent_integration_of_the_same_force(biped, gait, orbit_sdot):
     """From s = 0.3 a force (30, -20) N starts and ends between grid samples; DOP853 at 1e-12 over the
     three smooth pieces (before, during, after) of the independent dynamics gives the state at 60 ms.
-    The simulator is within its RK4 error there (measured 3.3e-5 at 1 ms, 1.3e-6 at 0.5 ms; the same
-    size as without a force, 8.5e-6 and 1.5e-6: the closed loop's ψ is not smooth at e = 0), and
-    closer by more than 4x when dt halves (a force switched at the grid instead would give 2x)."""
+    The simulator is within its RK4 error there (measured 3.3e-5 at 1 ms, 1.3e-6 at 0.5 ms, against
+    8.5e-6 and 1.5e-6 without a force: the closed loop's ψ is not smooth at e = 0), and closer by more
+    than 4x when dt halves (measured 25x; a force switched at the grid instead would give 2x)."""
     c = Controller(biped, gait)
     start = initial_state_on_path(gait, sdot=1.1 * orbit_sdot, s=0.3)
     t0, duration, end, F = 0.0123, 0.0305, 0.06, np.array([30.0, -20.0])
@@ -198,7 +201,8 @@ def test_a_push_shorter_than_a_grid_step_is_judged_where_it_starts(gait, start, 
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(t0=-0.1, duration=0.1, force=(1.0, 0.0)), "start time must be >= 0"),
-    (dict(t0=0.1, duration=0.0, force=(1.0, 0.0)), "duration must be positive"),
+    (dict(t0=0.1, duration=0.0, force=(1.0, 0.0)), "duration must be at least 1e-06 s"),
+    (dict(t0=0.1, duration=1e-320, force=(1.0, 0.0)), "duration must be at least 1e-06 s"),
     (dict(t0=0.1, duration=0.1, force=(np.nan, 0.0)), "(F_x, F_z) in N, finite"),
     (dict(t0=0.1, duration=0.1, force=(1.0,)), "(F_x, F_z) in N, finite"),
 ])
@@ -208,7 +212,30 @@ def test_a_force_that_cannot_be_is_refused_naming_what(kwargs, message):
 
 
 def test_a_push_with_a_negative_duration_and_forces_that_are_not_forces_are_refused():
-    with pytest.raises(OptionError, match="duration must be >= 0 s"):
-        Push(1, 0.5, (1.0, 0.0), duration=-1e-3)
+    for duration in (-1e-3, 1e-320):  # 1e-320 s would fall inside the simulator's edge tolerance, lost
+        with pytest.raises(OptionError, match=r"duration must be 0 \(impulsive\) or at least 1e-06 s"):
+            Push(1, 0.5, (1.0, 0.0), duration=duration)
     with pytest.raises(OptionError, match="disturbance.Force"):
         SimulationSettings(forces=((0.1, 0.1, (1.0, 0.0)),))
+
+
+@pytest.mark.parametrize("route", ROUTES)
+def test_what_starts_after_the_touchdown_in_its_grid_step_belongs_to_the_next_step(biped, gait, start, route):
+    """A force starting between the touchdown and the next grid sample acts from the next step on (it is
+    recorded there, on the new stance foot), and a push at s = 1, which the touchdown (at s = 1 - 3e-8)
+    comes before, never happens: neither is judged on the old stance foot."""
+    c = Controller(biped, gait)
+    plain = simulate(biped, c, start, steps=2, route=route)
+    touchdown = plain.steps[0].duration
+    grid_end = math.ceil(touchdown / 1e-3) * 1e-3
+    force = Force(touchdown + 0.3 * (grid_end - touchdown), 0.05, (20.0, 0.0))
+    result = simulate(biped, c, start, steps=2, route=route, forces=(force,))
+    assert result.status == "walking"  # the step is split at the force's start: the touchdown's search differs
+    assert result.steps[0].sdot_before_impact == pytest.approx(plain.steps[0].sdot_before_impact, abs=1e-13)
+    (record,) = result.disturbances
+    assert record.step == 1 and record.stance_side == "right" and 0.0 < record.s < 1e-3
+    strong = simulate(biped, c, start, steps=2, route=route, forces=(dataclasses.replace(force, force=(3000.0, 0.0)),))
+    assert len(strong.steps) >= 1 and (strong.failure is None or strong.failure.step == 1)
+    late = simulate(biped, c, start, steps=2, route=route, pushes=(Push(0, 1.0, (5.0, 0.0)),))
+    assert late.disturbances == ()
+    np.testing.assert_array_equal(late.log.q, plain.log.q)

@@ -58,9 +58,10 @@ def test_the_familys_orbit_of_a_zmp_path_is_analyses_to_round_off(gait, family, 
         assert o.max_friction_ratio[0] == pytest.approx(a.max_friction_ratio, rel=1e-12, abs=1e-15)
 
 
-def test_the_speed_range_holds_only_admissible_orbits_and_spans_the_joint_paths_speeds(gait, family):
-    """Measured on the shipped joint path: 950 of 7921 linear ZMP paths within 2 cm of heel and toe
-    walk, from 0.199 to 1.222 m/s; each row's path checked by `analyse` on its own."""
+def test_the_speed_range_holds_only_admissible_orbits_sorted_by_speed(gait, family, line):
+    """Measured on the shipped joint path: 950 of 7921 linear ZMP paths (a 2.5 mm grid within 2 cm of
+    heel and toe) walk, from 0.199 to 1.222 m/s; each row's path checked by `analyse` on its own. The
+    regulator's line reaches 0.153 m/s between grid points, where the speed falls steeply as w* -> 0."""
     result = speed_range(family)
     assert 0.15 < result.min < 0.25 and 1.15 < result.max < 1.3 and result.admissible > 500
     speeds = [r.speed for r in result.rows]
@@ -70,6 +71,7 @@ def test_the_speed_range_holds_only_admissible_orbits_and_spans_the_joint_paths_
         assert not a.failed and a.speed == pytest.approx(row.speed, rel=1e-12)
     lo, hi = family.zmp_bounds
     assert all(lo <= r.zmp_start <= hi and lo <= r.zmp_end <= hi for r in result.rows)
+    assert line.min_speed < result.min and line.max_speed <= result.max
 
 
 @pytest.mark.parametrize("zmp_end, sdot", [(0.05, 0.85), (0.1, 0.95)])
@@ -146,6 +148,8 @@ def test_the_walk_reports_the_regulated_steps(tmp_path):
     (["--speed-schedule", "1:0.4"], ("--speed-schedule", "from step 0")),
     (["--speed-schedule", "0:0.4,9:0.5"], ("--speed-schedule", "beyond the walk's 2 steps")),
     (["--target-speed", "0.4", "--speed-schedule", "0:0.4"], ("--speed-schedule", "not both")),
+    (["--speed-schedule", "0:0.42,0:0.8"], ("--speed-schedule", "step 0 is given twice")),
+    (["--speed-schedule=0:0.4,-1:0.5"], ("--speed-schedule", "must be >= 0")),
 ])
 def test_a_speed_request_that_cannot_be_is_one_line_with_exit_status_2(args, words):
     proc = _walk("--steps", "2", *args)
@@ -159,7 +163,7 @@ def test_the_analysis_prints_and_writes_the_speed_range(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "scripts.analyse", "--speed-range", "--json", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert "speed range 0.199 to 1.222 m/s" in proc.stdout and proc.stderr == ""
+    assert "speed range 0.199 to 1.222 m/s over a 2.5 mm grid" in proc.stdout and proc.stderr == ""
     record = json.loads(out.read_text())["speed_range"]
     assert record["min"] < record["max"] and set(record["rows"][0]) == {
         "speed", "zmp_start", "zmp_end", "eigenvalue", "step_duration"}

@@ -126,19 +126,22 @@ def test_at_zero_pitch_the_joints_move_as_on_the_flat_foot_and_the_pivot_row_is_
 @pytest.mark.parametrize("side", ["left", "right"])
 def test_the_rotation_law_moves_the_plant_as_commanded_with_the_pivot_free_of_moment(biped, gait, rng, side):
     """`Controller.compute_rotation` on the 7-D path (θ_d, q_d) with the pivot row for eq. 28: the
-    toe model driven by its τ accelerates exactly as commanded (Q̈ = Q_d' s̈ + v), so its pivot row
-    vanishes (the ZMP stays at the toe) and the toe reaction is the law's, each to round-off."""
+    floating model hinged at the toe (KKT, not the law's own `ToeModel`) driven by its τ accelerates
+    exactly as commanded (Q̈ = Q_d' s̈ + v), with the law's toe reaction and the pivot row zero (the
+    ZMP stays at the toe), each to round-off."""
     rotating = dataclasses.replace(gait, foot_rotation=FootRotation(0.8, (1.5, 0.4)), zmp_end=biped.description.toe_x)
     law = Controller(biped, rotating)
     for _ in range(3):
         s, ds = rng.uniform(0.8, 1.0), rng.uniform(0.8, 2.0)
         theta, q, dtheta, dq, _ = _state(gait, rng)
         out = law.compute_rotation(side, theta, q, dtheta, dq, s, ds)
-        M7, h7, W, w = biped.toe_model(side).terms(theta, q, dtheta, dq)
-        Q_dd = np.linalg.solve(M7, np.concatenate(([0.0], out.tau)) - h7)
-        np.testing.assert_allclose(Q_dd, out.ddQ, rtol=0, atol=1e-10)
+        # the plant: the floating model hinged at the toe (KKT), driven by the law's τ
+        theta_dd, q_dd, reaction, *_ = _hinged(biped, side, theta, q, dtheta, dq, out.tau)
+        assert theta_dd == pytest.approx(out.ddQ[0], abs=1e-10)
+        np.testing.assert_allclose(q_dd, out.ddQ[1:], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(reaction, out.reaction, rtol=0, atol=1e-9)
+        M7, h7, _, _ = biped.toe_model(side).terms(theta, q, dtheta, dq)
         assert M7[0] @ out.ddQ + h7[0] == pytest.approx(0.0, abs=1e-10)
-        np.testing.assert_allclose(W @ Q_dd + w, out.reaction, rtol=0, atol=1e-9)
         th, dth, _ = rotating.foot_rotation.pitch(s)
         qd, dqd, _ = rotating.path(s)
         np.testing.assert_allclose(out.error, np.concatenate(([th], qd)) - np.concatenate(([theta], q)), atol=1e-15)

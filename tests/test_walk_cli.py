@@ -396,9 +396,11 @@ def test_a_force_and_a_finite_push_are_applied_recorded_in_the_json_and_said(tmp
 @pytest.mark.parametrize("args, words", [
     (["--force", "0.2:0.05"], ("--force", "expected T0:DURATION:FX[:FZ]")),
     (["--force", "0.2:x:3"], ("--force", "expected numbers")),
-    (["--force", "0.2:0:3"], ("--force", "duration must be positive")),
+    (["--force", "0.2:0:3"], ("--force", "duration must be at least 1e-06 s")),
     (["--force=-1:0.1:3"], ("--force", "start time must be >= 0")),
-    (["--push", "0:0.5:3", "--push-duration", "-0.01"], ("--push-duration", "duration >= 0 in seconds")),
+    (["--push", "0:0.5:3", "--push-duration", "-0.01"], ("--push-duration", "at least 1e-06 s")),
+    (["--push", "0:0.5:3", "--push-duration", "1e-320"], ("--push-duration", "at least 1e-06 s")),
+    (["--push-duration", "0.01"], ("--push-duration", "none is given")),
 ])
 def test_a_force_or_push_duration_that_cannot_be_is_one_line_with_exit_status_2(args, words):
     assert_bad_input(run_cli("--steps", "1", *args), *words)

@@ -396,23 +396,15 @@ class Stepper {
 
   // Height of the swing sole origin above the stance sole [m] (plant kinematics on the welded model).
   double swing_height(int side, const Arr & x_in) {
-    const State x = load(x_in);
-    Plant & p = plant(side);
-    p.load(x.data());
-    zmp_stepper::forward_kinematics(p.welded, p.wdata, p.y);
     double pose[3];
-    swing_pose(p.welded, p.wdata, p.sole_welded, pose);
+    welded_swing_pose(side, load(x_in), pose);
     return pose[1];
   }
 
   // Swing sole (x, z, pitch) relative to the stance sole (plant kinematics on the welded model).
   py::tuple swing_pose_at(int side, const Arr & x_in) {
-    const State x = load(x_in);
-    Plant & p = plant(side);
-    p.load(x.data());
-    zmp_stepper::forward_kinematics(p.welded, p.wdata, p.y);
     double pose[3];
-    swing_pose(p.welded, p.wdata, p.sole_welded, pose);
+    welded_swing_pose(side, load(x_in), pose);
     return py::make_tuple(pose[0], pose[1], pose[2]);
   }
 
@@ -485,6 +477,13 @@ class Stepper {
     const bool saturated = (clipped.array() != tau.array()).any();
     tau = clipped;
     return saturated;
+  }
+
+  void welded_swing_pose(int side, const State & x, double * pose) {
+    Plant & p = plant(side);
+    p.load(x.data());
+    zmp_stepper::forward_kinematics(p.welded, p.wdata, p.y);
+    swing_pose(p.welded, p.wdata, p.sole_welded, pose);
   }
 
   static int check_side(int side) {

@@ -176,12 +176,7 @@ class Controller:
         e, de = Qd - Q, dQd * ds - dQ
         v = ddQd * (ds * ds) + finite_time_feedback(e, de, p.nu, p.epsilon)
         M7, h7, W, w = self.biped.toe_model(side).terms(theta, q, dtheta, dq)
-        m0 = M7[0]
-        den = float(m0 @ dQd)
-        scale = math.sqrt(float(m0 @ m0) * float(dQd @ dQd))
-        if not abs(den) > p.singular_tol * scale:
-            raise singular_error(float(s), den, scale, p.singular_tol)
-        sddot = -(float(m0 @ v) + float(h7[0])) / den
+        sddot, den = row_acceleration(M7[0], float(h7[0]), dQd, v, s, p.singular_tol)
         ddQ = dQd * sddot + v
         tau = M7[1:] @ ddQ + h7[1:]
         return RotationOutput(tau=tau, sddot=sddot, ddQ=ddQ, error=e, error_rate=de, denominator=den,
@@ -265,9 +260,15 @@ class NativeLaw:
 
 def path_acceleration(W: np.ndarray, w: np.ndarray, l_d: float, dqd: np.ndarray, v: np.ndarray, s: float,
                       tol: float) -> tuple[float, float]:
-    """(s̈, den) of eq. 28, s̈ = -(a·v + b) / den with (a, b) = `zmp_row`(W, w, l_d) and den = a·q_d';
-    `ControlError` when |den| <= tol |a| |q_d'| (the denominator vanishes)."""
+    """(s̈, den) of eq. 28 on the ZMP row (a, b) = `zmp_row`(W, w, l_d) (`row_acceleration`)."""
     a, b = zmp_row(W, w, l_d)
+    return row_acceleration(a, b, dqd, v, s, tol)
+
+
+def row_acceleration(a: np.ndarray, b: float, dqd: np.ndarray, v: np.ndarray, s: float, tol: float
+                     ) -> tuple[float, float]:
+    """(s̈, den) that zero a row a·q̈ + b on the commanded q̈ = q_d' s̈ + v (eq. 28): s̈ = -(a·v + b) / den,
+    den = a·q_d'; `ControlError` when |den| <= tol |a| |q_d'| (the denominator vanishes)."""
     den = float(a @ dqd)
     scale = math.sqrt(float(a @ a) * float(dqd @ dqd))
     if not abs(den) > tol * scale:

@@ -38,6 +38,9 @@ from .errors import ModelError, OptionError
 from .model import Biped
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: The shortest force window [s]: shorter ones would fall inside the simulator's edge tolerance; a
+#: shorter push is an impulse (duration 0).
+MIN_DURATION = 1e-6
 #: The floating model's root joint carries the torso (the URDF's root link).
 _TORSO_JOINT = 1
 
@@ -67,9 +70,9 @@ class Push:
             raise OptionError(f"a push's impulse is (P_x, P_z) in N·s, finite, got {self.impulse!r}", option="push",
                               value=self.impulse)
         object.__setattr__(self, "impulse", impulse)
-        if not (np.isfinite(self.duration) and self.duration >= 0.0):
-            raise OptionError(f"a push's duration must be >= 0 s, got {self.duration}", option="push_duration",
-                              value=self.duration)
+        if not (np.isfinite(self.duration) and (self.duration == 0.0 or self.duration >= MIN_DURATION)):
+            raise OptionError(f"a push's duration must be 0 (impulsive) or at least {MIN_DURATION:g} s, got "
+                              f"{self.duration}", option="push_duration", value=self.duration)
 
     @property
     def force(self) -> tuple[float, float]:
@@ -95,9 +98,9 @@ class Force:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.t0) and self.t0 >= 0.0):
             raise OptionError(f"a force's start time must be >= 0 s, got {self.t0}", option="force", value=self.t0)
-        if not (np.isfinite(self.duration) and self.duration > 0.0):
-            raise OptionError(f"a force's duration must be positive, got {self.duration} s", option="force",
-                              value=self.duration)
+        if not (np.isfinite(self.duration) and self.duration >= MIN_DURATION):
+            raise OptionError(f"a force's duration must be at least {MIN_DURATION:g} s, got {self.duration} s",
+                              option="force", value=self.duration)
         force = tuple(float(v) for v in self.force)
         if len(force) != 2 or not all(np.isfinite(force)):
             raise OptionError(f"a force is (F_x, F_z) in N, finite, got {self.force!r}", option="force",
@@ -120,6 +123,9 @@ class ForceRecord:
     stance_side: str
     q: np.ndarray
     dq: np.ndarray
+
+    #: it acted over a time window (a `PushRecord` jumped the velocities instead)
+    impulsive = False
 
     @property
     def kind(self) -> str:
@@ -145,6 +151,8 @@ class PushRecord:
 
     #: an impulsive push (`ForceRecord.kind` tells a finite push from a force)
     kind = "push"
+    #: the velocities jumped (a `ForceRecord` acted over a time window instead)
+    impulsive = True
 
     @property
     def step(self) -> int:

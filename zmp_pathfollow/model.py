@@ -545,12 +545,6 @@ class ToeModel:
         M7 = Mf[np.ix_(sel, sel)] * np.outer(sign, sign)
         return M7, hf[sel] * sign, Mf[:2][:, sel] * sign, hf[:2].copy()
 
-    def swing_sole(self, theta: float, q: np.ndarray) -> np.ndarray:
-        """Swing sole (x, z, pitch) relative to the toe edge on the ground."""
-        self._load(theta, q, 0.0, np.zeros(len(q)))
-        pin.forwardKinematics(self.model, self.data, self._q)
-        return planar_pose(pin.updateFramePlacement(self.model, self.data, self.swing_sole_id))
-
 
 @dataclass(frozen=True)
 class Centroidal:

@@ -151,7 +151,9 @@ def path_stack(gait: Gait) -> np.ndarray:
 def law(model: pin.Model, gait: Gait, nu: float, epsilon: float, singular_tol: float,
         clock: bool = False) -> "_stepper.Law":
     """The extension's eqs. 17-29 on its copy of a stance `model`, for `gait` and the feedback gains;
-    `clock`: s̈ of eq. 28 on the path's state (`controller.TimeTracking`) instead of the actual one."""
+    `clock`: s̈ of eq. 28 on the path's state (`controller.TimeTracking`) instead of the actual one.
+    Flat-foot gaits only: the extension's l_d(s) is the flat phase's line, with no rotation phase."""
+    gait.require_flat_foot("the native law")
     require()
     return _stepper.Law(native_model(model), path_stack(gait), gait.zmp_start, gait.zmp_slope, nu, epsilon,
                         singular_tol, clock)

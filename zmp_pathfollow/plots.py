@@ -276,7 +276,7 @@ def disturbances(log: SimulationLog, steps: Sequence[StepRecord], records: Seque
     ax_s.set_xlabel("time [s]")
     labelled = set()
     for r in records:
-        if not hasattr(r, "duration"):  # an impulsive push (`PushRecord`)
+        if r.impulsive:  # a `PushRecord`: the velocities jumped
             label, text = "push", "P = ({:+g}, {:+g}) N s".format(*r.push.impulse)
             for a in (ax, ax_s):
                 a.axvline(r.time, color="C2", lw=1.2, label=label if a is ax and label not in labelled else None)

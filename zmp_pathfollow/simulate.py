@@ -177,7 +177,8 @@ class StepRecord:
     max |R_x|/R_z, all over every grid sample of the step (not only the logged ones) and the touchdown
     state; `length` the landing sole's x minus the stance sole's x [m]; `s_at_touchdown`;
     `max_abs_torque` the largest |τ| the plant received [N·m] and `saturated_samples` the samples the
-    torque limit clipped, over the same samples.
+    torque limit clipped, over the same samples. `sdot_after_impact` is the ṡ⁺ the law starts the next
+    step with (`Controller.sdot_after_impact`: eq. 32's, `impact.sdot`, or a clock's).
     """
 
     index: int
@@ -504,8 +505,7 @@ class ReferenceIntegrator:
 
     def swing_height(self, side: str, x: np.ndarray) -> float:
         """Height of the swing sole origin [m] (plant kinematics)."""
-        pose, _ = self.plant.stance_model(side).swing_sole(x[:6], x[6:12])
-        return float(pose[1])
+        return self.swing_pose(side, x)[1]
 
     def swing_pose(self, side: str, x: np.ndarray) -> tuple[float, float, float]:
         """Swing sole (x, z, pitch) relative to the stance sole [m, m, rad] (plant kinematics)."""
@@ -628,6 +628,13 @@ class NativeIntegrator:
 Integrator = ReferenceIntegrator | NativeIntegrator
 
 
+def zmp_and_friction(r_x: float, r_z: float, m_y: float) -> tuple[float, float]:
+    """The ZMP -M_y / R_z [m] (nan for R_z = 0) and the friction ratio |R_x| / R_z (inf for R_z <= 0) of
+    a ground wrench at the stance sole."""
+    zmp = -m_y / r_z if r_z != 0.0 else math.nan
+    return zmp, (abs(r_x) / r_z if r_z > 0.0 else math.inf)
+
+
 class ContactMonitor:
     """The single-support failure checks (module docstring, in that order) and the step's statistics
     (max ZMP error, min R_z, max friction ratio, max |τ| and the samples the torque limit clipped, over
@@ -658,13 +665,12 @@ class ContactMonitor:
             self.max_abs_torque = tau_max
         if saturated:
             self.saturated_samples += 1
-        zmp = -m_y / r_z if r_z != 0.0 else math.nan
+        zmp, ratio = zmp_and_friction(r_x, r_z, m_y)
         err = abs(zmp - l_d)
         if err > self.max_zmp_error:
             self.max_zmp_error = err
         if r_z < self.min_normal_force:
             self.min_normal_force = r_z
-        ratio = abs(r_x) / r_z if r_z > 0.0 else math.inf
         if ratio > self.max_friction_ratio:
             self.max_friction_ratio = ratio
         return zmp, ratio
@@ -785,6 +791,9 @@ class ForceSchedule:
         for on, off, (wx, wz), _ in self.windows:
             if on - EDGE_TOL <= t < off - EDGE_TOL:
                 fx, fz = fx + wx, fz + wz
+        if not (math.isfinite(fx) and math.isfinite(fz)):
+            raise OptionError(f"the forces acting together at t = {t:.6f} s sum to ({fx}, {fz}) N, not a finite force",
+                              option="force", value=(fx, fz))
         return fx, fz
 
     def next_edge(self, t: float) -> float:
@@ -835,6 +844,8 @@ class Run:
         self.step = 0
         self.t = 0.0
         self.stance_x = 0.0
+        #: whether the step's swing foot has risen enough for its touchdown to count (`single_support`)
+        self.armed = False
 
     @classmethod
     def create(cls, plant: Biped, controller: Controller, settings: SimulationSettings | None = None) -> "Run":
@@ -863,11 +874,12 @@ class Run:
         si = integ.S_INDEX
         # the swing sole's lowest point at the last two samples; a local minimum m between neighbours
         # m + d0 and m + d2 is no lower than m - max(d0, d2) / 8 between them (a parabola through the
-        # three), so 2 m - max(m + d0, m + d2) < -scuff / 2 asks for a search, with a margin of 4
+        # three), so 2 m - max(m + d0, m + d2) = m - max(d0, d2) < -scuff / 2 asks for a search: 8 times
+        # the parabola's dip, against half the tolerance
         heel_x, toe_x = monitor.heel_x, monitor.toe_x
         graze_band = -0.5 * monitor.scuff
         low_1 = low_2 = -math.inf  # no minimum at the step's first sample: the swing foot rests there
-        armed = False
+        self.armed = armed = False
         hold = None
         pieces: list[Piece] = []
         last: list[Piece] = []
@@ -915,7 +927,7 @@ class Run:
             # Right after an impact (s = 0) the swing foot rests on the ground and must first lift; a
             # run started mid-step (s > 0) with the swing sole in the air is armed at once.
             if not armed and (z > settings.lift_height or (k == 0 and s > 0.0 and z > 0.0)):
-                armed = True
+                self.armed = armed = True
             if not out.finite:
                 raise self.fail("non_finite", f"non-finite state after the RK4 step from t = {t:.6f} s", t + h)
             last, pieces = pieces, [(x, hold, t, h)]
@@ -923,17 +935,32 @@ class Run:
             if h < dt:
                 x_next = self.integrate(side, x_next, hold, t + h, dt - h, pieces)
             while pending and float(x_next[si]) >= pending[0].s:  # s crosses a push's s in this grid step
-                x_next, pieces = self.push(side, pending.pop(0), pieces, x_next)
+                pushed = self.push(side, pending[0], pieces, x_next)
+                if pushed is None:  # the touchdown comes first: the push is not this step's
+                    break
+                pending.pop(0)
+                x_next, pieces = pushed
             x = x_next
             k += 1
 
-    def apply_force(self, side: str, x: np.ndarray, t: float) -> None:
-        """Set the integrator's force to the schedule's at time t (state x there), note the next edge,
-        and record each force that starts at t."""
+    def set_force_at(self, t: float) -> None:
+        """Set the integrator's force to the schedule's at time t, and nothing else (the searches that
+        re-integrate a past piece)."""
         force = self.forces.at(t)
         if force != self.force_now:
             self.integrator.set_force(force)
             self.force_now = force
+
+    def landed_before(self, side: str, x: np.ndarray) -> bool:
+        """Whether the swing sole is already at or below the ground at state x of an armed step: the
+        touchdown came first, and what follows in the grid step (forces starting, pushes) is not this
+        step's."""
+        return self.armed and self.integrator.swing_height(side, x) <= 0.0
+
+    def apply_force(self, side: str, x: np.ndarray, t: float) -> None:
+        """Set the integrator's force to the schedule's at time t (state x there), note the next edge,
+        and record each force that starts at t."""
+        self.set_force_at(t)
         self.next_edge = self.forces.next_edge(t)
         for value, duration, source in self.forces.starting(t):
             q, dq = self.integrator.roles(x)
@@ -945,10 +972,13 @@ class Run:
         """x integrated from time t over `length` [s] under `hold`, in pieces split at the forces' edges
         (appended to `pieces`); the state at the end."""
         while length > EDGE_TOL:
-            self.apply_force(side, x, t)
-            if self.force_now != (0.0, 0.0):  # the contact is judged where a force starts, not only on the grid
-                self.check_contact_at(side, x, hold, t)
-            h = length if self.next_edge >= t + length - EDGE_TOL else self.next_edge - t
+            if self.landed_before(side, x):  # the rest of the grid step is past the touchdown: one piece
+                h = length
+            else:
+                self.apply_force(side, x, t)
+                if self.force_now != (0.0, 0.0):  # the contact is judged where a force starts, not only on the grid
+                    self.check_contact_at(side, x, hold, t)
+                h = length if self.next_edge >= t + length - EDGE_TOL else self.next_edge - t
             pieces.append((x, hold, t, h))
             try:
                 out = self.integrator.step(side, x, h, hold)
@@ -968,10 +998,8 @@ class Run:
         except ControlError as exc:
             raise self.fail("control_singular", str(exc), t) from None
         s, ds = float(x[si]), float(x[si + 1])
-        r_z = out.f_z
-        zmp = -out.m_y / r_z if r_z != 0.0 else math.nan
-        ratio = abs(out.f_x) / r_z if r_z > 0.0 else math.inf
-        failure = monitor.check_contact(t, self.step, s, ds, out.f_x, r_z, zmp, ratio)
+        zmp, ratio = zmp_and_friction(out.f_x, out.f_z, out.m_y)
+        failure = monitor.check_contact(t, self.step, s, ds, out.f_x, out.f_z, zmp, ratio)
         if failure is not None:
             l_d = self.controller.gait.zmp(s)
             self.log.record(side, x, out, self.stance_x, t, zmp, l_d, self.step)
@@ -991,7 +1019,7 @@ class Run:
         failure = None
         try:
             for x0, hold, t0, length in pieces:
-                self.apply_force(side, x0, t0)
+                self.set_force_at(t0)
                 best = minimize_scalar(lowest, bounds=(0.0, length), args=(x0, hold), method="bounded",
                                        options={"xatol": GRAZE_XTOL})
                 if best.fun < -monitor.scuff:
@@ -1002,8 +1030,7 @@ class Run:
                     break
         except ControlError as exc:
             raise self.fail("control_singular", str(exc)) from None
-        x0, _, t0, _ = pieces[-1]
-        self.apply_force(side, x0, t0)  # the force of the grid step that goes on
+        self.set_force_at(pieces[-1][2])  # the force of the grid step that goes on
         return failure
 
     def measure(self, side: str, x: np.ndarray, measurements: list[np.ndarray]) -> np.ndarray:
@@ -1024,13 +1051,15 @@ class Run:
         out[si], out[si + 1] = x[si], x[si + 1]
         return out
 
-    def push(self, side: str, push: Push, pieces: list[Piece], x_end: np.ndarray) -> tuple[np.ndarray, list[Piece]]:
+    def push(self, side: str, push: Push, pieces: list[Piece], x_end: np.ndarray
+             ) -> tuple[np.ndarray, list[Piece]] | None:
         """Apply `push` inside the grid step made of `pieces` (ending at `x_end`) where s crosses push.s:
         the crossing by Brent's method on the re-integrated s(h) in the piece that reaches it, there the
         jump of the joint velocities (`disturbance.push_jump`, the plant's model) or, for a finite push,
         the start of its force, then the rest of the step. Returns the state at the step's end and its
         pieces (for the touchdown search). A zero impulse is recorded and changes nothing (the step is
-        not split: the undisturbed run, bit for bit)."""
+        not split: the undisturbed run, bit for bit). None, with nothing applied, when the swing foot
+        lands before s reaches push.s."""
         integ, si = self.integrator, self.integrator.S_INDEX
         ends = [p[0] for p in pieces[1:]] + [x_end]
         i = next(j for j, xe in enumerate(ends) if float(xe[si]) >= push.s)
@@ -1041,11 +1070,14 @@ class Run:
             return float(integ.step(side, x0, h, hold).x[si]) - push.s
 
         try:
-            self.apply_force(side, x0, t0)
+            self.set_force_at(t0)
             h = 0.0 if float(x0[si]) >= push.s else brentq(gap, 0.0, length, xtol=TOUCHDOWN_XTOL,
                                                              rtol=4 * np.finfo(float).eps, maxiter=200)
             x_p = integ.step(side, x0, h, hold).x if h > 0.0 else x0
             t_p = t0 + h
+            if self.landed_before(side, x_p):
+                self.set_force_at(pieces[-1][2])
+                return None
             kept = pieces[:i] + ([(x0, hold, t0, h)] if h > 0.0 else [])
             if push.duration > 0.0:
                 self.forces.add(t_p, push.duration, push.force, push)
@@ -1056,8 +1088,7 @@ class Run:
                 self.disturbances.append(PushRecord(push=push, time=t_p, s=float(x_p[si]), stance_side=side, q=q,
                                                     dq=dq, dq_jump=dq_jump, ground_impulse=ground))
                 if not any(push.impulse):
-                    x1, _, ta, _ = pieces[-1]
-                    self.apply_force(side, x1, ta)
+                    self.set_force_at(pieces[-1][2])
                     return x_end, pieces
                 x_p = integ.jump_velocity(x_p, dq_jump)
         except ControlError as exc:
@@ -1088,7 +1119,7 @@ class Run:
             i = next((j for j in range(len(pieces) - 1) if integ.swing_height(side, pieces[j + 1][0]) <= 0.0),
                      len(pieces) - 1)
             x_prev, hold_prev, t_prev, length = pieces[i]
-            self.apply_force(side, x_prev, t_prev)
+            self.set_force_at(t_prev)
             h = self.locate_touchdown(side, x_prev, hold_prev, length)
             x = integ.step(side, x_prev, h, hold_prev).x if h > 0.0 else x_prev
             self.t = t_prev + h

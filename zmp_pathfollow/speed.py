@@ -181,6 +181,10 @@ class ZmpFamily:
             I = grid.cumulative @ (2.0 * beta_n * np.exp(-A))
         return grid, A, I, parts.alpha_beta(l0 + (l1 - l0) * parts.s[:, None])
 
+    def _w_samples(self, A: np.ndarray, I: np.ndarray, w0) -> np.ndarray:
+        """w(s) = e^{A(s)} (w0 + I(s)) at the uniform samples from A, I on the nodes (samples x candidates)."""
+        return np.exp(self.interpolation @ A) * (w0 + self.interpolation @ I)
+
     def _along(self, parts: PathParts, w: np.ndarray, alpha: np.ndarray, beta: np.ndarray):
         """Normal force, friction ratio and torque margin at the points for w(s) (points x candidates):
         each component affine in (s̈, w) with the joint path's coefficients, one at a time."""
@@ -223,7 +227,7 @@ class ZmpFamily:
             w_star = np.where(lam < 1.0, Phi * I[-1] / (1.0 - lam), np.nan)
             w0 = self.delta ** 2 * w_star
             w_nodes = np.exp(A) * (w0 + I)
-            w = np.exp(self.interpolation @ A) * (w0 + self.interpolation @ I)
+            w = self._w_samples(A, I, w0)
             duration = (grid.cumulative @ (1.0 / np.sqrt(w_nodes)))[-1]
         w_min = np.minimum(np.min(w_nodes, axis=0), np.min(w, axis=0))
         r_z, ratio, torque = self._along(self.samples, w, alpha, beta)
@@ -250,7 +254,7 @@ class ZmpFamily:
         d_samples = np.zeros(len(self.samples.s)) if correction is None else np.asarray(correction, dtype=float)
         d_nodes = np.interp(self.nodes.s, self.samples.s, d_samples)
         with np.errstate(over="ignore", invalid="ignore"):
-            w = (np.exp(self.interpolation @ A) * (w0 + self.interpolation @ I)
+            w = (self._w_samples(A, I, w0)
                  + d_samples[:, None])
             w_minus = np.exp(A[-1]) * (w0 + I[-1]) + d_samples[-1]
             w_nodes = np.exp(A) * (w0 + I) + d_nodes[:, None]
@@ -266,7 +270,7 @@ class ZmpFamily:
     def profile(self, zmp_start: float, zmp_end: float, w0: float) -> np.ndarray:
         """The model's w(s) = e^{A(s)} (w0 + I(s)) of one ZMP path at the uniform samples."""
         grid, A, I, _ = self._w(self.samples, np.atleast_1d(float(zmp_start)), np.atleast_1d(float(zmp_end)))
-        return (np.exp(self.interpolation @ A) * (w0 + self.interpolation @ I))[:, 0]
+        return self._w_samples(A, I, w0)[:, 0]
 
 
 def zmp_family(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT_MU,
@@ -321,8 +325,10 @@ class SpeedRange:
 
     def summary(self) -> str:
         """Lines for the console: the range, then the ZMP path of each bin."""
-        lines = [f"speed range {self.min:.3f} to {self.max:.3f} m/s ({self.admissible} of {self.candidates} "
-                 f"linear ZMP paths in [{self.zmp_bounds[0]:.3f}, {self.zmp_bounds[1]:.3f}] m admissible)",
+        lines = [f"speed range {self.min:.3f} to {self.max:.3f} m/s over a {self.spacing * 1e3:g} mm grid of end "
+                 f"points ({self.admissible} of {self.candidates} linear ZMP paths in "
+                 f"[{self.zmp_bounds[0]:.3f}, {self.zmp_bounds[1]:.3f}] m admissible; the speed falls steeply "
+                 "at the slow edge, where w* -> 0, so a finer grid reaches lower)",
                  "  speed [m/s]  zmp start [m]  zmp end [m]  lambda   period [s]"]
         lines += [f"  {r.speed:10.3f}  {r.zmp_start:13.4f}  {r.zmp_end:11.4f}  {r.eigenvalue:6.4f}  "
                   f"{r.step_duration:9.4f}" for r in self.rows]
@@ -539,14 +545,14 @@ class SpeedRegulator:
         `decisions`)."""
         target = self.target(step)
         aimed = float(np.clip(self.aim.get(target, target), self.line.min_speed, self.line.max_speed))
-        theta_star, w_aim = self.steady(aimed)
+        _, w_aim = self.steady(aimed)
         w0 = sdot_after_impact ** 2
         theta = self.line.theta
         pred = self.family.predict(*self.line.path(theta), w0, self.correction)
         safe = pred.admissible & (pred.w_min >= SDOT_MARGIN ** 2 * w0 + self.uncertainty)
         gap = np.where(safe, pred.w_minus - w_aim, np.nan)
         ok = np.flatnonzero(np.isfinite(gap))
-        best, reached = theta_star, False
+        reached = False
         if not ok.size:  # nothing keeps the margin: the path whose predicted step keeps the most speed
             w_min = np.where(pred.admissible, pred.w_min, -np.inf)
             best = float(theta[int(np.argmax(w_min if np.isfinite(w_min).any() else pred.w_min))])
@@ -583,17 +589,12 @@ class SpeedRegulator:
             return
         grid = self.family.samples.s
         measured = np.interp(grid, s, np.asarray(sdot, dtype=float) ** 2)  # held at the last sample beyond it
-        model = self.family.predict(d.zmp_start, d.zmp_end, d.sdot_after_impact ** 2)
-        w_model = self._profile(d, model)
+        w_model = self.family.profile(d.zmp_start, d.zmp_end, d.sdot_after_impact ** 2)
         self.correction += self.prediction_gain * (measured - w_model - self.correction)
         # a step that follows one that ended on the same aim walks on that orbit (the plant's): what its
         # speed misses is the plant's steady error
         if d.reached and self._ended_on_aim.get(step - 1) == d.aimed_sdot_before_impact:
             self.aim[d.target_speed] = d.aimed_speed + self.speed_gain * (d.target_speed - length / duration)
-
-    def _profile(self, d: SpeedDecision, _: StepPrediction) -> np.ndarray:
-        """The model's w(s) at the family's samples for decision d, without correction."""
-        return self.family.profile(d.zmp_start, d.zmp_end, d.sdot_after_impact ** 2)
 
 
 def simulate_regulated(plant: Biped, controller: Controller, initial: InitialState, steps: int,

@@ -217,9 +217,15 @@ class WalkOptions:
             for step, speed in pairs:
                 if not (math.isfinite(speed) and speed > 0.0):
                     raise OptionError(f"must be a positive speed in m/s, got {speed}", option=option, value=speed)
-                if not 0 <= step < self.steps:
+                if step < 0:
+                    raise OptionError(f"a step index must be >= 0, got {step}", option=option, value=step)
+                if step >= self.steps:
                     raise OptionError(f"step {step} is beyond the walk's {self.steps} steps (0 to {self.steps - 1})",
                                       option=option, value=step)
+        steps_given = [k for k, _ in self.speed_schedule]
+        if len(set(steps_given)) != len(steps_given):
+            twice = sorted({k for k in steps_given if steps_given.count(k) > 1})
+            raise OptionError(f"step {twice[0]} is given twice", option="--speed-schedule", value=self.speed_schedule)
         if self.speed_schedule and min(k for k, _ in self.speed_schedule) != 0:
             raise OptionError("the schedule must give the speed from step 0 (0:V first)", option="--speed-schedule",
                               value=self.speed_schedule)
@@ -317,9 +323,12 @@ class WalkSummary:
 
 @dataclass(frozen=True)
 class RunSettings:
-    """What the walk was run with: steps, dt [s], control rate [Hz] (None: continuous), initial joint
-    error magnitude [rad] and the errors applied (e = q_d(0) - q, role order) [rad], initial ṡ [1/s],
-    friction coefficient [-], first stance side, and the role order of every 6-vector."""
+    """What the walk was run with: steps, dt [s] (the engine's step: MuJoCo's under `engine` "mujoco"),
+    control rate [Hz] (None: continuous), initial joint error magnitude [rad] and the errors applied
+    (e = q_d(0) - q, role order) [rad], initial ṡ [1/s], friction coefficient [-], first stance side,
+    the role order of every 6-vector, the disturbances asked for (`pushes` as (step, s, P_x, P_z,
+    duration), `forces` as (t0, duration, F_x, F_z)), the speed regulation's (step, target) pairs
+    (`speed_schedule`, empty: unregulated) and the `engine`."""
 
     steps: int
     dt: float
@@ -336,6 +345,10 @@ class RunSettings:
     seed: int = 0
     delay: int = 0
     torque_limit: float | str | None = None
+    pushes: tuple[tuple[float, ...], ...] = ()
+    forces: tuple[tuple[float, ...], ...] = ()
+    speed_schedule: tuple[tuple[int, float], ...] = ()
+    engine: str = "rigid"
 
 
 @dataclass(frozen=True)
@@ -364,7 +377,7 @@ def disturbance_report(record: PushRecord | ForceRecord) -> DisturbanceReport:
     """A push's or force's record for the report."""
     common = dict(kind=record.kind, step=int(record.step), s=float(record.s), time=float(record.time),
                   stance_side=record.stance_side, q=tuple(map(float, record.q)), dq=tuple(map(float, record.dq)))
-    if isinstance(record, PushRecord):
+    if record.impulsive:
         return DisturbanceReport(**common, impulse=tuple(record.push.impulse), force=None, duration=0.0,
                                  dq_jump=tuple(map(float, record.dq_jump)),
                                  ground_impulse=tuple(map(float, record.ground_impulse)))
@@ -376,7 +389,7 @@ def disturbance_report(record: PushRecord | ForceRecord) -> DisturbanceReport:
 def disturbance_line(record: PushRecord | ForceRecord) -> str:
     """One progress line for a push or force as it happened."""
     where = f"in step {record.step} at s = {record.s:.4f} (t = {record.time:.4f} s)"
-    if isinstance(record, PushRecord):
+    if record.impulsive:
         (px, pz), g = record.push.impulse, record.ground_impulse
         return (f"push {where}: P = ({px:+g}, {pz:+g}) N s, ground impulse ({g[0]:+.3f}, {g[1]:+.3f}) N s")
     fx, fz = record.force
@@ -706,13 +719,16 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
         status=str(result.status), failure=failure, steps=steps, orbit=orbit_report(orbit),
         gait=str(options.gait), urdf=str(options.urdf),
         summary=walk_summary(steps, result.log, orbit, result.saturated_samples),
-        settings=RunSettings(steps=options.steps, dt=options.dt, control_rate=options.control_rate,
+        settings=RunSettings(steps=options.steps, dt=float(result.dt), control_rate=result.control_rate,
                              initial_error=options.initial_error,
                              initial_joint_error=tuple(float(v) for v in error), sdot0=float(sdot0),
                              mu=options.mu, side=options.side,
                              plant_urdf=None if options.plant_urdf is None else str(options.plant_urdf),
                              noise_q=options.noise_q, noise_dq=options.noise_dq, seed=options.seed,
-                             delay=options.delay, torque_limit=options.torque_limit),
+                             delay=options.delay, torque_limit=options.torque_limit,
+                             pushes=tuple((p.step, p.s, *p.impulse, p.duration) for p in options.pushes),
+                             forces=tuple((f.t0, f.duration, *f.force) for f in options.forces),
+                             speed_schedule=options.schedule, engine=options.engine),
         disturbances=tuple(disturbance_report(r) for r in result.disturbances))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial,
                        decisions=tuple(regulator.decisions) if regulator else ())

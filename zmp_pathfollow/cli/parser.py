@@ -19,6 +19,6 @@ class OneLineParser(argparse.ArgumentParser):
 def add_model_options(p: argparse.ArgumentParser) -> None:
     """`--gait FILE` and `--urdf FILE`, the shipped gait and model by default."""
     p.add_argument("--gait", type=Path, default=DEFAULT_GAIT, metavar="FILE",
-                   help="gait file (zmp-pathfollow-gait/1); default: the shipped gait")
+                   help="gait file (zmp-pathfollow-gait/1 or /2); default: the shipped gait")
     p.add_argument("--urdf", type=Path, default=DEFAULT_URDF, metavar="FILE",
                    help="robot URDF; default: models/biped_planar.urdf")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from zmp_pathfollow import walk
 from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
-from zmp_pathfollow.disturbance import Force, Push
+from zmp_pathfollow.disturbance import MIN_DURATION, Force, Push
 from zmp_pathfollow.errors import ZmpPathfollowError
 
 #: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
@@ -108,8 +108,9 @@ def _duration(text: str) -> float:
         value = float(text)
     except ValueError:
         value = math.nan
-    if not (math.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f"expected a duration >= 0 in seconds, got {text!r}")
+    if not (math.isfinite(value) and (value == 0.0 or value >= MIN_DURATION)):
+        raise argparse.ArgumentTypeError(f"expected 0 (impulsive) or a duration of at least {MIN_DURATION:g} s, "
+                                         f"got {text!r}")
     return value
 
 
@@ -174,7 +175,10 @@ def _say(line: str) -> None:
 
 def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     """Run `zmp-walk` with `argv` (default: the process's arguments); returns the exit status."""
-    args = parser(prog).parse_args(argv)
+    p = parser(prog)
+    args = p.parse_args(argv)
+    if args.push_duration and not args.push:
+        p.error("argument --push-duration: spreads the pushes of --push, and none is given")
     signal.signal(signal.SIGTERM, _terminate)
     options = _options(args)
     try:
