@@ -9,22 +9,11 @@ import pytest
 from helpers_native import ROUTES, needs_native
 
 from zmp_pathfollow import Biped, Controller, TimeTracking, native
-from zmp_pathfollow.analysis import analyse, path_dynamics
+from zmp_pathfollow.analysis import path_dynamics
 from zmp_pathfollow.description import DEFAULT_URDF
 from zmp_pathfollow.disturbance import LinkChange, Push, perturbed_urdf
 from zmp_pathfollow.errors import ControlError
-from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
 from zmp_pathfollow.simulate import initial_state_on_path, simulate
-
-
-@pytest.fixture(scope="module")
-def gait():
-    return load_gait(DEFAULT_GAIT)
-
-
-@pytest.fixture(scope="module")
-def orbit(gait):
-    return analyse(Biped(), gait)
 
 
 @pytest.fixture(scope="module")

@@ -16,16 +16,10 @@ from zmp_pathfollow import Biped, Controller, native
 from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.disturbance import Force, ForceRecord, Push, push_jump, torso_com_jacobian
 from zmp_pathfollow.errors import OptionError
-from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
 from zmp_pathfollow.simulate import Run, SimulationSettings, initial_state_on_path, simulate
 
 #: A push the foot can take whether impulsive or spread (its ground impulse presses: Λ_z = +7.4 N·s).
 PRESSING = (4.0, -8.0)
-
-
-@pytest.fixture(scope="module")
-def gait():
-    return load_gait(DEFAULT_GAIT)
 
 
 @pytest.fixture(scope="module")

@@ -16,14 +16,8 @@ from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.description import DEFAULT_URDF
 from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
 from zmp_pathfollow.errors import OptionError
-from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
 from zmp_pathfollow.simulate import initial_state_on_path, simulate
 from zmp_pathfollow.speed import SpeedRegulator, simulate_regulated, speed_range, zmp_family, zmp_line
-
-
-@pytest.fixture(scope="module")
-def gait():
-    return load_gait(DEFAULT_GAIT)
 
 
 @pytest.fixture(scope="module")
@@ -34,11 +28,6 @@ def family(gait):
 @pytest.fixture(scope="module")
 def line(family):
     return zmp_line(family)
-
-
-@pytest.fixture(scope="module")
-def orbit(gait):
-    return analyse(Biped(), gait)
 
 
 @pytest.mark.parametrize("zmp", [(-0.04, 0.08), (-0.03, 0.05), (-0.02, 0.02), (0.0, 0.1), (0.05, -0.03)])

@@ -15,14 +15,9 @@ import pytest
 
 from zmp_pathfollow import Biped, Controller
 from zmp_pathfollow.errors import ControlError
-from zmp_pathfollow.gait import DEFAULT_GAIT, FootRotation, load_gait
+from zmp_pathfollow.gait import FootRotation
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-@pytest.fixture(scope="module")
-def gait():
-    return load_gait(DEFAULT_GAIT)
 
 
 def _state(gait, rng):
