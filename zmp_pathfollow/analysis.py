@@ -34,6 +34,7 @@ import pinocchio as pin
 from numpy.polynomial import chebyshev as cheb
 
 from .description import N_JOINTS, other_side
+from .errors import GaitError
 from .gait import Gait
 from .impact import DEFAULT_MU  # one friction coefficient for the impact and the orbit's checks
 from .model import Biped, heel_toe_heights, swap_roles, zmp_row
@@ -149,8 +150,9 @@ def path_dynamics(biped: Biped, gait: Gait, side: str = "left", s: np.ndarray | 
     wrench (0, m g, -m g x_G): tests/test_analysis.py checks it). The torso pitch is minus the sum of
     the stance leg's angles (unrotated joint frames, `model.validate_urdf`).
     """
-    gait.require_flat_foot("the analysis")
     s = spectral_grid(DEFAULT_NODES).s if s is None else np.asarray(s, dtype=float)
+    if gait.foot_rotation is not None and np.any(s > gait.foot_rotation.start):
+        gait.require_flat_foot("the flat-foot analysis after s_r")  # the rotation phase: `rotation_dynamics`
     q, dq, ddq = gait.path_grid(s)
     zmp = np.asarray(gait.zmp(s), dtype=float)
     n = len(s)
@@ -316,6 +318,116 @@ def return_map(biped: Biped, gait: Gait, side: str = "left", nodes: int = DEFAUL
     w_star = Psi / (1.0 - lam) if lam < 1.0 else math.nan
     return ReturnMap(grid=grid, dynamics=dyn, impact=imp, A=A, I=I_nodes, Phi=Phi, Psi=Psi, delta=delta,
                      impact_residual=residual, eigenvalue=lam, w_star=w_star)
+
+
+# --------------------------------------------------------------------------------------------------
+# The rotation phase (foot rotation, gait format version 2)
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RotationDynamics:
+    """The robot held on the 7-D path Q_d = (θ_d, q_d) of the rotation phase at parameters `s` (>= s_r):
+    s̈ = α w + β from the pivot row of `model.ToeModel`, α = -(m₀·Q_d'' + b_c) / (m₀·Q_d'),
+    β = -b_g / (m₀·Q_d') (m₀ = M₇[0, :], b its constant split into gravity b_g and the part b_c
+    quadratic in velocity at unit ṡ); `denominator` m₀·Q_d'."""
+
+    s: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    denominator: np.ndarray
+
+
+def rotation_dynamics(biped: Biped, gait: Gait, side: str, s: np.ndarray) -> RotationDynamics:
+    """`RotationDynamics` of a rotation gait at s (each >= s_r), one pair of `ToeModel` terms per point."""
+    rotation = gait.foot_rotation
+    if rotation is None:
+        raise GaitError("the gait has no foot-rotation phase", path=gait.source, key="foot_rotation")
+    s = np.asarray(s, dtype=float)
+    if np.any(s < rotation.start):
+        raise GaitError(f"the rotation phase starts at s_r = {rotation.start}; got s = {float(s.min())}",
+                        path=gait.source, key="foot_rotation.start")
+    q, dq, ddq = gait.path_grid(s)
+    th, dth, ddth = rotation.pitch(s)
+    toe = biped.toe_model(side)
+    alpha, beta, den = (np.empty(len(s)) for _ in range(3))
+    for i in range(len(s)):
+        M7, h7, _, _ = toe.terms(float(th[i]), q[i], float(dth[i]), dq[i])
+        _, h_g, _, _ = toe.terms(float(th[i]), q[i], 0.0, np.zeros(N_JOINTS))
+        m0, dQ, ddQ = M7[0], np.r_[dth[i], dq[i]], np.r_[ddth[i], ddq[i]]
+        den[i] = m0 @ dQ
+        alpha[i] = -(m0 @ ddQ + (h7[0] - h_g[0])) / den[i]
+        beta[i] = -h_g[0] / den[i]
+    return RotationDynamics(s=s, alpha=alpha, beta=beta, denominator=den)
+
+
+def toe_impact_map(biped: Biped, side: str, theta: float, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The flat landing of the swing sole while the `side` foot stands on its toe edge pitched by θ:
+    (Δ, impulse), the joint velocity after the impact in the new, swapped roles (6x7) and the landing
+    impulse (Λ_x, Λ_z, Λ_My) (3x7), both per unit (θ̇_f, q̇)⁻: the KKT system of `impact_map` with
+    q̇_f⁻ = T₇ (θ̇_f, q̇) (`Biped.toe_velocity_map`), the old stance toe released."""
+    model, data = biped.model, biped.data
+    q_f = biped.toe_configuration(side, theta, q)
+    T7 = biped.toe_velocity_map(side, q_f)
+    J2 = biped.sole_jacobian(other_side(side), q_f)
+    Mf = pin.crba(model, data, q_f)
+    Mf = np.triu(Mf) + np.triu(Mf, 1).T
+    nv = model.nv
+    K = np.block([[Mf, -J2.T], [J2, np.zeros((3, 3))]])
+    sol = np.linalg.solve(K, np.vstack((Mf @ T7, np.zeros((3, N_JOINTS + 1)))))
+    return sol[:nv][biped.joint_indices(other_side(side))], sol[nv:]
+
+
+def _subinterval(grid: SpectralGrid, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """The nodes and cumulative integration matrix of `grid` mapped onto [a, b]."""
+    return a + (b - a) * grid.s, (b - a) * grid.cumulative
+
+
+@dataclass(frozen=True)
+class RotationReturnMap:
+    """The two-phase return map of a rotation gait: w(s_r) = Φ₁ (w(0) + I₁), w(1) = Φ₂ (w(s_r) + I₂)
+    (flat phase with the ZMP row, l_d to the toe; rotation phase with the pivot row), the impact on
+    the toe with factor δ (eq. 32 on the post-impact joint velocities), so w⁻_{k+1} = λ w⁻_k + Ψ with
+    λ = δ² Φ₁ Φ₂ and Ψ = Φ₂ (Φ₁ I₁ + I₂); `w_star` = Ψ / (1 - λ) (nan for λ >= 1)."""
+
+    Phi1: float
+    I1: float
+    Phi2: float
+    I2: float
+    delta: float
+    eigenvalue: float
+    Psi: float
+    w_star: float
+
+    def w_end(self, w0: float) -> float:
+        """w(1) of a step started at w(0) = w0."""
+        return self.Phi2 * (self.Phi1 * (w0 + self.I1) + self.I2)
+
+
+def rotation_return_map(biped: Biped, gait: Gait, side: str = "left", nodes: int = DEFAULT_NODES
+                        ) -> RotationReturnMap:
+    """`RotationReturnMap` of a rotation gait, each phase on its own Chebyshev-Lobatto nodes."""
+    rotation = gait.foot_rotation
+    if rotation is None:
+        raise GaitError("the gait has no foot-rotation phase", path=gait.source, key="foot_rotation")
+    grid = spectral_grid(nodes)
+    s1, C1 = _subinterval(grid, 0.0, rotation.start)
+    flat = path_dynamics(biped, gait, side, s1)
+    s2, C2 = _subinterval(grid, rotation.start, 1.0)
+    rot = rotation_dynamics(biped, gait, side, s2)
+    phases = []
+    for C, alpha, beta in ((C1, flat.alpha, flat.beta), (C2, rot.alpha, rot.beta)):
+        A = C @ (2.0 * alpha)
+        with np.errstate(over="ignore", invalid="ignore"):
+            phases.append((float(np.exp(A[-1])), float((C @ (2.0 * beta * np.exp(-A)))[-1])))
+    (Phi1, I1), (Phi2, I2) = phases
+    qd1, dqd1, _ = gait.path(1.0)
+    th1, dth1, _ = (float(v) for v in rotation.pitch(1.0))
+    Delta, _ = toe_impact_map(biped, side, th1, qd1)
+    dq_start = gait.path(0.0)[1]
+    delta = float(dq_start @ (Delta @ np.r_[dth1, dqd1]) / (dq_start @ dq_start))
+    lam = delta ** 2 * Phi1 * Phi2
+    Psi = Phi2 * (Phi1 * I1 + I2)
+    return RotationReturnMap(Phi1=Phi1, I1=I1, Phi2=Phi2, I2=I2, delta=delta, eigenvalue=lam, Psi=Psi,
+                             w_star=Psi / (1.0 - lam) if lam < 1.0 else math.nan)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -738,6 +738,26 @@ class Biped:
         pin.computeJointJacobians(self.model, self.data, q_f)
         return pin.getFrameJacobian(self.model, self.data, self._sole_id[side], _LWA)[PLANAR_ROWS, :]
 
+    def toe_configuration(self, side: str, theta: float, q: np.ndarray, stance_x: float = 0.0) -> np.ndarray:
+        """Floating configuration with the `side` sole pitched by θ [rad] (heel up) about its toe edge,
+        which rests at (stance_x + toe_x, 0): the flat configuration turned about that edge."""
+        q_f = self.configuration(side, q, stance_x).copy()
+        toe = stance_x + self.description.toe_x
+        px, pz = q_f[0] - toe, q_f[1]
+        c, s = math.cos(theta), math.sin(theta)  # R_y(θ)(x, z) = (c x + s z, -s x + c z)
+        q_f[0], q_f[1], q_f[2] = toe + c * px + s * pz, -s * px + c * pz, q_f[2] + theta
+        return q_f
+
+    def toe_velocity_map(self, side: str, q_f: np.ndarray, stance_x: float = 0.0) -> np.ndarray:
+        """T₇ (9x7) with q̇_f = T₇ (θ̇_f, q̇) for the `side` foot pivoting about its toe edge at
+        (stance_x + toe_x, 0): the base turns about the edge with θ̇_f (v = ω × r), the joints move it as
+        with the sole held (`velocity_map`)."""
+        T = np.zeros((self.model.nv, N_JOINTS + 1))
+        rx, rz = q_f[0] - (stance_x + self.description.toe_x), q_f[1]
+        T[:3, 0] = (rz, -rx, 1.0)  # (ω × r)_x = ω r_z, (ω × r)_z = -ω r_x
+        T[:, 1:] = self.velocity_map(side, q_f)
+        return T
+
     def velocity_map(self, side: str, q_f: np.ndarray) -> np.ndarray:
         """T (9x6) with q̇_f = T q̇ for the `side` sole held still: base rows -J_b⁻¹ J_q."""
         J = self.sole_jacobian(side, q_f)
