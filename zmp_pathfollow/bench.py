@@ -215,6 +215,8 @@ class BenchResult:
             "pinocchio_floor_us_per_step_sampled": self.floor.python_sampled,
             "pinocchio_floor_native_us_per_step": self.floor.continuous,
             "pinocchio_floor_native_us_per_step_sampled": self.floor.sampled,
+            "floor_ratio_continuous": self.continuous.us_per_step / self.floor.continuous,
+            "floor_ratio_sampled": self.sampled.us_per_step / self.floor.sampled,
             "mujoco_us_per_step": self.mujoco_rk4.us_per_step,
             "mujoco_ratio": self.mujoco_ratio,
             "mujoco_euler_us_per_step": self.mujoco_euler.us_per_step,
