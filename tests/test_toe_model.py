@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from helpers_native import needs_native
 
 from zmp_pathfollow import Biped, Controller
 from zmp_pathfollow.errors import ControlError
@@ -142,3 +143,23 @@ def test_the_rotation_law_moves_the_plant_as_commanded_with_the_pivot_free_of_mo
         np.testing.assert_allclose(out.error, np.concatenate(([th], qd)) - np.concatenate(([theta], q)), atol=1e-15)
     with pytest.raises(ControlError, match="no foot-rotation phase"):
         Controller(biped, gait).compute_rotation(side, 0.0, q, 0.0, dq, 0.9, 1.0)
+
+
+@needs_native
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_the_native_rotation_law_equals_the_reference_one(biped, gait, rng, side):
+    """The extension's `RotationLaw` on its copy of the toe model against `Controller.compute_rotation`:
+    τ and s̈ at random states of both phases' sides of s_r, to round-off."""
+    from zmp_pathfollow import native
+    from zmp_pathfollow.model import StanceModel
+    rotating = dataclasses.replace(gait, foot_rotation=FootRotation(0.8, (1.5, 0.4)), zmp_end=biped.description.toe_x)
+    law = Controller(biped, rotating)
+    p = law.params
+    fast = native.rotation_law(biped.toe_model(side).model, rotating, p.nu, p.epsilon, p.singular_tol)
+    for s in (0.8, 0.85, 0.97):
+        theta, q, dtheta, dq, _ = _state(gait, rng)
+        ds = rng.uniform(0.8, 2.0)
+        ref = law.compute_rotation(side, theta, q, dtheta, dq, s, ds)
+        tau_y, sddot = fast.command(native.rotation_state(theta, q, dtheta, dq, s, ds))
+        assert sddot == pytest.approx(ref.sddot, rel=1e-12, abs=1e-12)
+        np.testing.assert_allclose(StanceModel.from_native(tau_y), ref.tau, rtol=0, atol=1e-9)

@@ -223,6 +223,91 @@ struct Law {
   }
 };
 
+// The rotation phase's law of one stance side (`Controller.compute_rotation`) on the model rooted at the
+// toe edge (`model.ToeModel`): the state is the native layout with the root's pitch slot (index 2) the
+// foot's pitch theta and its rate at index 11; the path is (theta_d, y_d), theta_d a polynomial in
+// sigma = s - s_r (zero before s_r), and the pivot row m0 = M_f[2, 2:] takes the ZMP row's place:
+//   sddot = -(m0.v + h_f[2]) / (m0.Q_d'),   tau_y = M_f[3:, 2:] (Q_d' sddot + v) + h_f[3:].
+struct RotationLaw {
+  Model model;
+  Data data;
+  Eigen::MatrixXd stack;  // 18 x (d+1): y_d, y_d', y_d'' (as `Law`)
+  Eigen::VectorXd pitch;  // theta_d's coefficients in sigma, highest first, down to the constant
+  double s_r, nu, epsilon, singular_tol;
+  double last_den = 0.0, last_scale = 0.0, last_s = 0.0;
+  Eigen::VectorXd q9, v9;
+
+  RotationLaw(const Model & m, const Eigen::MatrixXd & stack_, const Eigen::VectorXd & pitch_, double s_r_,
+              double nu_, double epsilon_, double singular_tol_)
+      : model(m), data(m), stack(stack_), pitch(pitch_), s_r(s_r_), nu(nu_), epsilon(epsilon_),
+        singular_tol(singular_tol_), q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)) {
+    if (model.nq != 9 || model.nv != 9) throw ModelError("the toe model must have nq = nv = 9");
+    if (stack.rows() != 18 || stack.cols() < 1) throw ModelError("the path stack must be 18 x (degree + 1)");
+    if (pitch.size() < 3) throw ModelError("the pitch polynomial needs its sigma^1 and sigma^0 terms");
+  }
+
+  double M(int i, int j) const { return i <= j ? data.M(i, j) : data.M(j, i); }
+
+  double command(const double * x, double * tau) {
+    const double s = x[S_IDX], ds = x[DS_IDX];
+    last_s = s;
+    double p[18];
+    const int ncol = static_cast<int>(stack.cols());
+    for (int r = 0; r < 18; ++r) {
+      double acc = 0.0;
+      for (int c = 0; c < ncol; ++c) acc = acc * s + stack(r, c);
+      p[r] = acc;
+    }
+    // theta_d and its two derivatives by Horner on sigma (zero in the flat phase)
+    double th = 0.0, dth = 0.0, ddth = 0.0;
+    const double sigma = s - s_r;
+    if (sigma >= 0.0) {
+      for (int c = 0; c < pitch.size(); ++c) {
+        ddth = ddth * sigma + 2.0 * dth;
+        dth = dth * sigma + th;
+        th = th * sigma + pitch[c];
+      }
+    }
+    const double Qd[7] = {th, p[0], p[1], p[2], p[3], p[4], p[5]};
+    const double dQd[7] = {dth, p[6], p[7], p[8], p[9], p[10], p[11]};
+    const double ddQd[7] = {ddth, p[12], p[13], p[14], p[15], p[16], p[17]};
+    const double Q[7] = {x[2], x[Y0], x[Y0 + 1], x[Y0 + 2], x[Y0 + 3], x[Y0 + 4], x[Y0 + 5]};
+    const double dQ[7] = {x[11], x[DY0], x[DY0 + 1], x[DY0 + 2], x[DY0 + 3], x[DY0 + 4], x[DY0 + 5]};
+    for (int i = 0; i < 7; ++i) {
+      q9[2 + i] = Q[i];
+      v9[2 + i] = dQ[i];
+    }
+    zmp_stepper::crba(model, data, q9);
+    zmp_stepper::nonlinear_effects(model, data, q9, v9);
+    const Eigen::VectorXd & hf = data.nle;
+    const double e2 = 2.0 - nu, inv_eps2 = 1.0 / (epsilon * epsilon);
+    double v[7], den = 0.0, num = hf[2], aa = 0.0, tt = 0.0;
+    for (int j = 0; j < 7; ++j) {
+      const double e = Qd[j] - Q[j];
+      const double de = dQd[j] * ds - dQ[j];
+      const double yv = epsilon * de, ay = std::fabs(yv), sy = sign(yv);
+      const double phi = e + sy * std::pow(ay, e2) / e2;
+      const double psi = (sy * std::pow(ay, nu) + sign(phi) * std::pow(std::fabs(phi), nu / e2)) * inv_eps2;
+      v[j] = ddQd[j] * (ds * ds) + psi;
+      const double a = M(2, 2 + j);
+      den += a * dQd[j];
+      num += a * v[j];
+      aa += a * a;
+      tt += dQd[j] * dQd[j];
+    }
+    last_den = den;
+    last_scale = std::sqrt(aa * tt);
+    if (!(std::fabs(den) > singular_tol * last_scale)) throw Singular("eq. 28 denominator (pivot row) vanishes");
+    const double sddot = -num / den;
+    for (int i = 0; i < NJ; ++i) {
+      double acc = hf[3 + i];
+      for (int j = 0; j < 7; ++j) acc += M(3 + i, 2 + j) * (dQd[j] * sddot + v[j]);
+      tau[i] = acc;
+    }
+    return sddot;
+  }
+};
+
 // The plant of one stance side: its re-rooted floating model (ground wrench, swing sole, the torso
 // CoM's Jacobian) and the welded one (ABA with the stance foot fixed).
 struct Plant {
@@ -662,6 +747,22 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readonly("last_den", &Law::last_den)
       .def_readonly("last_scale", &Law::last_scale)
       .def_readonly("last_s", &Law::last_s);
+
+  py::class_<RotationLaw, std::shared_ptr<RotationLaw>>(
+      m, "RotationLaw", "The rotation phase's law for one stance side (`Controller.compute_rotation`).")
+      .def(py::init<const Model &, const Eigen::MatrixXd &, const Eigen::VectorXd &, double, double, double,
+                    double>(),
+           py::arg("model"), py::arg("stack"), py::arg("pitch"), py::arg("s_r"), py::arg("nu"), py::arg("epsilon"),
+           py::arg("singular_tol"))
+      .def("command", [](RotationLaw & law, const Arr & x) {
+            if (x.ndim() != 1 || x.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
+            Arr tau(NJ);
+            const double sddot = law.command(x.data(), tau.mutable_data());
+            return py::make_tuple(tau, sddot);
+          }, py::arg("x"), "(tau_y, sddot) at the native state x (the foot's pitch at x[2], its rate at x[11]).")
+      .def_readonly("last_den", &RotationLaw::last_den)
+      .def_readonly("last_scale", &RotationLaw::last_scale)
+      .def_readonly("last_s", &RotationLaw::last_s);
 
   sample_type = PyStructSequence_NewType(&sample_desc);
   step_type = PyStructSequence_NewType(&step_desc);

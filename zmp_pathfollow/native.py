@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from .description import SIDES
-from .errors import DependencyError, ModelError
+from .errors import DependencyError, GaitError, ModelError
 from .gait import Gait
 from .model import Biped, StanceModel
 
@@ -157,6 +157,27 @@ def law(model: pin.Model, gait: Gait, nu: float, epsilon: float, singular_tol: f
     require()
     return _stepper.Law(native_model(model), path_stack(gait), gait.zmp_start, gait.zmp_slope, nu, epsilon,
                         singular_tol, clock)
+
+
+def rotation_law(model: pin.Model, gait: Gait, nu: float, epsilon: float, singular_tol: float
+                 ) -> "_stepper.RotationLaw":
+    """The extension's rotation-phase law (`Controller.compute_rotation`) on its copy of a `ToeModel`'s
+    floating `model`, for a gait with `foot_rotation`."""
+    require()
+    rotation = gait.foot_rotation
+    if rotation is None:
+        raise GaitError("the gait has no foot-rotation phase", path=gait.source, key="foot_rotation")
+    pitch = np.array(rotation.coefficients + (0.0, 0.0))  # the sigma^1 and sigma^0 terms are zero
+    return _stepper.RotationLaw(native_model(model), path_stack(gait), pitch, rotation.start, nu, epsilon,
+                                singular_tol)
+
+
+def rotation_state(theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
+    """The native state of the rotation phase: `native_state` with the foot's pitch and rate in the
+    root's pitch slots (2 and 11)."""
+    x = native_state(q, dq, s, ds)
+    x[2], x[11] = theta, dtheta
+    return x
 
 
 def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[pin.Model],
