@@ -387,8 +387,8 @@ class Tangent:
     __array_priority__ = 1000.0  # ndarray (op) Tangent defers to Tangent's reflected operators
 
     def __init__(self, value, jac=None):
-        self.value = np.asarray(value, dtype=float)
-        self.jac = None if jac is None else np.asarray(jac, dtype=float)
+        self.value = value if type(value) is np.ndarray else np.asarray(value, dtype=float)
+        self.jac = jac if jac is None or type(jac) is np.ndarray else np.asarray(jac, dtype=float)
 
     @staticmethod
     def lift(x) -> "Tangent":
@@ -411,7 +411,10 @@ class Tangent:
         return Tangent(-self.value, None if self.jac is None else -self.jac)
 
     def __add__(self, other) -> "Tangent":
-        o = Tangent.lift(other)
+        if not isinstance(other, Tangent):
+            v = self.value + other
+            return Tangent(v, None if self.jac is None else _sum_jac(np.shape(v), self.jac, None))
+        o = other
         v = self.value + o.value
         return Tangent(v, _sum_jac(v.shape, self.jac, o.jac))
 
@@ -424,7 +427,13 @@ class Tangent:
         return Tangent.lift(other) + (-self)
 
     def __mul__(self, other) -> "Tangent":
-        o = Tangent.lift(other)
+        if not isinstance(other, Tangent):  # a constant: one product each
+            v = self.value * other
+            if self.jac is None:
+                return Tangent(v)
+            jac = self.jac * np.asarray(other, dtype=float)[..., None]
+            return Tangent(v, _sum_jac(v.shape, jac, None))
+        o = other
         v = self.value * o.value
         a = None if self.jac is None else self.jac * o.value[..., None]
         b = None if o.jac is None else self.value[..., None] * o.jac
@@ -491,13 +500,18 @@ class Tangent:
 
 
 def _sum_jac(shape: tuple[int, ...], a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
-    if a is None and b is None:
-        return None
+    """a + b broadcast to the value's `shape` + (n,) (either may be None: a constant's). Jacobians are
+    never written in place, so an operand of the right shape is passed on as it is."""
     if a is None:
         a, b = b, None
-    n = a.shape[-1]
-    out = np.broadcast_to(a, shape + (n,))
-    return out.copy() if b is None else out + b
+        if a is None:
+            return None
+    if b is not None:
+        out = a + b
+    else:
+        out = a
+    full = shape + (a.shape[-1],)
+    return out if out.shape == full else np.broadcast_to(out, full).copy()
 
 
 def concatenate(parts) -> Tangent:

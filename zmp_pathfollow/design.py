@@ -1,47 +1,62 @@
-"""Gait design: polynomial joint paths and a ZMP path of minimal torque effort per metre walked.
+"""Gait design: polynomial joint paths and a ZMP path, optimised for torque effort, basin or speed range
+(docs/design.md; docs/method.md, "Gait design").
 
-Cost (issue 4): J = (1/L) ∫ τᵀτ dt over one step on the analytic periodic orbit, dt = ds / ṡ, i.e.
-J = (1/L) ∫₀¹ τ(s)ᵀτ(s) / √w(s) ds with τ = tau_w w + tau_0 from `analysis.path_dynamics`.
+Cost (objective `torque`): J = (1/L) ∫ τᵀτ dt over one step on the analytic periodic orbit, dt = ds / ṡ,
+i.e. J = (1/L) ∫₀¹ τ(s)ᵀτ(s) / √w(s) ds with τ = τ_w w + τ_0 on the path (`analysis.path_dynamics`).
+Objective `basin`: the smallest ṡ⁺² that completes a step on the path (`ReturnMap.slowest_start`),
+relative to the orbit's ṡ⁺² = δ² w*, as small as possible. Objective `speed-range`: the widest span
+v_fast - v_slow of orbit speeds that one joint path walks through two linear ZMP paths (and their
+mean, the gait's own), every condition holding on all three orbits. Each takes a torque budget J <= B.
 
-Parametrisation (docs/method.md, "Gait design"): each joint's polynomial of degree d >= 3 is fixed by its
-posture at s = 1, its posture at d - 3 interior points s_j = j / (d - 2), its velocity at s = 1 and
-the two conditions at s = 0 that make the path impact-compatible by construction:
-q_d(0) = swap(q_d(1)) and q_d'(0) = κ Δ(q_d(1)) q_d'(1), κ > 0 (Δ the impact map, so δ = 1/κ).
-The swing leg at s = 1 follows from the stance leg by inverse kinematics, so the swing sole lands
-flat at the step length exactly. The ZMP end points are free within the sole margins; in speed
-mode the step length is free too.
+Parametrisation: each joint's polynomial of degree d >= 3 is fixed by its posture at s = 1, its
+posture at d - 3 interior points s_j = j / (d - 2), its velocity at s = 1 and the two conditions at
+s = 0 that make the path impact-compatible by construction: q_d(0) = swap(q_d(1)) and
+q_d'(0) = κ Δ(q_d(1)) q_d'(1), κ > 0 (Δ the impact map, so δ = 1/κ). The swing leg at s = 1 follows
+from the stance leg by inverse kinematics on the URDF's own chain (`derivatives.PlanarChain`: hip,
+knee and ankle offsets of any kind), so the swing sole lands flat at the step length exactly.
 
-Solver: SLSQP (scipy) with forward-difference gradients of one cached evaluation of cost and
-constraints. Dynamic constraints (ground reaction, friction, torques, ṡ²) are evaluated on
-Chebyshev nodes, kinematic ones (clearance, knees, torso, joint ranges) in closed form on a uniform
-grid. The result is checked on a fine uniform grid (`analysis.analyse`); a violation there triggers
-a warm re-solve on denser grids. SLSQP has no trust region: when it stalls it restarts from its
-best iterate, and a request that constrains the ZMP path starts from the ZMP-free optimum.
-
-`design_gait(biped, settings)` runs these as named steps: the request check (`check_design_request`),
-the start point (`start_point`), one SLSQP solve (`_slsqp`), the restarts (`_solve_with_restarts`),
-the fine check and the refinement rounds (`_design_stage`), and the continuation from the ZMP-free
-solution to the constrained one (`_continuation`). Every number of the request lives in one
-`DesignSettings`.
+Solver: SLSQP (scipy) with exact gradients of the cost and of every constraint (`derivatives`:
+Pinocchio's RNEA derivatives through the path dynamics, the impact map's KKT system and the planar
+chain, then the chain rule through the spectral return map), from `starts` deterministic starts drawn
+from `seed` (perturbed inverse-kinematics gaits), run across `workers` processes. The best feasible
+end point is polished: re-solved to a tight tolerance, checked on a fine grid (`analysis.analyse`),
+and re-solved on denser grids while a constraint fails between the nodes.
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
+import multiprocessing
 import numbers
+import os
 import time
-from dataclasses import dataclass, field, replace
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 import numpy as np
-import pinocchio as pin
+from numpy.polynomial import chebyshev as cheb
 from scipy.optimize import OptimizeResult, minimize
 
 from . import analysis
-from .analysis import OrbitAnalysis, ReturnMap
-from .description import SIDES, other_side
+from .analysis import OrbitAnalysis
+from .derivatives import (
+    SWAP,
+    ImpactTerms,
+    PlanarChain,
+    Tangent,
+    concatenate,
+    impact_terms,
+    matvec,
+    path_primitives,
+    path_terms,
+    stack,
+)
+from .description import SIDES, RobotDescription
 from .errors import DesignError, DesignFailure
 from .gait import Gait
-from .model import Biped, heel_toe_heights, swap_roles
+from .model import Biped, swap_roles
 
 # -- default bounds (units in the names) -------------------------------------------------------------
 #: Joint torque bound of the design [N·m] (the URDF allows 400; a gait should not need it).
@@ -72,6 +87,10 @@ LANDING_SPEED_MAX_MPS = 0.6
 LANDING_DESCENT_MIN_MPS = 0.02
 #: Heel and toe of the old stance sole move up after the impact at least this fast [m/s].
 LIFTOFF_SPEED_MIN_MPS = 0.002
+#: The landing posture's triangle (`LandingPosture`): the stance hip at least this far from the line
+#: between the hip offset point and the landing ankle [m] (far from the legs' reach; it keeps the
+#: inverse kinematics regular).
+LANDING_HEIGHT_MIN_M = 0.1
 #: Bounds of κ = 1/δ [-] and of the end velocities q_d'(1) [rad per unit s].
 KAPPA_BOUNDS = (0.25, 4.0)
 VELOCITY_BOUND = 12.0
@@ -79,11 +98,9 @@ VELOCITY_BOUND = 12.0
 SPEED_MAX_MPS = 1.5
 #: Step length bounds (requests, and the free step length in speed mode) [m].
 STEP_LENGTH_BOUNDS_M = (0.08, 0.8)
-#: Cost scale for the optimiser [N²·m²·s / m]; the refinement rounds (denser nodes, warm start) use
-#: REFINE_COST_SCALE, so that SLSQP's first steps (identity Hessian) restore feasibility and stay close.
+#: Cost unit of the torque objective ln(J / COST_SCALE) [N²·m²·s / m].
 COST_SCALE = 1e4
-REFINE_COST_SCALE = 1e6
-#: Largest scaled constraint violation counted as feasible by the optimiser's restarts [-].
+#: Largest scaled constraint violation counted as feasible [-].
 FEASIBILITY_TOL = 1e-6
 #: A constraint whose margin is below this fraction of its scale is reported active.
 ACTIVE_TOL = 1e-4
@@ -91,25 +108,79 @@ ACTIVE_TOL = 1e-4
 #: `analysis.DEFAULT_NODES` nodes and on a fine uniform grid.
 DEFAULT_NODES = 17
 DEFAULT_FINE_SAMPLES = 801
-#: Uniform samples of the kinematic constraints during optimisation (added to the Chebyshev nodes).
-KINEMATIC_SAMPLES = 201
+#: Uniform samples of the swing foot's clearance during optimisation (added to the Chebyshev nodes);
+#: joint ranges, knees and torso are bounded at their exact extrema (`path_extrema`).
+KINEMATIC_SAMPLES = 61
+#: Uniform samples (with the ends) of the orbit's constraints between the Chebyshev nodes: w, the
+#: ground reaction and the torques there come from the nodes' spectral interpolants.
+DYNAMIC_SAMPLES = 41
+#: Uniform samples of I(s) in the basin objective's bound (interpolated from the nodes).
+BASIN_SAMPLES = 101
 #: Each refinement round adds this many Chebyshev nodes [-] (and doubles the kinematic intervals).
 REFINE_NODES_ADDED = 8
-#: Optimiser budget by default: SLSQP iterations per solve [-], its ftol [-], warm re-solves on denser
-#: grids [-] and restarts of a stalled solve from its best iterate [-].
+#: Optimiser budget by default: SLSQP iterations per solve [-], its ftol for the starts [-] and for the
+#: polish of the best start [-], warm re-solves on denser grids [-], restarts of a stalled solve from
+#: its best iterate [-].
 MAX_ITERATIONS = 200
-TOLERANCE = 1e-9
+TOLERANCE = 1e-7
+POLISH_TOLERANCE = 1e-10
 REFINEMENTS = 2
-RESTARTS = 3
+RESTARTS = 1
+#: The Newton polish of the best start (`kkt_polish`): at most this many steps [-], stopping when a
+#: step is below KKT_STEP_TOL [-]; constraints with SLSQP multipliers above KKT_MULTIPLIER_TOL [-]
+#: count as active, rows of the active set below KKT_RANK_TOL x the largest pivot as dependent [-];
+#: the Lagrangian's Hessian by forward differences of step KKT_HESSIAN_STEP [-].
+KKT_STEPS = 6
+KKT_STEP_TOL = 1e-11
+KKT_MULTIPLIER_TOL = 1e-10
+KKT_RANK_TOL = 1e-9
+KKT_HESSIAN_STEP = 1e-6
+#: The polish starts from an SLSQP end point at most this infeasible (scaled) [-].
+KKT_START_VIOLATION = 1e-4
+#: A solve stops after this many evaluations per allowed iteration [-] (a converging start needs 1.3).
+EVALUATIONS_PER_ITERATION = 1.5
+#: A start is abandoned when, from its ABANDON_AFTER-th iteration on, an iterate's scaled violation
+#: exceeds ABANDON_VIOLATION [-] (measured: converging starts stay below 50 from their 10th iteration,
+#: the ones that never return pass 1e20).
+ABANDON_AFTER = 10
+ABANDON_VIOLATION = 1e6
+#: Starts of the multi-start search by default [-] and the seed that draws them [-].
+STARTS = 8
+SEED = 0
 #: Start of the inverse-kinematics guess: ZMP end points [m] (the end at least the requested travel)
 #: and, in speed mode, a step of this duration [s] with its length clipped to GUESS_LENGTH_M [m].
 GUESS_ZMP_M = (0.0, 0.04)
 GUESS_DURATION_S = 0.8
 GUESS_LENGTH_M = (0.2, 0.5)
-
-
+#: The inverse-kinematics guess (`cartesian_posture`): hip height as a fraction of the leg's reach
+#: over half a step [-] and the swing ankle's rise at mid-step [m]; the starts of the multi-start
+#: search draw them (and the torso lean [rad], a shift of the hip [m]) uniformly from these ranges.
+GUESS_HIP_HEIGHT = 0.97
+GUESS_LIFT_M = 0.06
+START_HIP_HEIGHT = (0.90, 0.99)
+START_LIFT_M = (0.03, 0.10)
+START_LEAN_RAD = (-0.05, 0.12)
+START_HIP_SHIFT_M = (-0.05, 0.05)
+#: The starts' ZMP path: l_d(0) drawn from heel + margin up to this [m] (a ZMP far ahead of the ankle
+#: at the start of the step throws the robot back), l_d(1) the requested travel ahead plus a draw from
+#: this range [m].
+START_ZMP_START_MAX_M = 0.02
+START_ZMP_EXTRA_TRAVEL_M = (0.0, 0.06)
+#: The ZMP paths a start's joint path is screened with (`_start_zmp`): this many start points over the
+#: sole [-], each with these travels beyond the requested one [m].
+START_ZMP_STARTS = 11
+START_ZMP_TRAVELS = (0.0, 0.02, 0.04)
+#: The speed-range search's start: the grid of ZMP end points screened on the torque-optimal joint
+#: path (`_speed_range_start`) [m].
+START_RANGE_SPACING_M = 0.01
+#: Standard deviations of the noise the starts add to the guess's interior postures [rad] and end
+#: velocities [rad per unit s].
+START_POSTURE_NOISE_RAD = 0.02
+START_VELOCITY_NOISE = 0.05
 #: Highest polynomial degree of q_d the designer accepts.
 DEGREE_MAX = 8
+#: Design criteria (`DesignSettings.objective`).
+OBJECTIVES = ("torque", "basin", "speed-range")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,14 +188,16 @@ class DesignSettings:
     """One design request: what to design, the bounds the gait must meet and the optimiser's budget.
 
     Request: exactly one of `step_length` [m] and `speed` [m/s] (`check_request`; a settings object
-    without either still serves `constraint_report`), the degree of q_d, the stance `side` and the
-    gait file's `description`. Bounds (defaults: the module constants of the same meaning, units
-    there): `zmp_start`, `zmp_end` fix l_d(0), l_d(1) [m] when given, `zmp_travel_min` asks
-    l_d(1) - l_d(0) >= it [m]. Optimiser: `nodes` Chebyshev nodes of the cost and dynamic
-    constraints, `max_iterations` SLSQP iterations per solve and its ftol `tolerance`, `fine_samples`
-    uniform samples of the final check, up to `refinements` warm re-solves on denser grids, up to
-    `restarts` restarts of a stalled solve from its best iterate; `continuation`: a ZMP-constrained
-    request is solved from the ZMP-free optimum (`design_gait`).
+    without either still serves `constraint_report`), the degree of q_d, the stance `side`, the
+    `objective` (`OBJECTIVES`) with an optional `torque_budget` J <= it [N²·m²·s/m], and the gait
+    file's `description`. Bounds (defaults: the module constants of the same meaning, units there):
+    `zmp_start`, `zmp_end` fix l_d(0), l_d(1) [m] when given, `zmp_travel_min` asks
+    l_d(1) - l_d(0) >= it [m]. Optimiser: `starts` starts drawn from `seed`, run on `workers`
+    processes; `nodes` Chebyshev nodes of the cost and dynamic constraints, `max_iterations` SLSQP
+    iterations per solve, its ftol `tolerance` (starts) and `polish_tolerance` (the best start),
+    `fine_samples` uniform samples of the final check, up to `refinements` warm re-solves on denser
+    grids, up to `restarts` restarts of a stalled solve from its best iterate; `continuation`: each
+    start of a ZMP-constrained request is solved first with the ZMP free.
     """
 
     step_length: float | None = None
@@ -132,6 +205,8 @@ class DesignSettings:
     degree: int = 4
     side: str = "left"
     description: str = ""
+    objective: str = "torque"
+    torque_budget: float | None = None
     torque_limit: float = TORQUE_LIMIT_NM
     mu: float = MU
     friction_use: float = FRICTION_USE
@@ -149,21 +224,25 @@ class DesignSettings:
     joint_range: tuple[tuple[float, float], ...] = JOINT_RANGE_RAD
     zmp_start: float | None = None
     zmp_end: float | None = None
+    seed: int = SEED
+    starts: int = STARTS
+    workers: int = 1
     nodes: int = DEFAULT_NODES
     max_iterations: int = MAX_ITERATIONS
     tolerance: float = TOLERANCE
+    polish_tolerance: float = POLISH_TOLERANCE
     fine_samples: int = DEFAULT_FINE_SAMPLES
     refinements: int = REFINEMENTS
     restarts: int = RESTARTS
-    continuation: bool = True
+    continuation: bool = False
 
     def __post_init__(self) -> None:
         """Refuse a bound or a budget the designer cannot use (`DesignError` names the setting)."""
         positive = ("torque_limit", "mu", "friction_use", "torso_pitch_max", "w_min", "eigenvalue_max",
-                    "landing_speed_max", "tolerance")
+                    "landing_speed_max", "tolerance", "polish_tolerance")
         non_negative = ("normal_force_min", "zmp_margin", "clearance", "landing_descent_min",
                         "liftoff_speed_min", "zmp_travel_min")
-        for name in positive + non_negative + ("knee_min", "zmp_start", "zmp_end"):
+        for name in positive + non_negative + ("knee_min", "zmp_start", "zmp_end", "torque_budget"):
             value = getattr(self, name)
             if value is not None and not math.isfinite(value):
                 raise DesignError(f"{name} = {value} is not a finite number", setting=name, value=value)
@@ -175,17 +254,27 @@ class DesignSettings:
             if getattr(self, name) < 0.0:
                 raise DesignError(f"{name} = {getattr(self, name)} must be >= 0", setting=name,
                                   value=getattr(self, name))
+        if self.torque_budget is not None and not self.torque_budget > 0.0:
+            raise DesignError(f"torque_budget = {self.torque_budget} must be positive", setting="torque_budget",
+                              value=self.torque_budget)
         if not (self.friction_use <= 1.0 and self.eigenvalue_max < 1.0):
             raise DesignError(f"friction_use = {self.friction_use} must be <= 1 and eigenvalue_max = "
                               f"{self.eigenvalue_max} < 1", setting="friction_use/eigenvalue_max")
         # nodes: a spectral grid needs 3; fine_samples: the fine check needs one inside the step
         for name, least in (("nodes", 3), ("max_iterations", 1), ("fine_samples", 3), ("refinements", 0),
-                            ("restarts", 0)):
+                            ("restarts", 0), ("starts", 1), ("workers", 1), ("seed", 0)):
             value = getattr(self, name)
-            if not (isinstance(value, numbers.Integral) and value >= least):
+            if isinstance(value, bool) or not (isinstance(value, numbers.Integral) and value >= least):
                 raise DesignError(f"{name} = {value} must be an integer >= {least}", setting=name, value=value)
         if self.side not in SIDES:
             raise DesignError(f"side = {self.side!r} must be one of {SIDES}", setting="side", value=self.side)
+        if self.objective not in OBJECTIVES:
+            raise DesignError(f"objective = {self.objective!r} must be one of {', '.join(OBJECTIVES)}",
+                              setting="objective", value=self.objective)
+        if self.objective == "speed-range" and (self.zmp_start is not None or self.zmp_end is not None):
+            raise DesignError("the speed-range objective chooses both ZMP paths: it takes a ZMP travel, not "
+                              "fixed ZMP end points", setting="zmp_start" if self.zmp_start is not None
+                              else "zmp_end", value=self.zmp_start if self.zmp_start is not None else self.zmp_end)
 
     @property
     def zmp_constrained(self) -> bool:
@@ -195,6 +284,12 @@ class DesignSettings:
     def zmp_free(self) -> "DesignSettings":
         """The same request with the ZMP path free (the first stage of the continuation)."""
         return replace(self, zmp_travel_min=0.0, zmp_start=None, zmp_end=None)
+
+    def request(self) -> dict:
+        """Every setting as plain JSON values (the report's `request`)."""
+        out = asdict(self)
+        out["joint_range"] = [list(r) for r in self.joint_range]
+        return out
 
 
 @dataclass(frozen=True)
@@ -225,19 +320,62 @@ class ConstraintReport:
 
 @dataclass(frozen=True)
 class DesignProgress:
-    """One optimiser iteration, as handed to the progress callback."""
+    """One step of the search, as handed to the progress callback: a finished start (`start` its index)
+    or an iteration of the polish (`start` None); `iteration` counts SLSQP iterations so far."""
 
     iteration: int
     cost: float
     max_violation: float
     elapsed: float
+    start: int | None = None
+    feasible: bool = False
+
+
+@dataclass(frozen=True)
+class StartOutcome:
+    """Where one start of the multi-start search ended: its decision vector and scaled objective, the
+    largest scaled violation on the optimiser's grid, and the optimiser's counts and message."""
+
+    index: int
+    x: np.ndarray = field(repr=False)
+    objective: float
+    cost: float
+    violation: float
+    iterations: int
+    evaluations: int
+    wall_time: float
+    success: bool
+    message: str
+
+    @property
+    def feasible(self) -> bool:
+        """Every constraint holds on the optimiser's grid to FEASIBILITY_TOL."""
+        return self.violation <= FEASIBILITY_TOL
+
+
+@dataclass(frozen=True)
+class OrbitSummary:
+    """One orbit of a designed joint path (speed-range designs have three): its ZMP path [m], speed
+    [m/s], period [s], eigenvalue [-], cost [N²·m²·s/m] and whether `analyse` admits it."""
+
+    name: str
+    zmp_start: float
+    zmp_end: float
+    speed: float
+    period: float
+    eigenvalue: float
+    cost: float
+    admissible: bool
 
 
 @dataclass(frozen=True)
 class DesignResult:
     """A designed gait and how it was obtained.
 
-    `cost` = (1/L) ∫ τᵀτ dt [N²·m²·s/m] on the fine orbit; `constraints` the margins per family.
+    `cost` = (1/L) ∫ τᵀτ dt [N²·m²·s/m] on the fine orbit; `objective_value` the criterion of
+    `settings.objective` on the fine orbit (the cost; the basin's ṡ⁺² ratio; the speed span [m/s]);
+    `constraints` the margins per family; `starts` every start's outcome; `orbits` the orbits of the
+    joint path the objective looked at (one, or the slow, nominal and fast orbits of speed-range).
     """
 
     gait: Gait
@@ -250,6 +388,12 @@ class DesignResult:
     message: str
     constraints: tuple[ConstraintReport, ...]
     x: np.ndarray = field(repr=False)
+    settings: DesignSettings = field(default_factory=DesignSettings, repr=False)
+    objective_value: float = math.nan
+    starts: tuple[StartOutcome, ...] = ()
+    best_start: int | None = None
+    orbits: tuple[OrbitSummary, ...] = ()
+    polish: "KktPolish | None" = None
 
     @property
     def feasible(self) -> bool:
@@ -261,6 +405,13 @@ class DesignResult:
         """Names of the active constraint families."""
         return tuple(c.name for c in self.constraints if c.active)
 
+    @property
+    def basin_margin(self) -> float:
+        """1 - ṡ⁺²_min / ṡ⁺²* on the fine orbit: how far below the orbit's post-impact ṡ² a step still
+        completes, relative to it (`ReturnMap.slowest_start`) [-]."""
+        a = self.analysis
+        return 1.0 - a.return_map.slowest_start() / a.sdot_after_impact ** 2
+
     def summary(self) -> str:
         """A few lines: the orbit, the cost, the optimiser's counts and every constraint's margins."""
         a = self.analysis
@@ -270,14 +421,77 @@ class DesignResult:
             f"lambda {a.eigenvalue:.5f}, delta {a.delta:.5f}, Phi {a.Phi:.5f}, Psi {a.Psi:.5f}, "
             f"sdot- {a.sdot_before_impact:.5f} 1/s, sdot+ {a.sdot_after_impact:.5f} 1/s",
             f"ZMP {self.gait.zmp_start:+.4f} -> {self.gait.zmp_end:+.4f} m, impact energy loss "
-            f"{100 * a.impact.energy_loss:.1f} %, max |tau| {a.max_torque:.1f} N m",
+            f"{100 * a.impact.energy_loss:.1f} %, max |tau| {a.max_torque:.1f} N m, basin margin "
+            f"{self.basin_margin:.4f}",
+            f"objective {self.settings.objective}: {self.objective_value:.6g}",
+        ]
+        if len(self.orbits) > 1:
+            lines += [f"  orbit {o.name:<7s} ZMP {o.zmp_start:+.4f} -> {o.zmp_end:+.4f} m, speed {o.speed:.4f} m/s, "
+                      f"period {o.period:.4f} s, lambda {o.eigenvalue:.4f}, cost {o.cost:.6g}, "
+                      f"admissible {o.admissible}" for o in self.orbits]
+        feasible = sum(s.feasible for s in self.starts)
+        lines += [
             f"exists {a.exists}, unique {a.unique}, stable {a.stable}, admissible {a.admissible}; "
             f"optimiser: {self.message} ({self.iterations} iterations, {self.evaluations} evaluations, "
-            f"{self.wall_time:.1f} s)",
+            f"{self.wall_time:.1f} s; seed {self.settings.seed}, {len(self.starts)} starts, {feasible} feasible, "
+            f"best start {self.best_start})",
             "constraints (margin >= 0 feasible):",
         ]
         lines += ["  " + str(c) for c in self.constraints]
         return "\n".join(lines)
+
+    def report(self) -> dict:
+        """The design as plain JSON values (`zmp-design --json`): cost, feasibility, the optimiser's
+        counts, seed and starts, the active constraints with their margins, the orbit and the request
+        (a number that is not finite is null)."""
+        return _json_safe(self._report())
+
+    def _report(self) -> dict:
+        a = self.analysis
+        return {
+            "cost": self.cost,
+            "objective": self.settings.objective,
+            "objective_value": self.objective_value,
+            "feasible": self.feasible,
+            "admissible": a.admissible,
+            "iterations": self.iterations,
+            "evaluations": self.evaluations,
+            "wall_time": self.wall_time,
+            "seed": self.settings.seed,
+            "starts": [{"index": s.index, "cost": s.cost, "feasible": s.feasible, "violation": s.violation,
+                        "iterations": s.iterations, "wall_time": s.wall_time, "message": s.message}
+                       for s in self.starts],
+            "best_start": self.best_start,
+            "optimizer_message": self.message,
+            "active": [{"name": c.name, "unit": c.unit, "coarse_margin": c.coarse_margin,
+                        "fine_margin": c.fine_margin} for c in self.constraints if c.active],
+            "constraints": [{"name": c.name, "unit": c.unit, "equality": c.equality, "active": c.active,
+                             "coarse_margin": c.coarse_margin, "fine_margin": c.fine_margin, "holds": c.holds}
+                            for c in self.constraints],
+            "orbit": {"step_length": a.step_length, "period": a.step_duration, "speed": a.speed,
+                      "eigenvalue": a.eigenvalue, "delta": a.delta, "sdot_before_impact": a.sdot_before_impact,
+                      "sdot_after_impact": a.sdot_after_impact, "basin_margin": self.basin_margin,
+                      "zmp_start": self.gait.zmp_start, "zmp_end": self.gait.zmp_end,
+                      "max_torque": a.max_torque, "min_normal_force": a.min_normal_force,
+                      "max_friction_ratio": a.max_friction_ratio, "energy_loss": a.impact.energy_loss},
+            "orbits": [asdict(o) for o in self.orbits],
+            "polish": None if self.polish is None else {
+                "accepted": self.polish.accepted, "kkt_residual_before": self.polish.gradient_before,
+                "kkt_residual_after": self.polish.gradient_after, "active": self.polish.active,
+                "steps": self.polish.steps},
+            "request": self.settings.request(),
+        }
+
+
+def _json_safe(value):
+    """`value` with every float that is not finite replaced by None (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 # -- parametrisation -------------------------------------------------------------------------------
@@ -289,6 +503,36 @@ def interior_points(degree: int) -> np.ndarray:
 #: The ZMP end points enter the decision vector in this unit [m], which puts them on the scale of
 #: the joint angles [rad] for SLSQP's quasi-Newton steps.
 ZMP_UNIT_M = 0.1
+
+
+def _powers(degree: int, s: np.ndarray, order: int) -> np.ndarray:
+    """Rows d^order/ds^order of (s^d, ..., s, 1) at each s (highest power first)."""
+    pw = np.arange(degree, -1, -1, dtype=float)
+    coef = np.ones_like(pw)
+    p = pw.copy()
+    for _ in range(order):
+        coef = coef * p
+        p = p - 1.0
+    s = np.asarray(s, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(p >= 0, coef * s[:, None] ** np.maximum(p, 0.0), 0.0)
+    return out
+
+
+@dataclass(frozen=True)
+class PathValues:
+    """The interpolation values of q_d for a decision vector, with their Jacobians: the rows
+    swap(q₁), q_d'(0), q_d(s_j)..., q₁, q_d'(1) ((d+1) x 6), the posture q₁ and velocity q_d'(1) at
+    s = 1, κ, the step length L, the impact map at q₁ and the landing posture's inverse kinematics."""
+
+    values: Tangent
+    q1: Tangent
+    dq1: Tangent
+    kappa: Tangent
+    length: Tangent
+    impact: ImpactTerms
+    q1_jacobian: np.ndarray
+    landing: "LandingPosture"
 
 
 @dataclass(frozen=True)
@@ -312,15 +556,9 @@ class Parametrisation:
         if degree < 3:
             raise DesignError(f"degree must be >= 3 for an impact-compatible path (4 end conditions), got {degree}",
                               setting="degree", value=degree)
-        pw = np.arange(degree, -1, -1, dtype=float)
-
-        def val(s: float) -> np.ndarray:
-            return s ** pw
-
-        def der(s: float) -> np.ndarray:
-            return np.where(pw > 0, pw * s ** np.maximum(pw - 1, 0), 0.0)
-
-        rows = [val(0.0), der(0.0)] + [val(s) for s in interior_points(degree)] + [val(1.0), der(1.0)]
+        ends = np.array([0.0, 1.0])
+        val, der = _powers(degree, ends, 0), _powers(degree, ends, 1)
+        rows = [val[0], der[0], *_powers(degree, interior_points(degree), 0), val[1], der[1]]
         return cls(degree=degree, step_length=step_length, interp_inverse=np.linalg.inv(np.array(rows)))
 
     @property
@@ -338,18 +576,24 @@ class Parametrisation:
         """Length of the decision vector x."""
         return 3 + 6 * (1 + self.n_interior) + 3 + int(self.free_length)
 
+    @property
+    def kappa_index(self) -> int:
+        """Index of κ in x (the ZMP end points follow it)."""
+        return 9 + 6 * self.n_interior
+
     def length(self, x: np.ndarray) -> float:
-        """The step length L [m] of x (the fixed one, or x's last entry in speed mode)."""
-        return float(x[-1]) if self.free_length else float(self.step_length)
+        """The step length L [m] of x (the fixed one, or entry `size - 1` in speed mode)."""
+        return float(x[self.size - 1]) if self.free_length else float(self.step_length)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
-        """x as (stance leg at s = 1, q_d(s_j) rows, q_d'(1), κ, l_d(0) [m], l_d(1) [m])."""
+        """x as (landing posture: stance knee, swing knee, torso pitch at s = 1, q_d(s_j) rows, q_d'(1),
+        κ, l_d(0) [m], l_d(1) [m])."""
         k = self.n_interior
-        stance1 = x[:3]
+        landing = x[:3]
         qi = x[3:3 + 6 * k].reshape(k, 6)
         dq1 = x[3 + 6 * k:9 + 6 * k]
         kappa, z0, z1 = x[9 + 6 * k:12 + 6 * k]
-        return stance1, qi, dq1, float(kappa), float(z0) * ZMP_UNIT_M, float(z1) * ZMP_UNIT_M
+        return landing, qi, dq1, float(kappa), float(z0) * ZMP_UNIT_M, float(z1) * ZMP_UNIT_M
 
     def coefficients(self, q1: np.ndarray, qi: np.ndarray, dq1: np.ndarray, dq0: np.ndarray) -> np.ndarray:
         """The 6 x (d+1) monomial coefficients (highest power first) with q_d(0) = swap(q1), q_d'(0) = dq0,
@@ -357,14 +601,46 @@ class Parametrisation:
         values = np.vstack([swap_roles(q1), dq0, *qi, q1, dq1])  # (d+1) x 6
         return (self.interp_inverse @ values).T
 
-    def gait(self, biped: Biped, x: np.ndarray, side: str, description: str = "") -> tuple[Gait, float]:
+    def values(self, biped: Biped, chain: PlanarChain, x: np.ndarray, side: str, width: int | None = None,
+               jacobian: bool = True) -> PathValues:
+        """The interpolation values of x with their Jacobians in the first `width` (default len(x))
+        decision variables (`PathValues`; none with `jacobian` False)."""
+        width = len(x) if width is None else width
+        landing, qi, dq1, kappa, _, _ = self.split(x)
+        L = self.length(x)
+        lp = landing_posture(chain, (landing[0], landing[1]), landing[2], L)
+        q1 = lp.q
+        kx = self.kappa_index
+        if jacobian:
+            E = np.eye(width)[:self.size]  # ∂x/∂x rows, padded to the optimiser's width
+            Jq1 = lp.jacobian[:, :3] @ E[:3]
+            if self.free_length:
+                Jq1 = Jq1 + np.outer(lp.jacobian[:, 3], E[self.size - 1])
+            J_dq1 = E[kx - 6:kx]
+            J_kappa, J_qi = E[kx], E[3:kx - 6].reshape(self.n_interior, 6, width)
+            J_L = E[self.size - 1] if self.free_length else np.zeros(width)
+        else:
+            Jq1 = J_dq1 = J_kappa = J_qi = J_L = None
+        imp = impact_terms(biped, side, q1, chain)
+        q1_t = Tangent(q1, Jq1)
+        dq1_t = Tangent(dq1, J_dq1)
+        kappa_t = Tangent(kappa, J_kappa)
+        Delta = Tangent(imp.Delta, None if Jq1 is None else np.einsum("abk,kx->abx", imp.d_Delta, Jq1))
+        dq0 = kappa_t * matvec(Delta, dq1_t)
+        swapped = Tangent(SWAP @ q1, None if Jq1 is None else SWAP @ Jq1)
+        rows = [swapped, dq0] + [Tangent(qi[j], None if J_qi is None else J_qi[j]) for j in range(self.n_interior)]
+        rows += [q1_t, dq1_t]
+        return PathValues(values=stack(rows), q1=q1_t, dq1=dq1_t, kappa=kappa_t,
+                          length=Tangent(L, J_L), impact=imp, q1_jacobian=Jq1, landing=lp)
+
+    def gait(self, biped: Biped, x: np.ndarray, side: str, description: str = "",
+             chain: PlanarChain | None = None) -> tuple[Gait, float]:
         """The gait for x (and κ)."""
-        stance1, qi, dq1, kappa, l0, l1 = self.split(x)
-        q1 = np.concatenate([stance1, landing_leg(biped, side, stance1, self.length(x))])
-        Delta = analysis.impact_map(biped, side, q1).Delta
-        dq0 = kappa * (Delta @ dq1)
-        return Gait(coefficients=self.coefficients(q1, qi, dq1, dq0), zmp_start=l0, zmp_end=l1,
-                    description=description), kappa
+        chain = chain or PlanarChain.of(biped, side)
+        pv = self.values(biped, chain, x, side, jacobian=False)
+        _, _, _, kappa, l0, l1 = self.split(x)
+        coefficients = (self.interp_inverse @ pv.values.value).T
+        return Gait(coefficients=coefficients, zmp_start=l0, zmp_end=l1, description=description), kappa
 
     def from_gait(self, biped: Biped, gait: Gait, side: str) -> np.ndarray:
         """Decision vector of an existing gait (κ from the least-squares fit of q_d'(0); in speed
@@ -374,20 +650,181 @@ class Parametrisation:
         qi = [gait.path(s)[0] for s in interior_points(self.degree)]
         u = analysis.impact_map(biped, side, q1).Delta @ dq1
         kappa = float(dq0 @ u / (u @ u))
-        x = np.concatenate([q1[:3], *qi, dq1, [kappa, gait.zmp_start / ZMP_UNIT_M, gait.zmp_end / ZMP_UNIT_M]])
+        x = np.concatenate([landing_variables(biped, side, q1), *qi, dq1,
+                            [kappa, gait.zmp_start / ZMP_UNIT_M, gait.zmp_end / ZMP_UNIT_M]])
         if self.free_length:
-            q_f = biped.configuration(side, q1)
-            x = np.append(x, biped.sole_pose(other_side(side), q_f)[0])
+            x = np.append(x, PlanarChain.of(biped, side).poses(q1).pose[0, 0])
         return x
 
 
+# -- inverse kinematics on the URDF's chain ---------------------------------------------------------
+def _angle(v: np.ndarray) -> float:
+    """Direction of a planar vector in the chain's convention: R(θ) turns ang(v) into ang(v) - θ."""
+    return math.atan2(v[1], v[0])
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def _rot(theta: float, v: np.ndarray) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
+
+
+def _knee_cosine(p_b: np.ndarray, p_c: np.ndarray, d: np.ndarray) -> float:
+    """cos(u - ψ) of the two-link chain p_b + R(u) p_c reaching the vector d (law of cosines):
+    (|d|² - |p_b|² - |p_c|²) / (2 |p_b| |p_c|)."""
+    return float((d @ d - p_b @ p_b - p_c @ p_c) / (2.0 * np.linalg.norm(p_b) * np.linalg.norm(p_c)))
+
+
+def two_link(base: float, p_b: np.ndarray, pitch_b: float, p_c: np.ndarray, d: np.ndarray,
+             knee_sign: float) -> tuple[float, float]:
+    """Joint angles (y_a, y_b) with R(base + y_a) [p_b + R(pitch_b + y_b) p_c] = d: a joint a at the
+    origin carrying the link p_b to joint b, which carries p_c (placements of the URDF, `PlanarChain`).
+
+    With u = pitch_b + y_b and ψ = atan2(p_b × p_c, p_b · p_c), |p_b + R(u) p_c| = |d| gives
+    u = ψ ± acos(c), c = `_knee_cosine` (clipped to [-1, 1]: out of reach, the leg is straight);
+    the branch whose y_b has the sign of `knee_sign` (the knee bending forward) is taken.
+    """
+    cross = p_b[0] * p_c[1] - p_b[1] * p_c[0]
+    psi = math.atan2(cross, p_b @ p_c)
+    bend = math.acos(min(1.0, max(-1.0, _knee_cosine(p_b, p_c, d))))
+    candidates = [psi + bend, psi - bend]
+    u = max(candidates, key=lambda c: knee_sign * _wrap(c - pitch_b))
+    y_b = _wrap(u - pitch_b)
+    v = p_b + _rot(u, p_c)
+    y_a = _wrap(_angle(v) - _angle(d) - base)
+    return y_a, y_b
+
+
+@dataclass(frozen=True)
+class LegTargets:
+    """Where the inverse kinematics puts a leg: the swing sole's pose (x, z, pitch) [m, rad]."""
+
+    x: float
+    z: float
+    pitch: float = 0.0
+
+
+def _swing_leg(chain: PlanarChain, stance: np.ndarray, target: LegTargets) -> np.ndarray:
+    """Swing hip, knee, ankle (role order) for the stance leg `stance` putting the swing sole at
+    `target`, knee bent forward, in closed form on the chain (`two_link`)."""
+    q = np.concatenate([stance, np.zeros(3)])
+    c = chain.poses(q)
+    hip = c.origins[0, 3]
+    base = float(c.torso_pitch[0]) + chain.pitch(3)
+    # the ankle sits where the sole's placement puts it, the foot at the target pitch
+    ankle_pitch = target.pitch - chain.pitch(6)
+    ankle = np.array([target.x, target.z]) - _rot(ankle_pitch, chain.vector(6))
+    y_h, y_k = two_link(base, chain.vector(4), chain.pitch(4), chain.vector(5), ankle - hip, knee_sign=1.0)
+    y_a = ankle_pitch - (base + y_h + chain.pitch(4) + y_k + chain.pitch(5))
+    return np.array([y_h, y_k, _wrap(y_a)])  # the swing leg's native coordinates are its role angles
+
+
+@dataclass(frozen=True)
+class LandingPosture:
+    """The posture q₁ at s = 1 of a landing posture (stance knee, swing knee, torso pitch) and step
+    length L (`landing_posture`), its Jacobian in (stance knee, swing knee, torso pitch, L) (6 x 4),
+    and the landing triangle's height h² [m²] with its gradient (4): the distance of the stance hip
+    from the line joining the swing hip's offset point to the landing ankle, squared (0 when the legs
+    cannot reach)."""
+
+    q: np.ndarray
+    jacobian: np.ndarray
+    height2: float
+    height2_gradient: np.ndarray
+
+
+def _virtual_link(p_b: np.ndarray, pitch_b: float, p_c: np.ndarray, y_b: float) -> tuple[np.ndarray, np.ndarray]:
+    """p_b + R(pitch_b + y_b) p_c (a leg's two links at the knee angle y_b) and its derivative in y_b."""
+    u = pitch_b + y_b
+    v = p_b + _rot(u, p_c)
+    r = _rot(u, p_c)
+    return v, np.array([r[1], -r[0]])
+
+
+def landing_posture(chain: PlanarChain, knees: tuple[float, float], torso: float, step_length: float,
+                    tol: float = 1e-13, max_newton: int = 6) -> LandingPosture:
+    """q₁ with the stance sole flat at the origin, the swing sole flat at (L, 0), the knees at `knees`
+    (stance, swing, role angles) and the torso at pitch `torso` [rad], on the URDF's chain.
+
+    With the knees given, each leg is a rigid link from ankle to hip, v₁ (stance, up the reversed chain)
+    and v₂ (swing); the stance hip lies on the circle of radius |v₁| about the stance ankle, shifted by
+    the hip-to-hip offset R(θ) p₃, and on the circle of radius |v₂| about the landing ankle: the upper
+    intersection (height h above the line between the centres) fixes the stance ankle angle, then the
+    swing hip and ankle angles follow; Newton steps on the chain polish it to round-off. The Jacobian
+    is the implicit function theorem's on F(q) = (pose(q) - (L, 0, 0), torso(q) - θ) = 0 in the four
+    unknown angles.
+    """
+    ch = chain
+    y1, y4 = -knees[0], knees[1]  # native coordinates (the stance leg's are reversed)
+    base0 = ch.pitch(0)
+    o0 = ch.vector(0)
+    v1, dv1 = _virtual_link(ch.vector(1), ch.pitch(1), ch.vector(2), y1)
+    v2, dv2 = _virtual_link(ch.vector(4), ch.pitch(4), ch.vector(5), y4)
+    ankle = np.array([step_length, 0.0]) - _rot(-ch.pitch(6), ch.vector(6))
+    c = o0 + _rot(torso, ch.vector(3))
+    e = ankle - c
+    D2 = float(e @ e)
+    D = math.sqrt(D2)
+    r1s, r2s = float(v1 @ v1), float(v2 @ v2)
+    a = (r1s - r2s + D2) / (2.0 * D)
+    h2 = r1s - a * a
+    h = math.sqrt(max(h2, 0.0))
+    eh = e / D
+    perp = np.array([-eh[1], eh[0]])  # e turned towards +z for a forward step
+    u = a * eh + h * perp
+    y0 = _wrap(_angle(v1) - _angle(u) - base0)
+    y2 = _wrap(torso - (base0 + y0 + ch.pitch(1) + y1 + ch.pitch(2)))
+    w = e - u
+    y3 = _wrap(_angle(v2) - _angle(w) - torso - ch.pitch(3))
+    y5 = _wrap(-(torso + ch.pitch(3) + y3 + ch.pitch(4) + y4 + ch.pitch(5) + ch.pitch(6)))
+    q = np.array([-y2, knees[0], -y0, y3, knees[1], y5])
+    target = np.array([step_length, 0.0, 0.0, torso])
+    unknown, known = [0, 2, 3, 5], [1, 4]
+    t_row = ch.torso_row()
+    for _ in range(max_newton):
+        cp = ch.poses(q)
+        r = np.append(cp.pose[0], t_row @ q + ch.torso_offset) - target
+        if np.max(np.abs(r)) < tol:
+            break
+        G = np.vstack([cp.jacobian[0], t_row])
+        q[unknown] -= np.linalg.solve(G[:, unknown], r)
+    G = np.vstack([ch.poses(q).jacobian[0], t_row])
+    rhs = np.zeros((4, 4))
+    rhs[:, :2] = -G[:, known]
+    rhs[0, 3] = 1.0  # ∂L
+    rhs[3, 2] = 1.0  # ∂θ
+    J = np.zeros((6, 4))
+    J[unknown] = np.linalg.solve(G[:, unknown], rhs)
+    J[1, 0] = J[4, 1] = 1.0
+    # h² = r1² - a², a = (r1² - r2² + D²) / (2D): gradients through r1(knee_st), r2(knee_sw), D(θ, L)
+    dD2 = np.zeros(4)
+    rot3 = _rot(torso, ch.vector(3))
+    de_dtheta = -np.array([rot3[1], -rot3[0]])
+    dD2[2] = 2.0 * float(e @ de_dtheta)
+    dD2[3] = 2.0 * e[0]
+    dr1s = np.array([2.0 * float(v1 @ dv1) * -1.0, 0.0, 0.0, 0.0])  # y1 = -knee_st
+    dr2s = np.array([0.0, 2.0 * float(v2 @ dv2), 0.0, 0.0])
+    da = (dr1s - dr2s + dD2) / (2.0 * D) - a * dD2 / (2.0 * D2)
+    return LandingPosture(q=q, jacobian=J, height2=h2, height2_gradient=dr1s - 2.0 * a * da)
+
+
+def landing_variables(biped: Biped, side: str, q1: np.ndarray) -> np.ndarray:
+    """The landing posture's variables of a posture q₁: stance knee, swing knee, torso pitch [rad]."""
+    chain = PlanarChain.of(biped, side)
+    return np.array([q1[1], q1[4], chain.torso_row() @ q1 + chain.torso_offset])
+
+
 def landing_leg(biped: Biped, side: str, stance: np.ndarray, step_length: float,
-                tol: float = 1e-13, max_newton: int = 4) -> np.ndarray:
+                tol: float = 1e-13, max_newton: int = 6, chain: PlanarChain | None = None) -> np.ndarray:
     """Swing leg (hip, knee, ankle) that puts the swing sole flat on the ground at x = step_length,
     knee bent forward, for the stance leg angles `stance`.
 
-    Closed-form two-link inverse kinematics (`leg_ik`) on the model's segment lengths, then Newton
-    steps on the Pinocchio sole pose (swing joints only move the swing sole) to round-off.
+    Closed-form two-link inverse kinematics on the URDF's chain (`two_link`, any hip, knee and
+    ankle offsets), then Newton steps on the chain's sole pose (swing joints only move the swing
+    sole) to round-off.
 
     Args:
         biped: the robot.
@@ -396,96 +833,65 @@ def landing_leg(biped: Biped, side: str, stance: np.ndarray, step_length: float,
         step_length: x of the landing sole from the stance sole [m].
         tol: Newton stops when the sole pose is this close [m, rad].
         max_newton: at most this many Newton steps.
+        chain: the robot's `PlanarChain` for `side` (built when not given).
     """
-    geom = leg_geometry(biped)
-    model, data = biped.model, biped.data
-    q = np.concatenate([stance, np.zeros(3)])
-    q_f = biped.configuration(side, q)
-    pin.forwardKinematics(model, data, q_f)
-    hip_id = model.getJointId(biped.description.joints(other_side(side))[0])
-    hip = data.oMi[hip_id].translation[[0, 2]]
-    q[3:] = leg_ik(geom, hip, np.array([step_length, geom.ankle_height]), torso_pitch=q_f[2])
+    chain = chain or PlanarChain.of(biped, side)
+    q = np.concatenate([stance, _swing_leg(chain, stance, LegTargets(step_length, 0.0))])
     target = np.array([step_length, 0.0, 0.0])
-    idx = biped.joint_indices(side)[3:]
     for _ in range(max_newton):
-        q_f = biped.configuration(side, q)
-        r = biped.sole_pose(other_side(side), q_f) - target
+        c = chain.poses(q)
+        r = c.pose[0] - target
         if np.max(np.abs(r)) < tol:
             break
-        J = biped.sole_jacobian(other_side(side), q_f)[:, idx]
-        q[3:] -= np.linalg.solve(J, r)
+        q[3:] -= np.linalg.solve(c.jacobian[0][:, 3:], r)
     return q[3:]
 
 
-# -- initial guess ---------------------------------------------------------------------------------
+# -- initial guess and the starts ------------------------------------------------------------------
 @dataclass(frozen=True)
-class LegGeometry:
-    """Segment lengths of a leg [m]: hip to knee, knee to ankle, and the ankle's height above the sole."""
+class GuessShape:
+    """A Cartesian gait (`cartesian_posture`): hip height as a fraction of the reach over half a step
+    [-], the swing ankle's rise at mid-step [m], the torso lean [rad] and a forward shift of the hip
+    over the stance foot [m]."""
 
-    femur: float
-    tibia: float
-    ankle_height: float
-
-
-def leg_geometry(biped: Biped) -> LegGeometry:
-    """Femur and tibia lengths and ankle height from the model (joint and sole frame placements)."""
-    model = biped.fixed_model
-    names = biped.description.joints("left")
-    knee = model.jointPlacements[model.getJointId(names[1])].translation
-    ankle = model.jointPlacements[model.getJointId(names[2])].translation
-    sole = model.frames[model.getFrameId(biped.description.sole("left"))].placement.translation
-    if max(abs(knee[0]), abs(ankle[0]), abs(sole[0])) > 1e-12:
-        raise DesignError("the designer's inverse kinematics needs knee, ankle and sole directly below "
-                          f"hip, knee and ankle at q = 0 (x offsets {knee[0]}, {ankle[0]}, {sole[0]} m)")
-    return LegGeometry(femur=float(np.linalg.norm(knee)), tibia=float(np.linalg.norm(ankle)),
-                        ankle_height=float(-sole[2]))
+    hip_height: float = GUESS_HIP_HEIGHT
+    lift: float = GUESS_LIFT_M
+    lean: float = 0.0
+    hip_shift: float = 0.0
 
 
-def leg_ik(geom: LegGeometry, hip: np.ndarray, ankle: np.ndarray, torso_pitch: float = 0.0,
-           foot_pitch: float = 0.0) -> np.ndarray:
-    """(hip, knee, ankle) angles putting the ankle at `ankle` from the hip, knee bent forward.
+def _stance_leg(chain: PlanarChain, hip: np.ndarray, lean: float) -> np.ndarray:
+    """Stance hip, knee, ankle (role order) putting the stance hip at `hip` (x, z from the stance sole)
+    with the torso at pitch `lean`, the foot flat (`two_link` up the reversed chain)."""
+    ankle = chain.vector(0)
+    base = chain.pitch(0)
+    y_a, y_k = two_link(base, chain.vector(1), chain.pitch(1), chain.vector(2), hip - ankle, knee_sign=-1.0)
+    y_h = lean - (base + y_a + chain.pitch(1) + y_k + chain.pitch(2))
+    return chain.from_native_stance(np.array([y_a, y_k, _wrap(y_h)]))
 
-    A segment of pitch θ hanging from point p ends at p + ℓ (-sin θ, -cos θ) (docs/method.md,
-    "Conventions"); femur pitch = torso + q_hip, tibia = femur + q_knee, foot = tibia + q_ankle.
+
+def cartesian_posture(chain: PlanarChain, s: float, L: float, shape: GuessShape = GuessShape()) -> np.ndarray:
+    """Role-ordered posture of a simple Cartesian gait at s: the stance hip moves from -L/2 to L/2 (plus
+    the shift) over the stance ankle at constant height, torso at the lean, the swing sole from -L to
+    L along x = -L + 2L (3s² - 2s³), z = 4 lift s (1 - s), both feet flat.
 
     Args:
-        geom: the leg's segment lengths.
-        hip: hip position (x, z) [m].
-        ankle: ankle position (x, z) [m], farther than the leg's reach is clipped to 0.999 of it.
-        torso_pitch: torso pitch [rad].
-        foot_pitch: pitch of the foot [rad].
-    """
-    d = np.asarray(ankle, float) - np.asarray(hip, float)
-    r = float(np.linalg.norm(d))
-    l1, l2 = geom.femur, geom.tibia
-    r = min(r, 0.999 * (l1 + l2))
-    theta = math.atan2(-d[0], -d[1])
-    g1 = math.acos(np.clip((l1 ** 2 + r ** 2 - l2 ** 2) / (2 * l1 * r), -1, 1))
-    g2 = math.acos(np.clip((l2 ** 2 + r ** 2 - l1 ** 2) / (2 * l2 * r), -1, 1))
-    femur, tibia = theta - g1, theta + g2
-    return np.array([femur - torso_pitch, tibia - femur, foot_pitch - tibia])
-
-
-def cartesian_posture(geom: LegGeometry, s: float, L: float, hip_z: float, lift: float) -> np.ndarray:
-    """Role-ordered posture of a simple Cartesian gait at s: the hip moves from -L/2 to L/2 over the
-    stance ankle at constant height, torso upright, the swing ankle from -L to L along
-    x = -L + 2L (3s² - 2s³), z = h + 4 lift s (1 - s), both feet flat.
-
-    Args:
-        geom: the leg's segment lengths.
+        chain: the robot's planar chain.
         s: path parameter in [0, 1].
         L: step length [m].
-        hip_z: hip height above the ground [m].
-        lift: the swing ankle's rise at mid-step [m].
+        shape: hip height, lift, lean and hip shift of the gait.
     """
-    ha = geom.ankle_height
-    hip = np.array([L * (s - 0.5), hip_z])
-    swing = np.array([-L + 2 * L * (3 * s ** 2 - 2 * s ** 3), ha + 4 * lift * s * (1 - s)])
-    return np.concatenate([leg_ik(geom, hip, [0.0, ha]), leg_ik(geom, hip, swing)])
+    ankle = chain.vector(0)
+    reach = np.linalg.norm(chain.vector(1)) + np.linalg.norm(chain.vector(2))
+    hip_z = ankle[1] + shape.hip_height * math.sqrt(max(reach ** 2 - (0.5 * L) ** 2, 0.25 * reach ** 2))
+    hip = np.array([ankle[0] + L * (s - 0.5) + shape.hip_shift, hip_z])
+    stance = _stance_leg(chain, hip, shape.lean)
+    swing_x = -L + 2 * L * (3 * s ** 2 - 2 * s ** 3)
+    return np.concatenate([stance, _swing_leg(chain, stance, LegTargets(swing_x, 4 * shape.lift * s * (1 - s)))])
 
 
 def initial_guess(biped: Biped, step_length: float, degree: int, zmp: tuple[float, float],
-                  side: str = "left") -> np.ndarray:
+                  side: str = "left", shape: GuessShape = GuessShape()) -> np.ndarray:
     """Decision vector of a simple Cartesian gait (`cartesian_posture`): its postures at s = 1 and the
     interior points, its derivative at s = 1, and κ from the least-squares fit of its derivative at
     s = 0 to the impact map's image of the one at s = 1.
@@ -496,15 +902,13 @@ def initial_guess(biped: Biped, step_length: float, degree: int, zmp: tuple[floa
         degree: polynomial degree of q_d.
         zmp: l_d(0), l_d(1) [m].
         side: stance side.
+        shape: the Cartesian gait's hip height, lift, lean and hip shift.
     """
-    geom = leg_geometry(biped)
+    chain = PlanarChain.of(biped, side)
     L = step_length
-    reach = geom.femur + geom.tibia
-    hip_z = geom.ankle_height + 0.97 * math.sqrt(max(reach ** 2 - (0.5 * L) ** 2, 0.25 * reach ** 2))
-    lift = 0.06
 
     def posture(s: float) -> np.ndarray:
-        return cartesian_posture(geom, s, L, hip_z, lift)
+        return cartesian_posture(chain, s, L, shape)
 
     h = 1e-6
     q1 = posture(1.0)
@@ -513,10 +917,48 @@ def initial_guess(biped: Biped, step_length: float, degree: int, zmp: tuple[floa
     dq0 = (posture(h) - posture(0.0)) / h
     u = analysis.impact_map(biped, side, q1).Delta @ dq1
     kappa = float(np.clip(np.linalg.norm(dq0) / np.linalg.norm(u), *KAPPA_BOUNDS))
-    return np.concatenate([q1[:3], *qi, dq1, [kappa, zmp[0] / ZMP_UNIT_M, zmp[1] / ZMP_UNIT_M]])
+    return np.concatenate([landing_variables(biped, side, q1), *qi, dq1,
+                           [kappa, zmp[0] / ZMP_UNIT_M, zmp[1] / ZMP_UNIT_M]])
 
 
-# -- evaluation ------------------------------------------------------------------------------------
+def start_points(biped: Biped, param: Parametrisation, settings: DesignSettings, count: int | None = None,
+                 seed: int | None = None) -> list[np.ndarray]:
+    """The multi-start search's starts: `count` (default `settings.starts`) inverse-kinematics gaits
+    (`initial_guess`) of shapes drawn uniformly from the START_* ranges, their interior postures and
+    end velocities perturbed by Gaussian noise, ZMP end points drawn on the sole, each clipped to
+    the bounds. Start k draws from the generator seeded with (seed, k) alone, so a start does not
+    depend on how many others there are, nor on where it runs.
+
+    In speed mode the step of each start lasts GUESS_DURATION_S at the requested speed, its length
+    clipped to GUESS_LENGTH_M [m].
+    """
+    st = settings
+    count = st.starts if count is None else count
+    seed = st.seed if seed is None else seed
+    L0 = st.step_length if st.step_length is not None else float(np.clip(st.speed * GUESS_DURATION_S,
+                                                                        *GUESS_LENGTH_M))
+    lo, hi = _zmp_range(biped, st)
+    bounds = np.array(_bounds(biped, param, st))
+    out = []
+    for k in range(count):
+        rng = np.random.default_rng([seed, k])
+        shape = GuessShape(hip_height=rng.uniform(*START_HIP_HEIGHT), lift=rng.uniform(*START_LIFT_M),
+                           lean=rng.uniform(*START_LEAN_RAD), hip_shift=rng.uniform(*START_HIP_SHIFT_M))
+        travel = st.zmp_travel_min + rng.uniform(*START_ZMP_EXTRA_TRAVEL_M)
+        z0 = st.zmp_start if st.zmp_start is not None else rng.uniform(lo, min(START_ZMP_START_MAX_M, hi - travel))
+        z1 = st.zmp_end if st.zmp_end is not None else min(hi, z0 + travel)
+        x = initial_guess(biped, L0, st.degree, (z0, z1), st.side, shape)
+        k_qi = slice(3, 3 + 6 * param.n_interior)
+        x[k_qi] += rng.normal(0.0, START_POSTURE_NOISE_RAD, 6 * param.n_interior)
+        kx = param.kappa_index
+        x[kx - 6:kx] += rng.normal(0.0, START_VELOCITY_NOISE, 6)
+        if param.free_length:
+            x = np.append(x, L0)
+        out.append(np.clip(x, bounds[:, 0], bounds[:, 1]))
+    return out
+
+
+# -- evaluation: cost and constraints with their exact gradients -----------------------------------
 @dataclass(frozen=True)
 class _Family:
     name: str
@@ -525,126 +967,10 @@ class _Family:
     equality: bool = False
 
 
-def planar_swing_sole(geom: LegGeometry, q: np.ndarray) -> np.ndarray:
-    """Swing sole (x, z, pitch) relative to the stance sole for role-ordered postures q (rows),
-    in closed form for a collinear planar chain (the geometry `leg_geometry` accepts).
-
-    Absolute pitches: stance tibia -q_sa, stance femur -q_sa - q_sk, torso -(q_sa + q_sk + q_sh),
-    then down the swing leg adding q_wh, q_wk, q_wa. Going up a segment of pitch θ adds
-    ℓ (sin θ, cos θ), going down subtracts it (docs/method.md, "Conventions"); the sole sits h below the
-    ankle along the foot's -z: -h (sin θ_foot, cos θ_foot).
-    """
-    q = np.atleast_2d(q)
-    tib_s = -q[:, 2]
-    fem_s = tib_s - q[:, 1]
-    torso = fem_s - q[:, 0]
-    fem_w = torso + q[:, 3]
-    tib_w = fem_w + q[:, 4]
-    foot_w = tib_w + q[:, 5]
-    lt, lf, h = geom.tibia, geom.femur, geom.ankle_height
-    x = lt * (np.sin(tib_s) - np.sin(tib_w)) + lf * (np.sin(fem_s) - np.sin(fem_w)) - h * np.sin(foot_w)
-    z = h + lt * (np.cos(tib_s) - np.cos(tib_w)) + lf * (np.cos(fem_s) - np.cos(fem_w)) - h * np.cos(foot_w)
-    return np.column_stack([x, z, foot_w])
-
-
-def _sole_heights(biped: Biped, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Heel and toe heights [m] of soles with planar poses (x, z, pitch) (rows)."""
-    d = biped.description
-    return heel_toe_heights(pose[:, 1], pose[:, 2], d.heel_x, d.toe_x)
-
-
-def _kinematics(biped: Biped, gait: Gait, s: np.ndarray) -> dict[str, np.ndarray]:
-    """Joint angles, torso pitch and swing heel / toe heights at s (closed-form kinematics, checked
-    against Pinocchio in tests/test_design.py)."""
-    q = gait.path_grid(s)[0]
-    pose = planar_swing_sole(leg_geometry(biped), q)
-    torso = -np.sum(q[:, :3], axis=1)  # as analysis.path_dynamics
-    heel, toe = _sole_heights(biped, pose)
-    return dict(ks=s, kq=q, ktorso=torso, kheel=heel, ktoe=toe)
-
-
-def _orbit_w(rmap: ReturnMap) -> tuple[float, np.ndarray]:
-    """w* and w(s) at the return map's nodes on the periodic orbit, with 1 - λ kept >= 1e-3 so that a
-    trial point without a fixed point (λ >= 1) still gives finite values."""
-    w_star = rmap.Psi / max(1.0 - rmap.eigenvalue, 1e-3)
-    return w_star, rmap.w_from(rmap.delta ** 2 * w_star)
-
-
-def _orbit_arrays(biped: Biped, rmap: ReturnMap, gait: Gait, kinematic_samples: int) -> dict[str, np.ndarray]:
-    """Orbit quantities at the return map's nodes (the coarse grid); the kinematic constraints
-    (clearance, knees, torso, joint ranges) also on `kinematic_samples` uniform points, where they cost
-    a forward kinematics each instead of a dynamics evaluation."""
-    dyn = rmap.dynamics
-    w_star, w = _orbit_w(rmap)
-    wrench = dyn.wrench(w)
-    heel, toe = _sole_heights(biped, dyn.swing_pose)
-    duration = float(rmap.grid.weights @ (1.0 / np.sqrt(np.maximum(w, 1e-6))))
-    arr = dict(s=dyn.s, w=w, w_star=np.array(w_star), duration=np.array(duration), q=dyn.q, tau=dyn.torques(w),
-               R_x=wrench[:, 0], R_z=wrench[:, 1], den=dyn.denominator,
-               ks=dyn.s, kq=dyn.q, ktorso=dyn.torso_pitch, kheel=heel, ktoe=toe)
-    if kinematic_samples:
-        extra = _kinematics(biped, gait, np.linspace(0.0, 1.0, kinematic_samples)[1:-1])
-        for key, value in extra.items():
-            arr[key] = np.concatenate([arr[key], value])
-    return arr
-
-
-def _margins(biped: Biped, st: DesignSettings, gait: Gait, arr: dict, rmap: ReturnMap, L: float,
-             den_sign: float) -> dict[str, np.ndarray]:
-    """Every constraint as margins (>= 0 feasible; equalities: residual), physical units."""
-    s = arr["ks"]
-    inner = (s > 1e-9) & (s < 1 - 1e-9)
-    # (4 s (1 - s))² peaks at mid-step and is flat at both ends, where the foot leaves and meets the
-    # ground: a linear start would demand a lift-off speed the impact cannot give.
-    shape = st.clearance * (4 * s[inner] * (1 - s[inner])) ** 2
-    lo, hi = _design_limits(biped, st)
-    muz = st.mu * st.friction_use * arr["R_z"]
-    w_star = float(arr["w_star"])
-    sdm = math.sqrt(max(w_star, st.w_min))
-    dyn = rmap.dynamics
-    imp = rmap.impact
-    lam_imp = imp.impulse @ dyn.dq[-1]  # per unit ṡ⁻ (> 0): signs and ratios as on the orbit
-    heel_x, toe_x = biped.description.heel_x, biped.description.toe_x
-    land_pose = dyn.swing_pose[-1]
-    old_pose = np.zeros(3)
-    lift = biped.foot_points(old_pose, imp.old_stance_rate @ dyn.dq[-1] * sdm)
-    land = biped.foot_points(land_pose, dyn.swing_rate[-1] * sdm)
-    knees = arr["kq"][:, [1, 4]]
-    cop_lo, cop_hi = heel_x + st.zmp_margin, toe_x - st.zmp_margin
-    m = {
-        "landing_pose": np.array([land_pose[0] - L, land_pose[1], land_pose[2]]),
-        "w_min": arr["w"] - st.w_min,
-        "eigenvalue": np.array([st.eigenvalue_max - rmap.eigenvalue]),
-        "zmp_denominator": den_sign * arr["den"] / np.max(np.abs(arr["den"])) - 0.05,
-        "normal_force": arr["R_z"] - st.normal_force_min,
-        "friction": np.concatenate([muz - arr["R_x"], muz + arr["R_x"]]),
-        "heel_clearance": arr["kheel"][inner] - shape,
-        "toe_clearance": arr["ktoe"][inner] - shape,
-        "knee_bending": (knees - st.knee_min).ravel(),
-        "torso_upright": np.concatenate([st.torso_pitch_max - arr["ktorso"], st.torso_pitch_max + arr["ktorso"]]),
-        "joint_limits": np.concatenate([(arr["kq"] - lo).ravel(), (hi - arr["kq"]).ravel()]),
-        "torque_limits": np.concatenate([(st.torque_limit - arr["tau"]).ravel(),
-                                         (st.torque_limit + arr["tau"]).ravel()]),
-        "zmp_on_sole": np.array([gait.zmp_start - cop_lo, cop_hi - gait.zmp_start,
-                                 gait.zmp_end - cop_lo, cop_hi - gait.zmp_end]),
-        "zmp_travel": np.array([gait.zmp_slope - st.zmp_travel_min]),
-        "impact_normal": np.array([lam_imp[1]]),
-        "impact_friction": np.array([st.mu * st.friction_use * lam_imp[1] - lam_imp[0],
-                                     st.mu * st.friction_use * lam_imp[1] + lam_imp[0]]),
-        "impact_cop": np.array([-lam_imp[2] - cop_lo * lam_imp[1], cop_hi * lam_imp[1] + lam_imp[2]]),
-        "liftoff": np.array([lift.heel_velocity[1], lift.toe_velocity[1]]) - st.liftoff_speed_min,
-        "landing_descent": -np.array([land.heel_velocity[1], land.toe_velocity[1]]) - st.landing_descent_min,
-        "landing_speed": st.landing_speed_max ** 2 - np.array([land.heel_velocity @ land.heel_velocity,
-                                                               land.toe_velocity @ land.toe_velocity]),
-    }
-    if st.speed is not None:
-        m["speed"] = np.array([L - st.speed * float(arr["duration"])])
-    return m
-
-
 _FAMILIES = {
     "landing_pose": _Family("landing_pose", "m, rad", 0.1, equality=True),
     "speed": _Family("speed", "m", 0.1, equality=True),
+    "landing_reach": _Family("landing_reach", "m^2", 0.01),
     "w_min": _Family("w_min", "1/s^2", 1.0),
     "eigenvalue": _Family("eigenvalue", "-", 0.1),
     "zmp_denominator": _Family("zmp_denominator", "-", 0.1),
@@ -664,122 +990,69 @@ _FAMILIES = {
     "liftoff": _Family("liftoff", "m/s", 0.1),
     "landing_descent": _Family("landing_descent", "m/s", 0.1),
     "landing_speed": _Family("landing_speed", "m^2/s^2", 0.1),
+    "torque_budget": _Family("torque_budget", "N^2 m^2 s/m", 1e3),
+    "basin_bound": _Family("basin_bound", "1/s^2", 1.0),
 }
+#: Families held by construction (the inverse kinematics lands the sole exactly): reported, not
+#: handed to the optimiser, whose gradient of them vanishes.
+_BY_CONSTRUCTION = ("landing_pose",)
+#: Internal families of an objective's epigraph form (not reported).
+_INTERNAL = ("basin_bound",)
+#: The speed-range objective's scale [m/s]: its scaled objective is of order 1.
+SPEED_SCALE_MPS = 1.0
+#: Floors that keep a trial point without a fixed point finite: 1 - λ [-] and w [1/s²].
+_ONE_MINUS_LAMBDA_FLOOR = 1e-3
+_W_FLOOR = 1e-6
 
 
-def _effort(rmap: ReturnMap, w: np.ndarray, tau: np.ndarray, L: float) -> float:
-    """(1/L) ∫₀¹ τᵀτ / √w ds on the node grid."""
-    integrand = np.sum(tau ** 2, axis=1) / np.sqrt(np.maximum(w, 1e-6))
-    return float(rmap.grid.weights @ integrand) / L
+@dataclass(frozen=True)
+class OrbitData:
+    """What the orbit constraints read from one orbit, as `Tangent`s (with or without Jacobians): w(s),
+    the ZMP denominator, τ (N x 6) and the ground reaction at the grid's s; w*, λ, the step's duration
+    and cost; the impulse, old stance rate and landing rate per unit ṡ⁻ (3 each); the landing pose;
+    the ZMP end points and the step length; `extra`: more margins per family (`_minima_margins`)."""
+
+    w: Tangent
+    den: Tangent
+    tau: Tangent
+    R_x: Tangent
+    R_z: Tangent
+    w_star: Tangent
+    eigenvalue: Tangent
+    duration: Tangent
+    cost: Tangent
+    impulse: Tangent
+    old_rate: Tangent
+    land_rate: Tangent
+    land_pose: Tangent
+    zmp_start: Tangent
+    zmp_end: Tangent
+    length: Tangent
+    extra: dict = field(default_factory=dict)
 
 
-def effort_per_metre(rmap: ReturnMap, step_length: float) -> float:
-    """The design's cost J = (1/L) ∫ τᵀτ dt = (1/L) ∫₀¹ τᵀτ / √w ds [N²·m²·s/m] on the periodic orbit
-    of `rmap`, by its nodes' Clenshaw-Curtis rule (`DesignResult.cost` on the fine orbit's map)."""
-    w = _orbit_w(rmap)[1]
-    return _effort(rmap, w, rmap.dynamics.torques(w), step_length)
+@dataclass(frozen=True)
+class PathData:
+    """What the kinematic constraints read from the joint path: the swing sole's pose (M x 3) at M
+    samples s; every joint angle and the torso pitch at their extrema over [0, 1] (`path_extrema`,
+    7 x (d+1)); the landing pose, the landing triangle's height² (`LandingPosture`) and the step length;
+    the swing sole's pose where the heel's and the toe's clearance are least (`clearance_minima`: s, pose),
+    when the optimiser looks between its samples."""
+
+    s: np.ndarray
+    pose: Tangent
+    extrema: Tangent
+    land_pose: Tangent
+    landing_height2: Tangent
+    length: Tangent
+    minima_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    minima_pose: Tangent | None = None
 
 
-class _Problem:
-    """Cost and constraints of one design request, with one cached evaluation per x.
-
-    `value(x)` = [cost / cost_scale, equalities / scale, inequalities / scale] (SLSQP's units, scales of
-    `_FAMILIES`), its Jacobian by forward differences. `refine` moves to denser grids.
-    """
-
-    def __init__(self, biped: Biped, param: Parametrisation, settings: DesignSettings, den_sign: float):
-        self.biped, self.param, self.st, self.den_sign = biped, param, settings, den_sign
-        self.nodes = settings.nodes
-        self.evaluations = 0
-        self.cost_scale = COST_SCALE
-        self.kinematic_samples = KINEMATIC_SAMPLES
-        self._x = None
-        self._val = None
-        self._jx = None
-        self._jac = None
-        self.eq_names = [n for n in ("landing_pose", "speed") if n != "speed" or settings.speed is not None]
-
-    def length(self, x: np.ndarray) -> float:
-        return self.param.length(x)
-
-    def evaluate_raw(self, x: np.ndarray) -> tuple[float, dict[str, np.ndarray], Gait, ReturnMap]:
-        self.evaluations += 1
-        gait, _ = self.param.gait(self.biped, x, self.st.side)
-        rmap = analysis.return_map(self.biped, gait, self.st.side, self.nodes)
-        arr = _orbit_arrays(self.biped, rmap, gait, self.kinematic_samples)
-        L = self.length(x)
-        margins = _margins(self.biped, self.st, gait, arr, rmap, L, self.den_sign)
-        return _effort(rmap, arr["w"], arr["tau"], L), margins, gait, rmap
-
-    def _vector(self, x: np.ndarray) -> np.ndarray:
-        with np.errstate(all="ignore"):
-            cost, margins, _, _ = self.evaluate_raw(x)
-        eq = [margins[n] / _FAMILIES[n].scale for n in self.eq_names]
-        ineq = [margins[n] / _FAMILIES[n].scale
-                for n in margins if n not in self.eq_names]
-        v = np.concatenate([[cost / self.cost_scale], *eq, *ineq])
-        # A trial point with a singular path (a·q_d' ~ 0 overflows the integrals): large but finite
-        # values keep SLSQP's line search stepping back.
-        return np.nan_to_num(v, nan=-1e3, posinf=1e3, neginf=-1e3)
-
-    def forget(self) -> None:
-        """Drop the cached evaluation (after the grids or the cost scale change)."""
-        self._x = self._jx = None
-
-    def refine(self) -> None:
-        """Denser grids for the next round (REFINE_NODES_ADDED nodes more, the kinematic intervals
-        halved) and REFINE_COST_SCALE."""
-        self.nodes += REFINE_NODES_ADDED
-        self.kinematic_samples = 2 * self.kinematic_samples - 1
-        self.cost_scale = REFINE_COST_SCALE
-        self.forget()
-
-    def value(self, x: np.ndarray) -> np.ndarray:
-        if self._x is None or not np.array_equal(x, self._x):
-            self._val = self._vector(x)
-            self._x = x.copy()
-        return self._val
-
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
-        if self._jx is None or not np.array_equal(x, self._jx):
-            f0 = self.value(x)
-            J = np.empty((len(f0), len(x)))
-            for k in range(len(x)):
-                h = 1e-6 * max(1.0, abs(x[k]))
-                xk = x.copy()
-                xk[k] += h
-                J[:, k] = (self._vector(xk) - f0) / h
-            self._jac = J
-            self._jx = x.copy()
-        return self._jac
-
-    @property
-    def n_eq(self) -> int:
-        return 3 + int(self.st.speed is not None)
-
-    # SLSQP's callables: the scaled cost, the equalities and the inequalities, and their Jacobians
-    def cost(self, x: np.ndarray) -> float:
-        return self.value(x)[0]
-
-    def cost_gradient(self, x: np.ndarray) -> np.ndarray:
-        return self.jacobian(x)[0]
-
-    def equalities(self, x: np.ndarray) -> np.ndarray:
-        return self.value(x)[1:1 + self.n_eq]
-
-    def equality_jacobian(self, x: np.ndarray) -> np.ndarray:
-        return self.jacobian(x)[1:1 + self.n_eq]
-
-    def inequalities(self, x: np.ndarray) -> np.ndarray:
-        return self.value(x)[1 + self.n_eq:]
-
-    def inequality_jacobian(self, x: np.ndarray) -> np.ndarray:
-        return self.jacobian(x)[1 + self.n_eq:]
-
-    def violation(self, v: np.ndarray) -> float:
-        """Largest scaled violation of a `value` vector: |equality| or -inequality [-]."""
-        ne = self.n_eq
-        return max(float(np.max(np.abs(v[1:1 + ne]))), float(-np.min(np.append(v[1 + ne:], 0.0))))
+def _zmp_range(biped: Biped, st: DesignSettings) -> tuple[float, float]:
+    """The ZMP's range on the sole [m]: heel and toe with the margin."""
+    d = biped.description
+    return d.heel_x + st.zmp_margin, d.toe_x - st.zmp_margin
 
 
 def _design_limits(biped: Biped, st: DesignSettings) -> tuple[np.ndarray, np.ndarray]:
@@ -789,11 +1062,654 @@ def _design_limits(biped: Biped, st: DesignSettings) -> tuple[np.ndarray, np.nda
     return np.maximum(lo, rng[:, 0]), np.minimum(hi, rng[:, 1])
 
 
+def path_extrema(coefficients: Tangent, torso_row: np.ndarray) -> Tangent:
+    """Every joint angle and the torso pitch (Σ torso_row q, linear in q) at the d + 1 points of [0, 1]
+    where each can be extreme: s = 0, s = 1 and the real roots of its derivative inside (0, 1), the
+    missing roots filled with s = 0. `coefficients` are q_d's ((d+1) x 6, highest power first).
+
+    A bound checked there holds on all of [0, 1], not only on samples. Where a root is a critical
+    point, ∂p(s*)/∂x = ∂p/∂x at s*: its gradient is that of the polynomial at a fixed s (the
+    envelope theorem), so the points enter as constants.
+    """
+    C = coefficients
+    combos = np.column_stack([np.eye(6), torso_row])
+    P = Tangent(C.value @ combos, None if C.jac is None else np.einsum("ijx,jk->ikx", C.jac, combos))
+    d = C.shape[0] - 1
+    rows = []
+    for k in range(combos.shape[1]):
+        c = P.value[:, k]
+        roots = np.roots(_poly_derivative_row(c)) if np.any(c[:-1]) else np.array([])
+        inside = [float(r.real) for r in np.atleast_1d(roots)
+                  if abs(r.imag) <= 1e-12 * max(1.0, abs(r)) and 0.0 < r.real < 1.0]
+        s = np.array(([0.0, 1.0] + sorted(inside) + [0.0] * d)[:d + 1])
+        rows.append(_powers(d, s, 0))
+    V = np.stack(rows)  # (7, d+1 points, d+1 powers)
+    value = np.einsum("kpi,ik->kp", V, P.value)
+    jac = None if P.jac is None else np.einsum("kpi,ikx->kpx", V, P.jac)
+    return Tangent(value, jac)
+
+
+def _poly_derivative_row(c: np.ndarray) -> np.ndarray:
+    """Coefficients (highest power first) of the derivative of the polynomial c."""
+    d = len(c) - 1
+    return c[:-1] * np.arange(d, 0, -1)
+
+
+def _clearances(biped: Biped, st: DesignSettings, s: np.ndarray, pose: Tangent) -> tuple[Tangent, Tangent]:
+    """Swing heel and toe heights above their required clearance at s inside (0, 1) [m]: a sole point
+    at x = d of a sole at height z and pitch θ is at z - sin θ d."""
+    # (4 s (1 - s))² peaks at mid-step and is flat at both ends, where the foot leaves and meets the
+    # ground: a linear start would demand a lift-off speed the impact cannot give.
+    shape = st.clearance * (4 * s * (1 - s)) ** 2
+    d = biped.description
+    z, sin = pose[:, 1], pose[:, 2].sin()
+    return z - sin * d.heel_x - shape, z - sin * d.toe_x - shape
+
+
+def _parabola_vertex(s: np.ndarray, g: np.ndarray) -> float:
+    """The vertex of the parabola through three points (s, g), clipped to their span."""
+    (a, b, c), (fa, fb, fc) = s, g
+    num = (b - a) ** 2 * (fb - fc) - (b - c) ** 2 * (fb - fa)
+    den = (b - a) * (fb - fc) - (b - c) * (fb - fa)
+    v = b - 0.5 * num / den if den != 0.0 else b
+    return float(min(max(v, min(s)), max(s)))
+
+
+def clearance_minima(biped: Biped, st: DesignSettings, chain: PlanarChain, coefficients: np.ndarray,
+                     s: np.ndarray, steps: int = 8) -> np.ndarray:
+    """Where the swing heel's and the toe's clearance margins g(s) (`_clearances`) are least (2 points):
+    near the least of the samples s, located by the parabola through its neighbours, then by Newton's
+    steps on g'(s) = 0 with g', g'' from the chain's
+    Jacobian and its derivative (pose' = J q', pose'' = q'ᵀ ∂J q' + J q''), to round-off. A bound
+    checked there as well as on the samples holds between them; at an exact minimum the margin's
+    gradient in x is the one at a fixed s (the envelope theorem), so the points enter as constants.
+    """
+    order = np.argsort(s)
+    s = s[order]
+    inner = s[(s > 1e-9) & (s < 1 - 1e-9)]
+    degree = coefficients.shape[0] - 1
+    d = biped.description
+    offsets = np.array([d.heel_x, d.toe_x])
+    c = st.clearance
+
+    def margins(points: np.ndarray) -> np.ndarray:
+        q = _powers(degree, points, 0) @ coefficients
+        heel, toe = _clearances(biped, st, points, Tangent(chain.poses(q).pose))
+        return np.stack([heel.value, toe.value])
+
+    g = margins(inner)
+    rows, points, lo, hi = [], [], [], []
+    for row in range(2):
+        # the least sample: the global minimum's row is continuous in x (a min of continuous
+        # functions), where a list of local minima would reorder
+        i = int(np.clip(np.argmin(g[row]), 1, len(inner) - 2))
+        rows.append(row)
+        points.append(_parabola_vertex(inner[i - 1:i + 2], g[row, i - 1:i + 2]))
+        lo.append(inner[i - 1])
+        hi.append(inner[i + 1])
+    sp, rows, lo, hi = np.array(points), np.array(rows, dtype=int), np.array(lo), np.array(hi)
+    for _ in range(steps if len(sp) else 0):
+        q, dq, ddq = (_powers(degree, sp, k) @ coefficients for k in range(3))
+        cp = chain.poses(q, hessian=True)
+        rate = np.einsum("nrk,nk->nr", cp.jacobian, dq)
+        acc = np.einsum("nrab,na,nb->nr", cp.hessian, dq, dq) + np.einsum("nrk,nk->nr", cp.jacobian, ddq)
+        th, dx = cp.pose[:, 2], offsets[rows]
+        u = 4.0 * sp * (1.0 - sp)
+        du, ddu = 4.0 - 8.0 * sp, -8.0
+        g1 = rate[:, 1] - np.cos(th) * rate[:, 2] * dx - c * 2.0 * u * du
+        g2 = (acc[:, 1] - np.cos(th) * acc[:, 2] * dx + np.sin(th) * rate[:, 2] ** 2 * dx
+              - c * 2.0 * (du * du + u * ddu))
+        step = np.where(g2 > 0.0, g1 / np.where(g2 > 0.0, g2, 1.0), 0.0)
+        sp = np.clip(sp - step, lo, hi)
+        if np.max(np.abs(step)) < 1e-14:
+            break
+    return sp
+
+
+def _path_margins(biped: Biped, st: DesignSettings, p: PathData) -> dict[str, Tangent]:
+    """The kinematic constraints as margins (>= 0 feasible; equalities: residuals), physical units."""
+    s = p.s
+    inner = np.flatnonzero((s > 1e-9) & (s < 1 - 1e-9))
+    heel, toe = _clearances(biped, st, s[inner], p.pose[inner])
+    if p.minima_s.size:
+        # the heel's least point bounds the heel, the toe's the toe (`clearance_minima`)
+        heel_m, _ = _clearances(biped, st, p.minima_s[:1], p.minima_pose[:1])
+        _, toe_m = _clearances(biped, st, p.minima_s[1:], p.minima_pose[1:])
+        heel, toe = concatenate([heel, heel_m]), concatenate([toe, toe_m])
+    lo, hi = _design_limits(biped, st)
+    q, torso = p.extrema[:6], p.extrema[6]
+    knees = concatenate([q[1], q[4]])
+    n = q.shape[1]
+    lo_f, hi_f = np.repeat(lo, n), np.repeat(hi, n)
+    q = q.ravel()
+    return {
+        "landing_pose": concatenate([p.land_pose[0] - p.length, p.land_pose[1], p.land_pose[2]]),
+        "landing_reach": concatenate([p.landing_height2 - LANDING_HEIGHT_MIN_M ** 2]),
+        "heel_clearance": heel,
+        "toe_clearance": toe,
+        "knee_bending": knees - st.knee_min,
+        "torso_upright": concatenate([st.torso_pitch_max - torso, st.torso_pitch_max + torso]),
+        "joint_limits": concatenate([q - lo_f, hi_f - q]),
+    }
+
+
+def _orbit_margins(biped: Biped, st: DesignSettings, o: OrbitData, den_sign: float,
+                   nominal: bool = True) -> dict[str, Tangent]:
+    """The orbit's constraints as margins (>= 0 feasible; equalities: residuals), physical units. The
+    gentle landing (speed and descent of the landing sole), the speed equality and the torque budget
+    bind the `nominal` orbit only: the slow and fast orbits of speed-range meet every condition of
+    `analysis.analyse` with the design's margins."""
+    muz = st.mu * st.friction_use * o.R_z
+    sdm = o.w_star.maximum(st.w_min).sqrt()
+    d = biped.description
+    heel_x, toe_x = d.heel_x, d.toe_x
+    cop_lo, cop_hi = _zmp_range(biped, st)
+    lam = o.impulse  # per unit ṡ⁻ (> 0): signs and ratios as on the orbit
+    # old stance sole flat at the origin: heel and toe rise at ż - ω x
+    lift = o.old_rate * sdm
+    lift_z = concatenate([lift[1] - lift[2] * heel_x, lift[1] - lift[2] * toe_x])
+    # landing sole at pitch θ: a sole point at x = d moves at (ẋ - ω sin θ d, ż - ω cos θ d)
+    land = o.land_rate * sdm
+    th = o.land_pose[2]
+    s_th, c_th = th.sin(), th.cos()
+    heel_v = (land[0] - land[2] * s_th * heel_x, land[1] - land[2] * c_th * heel_x)
+    toe_v = (land[0] - land[2] * s_th * toe_x, land[1] - land[2] * c_th * toe_x)
+    amax = int(np.argmax(np.abs(o.den.value)))
+    den_scale = o.den[amax] * float(np.sign(o.den.value[amax]))
+    slope = o.zmp_end - o.zmp_start
+    m = {
+        "w_min": o.w - st.w_min,
+        "eigenvalue": concatenate([st.eigenvalue_max - o.eigenvalue]),
+        "zmp_denominator": den_sign * o.den / den_scale - 0.05,
+        "normal_force": o.R_z - st.normal_force_min,
+        "friction": concatenate([muz - o.R_x, muz + o.R_x]),
+        "torque_limits": concatenate([(st.torque_limit - o.tau).ravel(), (st.torque_limit + o.tau).ravel()]),
+        "zmp_on_sole": concatenate([o.zmp_start - cop_lo, cop_hi - o.zmp_start, o.zmp_end - cop_lo,
+                                    cop_hi - o.zmp_end]),
+        "zmp_travel": concatenate([slope - st.zmp_travel_min]),
+        "impact_normal": concatenate([lam[1]]),
+        "impact_friction": concatenate([st.mu * st.friction_use * lam[1] - lam[0],
+                                        st.mu * st.friction_use * lam[1] + lam[0]]),
+        "impact_cop": concatenate([-lam[2] - cop_lo * lam[1], cop_hi * lam[1] + lam[2]]),
+        "liftoff": lift_z - st.liftoff_speed_min,
+    }
+    for name, more in o.extra.items():
+        m[name] = concatenate([m[name], more])
+    if nominal:
+        m["landing_descent"] = concatenate([-heel_v[1], -toe_v[1]]) - st.landing_descent_min
+        m["landing_speed"] = concatenate([
+            st.landing_speed_max ** 2 - (heel_v[0] * heel_v[0] + heel_v[1] * heel_v[1]),
+            st.landing_speed_max ** 2 - (toe_v[0] * toe_v[0] + toe_v[1] * toe_v[1])])
+    if nominal and st.speed is not None:
+        m["speed"] = concatenate([o.length - st.speed * o.duration])
+    if nominal and st.torque_budget is not None:
+        m["torque_budget"] = concatenate([st.torque_budget - o.cost])
+    return m
+
+
+def _chain_rule(terms, name: str, q: Tangent, dq: Tangent, ddq: Tangent, l: Tangent) -> Tangent:
+    """A path term (`derivatives.PathTerms`) as a Tangent in x: ∂V/∂q q_x + ∂V/∂q' q'_x + ∂V/∂q'' q''_x + ∂V/∂l l_x."""
+    value = getattr(terms, name)
+    if q.jac is None:
+        return Tangent(value)
+    jac = (np.einsum("n...k,nkx->n...x", terms.d_q[name], q.jac)
+           + np.einsum("n...k,nkx->n...x", terms.d_dq[name], dq.jac)
+           + np.einsum("n...k,nkx->n...x", terms.d_ddq[name], ddq.jac))
+    dl = terms.d_l[name]
+    if l.jac is not None:
+        jac = jac + dl[..., None] * l.jac.reshape((len(value),) + (1,) * (dl.ndim - 1) + (-1,))
+    return Tangent(value, jac)
+
+
+def effort(grid: analysis.SpectralGrid, w: Tangent, tau: Tangent, L: Tangent) -> Tangent:
+    """(1/L) ∫₀¹ τᵀτ / √w ds by the grid's Clenshaw-Curtis rule (w floored at 1e-6 1/s²)."""
+    integrand = (tau * tau).sum(-1) / w.maximum(_W_FLOOR).sqrt()
+    return integrand.left(grid.weights[None, :])[0] / L
+
+
+def effort_per_metre(rmap: analysis.ReturnMap, step_length: float) -> float:
+    """The design's cost J = (1/L) ∫ τᵀτ dt = (1/L) ∫₀¹ τᵀτ / √w ds [N²·m²·s/m] on the periodic orbit
+    of `rmap`, by its nodes' Clenshaw-Curtis rule (`DesignResult.cost` on the fine orbit's map)."""
+    w_star = rmap.Psi / max(1.0 - rmap.eigenvalue, _ONE_MINUS_LAMBDA_FLOOR)
+    w = Tangent(rmap.w_from(rmap.delta ** 2 * w_star))
+    return float(effort(rmap.grid, w, Tangent(rmap.dynamics.torques(w.value)), Tangent(step_length)).value)
+
+
+@dataclass(frozen=True)
+class _Grids:
+    """The optimiser's grids for one degree: the spectral nodes with the maps from the interpolation
+    values of q_d to q, q', q'' there, the kinematic samples (nodes and uniform) with theirs, and the
+    interpolation of node values to the basin's uniform samples."""
+
+    spectral: analysis.SpectralGrid
+    node_maps: tuple[np.ndarray, np.ndarray, np.ndarray]
+    kinematic_s: np.ndarray
+    kinematic_map: np.ndarray
+    basin_map: np.ndarray
+    sample_map: np.ndarray | None
+
+    @classmethod
+    def create(cls, param: Parametrisation, nodes: int, kinematic_samples: int, samples: bool) -> "_Grids":
+        grid = analysis.spectral_grid(nodes)
+        maps = tuple(_powers(param.degree, grid.s, k) @ param.interp_inverse for k in range(3))
+        ks = np.concatenate([grid.s, np.linspace(0.0, 1.0, kinematic_samples)[1:-1]])
+        def interpolation(u: np.ndarray) -> np.ndarray:
+            return cheb.chebvander(2.0 * u - 1.0, nodes - 1) @ grid.to_coefficients
+
+        return cls(spectral=grid, node_maps=maps, kinematic_s=ks,
+                   kinematic_map=_powers(param.degree, ks, 0) @ param.interp_inverse,
+                   basin_map=interpolation(np.linspace(0.0, 1.0, BASIN_SAMPLES)),
+                   sample_map=interpolation(np.linspace(0.0, 1.0, DYNAMIC_SAMPLES)[1:-1]) if samples else None)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One evaluation of a design point: the orbits of its ZMP paths (`OrbitData`; one, or slow,
+    nominal, fast), the joint path's kinematics (`PathData`), the nominal orbit's I(s) at the nodes and
+    w(0) = δ² w* (the basin's), and every constraint family's margins, orbit families concatenated."""
+
+    orbits: tuple[OrbitData, ...]
+    path: PathData
+    I: Tangent
+    w0: Tangent
+    margins: dict
+
+
+#: Uniform samples of the interpolated orbit on which `_dynamic_minima` looks for each constraint's
+#: least value [-].
+W_SEARCH_SAMPLES = 401
+
+
+def _interpolation_rows(grid: analysis.SpectralGrid, s: np.ndarray) -> np.ndarray:
+    """The node interpolant at points s (len(s) x nodes)."""
+    return cheb.chebvander(2.0 * np.asarray(s, dtype=float) - 1.0, len(grid.s) - 1) @ grid.to_coefficients
+
+
+def _refine_minima(s: np.ndarray, values: np.ndarray, at: Callable[[np.ndarray], np.ndarray],
+                   steps: int = 8) -> np.ndarray:
+    """For each column of `values` (a function sampled at the sorted points s), the point of its least
+    value, refined by successive parabolas through its least three points; `at(points)` gives every
+    function at the given points (points x functions)."""
+    k = values.shape[1]
+    least = np.argmin(np.where(np.isfinite(values), values, np.inf), axis=0)
+    # a function least at an end of the samples is bounded there exactly (s fixed): a point nudged
+    # inwards by a parabola would not be stationary, and its gradient in x would not be the value's
+    edge = (least == 0) | (least == len(s) - 1)
+    i = np.clip(least, 1, len(s) - 2)
+    pts = np.stack([s[i - 1], s[i], s[i + 1]], axis=1)
+    vals = np.stack([values[i - 1, np.arange(k)], values[i, np.arange(k)], values[i + 1, np.arange(k)]], axis=1)
+    if not np.all(np.isfinite(vals)):
+        return s[least]
+    for _ in range(steps):
+        v = np.array([_parabola_vertex(p, f) for p, f in zip(pts, vals, strict=True)])
+        fv = at(v)[np.arange(k), np.arange(k)]
+        for j in range(k):
+            allp, allv = np.append(pts[j], v[j]), np.append(vals[j], fv[j])
+            order = np.argsort(allp)
+            allp, allv = allp[order], allv[order]
+            m = int(np.clip(np.argmin(allv), 1, 2))
+            pts[j], vals[j] = allp[m - 1:m + 2], allv[m - 1:m + 2]
+    return np.where(edge, s[least], pts[np.arange(k), np.argmin(vals, axis=1)])
+
+
+def _minima_margins(st: DesignSettings, grid: analysis.SpectralGrid, A: Tangent, I: Tangent, w0: Tangent,
+                    f_w: Tangent, f_0: Tangent) -> dict[str, Tangent]:
+    """Each of the orbit's 16 constraints along the step at its own least point (`_dynamic_minima`): w -
+    w_min, the normal force, the two friction bounds, the twelve torque bounds, as margins per family.
+    Each point bounds only its own function, whose minimum it is (elsewhere a point that moves with x
+    would not carry the other functions' gradients)."""
+    points = _dynamic_minima(st, grid, A, I, w0, f_w, f_0)
+    rows = _interpolation_rows(grid, points)
+    w = A.left(rows).exp() * (I.left(rows) + w0)
+    f = f_w.left(rows) * w[:, None] + f_0.left(rows)
+    k = np.arange(6)
+    muz = st.mu * st.friction_use * f[:, 1]
+    return {"w_min": concatenate([w[0] - st.w_min]),
+            "normal_force": concatenate([f[1, 1] - st.normal_force_min]),
+            "friction": concatenate([muz[2] - f[2, 0], muz[3] + f[3, 0]]),
+            "torque_limits": concatenate([st.torque_limit - f[4 + k, 3 + k], st.torque_limit + f[10 + k, 3 + k]])}
+
+
+def _dynamic_minima(st: DesignSettings, grid: analysis.SpectralGrid, A: Tangent, I: Tangent,
+                    w0: Tangent, f_w: Tangent, f_0: Tangent) -> np.ndarray:
+    """Where each of the orbit's constraints along the step is least, between the nodes: w - w_min,
+    the normal force, the two friction bounds and the twelve torque bounds, on the node interpolants of
+    A, I and the w-affine wrench and torques, from W_SEARCH_SAMPLES uniform samples refined by
+    `_refine_minima` (16 points). At a minimum the margin's gradient in x is the one at a fixed s (the
+    envelope theorem), so the points enter as constants."""
+    def margins(points: np.ndarray) -> np.ndarray:
+        rows = _interpolation_rows(grid, points)
+        with np.errstate(all="ignore"):
+            w = np.exp(rows @ A.value) * (w0.value + rows @ I.value)
+            f = (rows @ f_w.value) * w[:, None] + rows @ f_0.value
+        muz = st.mu * st.friction_use * f[:, 1]
+        tau = f[:, 3:]
+        return np.column_stack([w - st.w_min, f[:, 1] - st.normal_force_min, muz - f[:, 0], muz + f[:, 0],
+                                st.torque_limit - tau, st.torque_limit + tau])
+
+    u = np.linspace(0.0, 1.0, W_SEARCH_SAMPLES)
+    return _refine_minima(u, margins(u), margins)
+
+
+def _stack_rows(a: Tangent, b: Tangent) -> Tangent:
+    """a and b stacked along their first axis (equal trailing shapes)."""
+    value = np.concatenate([a.value, b.value])
+    if a.jac is None and b.jac is None:
+        return Tangent(value)
+    return Tangent(value, np.concatenate([a.jac, b.jac]))
+
+
+def _orbit(biped: Biped, st: DesignSettings, grids: _Grids, terms_of: Callable, q: Tangent, dq: Tangent,
+           ddq: Tangent, pv: PathValues, delta: Tangent,
+           zmp: tuple[Tangent, Tangent]) -> tuple[OrbitData, Tangent, Tangent]:
+    """The periodic orbit of the path through one ZMP path (l_d(0), l_d(1)): the spectral return map
+    (analysis.ReturnMap's A, I, Φ, Ψ, λ, w*) on Tangents, then w, τ, the ground reaction and the cost."""
+    grid = grids.spectral
+    s = grid.s
+    l = zmp[0] * (1.0 - s) + zmp[1] * s
+    terms = terms_of(l.value)
+    alpha, beta = (_chain_rule(terms, n, q, dq, ddq, l) for n in ("alpha", "beta"))
+    den = _chain_rule(terms, "denominator", q, dq, ddq, l)
+    f_w, f_0 = (_chain_rule(terms, n, q, dq, ddq, l) for n in ("f_w", "f_0"))
+    A = (2.0 * alpha).left(grid.cumulative)
+    I = (2.0 * beta * (-A).exp()).left(grid.cumulative)
+    Phi = A[-1].exp()
+    Psi = Phi * I[-1]
+    lam = delta * delta * Phi
+    w_star = Psi / (1.0 - lam).maximum(_ONE_MINUS_LAMBDA_FLOOR)
+    w0 = delta * delta * w_star
+    w = A.exp() * (I + w0)
+    wn = w[:, None]
+    tau = f_w[:, 3:] * wn + f_0[:, 3:]
+    # the constraints also at uniform samples between the nodes, on the spectral interpolants of A,
+    # I and the w-affine wrench and torques (smooth along the path): a bound held on the nodes alone
+    # dips between them
+    E = grids.sample_map
+    extra: dict[str, Tangent] = {}
+    if E is None:
+        w_all, f_w_all, f_0_all = w, f_w, f_0
+        w_bound = w
+    else:
+        w_all = concatenate([w, A.left(E).exp() * (I.left(E) + w0)])
+        f_w_all, f_0_all = _stack_rows(f_w, f_w.left(E)), _stack_rows(f_0, f_0.left(E))
+        w_bound = w_all
+        extra = _minima_margins(st, grid, A, I, w0, f_w, f_0)
+    wn_all = w_all[:, None]
+    tau_all = f_w_all[:, 3:] * wn_all + f_0_all[:, 3:]
+    wrench = f_w_all[:, :3] * wn_all + f_0_all[:, :3]
+    L = pv.length
+    duration = (1.0 / w.maximum(_W_FLOOR).sqrt()).left(grid.weights[None, :])[0]
+    imp, Jq1 = pv.impact, pv.q1_jacobian
+
+    def at_q1(value: np.ndarray, d: np.ndarray) -> Tangent:
+        return Tangent(value, None if Jq1 is None else np.einsum("abk,kx->abx", d, Jq1))
+
+    impulse = matvec(at_q1(imp.impulse, imp.d_impulse), pv.dq1)
+    old_rate = matvec(at_q1(imp.old_stance_rate, imp.d_old_stance_rate), pv.dq1)
+    land_rate = matvec(at_q1(imp.landing_rate, imp.d_landing_rate), pv.dq1)
+    data = OrbitData(w=w_bound, den=den, tau=tau_all, R_x=wrench[:, 0], R_z=wrench[:, 1], w_star=w_star,
+                     eigenvalue=lam,
+                     duration=duration, cost=effort(grid, w, tau, L), impulse=impulse, old_rate=old_rate,
+                     land_rate=land_rate, land_pose=Tangent(np.zeros(3)), zmp_start=zmp[0], zmp_end=zmp[1],
+                     length=L, extra=extra)
+    return data, I, w0
+
+
+class _Problem:
+    """Objective and constraints of one design request on one pair of grids, evaluated with their exact
+    Jacobians (one cached evaluation per x).
+
+    The optimiser's x is the `Parametrisation`'s vector, then the objective's own variables: the
+    basin's bound t on ṡ⁺²_min / ṡ⁺²*, or the fast ZMP path of speed-range (its slow one is the
+    parametrisation's). `value(x)` = [objective, equalities / scale, inequalities / scale] (SLSQP's
+    units, scales of `_FAMILIES`) and `jacobian(x)` its Jacobian.
+    """
+
+    def __init__(self, biped: Biped, param: Parametrisation, settings: DesignSettings, den_sign: float,
+                 nodes: int | None = None, kinematic_samples: int = KINEMATIC_SAMPLES,
+                 between_samples: bool = False):
+        self.biped, self.param, self.st, self.den_sign = biped, param, settings, den_sign
+        self.between_samples = between_samples
+        self.chain = PlanarChain.of(biped, settings.side)
+        self.nodes = settings.nodes if nodes is None else nodes
+        self.kinematic_samples = kinematic_samples
+        # the polish's problem (`between_samples`) also bounds the clearance at its exact minima and the
+        # orbit between the nodes; the starts' leaner problem only finds the basin
+        self.grids = _Grids.create(param, self.nodes, kinematic_samples, samples=between_samples)
+        self.extra = {"torque": 0, "basin": 1, "speed-range": 2}[settings.objective]
+        self.size = param.size + self.extra
+        self.evaluations = 0
+        self._x: np.ndarray | None = None
+        self._value: np.ndarray | None = None
+        self._jac: np.ndarray | None = None
+        self.eq_names: list[str] = []
+        self.ineq_names: list[str] = []
+        self._n_eq = 0
+        self.budget: int | None = None
+
+    def refined(self) -> "_Problem":
+        """The same problem on denser grids (REFINE_NODES_ADDED more nodes, the kinematic intervals halved)."""
+        out = _Problem(self.biped, self.param, self.st, self.den_sign, self.nodes + REFINE_NODES_ADDED,
+                       2 * self.kinematic_samples - 1, self.between_samples)
+        out.evaluations = self.evaluations
+        return out
+
+    def length(self, x: np.ndarray) -> float:
+        """The step length of x [m]."""
+        return self.param.length(x)
+
+    def bounds(self) -> list[tuple[float, float]]:
+        """SLSQP's bounds on x."""
+        b = _bounds(self.biped, self.param, self.st)
+        if self.st.objective == "basin":
+            b.append((0.0, 1.0))
+        elif self.st.objective == "speed-range":
+            lo, hi = _zmp_range(self.biped, self.st)
+            b += [(lo / ZMP_UNIT_M, hi / ZMP_UNIT_M)] * 2
+        return b
+
+    def extend(self, x: np.ndarray) -> np.ndarray:
+        """A parametrisation's vector with the objective's variables appended (the basin bound at 1,
+        the fast ZMP path a tenth of the sole ahead of the slow one), within the bounds."""
+        x = np.asarray(x, dtype=float)
+        b = np.array(self.bounds())
+        if len(x) == self.size:  # the objective's variables are there already
+            return np.clip(x, b[:, 0], b[:, 1])
+        x = x[:self.param.size]
+        if self.st.objective == "basin":
+            x = np.append(x, 1.0)
+        elif self.st.objective == "speed-range":
+            kx = self.param.kappa_index
+            lo, hi = _zmp_range(self.biped, self.st)
+            shift = 0.1 * (hi - lo) / ZMP_UNIT_M
+            x = np.append(x, x[kx + 1:kx + 3] + shift)
+        b = np.array(self.bounds())
+        return np.clip(x, b[:, 0], b[:, 1])
+
+    def zmp_paths(self, x: np.ndarray, jacobian: bool) -> list[tuple[Tangent, Tangent]]:
+        """The ZMP paths (l_d(0), l_d(1)) [m] the objective looks at: the gait's; or slow, nominal (their
+        mean) and fast for speed-range."""
+        E = np.eye(self.size) if jacobian else None
+        kx = self.param.kappa_index
+
+        def end(i: int) -> Tangent:
+            return Tangent(x[i] * ZMP_UNIT_M, None if E is None else ZMP_UNIT_M * E[i])
+
+        own = (end(kx + 1), end(kx + 2))
+        if self.st.objective != "speed-range":
+            return [own]
+        fast = (end(self.param.size), end(self.param.size + 1))
+        return [own, (0.5 * (own[0] + fast[0]), 0.5 * (own[1] + fast[1])), fast]
+
+    @property
+    def nominal_index(self) -> int:
+        """Index of the nominal orbit (the gait's own) in `zmp_paths`."""
+        return 1 if self.st.objective == "speed-range" else 0
+
+    def evaluate(self, x: np.ndarray, jacobian: bool = True, screen=None,
+                 screen_nominal: bool = True) -> tuple[Tangent, Evaluation]:
+        """The scaled objective and the `Evaluation` of x, with Jacobians when `jacobian`; `screen`
+        (`_start_zmp`): ZMP paths to rank on x's joint path instead (no Jacobians)."""
+        self.evaluations += 1
+        st, biped, g = self.st, self.biped, self.grids
+        pv = self.param.values(biped, self.chain, x, st.side, width=self.size, jacobian=jacobian)
+        q, dq, ddq = (pv.values.left(m) for m in g.node_maps)
+        prims = path_primitives(biped, st.side, q.value, dq.value, ddq.value)
+
+        def terms_of(l: np.ndarray):
+            return path_terms(biped, st.side, q.value, dq.value, ddq.value, l, primitives=prims)
+
+        delta = 1.0 / pv.kappa
+        path = self._path_data(x, pv, jacobian)
+        if screen is not None:
+            return Tangent(0.0), self._screen(x, pv, q, dq, ddq, terms_of, delta, path, screen, screen_nominal)
+        orbits, Is, w0s = [], [], []
+        for zmp in self.zmp_paths(x, jacobian):
+            o, I, w0 = _orbit(biped, st, g, terms_of, q, dq, ddq, pv, delta, zmp)
+            orbits.append(o)
+            Is.append(I)
+            w0s.append(w0)
+        orbits = [replace(o, land_pose=path.land_pose) for o in orbits]
+        margins = _path_margins(biped, st, path)
+        for i, o in enumerate(orbits):
+            for name, m in _orbit_margins(biped, st, o, self.den_sign, nominal=i == self.nominal_index).items():
+                margins[name] = concatenate([margins[name], m]) if name in margins else m
+        nominal = self.nominal_index
+        if st.objective == "torque":
+            # ln J: the same minimiser, and SLSQP's identity-started quasi-Newton steps take costs that
+            # fall by decades from a start in a few tens of iterations instead of hundreds
+            objective = (orbits[nominal].cost / COST_SCALE).log()
+        elif st.objective == "basin":
+            t = Tangent(x[-1], None if not jacobian else np.eye(self.size)[-1])
+            margins["basin_bound"] = Is[nominal].left(g.basin_map) + t * w0s[nominal]
+            objective = t
+        else:
+            speeds = [o.length / o.duration for o in orbits]
+            objective = (speeds[0] - speeds[-1]) / SPEED_SCALE_MPS
+        ev = Evaluation(orbits=tuple(orbits), path=path, I=Is[nominal], w0=w0s[nominal], margins=margins)
+        if not self.eq_names and not self.ineq_names:
+            self.eq_names = [n for n in margins if _FAMILIES[n].equality and n not in _BY_CONSTRUCTION]
+            self.ineq_names = [n for n in margins if not _FAMILIES[n].equality]
+            self._n_eq = sum(margins[n].value.size for n in self.eq_names)
+        return objective, ev
+
+    def _screen(self, x, pv, q, dq, ddq, terms_of, delta, path, paths, nominal: bool = True):
+        """(violation, cost, speed) of each ZMP path (l_d(0), l_d(1)) [m] on x's joint path: the largest
+        scaled violation of the orbit's and the path's constraints (a `nominal` orbit's with the speed
+        and the budget), the orbit's effort J and speed [m/s]."""
+        path_v = [m.value / _FAMILIES[n].scale for n, m in _path_margins(self.biped, self.st, path).items()
+                  if n not in _BY_CONSTRUCTION]
+        path_violation = max(float(-np.min(np.append(v, 0.0))) for v in path_v)
+        out = []
+        with np.errstate(all="ignore"):
+            for l0, l1 in paths:
+                o, _, _ = _orbit(self.biped, self.st, self.grids, terms_of, q, dq, ddq, pv, delta,
+                                 (Tangent(l0), Tangent(l1)))
+                o = replace(o, land_pose=path.land_pose)
+                viol = path_violation
+                for n, m in _orbit_margins(self.biped, self.st, o, self.den_sign, nominal).items():
+                    v = m.value / _FAMILIES[n].scale
+                    short = float(np.max(np.abs(v))) if _FAMILIES[n].equality else float(-np.min(np.append(v, 0)))
+                    viol = max(viol, short)
+                cost = float(o.cost.value)
+                speed = float((o.length / o.duration).value)
+                out.append((viol if np.isfinite(viol) else math.inf, cost if np.isfinite(cost) else math.inf,
+                            speed if np.isfinite(speed) else math.nan))
+        return out
+
+    def _path_data(self, x: np.ndarray, pv: PathValues, jacobian: bool) -> PathData:
+        g, chain = self.grids, self.chain
+        coefficients = pv.values.left(self.param.interp_inverse)
+        extra = (clearance_minima(self.biped, self.st, chain, coefficients.value, g.kinematic_s)
+                 if self.between_samples else np.zeros(0))
+        s = g.kinematic_s
+        extra_map = _powers(self.param.degree, extra, 0) @ self.param.interp_inverse
+        qk = pv.values.left(np.vstack([g.kinematic_map, extra_map]))
+        poses = chain.poses(qk.value)
+        m = len(s)
+        land = chain.poses(pv.q1.value)
+        lp = pv.landing
+        extrema = path_extrema(coefficients, chain.torso_row())
+        if jacobian:
+            pose = Tangent(poses.pose, np.einsum("mrk,mkx->mrx", poses.jacobian, qk.jac))
+            land_pose = Tangent(land.pose[0], land.jacobian[0] @ pv.q1_jacobian)
+            g_x = np.zeros(self.size)
+            g_x[:3] = lp.height2_gradient[:3]
+            if self.param.free_length:
+                g_x[self.param.size - 1] = lp.height2_gradient[3]
+            reach = Tangent(lp.height2, g_x)
+        else:
+            pose, land_pose, reach = Tangent(poses.pose), Tangent(land.pose[0]), Tangent(lp.height2)
+        return PathData(s=s, pose=pose[:m], extrema=extrema, land_pose=land_pose, landing_height2=reach,
+                        length=pv.length, minima_s=extra, minima_pose=pose[m:])
+
+    def _vector(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        with np.errstate(all="ignore"):
+            objective, ev = self.evaluate(x)
+        parts = [objective.ravel()]
+        parts += [ev.margins[n] / _FAMILIES[n].scale for n in self.eq_names + self.ineq_names]
+        v = concatenate(parts)
+        # A trial point with a singular path (a·q_d' ~ 0 overflows the integrals): large but finite
+        # values keep SLSQP's line search stepping back.
+        return (np.nan_to_num(v.value, nan=-1e3, posinf=1e3, neginf=-1e3),
+                np.nan_to_num(v.jac, nan=0.0, posinf=0.0, neginf=0.0))
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        """[objective, equalities, inequalities] at x, scaled (cached with the Jacobian)."""
+        if self._x is None or not np.array_equal(x, self._x):
+            if self.budget is not None and self.evaluations >= self.budget:
+                raise _Budget()
+            self._value, self._jac = self._vector(x)
+            self._x = np.array(x, copy=True)
+        return self._value
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """The Jacobian of `value` at x (exact)."""
+        self.value(x)
+        return self._jac
+
+    @property
+    def n_eq(self) -> int:
+        """Number of scalar equality constraints (known after the first evaluation)."""
+        return self._n_eq
+
+    # SLSQP's callables: the scaled objective, the equalities and the inequalities, and their Jacobians
+    def objective(self, x: np.ndarray) -> float:
+        return float(self.value(x)[0])
+
+    def objective_gradient(self, x: np.ndarray) -> np.ndarray:
+        return self.jacobian(x)[0]
+
+    def equalities(self, x: np.ndarray) -> np.ndarray:
+        return self.value(x)[1:1 + self._n_eq]
+
+    def equality_jacobian(self, x: np.ndarray) -> np.ndarray:
+        return self.jacobian(x)[1:1 + self._n_eq]
+
+    def inequalities(self, x: np.ndarray) -> np.ndarray:
+        return self.value(x)[1 + self._n_eq:]
+
+    def inequality_jacobian(self, x: np.ndarray) -> np.ndarray:
+        return self.jacobian(x)[1 + self._n_eq:]
+
+    def violation(self, v: np.ndarray) -> float:
+        """Largest scaled violation of a `value` vector: |equality| or -inequality [-]."""
+        ne = self._n_eq
+        return max(float(np.max(np.abs(v[1:1 + ne]), initial=0.0)), float(-np.min(np.append(v[1 + ne:], 0.0))))
+
+    def cost(self, x: np.ndarray) -> float:
+        """The nominal orbit's effort J [N²·m²·s/m] at x on this problem's grid."""
+        with np.errstate(all="ignore"):
+            _, ev = self.evaluate(x, jacobian=False)
+        self.evaluations -= 1
+        return float(ev.orbits[self.nominal_index].cost.value)
+
+
 def _bounds(biped: Biped, param: Parametrisation, st: DesignSettings) -> list[tuple[float, float]]:
     lo, hi = _design_limits(biped, st)
-    d = biped.description
-    zmp_lo, zmp_hi = d.heel_x + st.zmp_margin, d.toe_x - st.zmp_margin
-    b = [(float(a), float(c)) for a, c in zip(lo[:3], hi[:3], strict=True)]
+    zmp_lo, zmp_hi = _zmp_range(biped, st)
+    b = [(max(float(lo[k]), st.knee_min), float(hi[k])) for k in (1, 4)]
+    b.append((-st.torso_pitch_max, st.torso_pitch_max))
     b += [(float(a), float(c)) for a, c in zip(lo, hi, strict=True)] * param.n_interior
     b += [(-VELOCITY_BOUND, VELOCITY_BOUND)] * 6 + [KAPPA_BOUNDS]
     u = ZMP_UNIT_M
@@ -804,46 +1720,460 @@ def _bounds(biped: Biped, param: Parametrisation, st: DesignSettings) -> list[tu
     return b
 
 
-def constraint_report(biped: Biped, settings: DesignSettings, gait: Gait, rmap: ReturnMap, fine: OrbitAnalysis,
-                      step_length: float, kinematic_samples: int = KINEMATIC_SAMPLES) -> tuple[ConstraintReport, ...]:
-    """Margins of every constraint family on the optimiser's nodes and on the fine orbit grid.
+# -- the solver ------------------------------------------------------------------------------------
+class _Iterates:
+    """SLSQP's iterates as they arrive (its callback): counted, handed to `progress`, and the best one
+    kept: feasible to FEASIBILITY_TOL with the least objective, else the least violation."""
+
+    def __init__(self, prob: _Problem, x0: np.ndarray, progress: Callable[[DesignProgress], None] | None = None,
+                 t0: float | None = None, count: int = 0, abandon: bool = False):
+        self.prob, self.progress, self.abandon = prob, progress, abandon
+        self.count = count
+        self.best_key = (math.inf, math.inf)
+        self.best_x = np.array(x0, copy=True)
+        self.t0 = time.perf_counter() if t0 is None else t0
+
+    def __call__(self, xk: np.ndarray) -> None:
+        self.count += 1
+        v = self.prob.value(xk)
+        viol = self.prob.violation(v)
+        if self.abandon and self.count >= ABANDON_AFTER and not viol <= ABANDON_VIOLATION:
+            # SLSQP has stepped where the orbit blows up (w* ~ 1e20 and more): its line searches do
+            # not come back from there, and the other starts are the search
+            raise _Budget()
+        key = (0.0, float(v[0])) if viol <= FEASIBILITY_TOL else (viol, float(v[0]))
+        if key < self.best_key:
+            self.best_key, self.best_x = key, np.array(xk, copy=True)
+        if self.progress is not None:
+            self.progress(DesignProgress(iteration=self.count, cost=self.prob.cost(xk), max_violation=viol,
+                                         elapsed=self.elapsed(), feasible=viol <= FEASIBILITY_TOL))
+
+    def elapsed(self) -> float:
+        """Wall time since the search started [s]."""
+        return time.perf_counter() - self.t0
+
+
+class _Budget(Exception):
+    """A solve used its evaluations (`_Problem.budget`)."""
+
+
+def _slsqp(prob: _Problem, x: np.ndarray, tolerance: float, iterates: _Iterates,
+           budget: bool = False) -> OptimizeResult:
+    """One SLSQP solve from x with a fresh quasi-Newton Hessian, exact gradients, and at most
+    EVALUATIONS_PER_ITERATION x max_iterations evaluations (a start whose line searches keep failing
+    far from feasibility ends at its best iterate instead of spending seconds there) with `budget`."""
+    prob.value(x)  # sizes the constraint vectors
+    prob.budget = prob.evaluations + int(EVALUATIONS_PER_ITERATION * prob.st.max_iterations) if budget else None
+    constraints = [{"type": "ineq", "fun": prob.inequalities, "jac": prob.inequality_jacobian}]
+    if prob.n_eq:
+        constraints.insert(0, {"type": "eq", "fun": prob.equalities, "jac": prob.equality_jacobian})
+    try:
+        return minimize(prob.objective, x, jac=prob.objective_gradient, method="SLSQP", bounds=prob.bounds(),
+                        constraints=constraints, options={"maxiter": prob.st.max_iterations, "ftol": tolerance},
+                        callback=iterates)
+    except _Budget:
+        return OptimizeResult(x=iterates.best_x, success=False, status=-1, nit=iterates.count,
+                              message="abandoned (evaluation budget, or the orbit blew up)", multipliers=None)
+    finally:
+        prob.budget = None
+
+
+def _solve_with_restarts(prob: _Problem, x: np.ndarray, tolerance: float, iterates: _Iterates,
+                         restarts: int | None = None) -> tuple[np.ndarray, OptimizeResult]:
+    """SLSQP from x, restarted up to `restarts` times from the best iterate while it ends unsuccessful
+    or infeasible; the converged point, else the best iterate, and the last solve's result."""
+    res = None
+    for _ in range((prob.st.restarts if restarts is None else restarts) + 1):
+        res = _slsqp(prob, x, tolerance, iterates, budget=iterates.abandon)
+        if res.success and prob.violation(prob.value(res.x)) <= FEASIBILITY_TOL:
+            return res.x, res
+        # SLSQP without a trust region can leave a good region; restart from the best iterate
+        # with a fresh quasi-Newton Hessian.
+        x = iterates.best_x
+    return x, res
+
+
+@dataclass(frozen=True)
+class KktPolish:
+    """The Newton polish of a converged point (`kkt_polish`): the point, the norm of the KKT residual
+    F before and after [-] (SLSQP's units), the number of active rows kept, the Newton steps taken and
+    whether the polish was accepted."""
+
+    x: np.ndarray = field(repr=False)
+    gradient_before: float
+    gradient_after: float
+    active: int
+    steps: int
+    accepted: bool
+
+
+def kkt_polish(prob: _Problem, x: np.ndarray, multipliers: np.ndarray, steps: int = KKT_STEPS,
+               step_tol: float = KKT_STEP_TOL) -> KktPolish:
+    """Newton's method on the KKT conditions of the active set that SLSQP ended with: the constraints
+    with positive multipliers, the equalities and the bounds x sits on, their dependent rows dropped
+    (pivoted QR). With g_A the active constraints and A their Jacobian it solves
+
+        F(x, λ) = [∇f(x) - A(x)ᵀ λ; g_A(x)] = 0,      [H  -Aᵀ; A  0] [Δx; Δλ] = -F,
+
+    H the Hessian of the Lagrangian by forward differences of its exact gradient, once, then reused
+    (each step costs one evaluation). The fixed point is set by the exact gradients alone, so it does
+    not depend on where SLSQP stopped, nor on round-off in its path: ftol stops SLSQP where the cost
+    changes by less than ftol, which leaves x loose by √(ftol / curvature) along the flat directions.
+    The polish is kept only if it lowers |F|, the multipliers stay positive and no other constraint
+    is violated.
+    """
+    from scipy.linalg import qr  # only here: the polish's pivoted QR
+
+    n = len(x)
+    bounds = np.array(prob.bounds())
+    ne = prob.n_eq
+    rows = list(range(ne)) + [ne + i for i in np.flatnonzero(multipliers[ne:] > KKT_MULTIPLIER_TOL)]
+    lower = np.flatnonzero(np.abs(x - bounds[:, 0]) <= 1e-12 * np.maximum(1.0, np.abs(bounds[:, 0])))
+    upper = np.flatnonzero(np.abs(x - bounds[:, 1]) <= 1e-12 * np.maximum(1.0, np.abs(bounds[:, 1])))
+    eye = np.eye(n)
+
+    def active(xx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        vv, JJ = prob.value(xx), prob.jacobian(xx)
+        A = np.vstack([JJ[1:][rows], eye[lower], -eye[upper]])
+        r = np.concatenate([vv[1:][rows], xx[lower] - bounds[lower, 0], bounds[upper, 1] - xx[upper]])
+        return JJ[0], A, r
+
+    grad, A, r = active(x)
+    if len(A) == 0:
+        return KktPolish(x=x, gradient_before=math.nan, gradient_after=math.nan, active=0, steps=0, accepted=False)
+    _, R, piv = qr(A.T, pivoting=True, mode="economic")
+    diag = np.abs(np.diag(R))
+    keep = np.sort(piv[:int(np.sum(diag > KKT_RANK_TOL * diag[0]))])
+    m = len(keep)
+
+    def residual(xx: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        gg, AA, rr = active(xx)
+        return gg - AA[keep].T @ lam, rr[keep], AA[keep]
+
+    lam = np.linalg.lstsq(A[keep].T, grad, rcond=None)[0]
+    gl, rr, Ak = residual(x, lam)
+    before = float(np.linalg.norm(np.concatenate([gl, rr])))
+    H = np.empty((n, n))
+    for k in range(n):
+        xk = x.copy()
+        xk[k] += KKT_HESSIAN_STEP
+        H[:, k] = (residual(xk, lam)[0] - gl) / KKT_HESSIAN_STEP
+    H = 0.5 * (H + H.T)
+    K = np.block([[H, -Ak.T], [Ak, np.zeros((m, m))]])
+    xn = x.copy()
+    taken, size = 0, math.inf
+    while taken < steps and size >= step_tol:
+        step = np.linalg.solve(K, -np.concatenate([gl, rr]))
+        xn = np.clip(xn + step[:n], bounds[:, 0], bounds[:, 1])
+        lam = lam + step[n:]
+        gl, rr, _ = residual(xn, lam)
+        taken, size = taken + 1, float(np.max(np.abs(step[:n])))
+    after = float(np.linalg.norm(np.concatenate([gl, rr])))
+    vn = prob.value(xn)
+    others = np.concatenate([vn[1 + ne:], xn - bounds[:, 0], bounds[:, 1] - xn])
+    n_ineq = int(np.sum(keep >= ne))  # the kept rows of inequalities and bounds carry λ >= 0
+    ok = (bool(np.all(np.isfinite(xn))) and after < before and float(np.min(lam[m - n_ineq:], initial=0.0)) >= 0.0
+          and float(-np.min(others)) <= FEASIBILITY_TOL
+          and float(np.max(np.abs(vn[1:1 + ne]), initial=0.0)) <= FEASIBILITY_TOL)
+    return KktPolish(x=xn if ok else x, gradient_before=before, gradient_after=after, active=m, steps=taken,
+                     accepted=ok)
+
+
+def _denominator_sign(biped: Biped, param: Parametrisation, st: DesignSettings, x: np.ndarray) -> float:
+    """Sign of a·q_d' (eq. 28's denominator) at s = 0 on the path of x: the sign the design keeps."""
+    gait, _ = param.gait(biped, x, st.side)
+    return float(np.sign(analysis.return_map(biped, gait, st.side, st.nodes).dynamics.denominator[0])) or 1.0
+
+
+def run_start(biped: Biped, settings: DesignSettings, x0: np.ndarray, index: int,
+              choose_zmp: bool = True, abandon: bool = True) -> StartOutcome:
+    """One start of the multi-start search: SLSQP (with restarts) from x0 on the optimiser's grid, to
+    `settings.tolerance`; with `settings.continuation` a ZMP-constrained request is solved first with
+    the ZMP free and continued from there."""
+    with single_blas_thread():
+        return _run_start(biped, settings, x0, index, choose_zmp, abandon)
+
+
+def _start_zmp(prob: _Problem, x: np.ndarray) -> np.ndarray:
+    """x with the ZMP path of its joint path that violates the constraints least (then costs least)
+    among START_ZMP_STARTS start points and START_ZMP_TRAVELS travels beyond the requested one (fixed
+    end points kept): a start's joint path with an arbitrary ZMP path mostly has no orbit to speak of
+    (w near 0 somewhere, J ~ 1e8), which costs SLSQP tens of iterations to leave."""
+    st = prob.st
+    lo, hi = _zmp_range(prob.biped, st)
+    starts = [st.zmp_start] if st.zmp_start is not None else list(np.linspace(lo, hi, START_ZMP_STARTS))
+    travels = st.zmp_travel_min + np.asarray(START_ZMP_TRAVELS)
+    paths = []
+    for z0 in starts:
+        ends = [st.zmp_end] if st.zmp_end is not None else [z0 + t for t in travels]
+        paths += [(z0, z1) for z1 in ends if lo <= z1 <= hi and z1 - z0 >= st.zmp_travel_min - 1e-12]
+    if not paths:
+        return x
+    _, ranked = prob.evaluate(x, jacobian=False, screen=paths)
+    best = min(range(len(paths)), key=lambda i: (ranked[i][:2], i))
+    out = np.array(x, copy=True)
+    kx = prob.param.kappa_index
+    out[kx + 1], out[kx + 2] = paths[best][0] / ZMP_UNIT_M, paths[best][1] / ZMP_UNIT_M
+    return out
+
+
+def _run_start(biped: Biped, settings: DesignSettings, x0: np.ndarray, index: int,
+               choose_zmp: bool, abandon: bool) -> StartOutcome:
+    t0 = time.perf_counter()
+    st = settings
+    param = Parametrisation.create(st.degree, st.step_length)
+    x = np.asarray(x0, dtype=float)
+    iterations = evaluations = 0
+    stages = [st.zmp_free(), st] if st.continuation and st.zmp_constrained else [st]
+    res = None
+    prob = None
+    for k, stage in enumerate(stages):
+        prob = _Problem(biped, param, stage, _denominator_sign(biped, param, stage, x))
+        x = prob.extend(x)
+        if k == 0 and choose_zmp:
+            x = _start_zmp(prob, x)
+        iterates = _Iterates(prob, x, t0=t0, abandon=abandon)
+        # a start that stalls is not restarted: the other starts are the search's restarts
+        x, res = _solve_with_restarts(prob, x, stage.tolerance, iterates, restarts=0)
+        iterations += iterates.count
+        evaluations += prob.evaluations
+    v = prob.value(x)
+    return StartOutcome(index=index, x=x, objective=float(v[0]), cost=prob.cost(x), violation=prob.violation(v),
+                        iterations=iterations, evaluations=evaluations, wall_time=time.perf_counter() - t0,
+                        success=bool(res.success), message=str(res.message))
+
+
+def _openblas_thread_setters() -> list:
+    """`openblas_set_num_threads_local` of every OpenBLAS this process has loaded (numpy's and scipy's
+    wheels each bring one), found in /proc/self/maps; none where that file or the symbol is missing."""
+    try:
+        with open("/proc/self/maps") as f:
+            paths = list(dict.fromkeys(line.split()[-1] for line in f if "openblas" in line.lower()))
+    except OSError:
+        return []
+    setters = []
+    for path in paths:
+        try:
+            fn = ctypes.CDLL(path).openblas_set_num_threads_local
+        except (OSError, AttributeError):
+            continue
+        fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_int]
+        setters.append(fn)
+    return setters
+
+
+@contextlib.contextmanager
+def single_blas_thread():
+    """BLAS on one thread in this thread for the duration (OpenBLAS's thread-local setting, restored
+    after). SLSQP's small dense products gain nothing from threads and lose up to 10x to their start-up
+    on a loaded machine, and the thread count changes their round-off (`docs/design.md`)."""
+    setters = _openblas_thread_setters()
+    before = [fn(1) for fn in setters]
+    try:
+        yield
+    finally:
+        for fn, n in zip(setters, before, strict=True):
+            fn(n)
+
+
+#: The robot of a worker process (`_pool_init`), built once per process.
+_WORKER_BIPED: dict[str, Biped] = {}
+
+
+def _pool_init(urdf: str, description: RobotDescription) -> None:
+    # one BLAS thread per worker: the workers are the parallelism
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _WORKER_BIPED["biped"] = Biped(urdf, description)
+
+
+def _pool_start(settings: DesignSettings, x0: np.ndarray, index: int, choose_zmp: bool) -> StartOutcome:
+    return run_start(_WORKER_BIPED["biped"], settings, x0, index, choose_zmp)
+
+
+def _run_starts(biped: Biped, settings: DesignSettings, starts: list[np.ndarray],
+                progress: Callable[[DesignProgress], None] | None, t0: float,
+                choose_zmp: bool = True) -> list[StartOutcome]:
+    """Every start, on `settings.workers` processes (in this process for one worker): the outcomes in
+    start order, whatever order they finish in (each start's computation is the same wherever it runs)."""
+    outcomes: list[StartOutcome] = []
+    done = 0
+
+    def report(o: StartOutcome) -> None:
+        nonlocal done
+        done += o.iterations
+        if progress is not None:
+            progress(DesignProgress(iteration=done, cost=o.cost, max_violation=o.violation,
+                                    elapsed=time.perf_counter() - t0, start=o.index, feasible=o.feasible))
+
+    workers = min(settings.workers, len(starts))
+    if workers <= 1:
+        for k, x0 in enumerate(starts):
+            outcomes.append(run_start(biped, settings, x0, k, choose_zmp))
+            report(outcomes[-1])
+        return outcomes
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pool_init,
+                             initargs=(str(biped.urdf_path), biped.description)) as pool:
+        futures = [pool.submit(_pool_start, settings, x0, k, choose_zmp) for k, x0 in enumerate(starts)]
+        for f in futures:
+            outcomes.append(f.result())
+            report(outcomes[-1])
+    return outcomes
+
+
+def _best(outcomes: list[StartOutcome]) -> StartOutcome:
+    """The feasible outcome of least objective (ties: the lower start index), else the least violation."""
+    return min(outcomes, key=lambda o: (0.0, o.objective, o.index) if o.feasible else (o.violation, o.objective,
+                                                                                         o.index))
+
+
+# -- the fine check and the report -----------------------------------------------------------------
+def _fine_path_data(chain: PlanarChain, gait: Gait, s: np.ndarray, step_length: float) -> PathData:
+    q = gait.path_grid(s)[0]
+    q1 = gait.path(1.0)[0]
+    torso = chain.torso_row() @ q1 + chain.torso_offset
+    height2 = landing_posture(chain, (q1[1], q1[4]), torso, step_length).height2
+    return PathData(s=s, pose=Tangent(chain.poses(q).pose),
+                    extrema=path_extrema(Tangent(gait.coefficients.T), chain.torso_row()),
+                    land_pose=Tangent(chain.poses(q1).pose[0]), landing_height2=Tangent(height2),
+                    length=Tangent(step_length))
+
+
+def _fine_orbit_data(fine: OrbitAnalysis, gait: Gait, step_length: float) -> OrbitData:
+    o, rmap = fine.orbit, fine.return_map
+    dq1 = rmap.dynamics.dq[-1]
+    imp = rmap.impact
+    return OrbitData(w=Tangent(o.w), den=Tangent(o.denominator), tau=Tangent(o.torques), R_x=Tangent(o.R_x),
+                     R_z=Tangent(o.R_z), w_star=Tangent(fine.w_star), eigenvalue=Tangent(fine.eigenvalue),
+                     duration=Tangent(fine.step_duration), cost=Tangent(effort_per_metre(rmap, step_length)),
+                     impulse=Tangent(imp.impulse @ dq1), old_rate=Tangent(imp.old_stance_rate @ dq1),
+                     land_rate=Tangent(imp.landing_rate @ dq1), land_pose=Tangent(rmap.dynamics.swing_pose[-1]),
+                     zmp_start=Tangent(gait.zmp_start), zmp_end=Tangent(gait.zmp_end), length=Tangent(step_length))
+
+
+def _margins_of(biped: Biped, st: DesignSettings, path: PathData, orbits: list[OrbitData], den_sign: float,
+                nominal: int) -> dict[str, Tangent]:
+    """Every family's margins: the path's, then each orbit's concatenated (as `_Problem.evaluate`)."""
+    margins = _path_margins(biped, st, path)
+    for i, o in enumerate(orbits):
+        for name, m in _orbit_margins(biped, st, o, den_sign, nominal=i == nominal).items():
+            margins[name] = concatenate([margins[name], m]) if name in margins else m
+    return margins
+
+
+def constraint_report(biped: Biped, settings: DesignSettings, gait: Gait, fine: OrbitAnalysis, step_length: float,
+                      nodes: int = DEFAULT_NODES, kinematic_samples: int = KINEMATIC_SAMPLES,
+                      x: np.ndarray | None = None,
+                      others: tuple[OrbitAnalysis, ...] = ()) -> tuple[ConstraintReport, ...]:
+    """Margins of every constraint family on the optimiser's grid and on the fine orbit grid.
 
     Args:
         biped: the robot.
-        settings: the bounds, the stance side and the speed (a speed request adds its equality).
+        settings: the bounds, the stance side, the speed (a speed request adds its equality) and the
+            torque budget; without `x` the gait's own orbit alone is checked.
         gait: the gait.
-        rmap: its return map on the optimiser's nodes (the coarse grid).
         fine: its analysis on the fine grid (`analysis.analyse`).
         step_length: the step length the landing must meet [m] (the request's, or the free one).
-        kinematic_samples: uniform samples of the kinematic constraints on the coarse grid.
+        nodes: Chebyshev nodes of the optimiser's grid.
+        kinematic_samples: uniform samples of the kinematic constraints on the optimiser's grid.
+        x: the optimiser's vector (with the objective's variables), when the report is of a design.
+        others: for speed-range, the fine analyses of the slow and fast orbits (nominal `fine` between).
     """
-    sign = float(np.sign(rmap.dynamics.denominator[0]))
-    coarse = _margins(biped, settings, gait, _orbit_arrays(biped, rmap, gait, kinematic_samples), rmap,
-                      step_length, sign)
-    o = fine.orbit
-    fine_arr = dict(s=o.s, w=o.w, w_star=np.array(fine.w_star), duration=np.array(fine.step_duration), q=o.q,
-                    tau=o.torques, R_x=o.R_x, R_z=o.R_z, den=o.denominator, ks=o.s, kq=o.q,
-                    kheel=o.heel_clearance, ktoe=o.toe_clearance, ktorso=o.torso_pitch)
-    fine_m = _margins(biped, settings, gait, fine_arr, rmap, step_length, sign)
+    param = Parametrisation.create(gait.degree, None if settings.speed is not None else step_length)
+    st = replace(settings, step_length=step_length if settings.speed is None else None, degree=gait.degree)
+    if x is None:
+        st = replace(st, objective="torque")
+        x = param.from_gait(biped, gait, st.side)
+    den0 = analysis.return_map(biped, gait, st.side, nodes).dynamics.denominator[0]
+    prob = _Problem(biped, param, st, float(np.sign(den0)) or 1.0, nodes, kinematic_samples,
+                    between_samples=True)
+    with np.errstate(all="ignore"):
+        _, ev = prob.evaluate(x, jacobian=False)
+    coarse = ev.margins
+    fines = [others[0], fine, others[1]] if len(others) == 2 else [fine]
+    gaits = [replace(gait, zmp_start=f.return_map.dynamics.zmp[0], zmp_end=f.return_map.dynamics.zmp[-1])
+             for f in fines]
+    orbit_data = [_fine_orbit_data(f, g, step_length) for f, g in zip(fines, gaits, strict=True)]
+    path = _fine_path_data(prob.chain, gait, fine.orbit.s, step_length)
+    with np.errstate(all="ignore"):
+        fine_m = _margins_of(biped, st, path, orbit_data, prob.den_sign, prob.nominal_index)
     out = []
     for name, values in coarse.items():
+        if name in _INTERNAL:
+            continue
         fam = _FAMILIES[name]
+        cv, fv = values.value, fine_m[name].value
         if fam.equality:
-            cm, fm = float(np.max(np.abs(values))), float(np.max(np.abs(fine_m[name])))
+            cm, fm = float(np.max(np.abs(cv))), float(np.max(np.abs(fv)))
             active = True
         else:
-            cm, fm = float(np.min(values)), float(np.min(fine_m[name]))
+            cm, fm = float(np.min(cv)), float(np.min(fv))
             active = cm <= ACTIVE_TOL * fam.scale
         out.append(ConstraintReport(name=name, unit=fam.unit, coarse_margin=cm, fine_margin=fm,
                                     active=active, equality=fam.equality, tolerance=FEASIBILITY_TOL * fam.scale))
     return tuple(out)
 
 
+def _analyse(biped: Biped, gait: Gait, st: DesignSettings, message: str) -> OrbitAnalysis:
+    try:
+        return analysis.analyse(biped, gait, st.side, mu=st.mu, samples=st.fine_samples)
+    except (FloatingPointError, ValueError, OverflowError, np.linalg.LinAlgError) as exc:
+        raise DesignFailure(f"the optimiser's gait cannot be analysed ({exc}); "
+                            f"optimiser said: {message}", optimizer_message=message, cause=str(exc)) from None
+
+
+@dataclass(frozen=True)
+class _Checked:
+    gait: Gait
+    fine: OrbitAnalysis
+    others: tuple[OrbitAnalysis, ...]
+    report: tuple[ConstraintReport, ...]
+
+
+def _fine_check(biped: Biped, prob: _Problem, x: np.ndarray, message: str) -> _Checked:
+    """The gait of x (for speed-range: with the nominal ZMP path), its analysis on the fine grid (and the
+    slow and fast orbits') and every constraint's margins."""
+    st = prob.st
+    gait, _ = prob.param.gait(biped, x, st.side, description=st.description, chain=prob.chain)
+    paths = [(float(a.value), float(b.value)) for a, b in prob.zmp_paths(x, jacobian=False)]
+    if st.objective == "speed-range":
+        gait = replace(gait, zmp_start=paths[1][0], zmp_end=paths[1][1])
+    fine = _analyse(biped, gait, st, message)
+    others = tuple(_analyse(biped, replace(gait, zmp_start=a, zmp_end=b), st, message)
+                   for a, b in (paths[0], paths[2])) if st.objective == "speed-range" else ()
+    report = constraint_report(biped, st, gait, fine, prob.length(x), prob.nodes, prob.kinematic_samples, x=x,
+                               others=others)
+    return _Checked(gait=gait, fine=fine, others=others, report=report)
+
+
+def _objective_value(st: DesignSettings, checked: _Checked, cost: float) -> float:
+    """The objective on the fine orbit: J; the basin margin 1 - ṡ⁺²_min / ṡ⁺²*; the speed span [m/s]."""
+    if st.objective == "torque":
+        return cost
+    if st.objective == "basin":
+        f = checked.fine
+        return 1.0 - f.return_map.slowest_start() / f.sdot_after_impact ** 2
+    slow, fast = checked.others
+    return fast.speed - slow.speed
+
+
+def _orbit_summaries(st: DesignSettings, checked: _Checked) -> tuple[OrbitSummary, ...]:
+    named = [("nominal", checked.fine)]
+    if checked.others:
+        named = [("slow", checked.others[0]), ("nominal", checked.fine), ("fast", checked.others[1])]
+    return tuple(OrbitSummary(name=n, zmp_start=float(a.return_map.dynamics.zmp[0]),
+                              zmp_end=float(a.return_map.dynamics.zmp[-1]), speed=a.speed, period=a.step_duration,
+                              eigenvalue=a.eigenvalue, cost=effort_per_metre(a.return_map, a.step_length),
+                              admissible=a.admissible) for n, a in named)
+
+
+# -- requests and the design -----------------------------------------------------------------------
 def check_zmp_request(biped: Biped, st: DesignSettings) -> None:
     """Raise `DesignError` if a fixed ZMP end point, or the requested travel, does not fit on the sole
     within the margin (the bounds the optimiser would otherwise be given empty)."""
     d = biped.description
-    lo, hi = d.heel_x + st.zmp_margin, d.toe_x - st.zmp_margin
+    lo, hi = _zmp_range(biped, st)
     for name, value in (("zmp_start", st.zmp_start), ("zmp_end", st.zmp_end)):
         if value is not None and not lo <= value <= hi:
             raise DesignError(f"{name} = {value} m is off the sole: it must lie in [{lo:.4g}, {hi:.4g}] m "
@@ -882,176 +2212,157 @@ def check_design_request(biped: Biped, settings: DesignSettings) -> None:
     check_zmp_request(biped, settings)
 
 
-# -- the design steps ------------------------------------------------------------------------------
-def start_point(biped: Biped, param: Parametrisation, settings: DesignSettings,
-                warm_start: Gait | None = None) -> np.ndarray:
-    """The optimiser's start: the decision vector of `warm_start`, else the inverse-kinematics guess
-    (`initial_guess`; in speed mode with a step of GUESS_DURATION_S at the requested speed), clipped
-    to the bounds."""
-    st = settings
-    if st.step_length is not None:
-        L0 = st.step_length
-    else:
-        L0 = float(np.clip(st.speed * GUESS_DURATION_S, *GUESS_LENGTH_M))
-    zmp0 = (st.zmp_start if st.zmp_start is not None else GUESS_ZMP_M[0],
-            st.zmp_end if st.zmp_end is not None else max(GUESS_ZMP_M[1], st.zmp_travel_min))
-    if warm_start is not None:
-        x0 = param.from_gait(biped, warm_start, st.side)
-    else:
-        x0 = initial_guess(biped, L0, st.degree, zmp0, st.side)
-        if param.free_length:
-            x0 = np.append(x0, L0)
-    bounds = _bounds(biped, param, st)
-    return np.clip(x0, [b[0] for b in bounds], [b[1] for b in bounds])
-
-
-def _denominator_sign(biped: Biped, param: Parametrisation, st: DesignSettings, x: np.ndarray) -> float:
-    """Sign of a·q_d' (eq. 28's denominator) at s = 0 on the path of x: the sign the design keeps."""
-    gait, _ = param.gait(biped, x, st.side)
-    return float(np.sign(analysis.return_map(biped, gait, st.side, st.nodes).dynamics.denominator[0])) or 1.0
-
-
-class _Iterates:
-    """SLSQP's iterates as they arrive (its callback): counted over every solve of a stage, handed to
-    the progress callback, and the best one kept: feasible to FEASIBILITY_TOL with the least cost,
-    else the least violation."""
-
-    def __init__(self, prob: _Problem, x0: np.ndarray, progress: Callable[[DesignProgress], None] | None):
-        self.prob, self.progress = prob, progress
-        self.count = 0
-        self.best_key = (math.inf, math.inf)
-        self.best_x = x0
-        self.t0 = time.perf_counter()
-
-    def __call__(self, xk: np.ndarray) -> None:
-        self.count += 1
-        v = self.prob.value(xk)
-        viol = self.prob.violation(v)
-        key = (0.0, float(v[0])) if viol <= FEASIBILITY_TOL else (viol, float(v[0]))
-        if key < self.best_key:
-            self.best_key, self.best_x = key, xk.copy()
-        if self.progress is not None:
-            self.progress(DesignProgress(iteration=self.count, cost=float(v[0] * self.prob.cost_scale),
-                                         max_violation=viol, elapsed=self.elapsed()))
-
-    def elapsed(self) -> float:
-        """Wall time since the stage started [s]."""
-        return time.perf_counter() - self.t0
-
-    def forget_best(self) -> None:
-        """A new round (other grids, other scale): its iterates are compared afresh."""
-        self.best_key = (math.inf, math.inf)
-
-
-def _slsqp(prob: _Problem, x: np.ndarray, bounds: list[tuple[float, float]], iterates: _Iterates) -> OptimizeResult:
-    """One SLSQP solve from x, with a fresh quasi-Newton Hessian."""
-    constraints = [{"type": "eq", "fun": prob.equalities, "jac": prob.equality_jacobian},
-                   {"type": "ineq", "fun": prob.inequalities, "jac": prob.inequality_jacobian}]
-    return minimize(prob.cost, x, jac=prob.cost_gradient, method="SLSQP", bounds=bounds, constraints=constraints,
-                    options={"maxiter": prob.st.max_iterations, "ftol": prob.st.tolerance}, callback=iterates)
-
-
-def _solve_with_restarts(prob: _Problem, x: np.ndarray, bounds: list[tuple[float, float]],
-                         iterates: _Iterates) -> tuple[np.ndarray, OptimizeResult]:
-    """SLSQP from x, restarted up to `restarts` times from the best iterate while it ends unsuccessful
-    or infeasible; the converged point, else the best iterate, and the last solve's result."""
-    for _ in range(prob.st.restarts + 1):
-        res = _slsqp(prob, x, bounds, iterates)
-        end = prob.value(res.x)
-        if res.success and prob.violation(end) <= FEASIBILITY_TOL:
-            return res.x, res
-        # SLSQP without a trust region can leave a good region; restart from the best iterate
-        # with a fresh quasi-Newton Hessian.
-        x = iterates.best_x
-    return x, res
-
-
-def _fine_check(biped: Biped, prob: _Problem, x: np.ndarray,
-                res: OptimizeResult) -> tuple[Gait, OrbitAnalysis, tuple[ConstraintReport, ...]]:
-    """The gait of x, its analysis on the fine grid and every constraint's margins."""
-    st = prob.st
-    gait, _ = prob.param.gait(biped, x, st.side, description=st.description)
-    try:
-        fine = analysis.analyse(biped, gait, st.side, mu=st.mu, samples=st.fine_samples)
-    except (FloatingPointError, ValueError, OverflowError, np.linalg.LinAlgError) as exc:
-        raise DesignFailure(f"the optimiser's gait cannot be analysed ({exc}); "
-                            f"optimiser said: {res.message}", optimizer_message=str(res.message),
-                            cause=str(exc)) from None
-    rmap = analysis.return_map(biped, gait, st.side, prob.nodes)
-    return gait, fine, constraint_report(biped, st, gait, rmap, fine, prob.length(x), prob.kinematic_samples)
-
-
-def _design_stage(biped: Biped, st: DesignSettings, warm_start: Gait | None,
-                  progress: Callable[[DesignProgress], None] | None) -> DesignResult:
-    """One optimisation from the guess or `warm_start`: solves with restarts, each round checked on
-    the fine grid; a violation between the nodes sends the next round to denser grids, warm, up to
-    `st.refinements` times."""
-    param = Parametrisation.create(st.degree, st.step_length)
-    bounds = _bounds(biped, param, st)
-    x = start_point(biped, param, st, warm_start)
-    prob = _Problem(biped, param, st, _denominator_sign(biped, param, st, x))
-    iterates = _Iterates(prob, x, progress)
-    for round_ in range(st.refinements + 1):
-        x, res = _solve_with_restarts(prob, x, bounds, iterates)
-        gait, fine, report = _fine_check(biped, prob, x, res)
-        short = [c for c in report if not c.equality and c.fine_margin < 0.0]
-        if not short or round_ == st.refinements:
-            break
-        prob.refine()
-        iterates.forget_best()
-    wall = iterates.elapsed()
-    return DesignResult(gait=gait, analysis=fine, cost=effort_per_metre(fine.return_map, fine.step_length),
-                        iterations=iterates.count, evaluations=prob.evaluations, wall_time=wall,
-                        success=bool(res.success), message=str(res.message), constraints=report, x=x)
-
-
-def _continued(progress: Callable[[DesignProgress], None] | None,
-               before: DesignResult) -> Callable[[DesignProgress], None] | None:
-    """`progress` for a later stage: its iterations and time continue those of `before`."""
-    if progress is None:
-        return None
-
-    def report(p: DesignProgress) -> None:
-        progress(replace(p, iteration=p.iteration + before.iterations, elapsed=p.elapsed + before.wall_time))
-    return report
-
-
-def _continuation(biped: Biped, st: DesignSettings,
-                  progress: Callable[[DesignProgress], None] | None) -> DesignResult:
-    """The ZMP-free optimum first, then the constrained request warm-started from it; iterations,
-    evaluations and wall time are those of both stages."""
-    first = _design_stage(biped, st.zmp_free(), None, progress)
-    second = _design_stage(biped, st, first.gait, _continued(progress, first))
-    return replace(second, iterations=first.iterations + second.iterations,
-                   evaluations=first.evaluations + second.evaluations,
-                   wall_time=first.wall_time + second.wall_time)
-
-
 def design_gait(biped: Biped, settings: DesignSettings, *, warm_start: Gait | None = None,
                 progress: Callable[[DesignProgress], None] | None = None) -> DesignResult:
-    """Optimise a gait of the requested step length [m] or speed [m/s] (docs/method.md, "Gait design").
+    """Optimise a gait of the requested step length [m] or speed [m/s] (docs/design.md).
 
-    Minimises (1/L) ∫ τᵀτ dt subject to the bounds of `settings` (module docstring); the result is
-    re-analysed on `settings.fine_samples` uniform points and every constraint reported. With
-    `settings.continuation` and no warm start, a request that constrains the ZMP path (travel or
-    fixed end points) is solved first with the ZMP free, and that gait is the warm start: from the
-    inverse-kinematics postures directly SLSQP stalls far more often (default_gait.md).
+    The multi-start search: `settings.starts` starts drawn from `settings.seed` (`start_points`), each
+    solved by SLSQP with exact gradients to `settings.tolerance` on `settings.workers` processes; the
+    best feasible end point (least objective, ties to the lower start) is polished to
+    `settings.polish_tolerance`, re-analysed on `settings.fine_samples` uniform points, and re-solved on
+    denser grids while a constraint fails between the nodes (up to `settings.refinements` times).
 
     Args:
         biped: the robot.
-        settings: the request (step length or speed, degree, side), its bounds and the optimiser's budget.
-        warm_start: start from this gait instead of the inverse-kinematics guess (then no continuation).
-        progress: called after every SLSQP iteration, counted across restarts, rounds and stages.
+        settings: the request (step length or speed, degree, side, objective), its bounds and the
+            optimiser's budget.
+        warm_start: one start, from this gait, instead of the drawn ones.
+        progress: called after every start and every polish iteration, iterations counted throughout.
 
     Returns:
-        The gait with its fine-grid analysis, cost, margins and the optimiser's counts; a gait that
-        misses a constraint after every restart is returned too, with `feasible` False.
+        The gait with its fine-grid analysis, cost, objective value, margins, every start's outcome and
+        the optimiser's counts; a gait that misses a constraint is returned too, with `feasible` False.
 
     Raises:
         DesignError: the request cannot be served (it names the setting).
         DesignFailure: the optimiser's gait cannot be analysed.
     """
     check_design_request(biped, settings)
-    if settings.continuation and warm_start is None and settings.zmp_constrained:
-        return _continuation(biped, settings, progress)
-    return _design_stage(biped, settings, warm_start, progress)
+    with single_blas_thread():
+        return _design(biped, settings, warm_start, progress)
+
+
+def _speed_range_start(biped: Biped, param: Parametrisation, st: DesignSettings, x: np.ndarray) -> np.ndarray:
+    """The speed-range search's start from a torque-optimal design x: its joint path with, as slow and
+    fast ZMP paths, the slowest and the fastest of a grid of linear ZMP paths (START_RANGE_SPACING_M
+    apart over the sole) whose orbits meet every constraint on that joint path."""
+    prob = _Problem(biped, param, st, _denominator_sign(biped, param, st, x))
+    x = prob.extend(x)
+    lo, hi = _zmp_range(biped, st)
+    ends = np.arange(lo, hi + 0.5 * START_RANGE_SPACING_M, START_RANGE_SPACING_M)
+    paths = [(a, b) for a in ends for b in ends if b - a >= st.zmp_travel_min - 1e-12]
+    _, ranked = prob.evaluate(x, jacobian=False, screen=paths, screen_nominal=False)
+    ok = [i for i, r in enumerate(ranked) if r[0] <= FEASIBILITY_TOL and math.isfinite(r[2])]
+    if len(ok) < 2:
+        return x
+    slow = min(ok, key=lambda i: (ranked[i][2], i))
+    fast = max(ok, key=lambda i: (ranked[i][2], -i))
+    kx, n = param.kappa_index, param.size
+    x[kx + 1], x[kx + 2] = paths[slow][0] / ZMP_UNIT_M, paths[slow][1] / ZMP_UNIT_M
+    x[n], x[n + 1] = paths[fast][0] / ZMP_UNIT_M, paths[fast][1] / ZMP_UNIT_M
+    return x
+
+
+def _design(biped: Biped, st: DesignSettings, warm_start: Gait | None,
+            progress: Callable[[DesignProgress], None] | None) -> DesignResult:
+    t0 = time.perf_counter()
+    param = Parametrisation.create(st.degree, st.step_length)
+    if st.objective == "speed-range":
+        # the widest span starts from the torque-optimal joint path with its slowest and fastest
+        # admissible ZMP paths: from the drawn starts, three orbits at once rarely become feasible
+        torque = _design(biped, replace(st, objective="torque"), warm_start, progress)
+        outcomes, iterations, evaluations = list(torque.starts), torque.iterations, torque.evaluations
+        x0 = _speed_range_start(biped, param, st, torque.x)
+        best = run_start(biped, st, x0, torque.best_start, choose_zmp=False, abandon=False)
+        iterations += best.iterations
+        evaluations += best.evaluations
+    else:
+        if warm_start is not None:
+            bounds = np.array(_bounds(biped, param, st))
+            starts = [np.clip(param.from_gait(biped, warm_start, st.side), bounds[:, 0], bounds[:, 1])]
+        else:
+            starts = start_points(biped, param, st)
+        outcomes = _run_starts(biped, st, starts, progress, t0, choose_zmp=warm_start is None)
+        best = _best(outcomes)
+        iterations, evaluations = sum(o.iterations for o in outcomes), sum(o.evaluations for o in outcomes)
+    return _polish(biped, st, param, best, outcomes, iterations, evaluations, progress, t0)
+
+
+def _polish(biped: Biped, st: DesignSettings, param: Parametrisation, best: StartOutcome,
+            outcomes: list[StartOutcome], iterations: int, evaluations: int,
+            progress: Callable[[DesignProgress], None] | None, t0: float) -> DesignResult:
+    """The best start's end point polished (SLSQP to `polish_tolerance`, then `kkt_polish`), checked on
+    the fine grid and re-solved on denser grids while a constraint fails there."""
+    prob = _Problem(biped, param, st, _denominator_sign(biped, param, st, best.x), between_samples=True)
+    iterates = _Iterates(prob, best.x, progress, t0, count=iterations)
+    x = prob.extend(best.x) if len(best.x) < prob.size else best.x
+    polish = None
+    for round_ in range(st.refinements + 1):
+        x, res = _solve_with_restarts(prob, x, st.polish_tolerance, iterates)
+        # SLSQP's ftol also ends a solve that converged to round-off as a failed line search: the
+        # polish takes any near-feasible end point with multipliers, and keeps its result only if
+        # it satisfies the KKT conditions better
+        usable = res.get("multipliers") is not None and prob.violation(prob.value(x)) <= KKT_START_VIOLATION
+        polish = kkt_polish(prob, x, np.asarray(res.multipliers)) if usable else None
+        x = polish.x if polish is not None else x
+        checked = _fine_check(biped, prob, x, str(res.message))
+        if all(c.holds for c in checked.report) or round_ == st.refinements:
+            break
+        evaluations += prob.evaluations
+        prob = prob.refined()
+        prob.evaluations = 0
+        iterates.prob, iterates.best_key = prob, (math.inf, math.inf)
+    evaluations += prob.evaluations
+    fine = checked.fine
+    cost = effort_per_metre(fine.return_map, fine.step_length)
+    return DesignResult(gait=checked.gait, analysis=fine, cost=cost, iterations=iterates.count,
+                        evaluations=evaluations, wall_time=time.perf_counter() - t0, success=bool(res.success),
+                        message=str(res.message), constraints=checked.report, x=x, settings=st,
+                        objective_value=_objective_value(st, checked, cost), starts=tuple(outcomes),
+                        best_start=best.index, orbits=_orbit_summaries(st, checked), polish=polish)
+
+
+# -- timing ----------------------------------------------------------------------------------------
+#: The benchmark's requests: the designer's default request (step length [m]) and a speed request [m/s].
+TIMING_STEP_LENGTH_M = 0.4
+TIMING_SPEED_MPS = 0.45
+
+
+def available_workers() -> int:
+    """The CPUs this process may run on (the default number of worker processes)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@dataclass(frozen=True)
+class DesignTiming:
+    """Wall times of two design requests with every default (`time_designs`): the default request
+    `--step-length 0.4` [s] and `--speed 0.45` [s], each with its cost [N²·m²·s/m] and whether every
+    constraint held, on `workers` processes and `starts` starts."""
+
+    design_s: float
+    design_cost: float
+    design_feasible: bool
+    speed_design_s: float
+    speed_design_cost: float
+    speed_design_feasible: bool
+    workers: int
+    starts: int
+
+
+def time_designs(biped: Biped | None = None, workers: int | None = None) -> DesignTiming:
+    """Design the benchmark's two requests (TIMING_STEP_LENGTH_M, TIMING_SPEED_MPS) once each, timing
+    the wall clock of `design_gait` (the pool's start-up included)."""
+    biped = biped or Biped()
+    workers = available_workers() if workers is None else workers
+    out = {}
+    for key, settings in (("design", DesignSettings(step_length=TIMING_STEP_LENGTH_M, workers=workers)),
+                          ("speed_design", DesignSettings(speed=TIMING_SPEED_MPS, workers=workers))):
+        t = time.perf_counter()
+        r = design_gait(biped, settings)
+        out[key] = (time.perf_counter() - t, r.cost, r.feasible and r.analysis.admissible)
+    return DesignTiming(design_s=out["design"][0], design_cost=out["design"][1], design_feasible=out["design"][2],
+                        speed_design_s=out["speed_design"][0], speed_design_cost=out["speed_design"][1],
+                        speed_design_feasible=out["speed_design"][2], workers=workers, starts=STARTS)

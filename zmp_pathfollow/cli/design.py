@@ -1,7 +1,8 @@
-"""`zmp-design`: design a gait of minimal torque effort per metre for a step length or a speed, and write it.
+"""`zmp-design`: design a gait (minimal torque effort, widest basin or widest speed range) and write it.
 
-    zmp-design --step-length M | --speed MPS [--degree N] [--out FILE] [--quiet]
-    zmp-design --sweep 0.3 0.4 0.5 [--out-dir DIR]
+    zmp-design --step-length M | --speed MPS [--objective torque|basin|speed-range] [--torque-budget J]
+               [--seed N] [--starts N] [--workers N] [--out FILE] [--json REPORT] [--urdf FILE] [--quiet]
+    zmp-design --sweep 0.3 0.4 0.5 [--out-dir DIR] [--json REPORT]
 
 (`python -m scripts.design_gait` from the repository runs the same command.) Exit status: 0 a gait
 satisfying every constraint was found (and written), 1 the optimiser found none (nothing written),
@@ -10,12 +11,14 @@ satisfying every constraint was found (and written), 1 the optimiser found none 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Callable
 
 from zmp_pathfollow import design
 from zmp_pathfollow.cli.parser import OneLineParser
+from zmp_pathfollow.description import DEFAULT_URDF
 from zmp_pathfollow.errors import DesignError, DesignFailure, ZmpPathfollowError
 from zmp_pathfollow.gait import Gait, load_gait, save_gait
 from zmp_pathfollow.model import Biped
@@ -30,7 +33,8 @@ OPTION_OF_SETTING = {
     "step_length": "--step-length", "speed": "--speed", "degree": "--degree", "mu": "--mu",
     "clearance": "--clearance", "torque_limit": "--torque-limit", "landing_speed_max": "--landing-speed",
     "eigenvalue_max": "--eigenvalue-max", "zmp_travel_min": "--zmp-travel", "zmp_start": "--zmp-start",
-    "zmp_end": "--zmp-end", "max_iterations": "--max-iter",
+    "zmp_end": "--zmp-end", "max_iterations": "--max-iter", "objective": "--objective",
+    "torque_budget": "--torque-budget", "seed": "--seed", "starts": "--starts", "workers": "--workers",
 }
 
 
@@ -51,7 +55,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     lo, hi = design.STEP_LENGTH_BOUNDS_M
     p = OneLineParser(prog=prog,
                       description="Optimise the joint path q_d(s) and the ZMP path l_d(s) of a periodic gait "
-                                  "(minimal integral of tau^T tau per metre) and write it as a gait file.",
+                                  "(by default the least integral of tau^T tau per metre) by a multi-start "
+                                  "search with exact gradients, and write it as a gait file.",
                       epilog=_fixed_bounds() + " Exit status: 0 a gait satisfying every constraint was found; "
                              "1 the optimiser found none (nothing written); 2 bad input (one line on stderr).")
     goal = p.add_mutually_exclusive_group(required=True)
@@ -62,10 +67,28 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                            f"then free in [{lo}, {hi}] m")
     goal.add_argument("--sweep", type=float, nargs="+", metavar="M",
                       help=f"design one gait per step length [m], each in [{lo}, {hi}], and print a table")
+    p.add_argument("--objective", choices=design.OBJECTIVES, default="torque",
+                   help="torque: least (1/L) int tau^T tau dt; basin: the slowest sdot+ that completes a step as "
+                        "far below the orbit's as possible; speed-range: the widest span of orbit speeds through "
+                        "the ZMP path (default torque)")
+    p.add_argument("--torque-budget", type=float, default=None, metavar="J",
+                   help="the gait's (1/L) int tau^T tau dt at most this [N^2 m^2 s/m] (default: no budget)")
     p.add_argument("--degree", type=int, default=4, metavar="N",
                    help=f"polynomial degree of q_d, 3 to {design.DEGREE_MAX} (default 4)")
+    p.add_argument("--seed", type=int, default=design.SEED, metavar="N",
+                   help=f"seed of the multi-start search's starts, >= 0 (default {design.SEED})")
+    p.add_argument("--starts", type=int, default=design.STARTS, metavar="N",
+                   help=f"starts of the multi-start search (default {design.STARTS})")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="processes the starts run on (default: every CPU this process may use, "
+                        f"here {design.available_workers()}); the result does not depend on it")
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="write the gait file here")
     p.add_argument("--out-dir", type=Path, default=None, metavar="DIR", help="with --sweep: write each gait here")
+    p.add_argument("--json", type=Path, default=None, metavar="REPORT",
+                   help="write the design report here (cost, feasibility, the optimiser's counts, seed and starts, "
+                        "the active constraints and their margins, the request); a list with --sweep")
+    p.add_argument("--urdf", type=Path, default=DEFAULT_URDF, metavar="FILE",
+                   help="robot URDF; default: models/biped_planar.urdf")
     p.add_argument("--zmp-travel", type=float, default=0.0, metavar="M",
                    help="the ZMP moves forward along the sole by at least this over the step [m] (default 0)")
     p.add_argument("--zmp-start", type=float, default=None, metavar="M", help="fix l_d(0) [m]")
@@ -84,8 +107,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help=f"bound on the return map's eigenvalue, in (0, 1) (default {design.EIGENVALUE_MAX}); "
                         "lower converges to the periodic orbit in fewer steps")
     p.add_argument("--max-iter", type=int, default=design.MAX_ITERATIONS, metavar="N",
-                   help=f"SLSQP iterations per round (default {design.MAX_ITERATIONS})")
-    p.add_argument("--warm-start", type=Path, default=None, metavar="FILE", help="start from this gait file")
+                   help=f"SLSQP iterations per solve (default {design.MAX_ITERATIONS})")
+    p.add_argument("--warm-start", type=Path, default=None, metavar="FILE",
+                   help="one start, from this gait file, instead of the drawn ones")
     p.add_argument("--description", default=None, help="description string written into the gait file")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -93,12 +117,15 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
 
 def _settings(args: argparse.Namespace, step_length: float | None, speed: float | None) -> design.DesignSettings:
     goal = f"step length {step_length} m" if step_length is not None else f"speed {speed} m/s"
-    description = args.description or f"designed by scripts.design_gait for {goal}, degree {args.degree}"
+    description = args.description or (f"designed by scripts.design_gait for {goal}, degree {args.degree}, "
+                                       f"objective {args.objective}, seed {args.seed}")
+    workers = args.workers if args.workers is not None else design.available_workers()
     return design.DesignSettings(step_length=step_length, speed=speed, degree=args.degree, description=description,
-                                 mu=args.mu, clearance=args.clearance, torque_limit=args.torque_limit,
+                                 objective=args.objective, torque_budget=args.torque_budget, mu=args.mu,
+                                 clearance=args.clearance, torque_limit=args.torque_limit,
                                  landing_speed_max=args.landing_speed, eigenvalue_max=args.eigenvalue_max,
                                  zmp_travel_min=args.zmp_travel, zmp_start=args.zmp_start, zmp_end=args.zmp_end,
-                                 max_iterations=args.max_iter)
+                                 max_iterations=args.max_iter, seed=args.seed, starts=args.starts, workers=workers)
 
 
 def _progress(quiet: bool) -> Callable[[design.DesignProgress], None] | None:
@@ -106,7 +133,8 @@ def _progress(quiet: bool) -> Callable[[design.DesignProgress], None] | None:
         return None
 
     def show(p: design.DesignProgress) -> None:
-        print(f"  iter {p.iteration:4d}  cost {p.cost:12.6g} N^2 m^2 s/m  violation {p.max_violation:9.2e}  "
+        stage = f"start {p.start:3d}" if p.start is not None else "polish   "
+        print(f"  {stage} iter {p.iteration:5d}  cost {p.cost:12.6g} N^2 m^2 s/m  violation {p.max_violation:9.2e}  "
               f"{p.elapsed:6.1f} s", flush=True)
     return show
 
@@ -138,7 +166,14 @@ def _check(args: argparse.Namespace) -> None:
         design.check_request(None, args.speed, args.degree)
         _settings(args, None, args.speed)
     check_output_file(args.out, "--out")
+    check_output_file(args.json, "--json")
     check_output_dir(args.out_dir, "--out-dir")
+
+
+def _write_json(path: Path | None, reports: list[dict] | dict) -> None:
+    if path is not None:
+        path.write_text(json.dumps(reports, indent=2) + "\n")
+        print(f"wrote {path}")
 
 
 def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
@@ -146,12 +181,13 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     args = parser(prog).parse_args(argv)
     try:
         _check(args)
-        biped = Biped()
+        biped = Biped(args.urdf)
         warm = load_gait(args.warm_start) if args.warm_start is not None else None
         if args.sweep:
             return _sweep(biped, args, warm)
         result = _one(biped, args, args.step_length, args.speed, warm)
         print(result.summary())
+        _write_json(args.json, result.report())
         if not (result.feasible and result.analysis.admissible):
             print("error: the optimiser found no gait satisfying every constraint; nothing written",
                   file=sys.stderr)
@@ -188,4 +224,5 @@ def _sweep(biped: Biped, args: argparse.Namespace, warm: Gait | None) -> int:
         a = r.analysis
         print(f"{a.step_length:6.3f} {a.speed:11.4f} {a.step_duration:10.4f} {a.eigenvalue:7.4f} {r.cost:16.6g} "
               f"{r.gait.zmp_start:+7.3f}..{r.gait.zmp_end:+.3f} {r.iterations:5d} {r.wall_time:8.1f} {ok}")
+    _write_json(args.json, [r.report() for _, r, _ in rows])
     return EXIT_DESIGNED if all(ok for _, _, ok in rows) else EXIT_NOT_FOUND
