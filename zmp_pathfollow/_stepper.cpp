@@ -125,6 +125,26 @@ Model build_model(const std::vector<JointSpec> & joints, const std::vector<Frame
 
 inline double sign(double v) { return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0); }
 
+// psi(e, edot) of the finite-time feedback (controller.finite_time_feedback), one joint:
+//   phi = e + sign(eps edot) |eps edot|^(2-nu) / (2-nu),
+//   psi = (sign(eps edot) |eps edot|^nu + sign(phi) |phi|^(nu/(2-nu))) / eps^2.
+inline double feedback(double e, double de, double nu, double epsilon) {
+  const double e2 = 2.0 - nu;
+  const double yv = epsilon * de, ay = std::fabs(yv), sy = sign(yv);
+  const double phi = e + sy * std::pow(ay, e2) / e2;
+  return (sy * std::pow(ay, nu) + sign(phi) * std::pow(std::fabs(phi), nu / e2)) * (1.0 / (epsilon * epsilon));
+}
+
+// The 18 rows of a path stack (y_d, y_d', y_d'', highest power first) at s, by Horner.
+inline void path_rows(const Eigen::MatrixXd & stack, double s, double * p) {
+  const int ncol = static_cast<int>(stack.cols());
+  for (int r = 0; r < 18; ++r) {
+    double acc = 0.0;
+    for (int c = 0; c < ncol; ++c) acc = acc * s + stack(r, c);
+    p[r] = acc;
+  }
+}
+
 // The controller of one stance side on its re-rooted floating model (`controller.NativeLaw`): the ZMP
 // law, or with `clock` the time-tracking baseline (`controller.TimeTracking`), whose sddot is the
 // orbit's own zero dynamics, eq. 28 at the path's state (y_d(s), y_d'(s) sdot) with v = y_d'' sdot^2.
@@ -184,12 +204,7 @@ struct Law {
     const double s = x[S_IDX], ds = x[DS_IDX];
     last_s = s;
     double p[18];
-    const int ncol = static_cast<int>(stack.cols());
-    for (int r = 0; r < 18; ++r) {
-      double acc = 0.0;
-      for (int c = 0; c < ncol; ++c) acc = acc * s + stack(r, c);  // Horner
-      p[r] = acc;
-    }
+    path_rows(stack, s, p);
     const double l_d = zmp_start + zmp_slope * s;
     double sddot = 0.0;
     if (clock) {
@@ -202,16 +217,9 @@ struct Law {
       sddot = path_acceleration(p + 6, ff, l_d);
     }
     terms(x + Y0, x + DY0);
-    const double e2 = 2.0 - nu, inv_eps2 = 1.0 / (epsilon * epsilon);
     double v[NJ];
-    for (int j = 0; j < NJ; ++j) {
-      const double e = p[j] - x[Y0 + j];
-      const double de = p[6 + j] * ds - x[DY0 + j];
-      const double yv = epsilon * de, ay = std::fabs(yv), sy = sign(yv);
-      const double phi = e + sy * std::pow(ay, e2) / e2;
-      const double psi = (sy * std::pow(ay, nu) + sign(phi) * std::pow(std::fabs(phi), nu / e2)) * inv_eps2;
-      v[j] = p[12 + j] * (ds * ds) + psi;
-    }
+    for (int j = 0; j < NJ; ++j)
+      v[j] = p[12 + j] * (ds * ds) + feedback(p[j] - x[Y0 + j], p[6 + j] * ds - x[DY0 + j], nu, epsilon);
     if (!clock) sddot = path_acceleration(p + 6, v, l_d);
     const Eigen::VectorXd & hf = data.nle;
     for (int i = 0; i < NJ; ++i) {
@@ -252,12 +260,7 @@ struct RotationLaw {
     const double s = x[S_IDX], ds = x[DS_IDX];
     last_s = s;
     double p[18];
-    const int ncol = static_cast<int>(stack.cols());
-    for (int r = 0; r < 18; ++r) {
-      double acc = 0.0;
-      for (int c = 0; c < ncol; ++c) acc = acc * s + stack(r, c);
-      p[r] = acc;
-    }
+    path_rows(stack, s, p);
     // theta_d and its two derivatives by Horner on sigma (zero in the flat phase)
     double th = 0.0, dth = 0.0, ddth = 0.0;
     const double sigma = s - s_r;
@@ -280,15 +283,9 @@ struct RotationLaw {
     zmp_stepper::crba(model, data, q9);
     zmp_stepper::nonlinear_effects(model, data, q9, v9);
     const Eigen::VectorXd & hf = data.nle;
-    const double e2 = 2.0 - nu, inv_eps2 = 1.0 / (epsilon * epsilon);
     double v[7], den = 0.0, num = hf[2], aa = 0.0, tt = 0.0;
     for (int j = 0; j < 7; ++j) {
-      const double e = Qd[j] - Q[j];
-      const double de = dQd[j] * ds - dQ[j];
-      const double yv = epsilon * de, ay = std::fabs(yv), sy = sign(yv);
-      const double phi = e + sy * std::pow(ay, e2) / e2;
-      const double psi = (sy * std::pow(ay, nu) + sign(phi) * std::pow(std::fabs(phi), nu / e2)) * inv_eps2;
-      v[j] = ddQd[j] * (ds * ds) + psi;
+      v[j] = ddQd[j] * (ds * ds) + feedback(Qd[j] - Q[j], dQd[j] * ds - dQ[j], nu, epsilon);
       const double a = M(2, 2 + j);
       den += a * dQd[j];
       num += a * v[j];
@@ -695,6 +692,15 @@ class Stepper {
   }
 };
 
+// (tau_y, sddot) of a law at the native state x, for Python.
+template <typename L>
+py::tuple law_command(L & law, const Arr & x) {
+  if (x.ndim() != 1 || x.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
+  Arr tau(NJ);
+  const double sddot = law.command(x.data(), tau.mutable_data());
+  return py::make_tuple(tau, sddot);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_stepper, m) {
@@ -738,12 +744,8 @@ PYBIND11_MODULE(_stepper, m) {
       .def(py::init<const Model &, const Eigen::MatrixXd &, double, double, double, double, double, bool>(),
            py::arg("model"), py::arg("stack"), py::arg("zmp_start"), py::arg("zmp_slope"), py::arg("nu"),
            py::arg("epsilon"), py::arg("singular_tol"), py::arg("clock") = false)
-      .def("command", [](Law & law, const Arr & x) {
-            if (x.ndim() != 1 || x.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
-            Arr tau(NJ);
-            const double sddot = law.command(x.data(), tau.mutable_data());
-            return py::make_tuple(tau, sddot);
-          }, py::arg("x"), "(tau_y, sddot) at the native state x; raises Singular when eq. 28 is singular.")
+      .def("command", &law_command<Law>, py::arg("x"),
+           "(tau_y, sddot) at the native state x; raises Singular when eq. 28 is singular.")
       .def_readonly("last_den", &Law::last_den)
       .def_readonly("last_scale", &Law::last_scale)
       .def_readonly("last_s", &Law::last_s);
@@ -754,12 +756,8 @@ PYBIND11_MODULE(_stepper, m) {
                     double>(),
            py::arg("model"), py::arg("stack"), py::arg("pitch"), py::arg("s_r"), py::arg("nu"), py::arg("epsilon"),
            py::arg("singular_tol"))
-      .def("command", [](RotationLaw & law, const Arr & x) {
-            if (x.ndim() != 1 || x.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
-            Arr tau(NJ);
-            const double sddot = law.command(x.data(), tau.mutable_data());
-            return py::make_tuple(tau, sddot);
-          }, py::arg("x"), "(tau_y, sddot) at the native state x (the foot's pitch at x[2], its rate at x[11]).")
+      .def("command", &law_command<RotationLaw>, py::arg("x"),
+           "(tau_y, sddot) at the native state x (the foot's pitch at x[2], its rate at x[11]).")
       .def_readonly("last_den", &RotationLaw::last_den)
       .def_readonly("last_scale", &RotationLaw::last_scale)
       .def_readonly("last_s", &RotationLaw::last_s);
