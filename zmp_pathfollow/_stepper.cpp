@@ -135,6 +135,24 @@ inline double feedback(double e, double de, double nu, double epsilon) {
   return (sy * std::pow(ay, nu) + sign(phi) * std::pow(std::fabs(phi), nu / e2)) * (1.0 / (epsilon * epsilon));
 }
 
+// The sddot that zeroes a row a.qddot + b on the commanded qddot = q_d' sddot + v (eq. 28), over n coordinates:
+// sddot = -(a.v + b) / den, den = a.q_d'; keeps den and its scale |a| |q_d'|, and throws Singular when
+// |den| <= tol scale (the one guard of the ZMP row and of the rotation phase's pivot row).
+inline double row_acceleration(const double * a, double b, const double * dqd, const double * v, int n, double tol,
+                               double & den, double & scale, const char * what) {
+  double num = b, aa = 0.0, tt = 0.0;
+  den = 0.0;
+  for (int j = 0; j < n; ++j) {
+    den += a[j] * dqd[j];
+    num += a[j] * v[j];
+    aa += a[j] * a[j];
+    tt += dqd[j] * dqd[j];
+  }
+  scale = std::sqrt(aa * tt);
+  if (!(std::fabs(den) > tol * scale)) throw Singular(what);
+  return -num / den;
+}
+
 // The 18 rows of a path stack (y_d, y_d', y_d'', highest power first) at s, by Horner.
 inline void path_rows(const Eigen::MatrixXd & stack, double s, double * p) {
   const int ncol = static_cast<int>(stack.cols());
@@ -183,18 +201,10 @@ struct Law {
   // b = h_f[2] + l_d h_f[1] (M_y + l_d F_z = a yddot + b). Throws Singular when |a.y_d'| <= tol |a| |y_d'|.
   double path_acceleration(const double * dyd, const double * v, double l_d) {
     const Eigen::VectorXd & hf = data.nle;
-    double den = 0.0, num = hf[2] + l_d * hf[1], aa = 0.0, tt = 0.0;
-    for (int j = 0; j < NJ; ++j) {
-      const double a = M(2, 3 + j) + l_d * M(1, 3 + j);
-      den += a * dyd[j];
-      num += a * v[j];
-      aa += a * a;
-      tt += dyd[j] * dyd[j];
-    }
-    last_den = den;
-    last_scale = std::sqrt(aa * tt);
-    if (!(std::fabs(den) > singular_tol * last_scale)) throw Singular("eq. 28 denominator vanishes");
-    return -num / den;
+    double a[NJ];
+    for (int j = 0; j < NJ; ++j) a[j] = M(2, 3 + j) + l_d * M(1, 3 + j);
+    return row_acceleration(a, hf[2] + l_d * hf[1], dyd, v, NJ, singular_tol, last_den, last_scale,
+                            "eq. 28 denominator vanishes");
   }
 
   // Eqs. 17-29 at x: e = y_d(s) - y, edot = y_d' sdot - ydot, v = y_d'' sdot^2 + psi(e, edot), sddot of
@@ -283,19 +293,13 @@ struct RotationLaw {
     zmp_stepper::crba(model, data, q9);
     zmp_stepper::nonlinear_effects(model, data, q9, v9);
     const Eigen::VectorXd & hf = data.nle;
-    double v[7], den = 0.0, num = hf[2], aa = 0.0, tt = 0.0;
+    double v[7], m0[7];
     for (int j = 0; j < 7; ++j) {
       v[j] = ddQd[j] * (ds * ds) + feedback(Qd[j] - Q[j], dQd[j] * ds - dQ[j], nu, epsilon);
-      const double a = M(2, 2 + j);
-      den += a * dQd[j];
-      num += a * v[j];
-      aa += a * a;
-      tt += dQd[j] * dQd[j];
+      m0[j] = M(2, 2 + j);
     }
-    last_den = den;
-    last_scale = std::sqrt(aa * tt);
-    if (!(std::fabs(den) > singular_tol * last_scale)) throw Singular("eq. 28 denominator (pivot row) vanishes");
-    const double sddot = -num / den;
+    const double sddot = row_acceleration(m0, hf[2], dQd, v, 7, singular_tol, last_den, last_scale,
+                                          "eq. 28 denominator (pivot row) vanishes");
     for (int i = 0; i < NJ; ++i) {
       double acc = hf[3 + i];
       for (int j = 0; j < 7; ++j) acc += M(3 + i, 2 + j) * (dQd[j] * sddot + v[j]);
