@@ -1,4 +1,5 @@
-"""The README's Python example runs as written and walks: the documentation cannot drift from the API."""
+"""The README's Python example runs as written and walks (plain, pushed, the baseline, regulated): the
+documentation cannot drift from the API."""
 from __future__ import annotations
 
 import re
@@ -14,6 +15,11 @@ def test_the_readme_python_example_runs_and_both_of_its_walks_walk(capsys):
     exec(compile(blocks[0], str(README), "exec"), scope)
     assert scope["run"].status == "walking" and len(scope["run"].steps) == 10
     assert scope["sampled"].status == "walking" and scope["sampled"].control_rate == 200.0
-    # the last line prints the ZMP of a q̈ on the path: inside the sole
-    zmp = float(capsys.readouterr().out.strip().splitlines()[-1])
+    # the ZMP of a q̈ on the path lies inside the sole
+    zmp = float(capsys.readouterr().out.strip().splitlines()[-2])
     assert -0.06 <= zmp <= 0.20
+    # the disturbances, the baseline and the regulator's example walk too, the regulated one on target
+    assert scope["pushed"].status == scope["baseline"].status == scope["regulated"].status == "walking"
+    assert [r.kind for r in scope["pushed"].disturbances] == ["force", "push"]
+    speeds = [st.length / st.duration for st in scope["regulated"].steps]
+    assert abs(speeds[-1] - 0.6) < 1e-3 and abs(speeds[1] - 0.42) < 1e-3
