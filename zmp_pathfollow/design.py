@@ -2,25 +2,29 @@
 (docs/design.md; docs/method.md, "Gait design").
 
 Cost (objective `torque`): J = (1/L) ∫ τᵀτ dt over one step on the analytic periodic orbit, dt = ds / ṡ,
-i.e. J = (1/L) ∫₀¹ τ(s)ᵀτ(s) / √w(s) ds with τ = τ_w w + τ_0 on the path (`analysis.path_dynamics`).
-Objective `basin`: the smallest ṡ⁺² that completes a step on the path (`ReturnMap.slowest_start`),
-relative to the orbit's ṡ⁺² = δ² w*, as small as possible. Objective `speed-range`: the widest span
-v_fast - v_slow of orbit speeds that one joint path walks through two linear ZMP paths (and their
-mean, the gait's own), every condition holding on all three orbits. Each takes a torque budget J <= B.
+i.e. J = (1/L) ∫₀¹ τ(s)ᵀτ(s) / √w(s) ds with τ = τ_w w + τ_0 on the path (`analysis.path_dynamics`);
+SLSQP minimises ln J. Objective `basin`: the smallest ṡ⁺² that completes a step on the path
+(`ReturnMap.slowest_start`), relative to the orbit's ṡ⁺² = δ² w*, as small as possible. Objective
+`speed-range`: the widest span v_fast - v_slow of orbit speeds that one joint path walks through two
+linear ZMP paths, their mean being the gait's own; the slow and fast orbits meet every condition of
+`analysis.analyse` with the design's margins. Each takes a torque budget J <= B on the gait's orbit.
 
 Parametrisation: each joint's polynomial of degree d >= 3 is fixed by its posture at s = 1, its
 posture at d - 3 interior points s_j = j / (d - 2), its velocity at s = 1 and the two conditions at
 s = 0 that make the path impact-compatible by construction: q_d(0) = swap(q_d(1)) and
-q_d'(0) = κ Δ(q_d(1)) q_d'(1), κ > 0 (Δ the impact map, so δ = 1/κ). The swing leg at s = 1 follows
-from the stance leg by inverse kinematics on the URDF's own chain (`derivatives.PlanarChain`: hip,
-knee and ankle offsets of any kind), so the swing sole lands flat at the step length exactly.
+q_d'(0) = κ Δ(q_d(1)) q_d'(1), κ > 0 (Δ the impact map, so δ = 1/κ). The posture at s = 1 is its
+landing posture (stance knee, swing knee, torso pitch), completed by inverse kinematics on the URDF's
+own chain (`landing_posture`, `derivatives.PlanarChain`: hip, knee and ankle offsets of any kind), so
+that both soles are flat on the ground, the swing sole at the step length, exactly.
 
 Solver: SLSQP (scipy) with exact gradients of the cost and of every constraint (`derivatives`:
 Pinocchio's RNEA derivatives through the path dynamics, the impact map's KKT system and the planar
 chain, then the chain rule through the spectral return map), from `starts` deterministic starts drawn
-from `seed` (perturbed inverse-kinematics gaits), run across `workers` processes. The best feasible
-end point is polished: re-solved to a tight tolerance, checked on a fine grid (`analysis.analyse`),
-and re-solved on denser grids while a constraint fails between the nodes.
+from `seed` (perturbed inverse-kinematics gaits, each with its least-violating ZMP path), run across
+`workers` processes on one BLAS thread each. The best feasible end point is polished: SLSQP to a tight
+tolerance on a problem that also bounds the clearance and the orbit at their exact minima between
+samples, Newton's method on its KKT conditions (`kkt_polish`), the fine check (`analysis.analyse`), and
+a re-solve on denser grids while a constraint fails there.
 """
 from __future__ import annotations
 
@@ -119,8 +123,8 @@ BASIN_SAMPLES = 101
 #: Each refinement round adds this many Chebyshev nodes [-] (and doubles the kinematic intervals).
 REFINE_NODES_ADDED = 8
 #: Optimiser budget by default: SLSQP iterations per solve [-], its ftol for the starts [-] and for the
-#: polish of the best start [-], warm re-solves on denser grids [-], restarts of a stalled solve from
-#: its best iterate [-].
+#: polish of the best start [-] (on ln J: relative changes of the cost), warm re-solves on denser
+#: grids [-], restarts of a stalled polish from its best iterate [-].
 MAX_ITERATIONS = 200
 TOLERANCE = 1e-7
 POLISH_TOLERANCE = 1e-10
@@ -140,10 +144,10 @@ KKT_START_VIOLATION = 1e-4
 #: A solve stops after this many evaluations per allowed iteration [-] (a converging start needs 1.3).
 EVALUATIONS_PER_ITERATION = 1.5
 #: A start is abandoned when, from its ABANDON_AFTER-th iteration on, an iterate's scaled violation
-#: exceeds ABANDON_VIOLATION [-] (measured: converging starts stay below 50 from their 10th iteration,
+#: exceeds ABANDON_VIOLATION [-] (measured: starts that came back to converge passed 1e6 on the way,
 #: the ones that never return pass 1e20).
 ABANDON_AFTER = 10
-ABANDON_VIOLATION = 1e6
+ABANDON_VIOLATION = 1e20
 #: Starts of the multi-start search by default [-] and the seed that draws them [-].
 STARTS = 8
 SEED = 0
@@ -193,11 +197,12 @@ class DesignSettings:
     file's `description`. Bounds (defaults: the module constants of the same meaning, units there):
     `zmp_start`, `zmp_end` fix l_d(0), l_d(1) [m] when given, `zmp_travel_min` asks
     l_d(1) - l_d(0) >= it [m]. Optimiser: `starts` starts drawn from `seed`, run on `workers`
-    processes; `nodes` Chebyshev nodes of the cost and dynamic constraints, `max_iterations` SLSQP
-    iterations per solve, its ftol `tolerance` (starts) and `polish_tolerance` (the best start),
-    `fine_samples` uniform samples of the final check, up to `refinements` warm re-solves on denser
-    grids, up to `restarts` restarts of a stalled solve from its best iterate; `continuation`: each
-    start of a ZMP-constrained request is solved first with the ZMP free.
+    processes (the result does not depend on their number); `nodes` Chebyshev nodes of the cost and
+    dynamic constraints, `max_iterations` SLSQP iterations per solve, its ftol `tolerance` (starts,
+    on ln J) and `polish_tolerance` (the best start), `fine_samples` uniform samples of the final
+    check, up to `refinements` warm re-solves on denser grids, up to `restarts` restarts of the
+    polish from its best iterate when it stalls (a start is not restarted: the other starts are);
+    `continuation`: each start of a ZMP-constrained request is solved first with the ZMP free.
     """
 
     step_length: float | None = None
@@ -991,11 +996,16 @@ _FAMILIES = {
     "landing_descent": _Family("landing_descent", "m/s", 0.1),
     "landing_speed": _Family("landing_speed", "m^2/s^2", 0.1),
     "torque_budget": _Family("torque_budget", "N^2 m^2 s/m", 1e3),
+    "impact_factor": _Family("impact_factor", "-", 1.0),
+    "end_velocity": _Family("end_velocity", "rad", 1.0),
     "basin_bound": _Family("basin_bound", "1/s^2", 1.0),
 }
 #: Families held by construction (the inverse kinematics lands the sole exactly): reported, not
 #: handed to the optimiser, whose gradient of them vanishes.
 _BY_CONSTRUCTION = ("landing_pose",)
+#: Families that are bounds of the decision vector: reported (an active bound shapes the optimum), held
+#: by SLSQP as bounds.
+_AS_BOUNDS = ("impact_factor", "end_velocity")
 #: Internal families of an objective's epigraph form (not reported).
 _INTERNAL = ("basin_bound",)
 #: The speed-range objective's scale [m/s]: its scaled objective is of order 1.
@@ -1045,6 +1055,8 @@ class PathData:
     land_pose: Tangent
     landing_height2: Tangent
     length: Tangent
+    kappa: Tangent = field(default_factory=lambda: Tangent(1.0))
+    end_velocity: Tangent = field(default_factory=lambda: Tangent(np.zeros(6)))
     minima_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     minima_pose: Tangent | None = None
 
@@ -1185,6 +1197,9 @@ def _path_margins(biped: Biped, st: DesignSettings, p: PathData) -> dict[str, Ta
     return {
         "landing_pose": concatenate([p.land_pose[0] - p.length, p.land_pose[1], p.land_pose[2]]),
         "landing_reach": concatenate([p.landing_height2 - LANDING_HEIGHT_MIN_M ** 2]),
+        # κ = 1/δ and q_d'(1) within their bounds (KAPPA_BOUNDS, VELOCITY_BOUND)
+        "impact_factor": concatenate([p.kappa - KAPPA_BOUNDS[0], KAPPA_BOUNDS[1] - p.kappa]),
+        "end_velocity": concatenate([VELOCITY_BOUND - p.end_velocity, VELOCITY_BOUND + p.end_velocity]),
         "heel_clearance": heel,
         "toe_clearance": toe,
         "knee_bending": knees - st.knee_min,
@@ -1589,7 +1604,7 @@ class _Problem:
         ev = Evaluation(orbits=tuple(orbits), path=path, I=Is[nominal], w0=w0s[nominal], margins=margins)
         if not self.eq_names and not self.ineq_names:
             self.eq_names = [n for n in margins if _FAMILIES[n].equality and n not in _BY_CONSTRUCTION]
-            self.ineq_names = [n for n in margins if not _FAMILIES[n].equality]
+            self.ineq_names = [n for n in margins if not _FAMILIES[n].equality and n not in _AS_BOUNDS]
             self._n_eq = sum(margins[n].value.size for n in self.eq_names)
         return objective, ev
 
@@ -1641,7 +1656,8 @@ class _Problem:
         else:
             pose, land_pose, reach = Tangent(poses.pose), Tangent(land.pose[0]), Tangent(lp.height2)
         return PathData(s=s, pose=pose[:m], extrema=extrema, land_pose=land_pose, landing_height2=reach,
-                        length=pv.length, minima_s=extra, minima_pose=pose[m:])
+                        length=pv.length, kappa=pv.kappa, end_velocity=pv.dq1, minima_s=extra,
+                        minima_pose=pose[m:])
 
     def _vector(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         with np.errstate(all="ignore"):
@@ -1887,9 +1903,11 @@ def _denominator_sign(biped: Biped, param: Parametrisation, st: DesignSettings, 
 
 def run_start(biped: Biped, settings: DesignSettings, x0: np.ndarray, index: int,
               choose_zmp: bool = True, abandon: bool = True) -> StartOutcome:
-    """One start of the multi-start search: SLSQP (with restarts) from x0 on the optimiser's grid, to
-    `settings.tolerance`; with `settings.continuation` a ZMP-constrained request is solved first with
-    the ZMP free and continued from there."""
+    """One start of the multi-start search: SLSQP from x0 on the optimiser's lean grid to
+    `settings.tolerance`, after the least-violating ZMP path of x0's joint path (`_start_zmp`, with
+    `choose_zmp`); abandoned when its orbit blows up (`abandon`, ABANDON_*) or it uses its evaluations
+    (EVALUATIONS_PER_ITERATION); with `settings.continuation` a ZMP-constrained request is solved first
+    with the ZMP free and continued from there."""
     with single_blas_thread():
         return _run_start(biped, settings, x0, index, choose_zmp, abandon)
 
@@ -2029,7 +2047,9 @@ def _best(outcomes: list[StartOutcome]) -> StartOutcome:
 
 
 # -- the fine check and the report -----------------------------------------------------------------
-def _fine_path_data(chain: PlanarChain, gait: Gait, s: np.ndarray, step_length: float) -> PathData:
+def _fine_path_data(chain: PlanarChain, gait: Gait, s: np.ndarray, step_length: float, delta: float) -> PathData:
+    """The path's kinematic data on the fine grid s, from the gait itself (κ = 1/δ of its impact fit)."""
+    kappa = 1.0 / delta
     q = gait.path_grid(s)[0]
     q1 = gait.path(1.0)[0]
     torso = chain.torso_row() @ q1 + chain.torso_offset
@@ -2037,6 +2057,7 @@ def _fine_path_data(chain: PlanarChain, gait: Gait, s: np.ndarray, step_length: 
     return PathData(s=s, pose=Tangent(chain.poses(q).pose),
                     extrema=path_extrema(Tangent(gait.coefficients.T), chain.torso_row()),
                     land_pose=Tangent(chain.poses(q1).pose[0]), landing_height2=Tangent(height2),
+                    kappa=Tangent(kappa), end_velocity=Tangent(gait.path(1.0)[1]),
                     length=Tangent(step_length))
 
 
@@ -2095,7 +2116,7 @@ def constraint_report(biped: Biped, settings: DesignSettings, gait: Gait, fine: 
     gaits = [replace(gait, zmp_start=f.return_map.dynamics.zmp[0], zmp_end=f.return_map.dynamics.zmp[-1])
              for f in fines]
     orbit_data = [_fine_orbit_data(f, g, step_length) for f, g in zip(fines, gaits, strict=True)]
-    path = _fine_path_data(prob.chain, gait, fine.orbit.s, step_length)
+    path = _fine_path_data(prob.chain, gait, fine.orbit.s, step_length, fine.delta)
     with np.errstate(all="ignore"):
         fine_m = _margins_of(biped, st, path, orbit_data, prob.den_sign, prob.nominal_index)
     out = []
