@@ -238,6 +238,20 @@ def test_the_timing_function_designs_both_benchmark_requests_feasibly(biped):
     assert {"speed", "landing_pose"} <= {c.name for c in r.constraints}
 
 
+def test_a_warm_start_is_one_start_from_that_gait_and_a_continuation_solves_the_zmp_free_request_first(
+        biped, shipped):
+    """From the shipped gait (its own request, 0.4 m with the 0.12 m travel) the designer runs one start,
+    keeps the gait's ZMP path as its start, and ends feasible and cheaper than the shipped gait (920.9,
+    default_gait.md). With `continuation` each start first solves the request with the ZMP free: the
+    result meets the travel all the same."""
+    settings = dataclasses.replace(SHIPPED_SETTINGS, step_length=0.4, workers=1)
+    warm = design.design_gait(biped, settings, warm_start=shipped)
+    shipped_cost = design.effort_per_metre(analysis.return_map(biped, shipped), 0.4)
+    assert len(warm.starts) == 1 and warm.feasible and warm.cost < shipped_cost
+    continued = design.design_gait(biped, dataclasses.replace(settings, continuation=True, starts=2, workers=WORKERS))
+    assert continued.feasible and continued.gait.zmp_slope >= 0.12 - 1e-9
+
+
 # -- objectives ------------------------------------------------------------------------------------
 def test_the_basin_objective_widens_the_basin_within_its_torque_budget(biped, default_design):
     """With a budget of four times the torque optimum's cost, the basin design's slowest completing

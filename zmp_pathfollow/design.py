@@ -1999,8 +1999,7 @@ _WORKER_BIPED: dict[str, Biped] = {}
 
 
 def _pool_init(urdf: str, description: RobotDescription) -> None:
-    # one BLAS thread per worker: the workers are the parallelism
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # each start runs on one BLAS thread (`run_start`): the workers are the parallelism
     _WORKER_BIPED["biped"] = Biped(urdf, description)
 
 
