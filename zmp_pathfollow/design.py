@@ -544,10 +544,11 @@ class PathValues:
 class Parametrisation:
     """Decision vector x ↔ gait, for one degree, stance side and step length.
 
-    x = [stance leg at s = 1 (3), q_d(s_j) at the d-3 interior s_j (6 each), q_d'(1) (6), κ,
-    l_d(0)/ZMP_UNIT_M, l_d(1)/ZMP_UNIT_M] and, in speed mode (`step_length` None), the step length L [m].
-    The swing leg at s = 1 follows from the stance leg by inverse kinematics (`landing_leg`): the
-    swing sole is flat on the ground at x = L, exactly. The 6 x (d+1) coefficients solve the
+    x = [landing posture at s = 1 (stance knee, swing knee, torso pitch), q_d(s_j) at the d-3 interior
+    s_j (6 each), q_d'(1) (6), κ, l_d(0)/ZMP_UNIT_M, l_d(1)/ZMP_UNIT_M] and, in speed mode
+    (`step_length` None), the step length L [m].
+    The posture at s = 1 follows from its landing posture by inverse kinematics (`landing_posture`):
+    both soles flat on the ground, the swing sole at x = L, exactly. The 6 x (d+1) coefficients solve the
     Hermite-type system p(0), p'(0), p(s_j), p(1), p'(1) (one matrix for every joint).
     """
 
@@ -822,36 +823,6 @@ def landing_variables(biped: Biped, side: str, q1: np.ndarray) -> np.ndarray:
     return np.array([q1[1], q1[4], chain.torso_row() @ q1 + chain.torso_offset])
 
 
-def landing_leg(biped: Biped, side: str, stance: np.ndarray, step_length: float,
-                tol: float = 1e-13, max_newton: int = 6, chain: PlanarChain | None = None) -> np.ndarray:
-    """Swing leg (hip, knee, ankle) that puts the swing sole flat on the ground at x = step_length,
-    knee bent forward, for the stance leg angles `stance`.
-
-    Closed-form two-link inverse kinematics on the URDF's chain (`two_link`, any hip, knee and
-    ankle offsets), then Newton steps on the chain's sole pose (swing joints only move the swing
-    sole) to round-off.
-
-    Args:
-        biped: the robot.
-        side: stance side.
-        stance: stance hip, knee, ankle angles [rad].
-        step_length: x of the landing sole from the stance sole [m].
-        tol: Newton stops when the sole pose is this close [m, rad].
-        max_newton: at most this many Newton steps.
-        chain: the robot's `PlanarChain` for `side` (built when not given).
-    """
-    chain = chain or PlanarChain.of(biped, side)
-    q = np.concatenate([stance, _swing_leg(chain, stance, LegTargets(step_length, 0.0))])
-    target = np.array([step_length, 0.0, 0.0])
-    for _ in range(max_newton):
-        c = chain.poses(q)
-        r = c.pose[0] - target
-        if np.max(np.abs(r)) < tol:
-            break
-        q[3:] -= np.linalg.solve(c.jacobian[0][:, 3:], r)
-    return q[3:]
-
-
 # -- initial guess and the starts ------------------------------------------------------------------
 @dataclass(frozen=True)
 class GuessShape:
@@ -930,9 +901,10 @@ def start_points(biped: Biped, param: Parametrisation, settings: DesignSettings,
                  seed: int | None = None) -> list[np.ndarray]:
     """The multi-start search's starts: `count` (default `settings.starts`) inverse-kinematics gaits
     (`initial_guess`) of shapes drawn uniformly from the START_* ranges, their interior postures and
-    end velocities perturbed by Gaussian noise, ZMP end points drawn on the sole, each clipped to
-    the bounds. Start k draws from the generator seeded with (seed, k) alone, so a start does not
-    depend on how many others there are, nor on where it runs.
+    end velocities perturbed by Gaussian noise, ZMP end points drawn on the sole (which `run_start`
+    replaces by the screened ones of `_start_zmp`), each clipped to the bounds. Start k draws from
+    the generator seeded with (seed, k) alone, so a start does not depend on how many others there
+    are, nor on where it runs.
 
     In speed mode the step of each start lasts GUESS_DURATION_S at the requested speed, its length
     clipped to GUESS_LENGTH_M [m].
