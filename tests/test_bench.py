@@ -40,7 +40,7 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
     assert ISSUE_KEYS <= set(out)
     for key in ISSUE_KEYS - {"machine", "versions", "design_s", "cases_per_s_1", "cases_per_s_2"}:
         assert math.isfinite(out[key]) and out[key] > 0.0, key
-    assert out["design_s"] is None and out["design_status"] == "skipped"
+    assert out["design_s"] is None and out["speed_design_s"] is None and out["design_status"] == "skipped"
     assert out["cases_per_s_1"] is None and out["cases_per_s_2"] is None  # skipped here: timed in test_robustness
     assert out["mujoco_walk_rtf"] == quick.mujoco_walk.rtf and quick.mujoco_walk.status == "walking"
     c, s = quick.continuous, quick.sampled

@@ -21,8 +21,9 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
 - peer: MuJoCo stepping the same URDF at 1 kHz under a Python PD loop (`peer.mujoco_pd_walk`), RK4
   (like for like: `mujoco_ratio`) and its default Euler; ratio = our cost per simulated second over
   MuJoCo's (both at 1 kHz, so the ratio of µs per step);
-- analysis: the analytic return map of the gait (ms), a full gait design (the default gait's own
-  request, s) and one full-order Poincaré map evaluation (one simulated step from the post-impact
+- analysis: the analytic return map of the gait (ms), the designer's two requests
+  (`design.time_designs`: step length 0.4 m and `--speed 0.45`, s) and one full-order Poincaré map
+  evaluation (one simulated step from the post-impact
   state to the next impact, log thinned to the touchdown row, ms).
 
 A warm-up walk of each mode runs before any timing.
@@ -66,9 +67,6 @@ WALK_STEPS = 10
 DT = DEFAULT_DT
 #: Sampled-data control rate [Hz].
 CONTROL_RATE = 1000.0
-#: The default gait's design request (its record, `data/default_gait.md`): step length [m], ZMP travel [m].
-DESIGN_STEP_LENGTH = 0.4
-DESIGN_ZMP_TRAVEL = 0.12
 #: Calls per timing sample of a micro-benchmark.
 _MICRO_CALLS = 2000
 
@@ -193,6 +191,8 @@ class BenchResult:
     design_status: str
     poincare_step_ms: float
     reference: tuple[WalkTiming, WalkTiming] | None = None
+    #: the `--speed 0.45` request's design time [s] (None when skipped)
+    speed_design_s: float | None = None
     #: robustness cases (10-step walks from the orbit) per second on 1 and 2 worker processes
     cases_per_s_1: float | None = None
     cases_per_s_2: float | None = None
@@ -223,6 +223,7 @@ class BenchResult:
             "mujoco_euler_ratio": self.continuous.us_per_step / self.mujoco_euler.us_per_step,
             "return_map_ms": self.return_map_ms,
             "design_s": self.design_s,
+            "speed_design_s": self.speed_design_s,
             "design_status": self.design_status,
             "poincare_step_ms": self.poincare_step_ms,
             "mujoco_walk_us_per_step": None if self.mujoco_walk is None else self.mujoco_walk.us_per_step,
@@ -251,7 +252,9 @@ class BenchResult:
         c, s, f = self.continuous, self.sampled, self.floor
         bc, bs = self.breakdown_continuous, self.breakdown_sampled
         m4, me = self.mujoco_rk4, self.mujoco_euler
-        design_s = "skipped" if self.design_s is None else f"{self.design_s:.1f} s ({self.design_status})"
+        design_s = ("skipped" if self.design_s is None else
+                    f"{self.design_s:.1f} s, --speed {design.TIMING_SPEED_MPS}: {self.speed_design_s:.1f} s "
+                    f"({self.design_status})")
         rows = [
             f"machine: {self.machine.cpu_model} ({self.machine.logical_cpus} logical CPUs), "
             f"{self.machine.platform}, OMP_NUM_THREADS={self.machine.omp_num_threads}",
@@ -296,7 +299,7 @@ class BenchResult:
             f"{f.native_nonlinear_effects:.2f}, aba {f.native_aba:.2f}, updateFramePlacement "
             f"{f.native_frame_placement:.2f}",
             f"analytic return map: {self.return_map_ms:.2f} ms per gait",
-            f"gait design (step {DESIGN_STEP_LENGTH} m, ZMP travel {DESIGN_ZMP_TRAVEL} m): {design_s}",
+            f"gait design (step {design.TIMING_STEP_LENGTH_M} m, multi-start on every core): {design_s}",
             f"full-order Poincare map (one step from the impact state): {self.poincare_step_ms:.1f} ms",
             "robustness cases (10-step walks) per second: " + (
                 "skipped" if self.cases_per_s_1 is None else
@@ -462,11 +465,13 @@ def return_map_ms(biped: Biped, gait: Gait, repeats: int) -> float:
                                            repeat=max(repeats, 3))) / calls * 1e3
 
 
-def design_seconds(biped: Biped, repeats: int) -> tuple[float, str]:
-    """Median wall time of the default gait's design request [s], and whether every constraint held."""
-    settings = design.DesignSettings(step_length=DESIGN_STEP_LENGTH, zmp_travel_min=DESIGN_ZMP_TRAVEL)
-    wall, _, result = _median_wall(lambda: design.design_gait(biped, settings), repeats)
-    return wall, "feasible" if result.feasible else "infeasible"
+def design_seconds(biped: Biped, repeats: int) -> tuple[float, float, str]:
+    """Median wall times [s] of the designer's two benchmark requests (`design.time_designs`: the
+    default step length and `--speed`), and whether both designs hold every constraint."""
+    runs = [design.time_designs(biped) for _ in range(repeats)]
+    ok = all(r.design_feasible and r.speed_design_feasible for r in runs)
+    return (statistics.median(r.design_s for r in runs), statistics.median(r.speed_design_s for r in runs),
+            "feasible" if ok else "infeasible")
 
 
 def poincare_step_ms(plant: Biped, controller: Controller, orbit: analysis.OrbitAnalysis, repeats: int) -> float:
@@ -527,10 +532,10 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
         say("reference route")
         reference = (walk_timing(plant, controller, gait, sdot, None, repeats, steps, "reference"),
                      walk_timing(plant, controller, gait, sdot, CONTROL_RATE, repeats, steps, "reference"))
-    design_s, design_status = None, "skipped"
+    design_s, speed_design_s, design_status = None, None, "skipped"
     if with_design:
         say("gait design")
-        design_s, design_status = design_seconds(plant, design_repeats)
+        design_s, speed_design_s, design_status = design_seconds(plant, design_repeats)
     cases = (None, None)
     if with_throughput:
         say("robustness cases on 1 and 2 workers")
@@ -538,6 +543,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     return BenchResult(machine=machine(), versions=versions(), repeats=repeats, continuous=cont, sampled=samp,
                        breakdown_continuous=bc, breakdown_sampled=bs, floor=floor, mujoco_rk4=m4,
                        mujoco_euler=me, return_map_ms=rmap, design_s=design_s, design_status=design_status,
+                       speed_design_s=speed_design_s,
                        poincare_step_ms=pstep, reference=reference, cases_per_s_1=cases[0], cases_per_s_2=cases[1],
                        mujoco_walk=mj_walk)
 
