@@ -271,6 +271,6 @@ def test_tools_that_take_flat_feet_only_refuse_a_rotation_gait_naming_it(tmp_pat
     from zmp_pathfollow.simulate import Run
     gait = load_gait(_write(tmp_path, _rotation()))
     for build, what in ((lambda: Run.create(Biped(), Controller(Biped(), gait)), "the simulator"),
-                        (lambda: analyse(Biped(), gait), "the analysis")):
+                        (lambda: analyse(Biped(), gait), "the flat-foot analysis after s_r")):
         with pytest.raises(GaitError, match=f"foot-rotation phase from s = 0.8, which {what} does not take"):
             build()

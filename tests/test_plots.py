@@ -221,8 +221,10 @@ def test_a_failing_samples_non_finite_zmp_leaves_the_error_panels_scale_to_the_f
     assert ax.get_ylim()[1] == pytest.approx(3.0 * 1e-4 * 0.03)
 
 
-def test_the_disturbance_figure_draws_the_zmp_and_sdot_and_a_line_at_each_push(walk, tmp_path):
-    push = SimpleNamespace(push=SimpleNamespace(impulse=(10.0, 0.0)), time=1.234)
+def test_the_disturbance_figure_draws_the_zmp_and_sdot_and_a_line_at_each_push_and_a_window_at_each_force(
+        walk, tmp_path):
+    push = SimpleNamespace(push=SimpleNamespace(impulse=(10.0, 0.0)), time=1.234, impulsive=True)
+    force = SimpleNamespace(force=(30.0, 0.0), time=0.5, duration=0.1, impulsive=False)
     orbit = SimpleNamespace(**vars(walk.orbit), sdot_after_impact=0.8 * SDOT_STAR)
     fig = plots.disturbances(walk.log, walk.steps, (push,), RobotDescription(), orbit)
     top, bottom = fig.axes
@@ -232,6 +234,9 @@ def test_the_disturbance_figure_draws_the_zmp_and_sdot_and_a_line_at_each_push(w
     assert ds == pytest.approx(walk.log.ds)
     for ax in (top, bottom):
         assert any(np.allclose(line.get_xdata(), 1.234) for line in ax.lines)
+    windowed = plots.disturbances(walk.log, walk.steps, (force, push), RobotDescription(), orbit)
+    for ax in windowed.axes:  # the force's window shaded from its start to its end (axvspan's Rectangle)
+        assert any(abs(p.get_x() - 0.5) < 1e-12 and abs(p.get_width() - 0.1) < 1e-12 for p in ax.patches)
     figs = plots.write_figures(tmp_path, walk.log, walk.steps, walk.gait, RobotDescription(), orbit, (push,))
     assert "disturbances" in figs.paths and figs.paths["disturbances"].is_file()
     assert "disturbances" not in plots.write_figures(tmp_path / "none", walk.log, walk.steps, walk.gait,
