@@ -249,3 +249,25 @@ def test_walk_timing_reports_its_median_run(gait):
     assert timing.rtf == pytest.approx(timing.simulated_time / wall, rel=1e-12)
     assert timing.simulated_time == pytest.approx(timing.mujoco_steps * timing.timestep, rel=1e-12)
     assert math.isfinite(timing.rtf) and timing.rtf > 0.0
+
+
+def test_a_heavier_plant_walks_when_sdot_plus_is_the_models_impact_factor_not_eq32(gait, tmp_path):
+    """The torso 30 % heavier, from the orbit: eq. 32 on MuJoCo's joint rates at the impact's end reads
+    the landing's rebound (ṡ⁺ = -1.62 s⁻¹ measured) and the robot falls back at s = 0 of step 1; the
+    controller model's δ on the law's own ṡ⁻ walks it (20 steps measured, 0.57 m/s, pitch 6.2 mrad)."""
+    from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+    heavy = Biped(perturbed_urdf(DEFAULT_URDF, [LinkChange("torso", mass_scale=1.3)], tmp_path / "heavy.urdf"))
+    start = sim.initial_state_on_path(gait, sdot=analyse(Biped(), gait).sdot_after_impact)
+    eq32 = mujoco_walk(Controller(Biped(), gait), start, steps=3, plant=heavy)
+    assert eq32.status == "fell" and eq32.failure.reason == "fell_back" and eq32.failure.step == 1
+    assert eq32.steps[0].sdot_after_impact < 0.0
+    model = mujoco_walk(Controller(Biped(), gait), start, steps=3, plant=heavy,
+                        settings=EngineSettings(sdot_estimate="impact_factor"))
+    assert model.status == "walking" and all(st.sdot_after_impact > 0.0 for st in model.steps)
+    delta = analyse(Biped(), gait).delta
+    # δ on the law's ṡ at the switch, which the step's ṡ⁻ (read at the touchdown sample) precedes by
+    # up to one control period of the old law (measured 3e-4 relative)
+    assert model.steps[0].sdot_after_impact == pytest.approx(delta * model.steps[0].sdot_before_impact, rel=1e-3)
+    with pytest.raises(OptionError, match="sdot_estimate"):
+        EngineSettings(sdot_estimate="guess")

@@ -473,3 +473,4 @@ def test_the_walk_in_mujoco_reports_the_foot_and_the_centre_of_pressure(tmp_path
     assert run_cli("--steps", "1", "--quiet", "--json", str(rigid)).returncode == 0
     assert json.loads(rigid.read_text())["steps"][0]["max_foot_pitch"] is None
     assert_bad_input(run_cli("--engine", "mujoco", "--push", "0:0.5:3"), "--engine", "does not take --push")
+    assert_bad_input(run_cli("--sdot-estimate", "impact_factor"), "--sdot-estimate", "give --engine mujoco")

@@ -72,7 +72,7 @@ from pathlib import Path
 import numpy as np
 
 from . import native
-from .analysis import analyse
+from .analysis import analyse, return_map
 from .controller import Controller
 from .description import SIDES, other_side
 from .errors import ControlError, DependencyError, GaitError, OptionError
@@ -376,6 +376,10 @@ class MujocoPlant:
 # ------------------------------------------------------------------------------------------------
 #: When the law takes the new stance leg after a touchdown (`EngineSettings.switch`).
 SWITCH_RULES = ("impact", "touchdown", "weight", "liftoff")
+#: How the law's ṡ⁺ is taken at the switch: eq. 32 on MuJoCo's joint rates ("eq32"), or the controller
+#: model's impact factor δ on the law's own ṡ⁻ ("impact_factor", which does not read the rebound of the
+#: landing in the joint rates).
+SDOT_ESTIMATES = ("eq32", "impact_factor")
 #: The impact is over once the landing foot's normal force is back below this many robot weights [-].
 DEFAULT_IMPACT_END_RATIO = 1.5
 #: Centre-of-pressure samples this long after a hand-over still belong to its transient [s].
@@ -401,6 +405,9 @@ class EngineSettings:
     touchdown, once the new foot carries at least as much as the old ("weight"), or once the old foot
     has left the floor ("liftoff"); `hold`: until the switch the old law's last torque is held (False:
     the old law goes on); `reestimate`: a switch before the impact's end takes eq. 32 again there;
+    `sdot_estimate` (`SDOT_ESTIMATES`) how ṡ⁺ is taken at the switch: eq. 32 on MuJoCo's joint rates,
+    or the controller model's impact factor on the old law's ṡ⁻ (a plant off the model whose
+    landing rebounds through the joints: eq. 32 reads that rebound);
     `transient` [s] after the hand-over (impact over, law switched, old foot lifted) still left out
     of `max_cop_error`; `foot_rotation_limit` [rad]; `max_step_time` [s], `touchdown_window` [-] and
     `max_double_support` [s] bound a step, where its touchdown may fall and its double support; a
@@ -416,6 +423,7 @@ class EngineSettings:
     switch: str = "impact"
     hold: bool = True
     reestimate: bool = False
+    sdot_estimate: str = "eq32"
     transient: float = DEFAULT_TRANSIENT
     foot_rotation_limit: float = DEFAULT_FOOT_ROTATION_LIMIT
     max_step_time: float = DEFAULT_MAX_STEP_TIME
@@ -438,7 +446,8 @@ class EngineSettings:
         if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise OptionError(f"the control period 1/{self.control_rate:g} s is not a whole number of MuJoCo "
                               f"time steps of {self.timestep:g} s", option="control_rate", value=self.control_rate)
-        for name, allowed in (("switch", SWITCH_RULES), ("integrator", INTEGRATORS)):
+        for name, allowed in (("switch", SWITCH_RULES), ("integrator", INTEGRATORS),
+                              ("sdot_estimate", SDOT_ESTIMATES)):
             if getattr(self, name) not in allowed:
                 raise OptionError(f"must be one of {allowed}, got {getattr(self, name)!r}", option=name,
                                   value=getattr(self, name))
@@ -651,6 +660,7 @@ class MujocoWalk:
             native.require()
             self._laws = {side: controller.native(side) for side in SIDES}
         self.route = route
+        self._delta: float | None = None  # the controller model's impact factor, when first asked
         p = plant
         self._y_q = {side: p.q_index[side][_INV] for side in SIDES}
         self._y_v = {side: p.v_index[side][_INV] for side in SIDES}
@@ -675,6 +685,16 @@ class MujocoWalk:
         tau, sddot = self.controller.command(side, q, dq, s, ds)
         d.ctrl[self.plant.ctrl_index[side]] = tau
         return float(sddot)
+
+    def sdot_after_switch(self, side: str, sdot_before: float) -> float:
+        """The new step's ṡ⁺ at the switch (`EngineSettings.sdot_estimate`): eq. 32 on MuJoCo's joint
+        rates, or δ ṡ⁻ with δ the controller model's impact factor (`analysis.return_map`) and ṡ⁻ the
+        old law's last path rate; through `Controller.sdot_after_impact` (a clock keeps its own)."""
+        if self.settings.sdot_estimate == "eq32":
+            return self.sdot_estimate(side, 0.0)
+        if self._delta is None:
+            self._delta = return_map(self.controller.biped, self.controller.gait).delta
+        return float(self.controller.sdot_after_impact(self._delta * sdot_before))
 
     def sdot_estimate(self, side: str, s: float) -> float:
         """ṡ by eq. 32 on MuJoCo's joint rates in role order for stance `side`, at path parameter s."""
@@ -715,9 +735,9 @@ class MujocoWalk:
                 t = j * dt
                 control = countdown == 0
                 if control:
-                    if pending_switch:  # the law takes the new stance leg, s = 0, ṡ⁺ of eq. 32 now
+                    if pending_switch:  # the law takes the new stance leg, s = 0, ṡ⁺ now
                         side, s, law_step = stats.side, 0.0, law_step + 1
-                        ds = prev.sdot_after = self.sdot_estimate(side, 0.0)
+                        ds = prev.sdot_after = self.sdot_after_switch(side, ds)
                         prev.switch_time, prev.reestimated = t, prev.impact_time is not None
                         pending_switch, armed = False, False
                     elif pending_estimate:  # eq. 32 again now that the impact is over

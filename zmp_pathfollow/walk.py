@@ -111,8 +111,8 @@ class WalkOptions:
     joint's effort); `target_speed` [m/s] or `speed_schedule` ((step, speed) pairs from step 0)
     regulate the speed step to step through the ZMP path (`speed.SpeedRegulator`); `engine` "rigid"
     (the package's simulator) or "mujoco" (`mujoco_engine`, unilateral contact; sampled at
-    `control_rate`, default 1 kHz, none of the disturbances or the regulator yet). Output paths are
-    optional.
+    `control_rate`, default 1 kHz, none of the disturbances or the regulator yet; `sdot_estimate`
+    its ṡ⁺ at each hand-over, `mujoco_engine.SDOT_ESTIMATES`). Output paths are optional.
     """
 
     gait: Path = DEFAULT_GAIT
@@ -138,6 +138,7 @@ class WalkOptions:
     target_speed: float | None = None
     speed_schedule: tuple[tuple[int, float], ...] = ()
     engine: str = "rigid"
+    sdot_estimate: str = "eq32"
 
     @property
     def schedule(self) -> tuple[tuple[int, float], ...]:
@@ -197,6 +198,9 @@ class WalkOptions:
         if self.engine not in ENGINES:
             raise OptionError(f"must be one of {', '.join(ENGINES)}, got {self.engine!r}", option="--engine",
                               value=self.engine)
+        if self.sdot_estimate != "eq32" and self.engine != "mujoco":
+            raise OptionError("chooses MuJoCo's hand-over estimate: give --engine mujoco", option="--sdot-estimate",
+                              value=self.sdot_estimate)
         if self.engine == "mujoco":
             taken = [name for name, given in (("--push", self.pushes), ("--force", self.forces),
                                               ("--noise-q", self.noise_q), ("--noise-dq", self.noise_dq),
@@ -640,7 +644,8 @@ def _in_mujoco(plant: Biped, controller: Controller, initial: sim.InitialState, 
     """The walk in MuJoCo (`mujoco_engine.mujoco_walk`), as the rigid walk's result type: its steps
     (`EngineStep`, the `StepRecord` fields and MuJoCo's own), its log as a `SimulationLog`, its failure
     (`EngineFailure`, reasons of `mujoco_engine.ENGINE_FAILURE_REASONS`)."""
-    settings = EngineSettings(control_rate=options.control_rate or ENGINE_CONTROL_RATE)
+    settings = EngineSettings(control_rate=options.control_rate or ENGINE_CONTROL_RATE,
+                              sdot_estimate=options.sdot_estimate)
     result = mujoco_walk(controller, initial, options.steps, settings, plant=plant, on_step=on_step)
     return sim.SimulationResult(status=result.status, failure=result.failure, log=result.log.simulation_log(),
                                 steps=result.steps, final=None, dt=settings.timestep,

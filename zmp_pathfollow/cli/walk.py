@@ -42,6 +42,10 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="rigid: the package's simulator (bilateral flat stance foot, rigid impacts; default); "
                         "mujoco: MuJoCo with unilateral foot contact that can lift, rotate and slip (the bench "
                         "extra), the controller sampled at --control-rate (default 1000 Hz)")
+    p.add_argument("--sdot-estimate", choices=("eq32", "impact_factor"), default="eq32",
+                   help="with --engine mujoco, the law's sdot+ at each hand-over: eq. 32 on MuJoCo's joint rates "
+                        "(default), or the controller model's impact factor on the law's own sdot- (a plant whose "
+                        "landing rebounds through the joints)")
     p.add_argument("--steps", type=int, default=walk.DEFAULT_STEPS, metavar="N",
                    help=f"steps to walk (default {walk.DEFAULT_STEPS})")
     p.add_argument("--dt", type=float, default=walk.DEFAULT_DT, metavar="SECONDS",
@@ -166,7 +170,8 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
         html_path=args.html, pushes=tuple(dataclasses.replace(p, duration=args.push_duration) for p in args.push),
         forces=tuple(args.force), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
         noise_dq=args.noise_dq, seed=args.seed, delay=args.delay, torque_limit=args.torque_limit,
-        target_speed=args.target_speed, speed_schedule=args.speed_schedule, engine=args.engine)
+        target_speed=args.target_speed, speed_schedule=args.speed_schedule, engine=args.engine,
+        sdot_estimate=args.sdot_estimate)
 
 
 def _say(line: str) -> None:
