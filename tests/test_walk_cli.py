@@ -474,3 +474,6 @@ def test_the_walk_in_mujoco_reports_the_foot_and_the_centre_of_pressure(tmp_path
     assert json.loads(rigid.read_text())["steps"][0]["max_foot_pitch"] is None
     assert_bad_input(run_cli("--engine", "mujoco", "--push", "0:0.5:3"), "--engine", "does not take --push")
     assert_bad_input(run_cli("--sdot-estimate", "impact_factor"), "--sdot-estimate", "give --engine mujoco")
+    # MuJoCo steps at 0.5 ms: 2 kHz is a whole number of its steps, 1.5 kHz is not
+    assert run_cli("--engine", "mujoco", "--control-rate", "2000", "--steps", "1", "--quiet").returncode == 0
+    assert_bad_input(run_cli("--engine", "mujoco", "--control-rate", "1500"), "--control-rate", "MuJoCo's step")

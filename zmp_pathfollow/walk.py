@@ -159,12 +159,13 @@ class WalkOptions:
             if not (math.isfinite(self.control_rate) and self.control_rate > 0.0):
                 raise OptionError(f"must be a positive rate in Hz, got {self.control_rate}",
                                   option="--control-rate", value=self.control_rate)
-            # the simulator holds the torques over whole integration steps (simulate.simulate)
-            ratio = 1.0 / (self.control_rate * self.dt)
+            # the engine holds the torques over whole integration steps (simulate.simulate; MuJoCo's own step)
+            step = ENGINE_TIMESTEP if self.engine == "mujoco" else self.dt
+            ratio = 1.0 / (self.control_rate * step)
             if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
-                raise OptionError(f"the control period 1/{self.control_rate:g} s is not a multiple of dt = "
-                                  f"{self.dt:g} s; choose a rate or --dt so that it is", option="--control-rate",
-                                  value=self.control_rate)
+                what = f"MuJoCo's step of {step:g} s" if self.engine == "mujoco" else f"dt = {step:g} s"
+                raise OptionError(f"the control period 1/{self.control_rate:g} s is not a multiple of {what}; "
+                                  "choose a rate so that it is", option="--control-rate", value=self.control_rate)
         if not (math.isfinite(self.initial_error) and self.initial_error >= 0.0):
             raise OptionError(f"must be a non-negative angle in radians, got {self.initial_error}",
                               option="--initial-error", value=self.initial_error)
@@ -617,12 +618,8 @@ def default_sdot0(biped: Biped, gait: Gait, orbit: OrbitAnalysis, mu: float) -> 
 
 def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, options: WalkOptions,
               progress: Progress | None, regulator: SpeedRegulator | None = None) -> sim.SimulationResult:
-    """`simulate.simulate` (or `speed.simulate_regulated`) with the walk's options; one progress line
-    per step as it lands."""
-    settings = sim.SimulationSettings(
-        dt=options.dt, control_rate=options.control_rate, mu=options.mu, pushes=options.pushes, forces=options.forces,
-        noise=SensorNoise(options.noise_q, options.noise_dq, options.seed) if options.noise_q or options.noise_dq
-        else None, delay=Delay(options.delay) if options.delay else None, torque_limit=options.torque_limit)
+    """`simulate.simulate` (or `speed.simulate_regulated`, or MuJoCo) with the walk's options; one
+    progress line per step as it lands."""
     on_step = None
     if progress is not None:
         def on_step(record: sim.StepRecord) -> None:
@@ -632,10 +629,14 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
                 line += (f", target {d.target_speed:.3f} m/s, speed {record.length / record.duration:.3f} m/s, "
                          f"ZMP path ({d.zmp_start:+.4f}, {d.zmp_end:+.4f}) m")
             progress(line)
-    if regulator is not None:
-        return simulate_regulated(plant, controller, initial, options.steps, regulator, settings, on_step)
     if options.engine == "mujoco":
         return _in_mujoco(plant, controller, initial, options, on_step)
+    settings = sim.SimulationSettings(
+        dt=options.dt, control_rate=options.control_rate, mu=options.mu, pushes=options.pushes, forces=options.forces,
+        noise=SensorNoise(options.noise_q, options.noise_dq, options.seed) if options.noise_q or options.noise_dq
+        else None, delay=Delay(options.delay) if options.delay else None, torque_limit=options.torque_limit)
+    if regulator is not None:
+        return simulate_regulated(plant, controller, initial, options.steps, regulator, settings, on_step)
     return sim.simulate(plant, controller, initial, options.steps, on_step=on_step, settings=settings)
 
 
