@@ -152,7 +152,7 @@ def test_short_walk_reports_in_the_rigid_walks_format(short_walk, biped, gait):
     assert lines[0].startswith("step  0 (left  stance)")
     reports = wk.step_reports(result.steps, orbit)
     assert [r.sdot_before_impact for r in reports] == list(result.sdot_before_impact)
-    log = result.log.simulation_log()
+    log = result.log  # a SimulationLog with MuJoCo's fields beside
     assert isinstance(log, sim.SimulationLog) and log.q_f.shape == (len(result.log), biped.model.nq)
     assert np.all(np.diff(log.t) > 0.0) and set(np.unique(log.step)) == {0, 1, 2, 3, 4}
 

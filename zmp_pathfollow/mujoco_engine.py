@@ -51,7 +51,7 @@ transient; `max_zmp_error` includes it (the impact's own centre of pressure is 5
 
 Results (`EngineResult`): `EngineStep` per step (the rigid `StepRecord`'s fields where they mean the
 same, with the foot's pitch and slip, the CoP error, the hand-over's timing and the penetration), an
-`EngineLog` (convertible to `simulate.SimulationLog` for the figures and the viewer), and a status
+`EngineLog` (a `simulate.SimulationLog` with MuJoCo's own fields, for the figures and the viewer), and a status
 "walking" or "fell" with an `EngineFailure` whose reason is one of `ENGINE_FAILURE_REASONS`:
 "body_contact" (the floor touches the torso or a leg segment), "foot_rotation" (the stance foot
 pitches beyond `foot_rotation_limit`), "foot_lift" (neither foot on the floor for `MAX_FLIGHT_TIME`),
@@ -78,7 +78,7 @@ from .description import SIDES, other_side
 from .errors import ControlError, DependencyError, GaitError, OptionError
 from .gait import Gait
 from .model import Biped, StanceModel, heel_toe_heights
-from .simulate import DEFAULT_LIFT_HEIGHT, InitialState, SimulationLog, initial_state_on_path
+from .simulate import DEFAULT_LIFT_HEIGHT, Failure, InitialState, SimulationLog, initial_state_on_path
 
 #: MuJoCo's time step [s].
 DEFAULT_TIMESTEP = 5e-4
@@ -463,18 +463,10 @@ class EngineSettings:
 
 
 @dataclass(frozen=True)
-class EngineFailure:
-    """Why a MuJoCo walk ended early: `reason` (one of `ENGINE_FAILURE_REASONS`), a one-line `message`
-    with the values, simulated `time` [s] and `step` index."""
+class EngineFailure(Failure):
+    """Why a MuJoCo walk ended early: `simulate.Failure` with a reason of `ENGINE_FAILURE_REASONS`."""
 
-    reason: str
-    message: str
-    time: float
-    step: int
-
-    def __post_init__(self) -> None:
-        if self.reason not in ENGINE_FAILURE_REASONS:
-            raise OptionError(f"unknown failure reason {self.reason!r}", option="reason", value=self.reason)
+    REASONS = ENGINE_FAILURE_REASONS
 
 
 @dataclass(frozen=True)
@@ -524,45 +516,22 @@ class EngineStep:
 
 
 @dataclass(frozen=True)
-class EngineLog:
+class EngineLog(SimulationLog):
     """One row per control instant, measured in the MuJoCo step that applies its command (contact
-    forces of that step, poses at its start). `simulate.SimulationLog`'s fields with the same meaning:
-    `t` [s]; `q`, `dq`, `tau` in the law's role order; `s`, `ds` the controller's; `zmp` the centre of
-    pressure of the law's stance foot's contact forces from its sole origin along the ground [m] (NaN
-    without force), `zmp_desired` l_d(s); `reaction` (F_x, F_z) on that foot [N]; `swing_pose` world
-    (x, z, pitch) of the other sole; `stance_side` 0 left, 1 right; `stance_x` the stance sole's x at
-    its touchdown [m]; `step` the law's step; `q_f` MuJoCo's floating configuration in Pinocchio's
-    order (for the viewer). Besides: `stance_pose` world (x, z, pitch) of the stance sole,
-    `swing_force` the normal force on the other foot [N], `penetration` the deepest contact [m],
-    `transient` whether the sample lies in a touchdown's transient (or its hand-over)."""
+    forces of that step, poses at its start): a `simulate.SimulationLog` (its figures and the viewer
+    read it as it is), whose fields mean here: `q`, `dq`, `tau` in the law's role order; `s`, `ds` the
+    controller's; `zmp` the centre of pressure of the law's stance foot's contact forces from its sole
+    origin along the ground [m] (NaN without force); `reaction` (F_x, F_z) on that foot [N];
+    `swing_pose` world (x, z, pitch) of the other sole; `stance_x` the stance sole's x at its
+    touchdown [m]; `step` the law's step; `q_f` MuJoCo's floating configuration in Pinocchio's order.
+    Besides: `stance_pose` world (x, z, pitch) of the stance sole, `swing_force` the normal force on
+    the other foot [N], `penetration` the deepest contact [m], `transient` whether the sample lies in
+    a touchdown's transient (or its hand-over)."""
 
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    s: np.ndarray
-    ds: np.ndarray
-    tau: np.ndarray
-    zmp: np.ndarray
-    zmp_desired: np.ndarray
-    reaction: np.ndarray
-    swing_pose: np.ndarray
-    stance_side: np.ndarray
-    stance_x: np.ndarray
-    step: np.ndarray
-    q_f: np.ndarray
     stance_pose: np.ndarray
     swing_force: np.ndarray
     penetration: np.ndarray
     transient: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-    def simulation_log(self) -> SimulationLog:
-        """The same rows as the rigid simulator's log type (its figures and the viewer read it)."""
-        return SimulationLog(t=self.t, q=self.q, dq=self.dq, s=self.s, ds=self.ds, tau=self.tau, zmp=self.zmp,
-                             zmp_desired=self.zmp_desired, reaction=self.reaction, swing_pose=self.swing_pose,
-                             stance_side=self.stance_side, stance_x=self.stance_x, step=self.step, q_f=self.q_f)
 
 
 @dataclass(frozen=True)

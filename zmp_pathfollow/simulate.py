@@ -137,9 +137,11 @@ class Failure:
     message: str
     time: float
     step: int
+    #: the reasons this kind of run can end with (an engine's own failure type names its own)
+    REASONS = FAILURE_REASONS
 
     def __post_init__(self) -> None:
-        if self.reason not in FAILURE_REASONS:
+        if self.reason not in self.REASONS:
             raise OptionError(f"unknown failure reason {self.reason!r}", option="reason", value=self.reason)
 
 

@@ -648,7 +648,7 @@ def _in_mujoco(plant: Biped, controller: Controller, initial: sim.InitialState, 
     settings = EngineSettings(control_rate=options.control_rate or ENGINE_CONTROL_RATE,
                               sdot_estimate=options.sdot_estimate)
     result = mujoco_walk(controller, initial, options.steps, settings, plant=plant, on_step=on_step)
-    return sim.SimulationResult(status=result.status, failure=result.failure, log=result.log.simulation_log(),
+    return sim.SimulationResult(status=result.status, failure=result.failure, log=result.log,
                                 steps=result.steps, final=None, dt=settings.timestep,
                                 control_rate=settings.control_rate, wall_time=result.wall_time,
                                 rhs_evaluations=result.mujoco_steps)
