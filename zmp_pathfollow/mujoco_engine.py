@@ -66,7 +66,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +79,7 @@ from .errors import ControlError, DependencyError, GaitError, OptionError
 from .gait import Gait
 from .model import Biped, StanceModel, heel_toe_heights
 from .simulate import DEFAULT_LIFT_HEIGHT, Failure, InitialState, SimulationLog, initial_state_on_path
+from .speed import SpeedRegulator
 
 #: MuJoCo's time step [s].
 DEFAULT_TIMESTEP = 5e-4
@@ -386,6 +387,9 @@ DEFAULT_IMPACT_END_RATIO = 1.5
 DEFAULT_TRANSIENT = 0.01
 #: Routes of the law: the C++ extension's (`Controller.native`) or the numpy reference (`Controller.command`).
 ROUTES = ("native", "reference")
+#: What corrects the law's ZMP row from MuJoCo's measurements (`EngineSettings.row_correction`): nothing,
+#: or the measured ground wrench of the stance foot (a foot force sensor): `RowCorrection`.
+ROW_CORRECTIONS = ("none", "wrench")
 
 
 def _positive(value: object) -> bool:
@@ -412,7 +416,13 @@ class EngineSettings:
     of `max_cop_error`; `foot_rotation_limit` [rad]; `max_step_time` [s], `touchdown_window` [-] and
     `max_double_support` [s] bound a step, where its touchdown may fall and its double support; a
     touchdown counts once the swing sole has risen above `lift_height` [m] (the rigid simulator's);
-    `route` the law's (`ROUTES`; None: native when the extension is built)."""
+    `route` the law's (`ROUTES`; None: native when the extension is built).
+
+    Corrections of the law from measurements (docs/mujoco.md, "Authority"), both off by default:
+    `row_correction` "wrench" adds to the ZMP row the bias that the stance foot's measured wrench
+    shows (`RowCorrection`, integral gain `row_gain` [-] per control instant); `observer_time` [s] > 0
+    subtracts from τ the model error torque of a momentum observer on the joints with that time
+    constant (`TorqueObserver`; 0: off)."""
 
     timestep: float = DEFAULT_TIMESTEP
     control_rate: float = DEFAULT_CONTROL_RATE
@@ -431,6 +441,9 @@ class EngineSettings:
     max_double_support: float = DEFAULT_MAX_DOUBLE_SUPPORT
     lift_height: float = DEFAULT_LIFT_HEIGHT
     route: str | None = None
+    row_correction: str = "none"
+    row_gain: float = 1.0
+    observer_time: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("timestep", "control_rate", "touchdown_force", "impact_end_ratio", "foot_rotation_limit",
@@ -438,7 +451,7 @@ class EngineSettings:
             value = getattr(self, name)
             if not _positive(value):
                 raise OptionError(f"must be positive, got {value!r}", option=name, value=value)
-        for name in ("transient", "touchdown_window", "lift_height"):
+        for name in ("transient", "touchdown_window", "lift_height", "observer_time"):
             value = getattr(self, name)
             if not (_positive(value) or value == 0.0):
                 raise OptionError(f"must be >= 0, got {value!r}", option=name, value=value)
@@ -447,10 +460,13 @@ class EngineSettings:
             raise OptionError(f"the control period 1/{self.control_rate:g} s is not a whole number of MuJoCo "
                               f"time steps of {self.timestep:g} s", option="control_rate", value=self.control_rate)
         for name, allowed in (("switch", SWITCH_RULES), ("integrator", INTEGRATORS),
-                              ("sdot_estimate", SDOT_ESTIMATES)):
+                              ("sdot_estimate", SDOT_ESTIMATES), ("row_correction", ROW_CORRECTIONS)):
             if getattr(self, name) not in allowed:
                 raise OptionError(f"must be one of {allowed}, got {getattr(self, name)!r}", option=name,
                                   value=getattr(self, name))
+        if not (_positive(self.row_gain) and self.row_gain <= 2.0):
+            raise OptionError(f"must lie in (0, 2] (an integral gain per control instant), got {self.row_gain!r}",
+                              option="row_gain", value=self.row_gain)
         if self.route is not None and self.route not in ROUTES:
             raise OptionError(f"must be one of {ROUTES}, got {self.route!r}", option="route", value=self.route)
         if not isinstance(self.contact, ContactSettings):
@@ -460,6 +476,61 @@ class EngineSettings:
     def substeps(self) -> int:
         """MuJoCo steps per control period."""
         return int(round(1.0 / (self.control_rate * self.timestep)))
+
+    @property
+    def corrects(self) -> bool:
+        """Whether a measurement corrects the law (`row_correction` or `observer_time`)."""
+        return self.row_correction != "none" or self.observer_time > 0.0
+
+
+class RowCorrection:
+    """The ZMP row's bias from the stance foot's measured ground wrench, as a foot force sensor gives it.
+
+    The law zeroes the row of its model, a·q̈ + b + Δ = 0 (eq. 28 with b + Δ). The plant's row, measured,
+    is r = M_y + l_d F_z (moment about the stance sole origin, `MujocoPlant.floor_wrenches`), which
+    vanishes iff the centre of pressure is at l_d; with the model's row at -Δ it is r = E - Δ for the
+    model's error E. The integral Δ ← Δ + g r (gain g = `EngineSettings.row_gain`) has the fixed point
+    Δ = E: the measured CoP on l_d. It learns only in single support beyond the hand-over's transient
+    (the impact's and the double support's wrenches are no model error) and restarts at 0 at each
+    switch (a new stance model; the bias at s = 1 is not the one at s = 0)."""
+
+    def __init__(self, gain: float):
+        self.gain, self.bias = float(gain), 0.0
+
+    def learn(self, wrench: np.ndarray, sole_x: float, sole_z: float, l_d: float) -> None:
+        """One update from the stance foot's (F_x, F_z, M_y about the world origin) and its sole's x, z [m]."""
+        f_x, f_z, m_y = wrench
+        self.bias += self.gain * (m_y + sole_x * f_z - sole_z * f_x + l_d * f_z)
+
+
+class TorqueObserver:
+    """The joints' model error torque τ_d (plant: M q̈ + h = τ + τ_d on the controller's model M, h) by a
+    momentum observer: with p = M q̇, ṗ = M q̈ + Ṁ q̇, so τ_d = ṗ - Ṁ q̇ + h - τ; over a control period Δ,
+    τ_d ≈ M̄ (q̇ₖ - q̇ₖ₋₁) / Δ + h̄ - τₖ₋₁ (M̄, h̄ the period's means, τₖ₋₁ the torque held over it), filtered
+    to first order with the time constant T (`EngineSettings.observer_time`): τ̂ ← τ̂ + (Δ / T)(τ_d - τ̂).
+    The law subtracts τ̂ from its torque. It learns only in single support beyond the hand-over's
+    transient (a foot's impact and the double support are external forces) and restarts at 0 at each
+    switch (a new role order)."""
+
+    def __init__(self, time_constant: float, period: float):
+        self.rate = min(1.0, period / time_constant)
+        self.period = period
+        self.estimate = np.zeros(6)
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        """Forget the estimate and the last sample (a switch)."""
+        self.estimate[:] = 0.0
+        self._last = None
+
+    def learn(self, M: np.ndarray, h: np.ndarray, dq: np.ndarray, tau_held: np.ndarray, trusted: bool) -> None:
+        """One sample at a control instant: the model's M, h at the state, the joint rates and the torque
+        held since the last instant; `trusted` False only records the sample."""
+        if trusted and self._last is not None:
+            M0, h0, dq0 = self._last
+            tau_d = 0.5 * (M + M0) @ (dq - dq0) / self.period + 0.5 * (h + h0) - tau_held
+            self.estimate += self.rate * (tau_d - self.estimate)
+        self._last = (M, h, dq.copy())
 
 
 @dataclass(frozen=True)
@@ -489,7 +560,9 @@ class EngineStep:
     `switch_delay` (the law's switch), `double_support_time` (the old stance foot's lift-off),
     `transient_time` (the end of the next step's transient). `impact_admissible` True (the hand-over
     happened: the rigid walk's report reads it), `saturated_samples` 0 (MuJoCo's motors are not
-    limited)."""
+    limited). The step's ZMP path l_d(s) = `zmp_start` + (`zmp_end` - `zmp_start`) s [m] (the gait's,
+    or under a speed regulator its choice) and the regulator's `target_speed` [m/s] (None without);
+    `speed` = length / duration [m/s]."""
 
     index: int
     stance_side: str
@@ -513,6 +586,14 @@ class EngineStep:
     max_penetration: float
     impact_admissible: bool = True
     saturated_samples: int = 0
+    zmp_start: float = math.nan
+    zmp_end: float = math.nan
+    target_speed: float | None = None
+
+    @property
+    def speed(self) -> float:
+        """Step length over step duration [m/s]."""
+        return self.length / self.duration if self.duration > 0.0 else math.nan
 
 
 @dataclass(frozen=True)
@@ -581,8 +662,10 @@ _INV = np.argsort(StanceModel.ORDER)
 class _StepStats:
     """The running statistics of one step (`EngineStep`), from its stance foot's touchdown."""
 
-    def __init__(self, index: int, side: str, t_start: float, stance_x: float):
+    def __init__(self, index: int, side: str, t_start: float, stance_x: float, zmp: tuple[float, float]):
         self.index, self.side, self.t_start, self.stance_x = index, side, t_start, stance_x
+        #: the step's ZMP path (l_d(0), l_d(1)) [m] and the regulator's target speed [m/s] (None: unregulated)
+        self.zmp, self.target_speed = zmp, None
         self.max_zmp_error = self.max_cop_error = self.max_friction_ratio = 0.0
         self.max_abs_torque = self.max_foot_pitch = self.max_foot_slip = self.max_penetration = 0.0
         self.min_normal_force = math.inf
@@ -613,7 +696,8 @@ class _StepStats:
             max_abs_torque=self.max_abs_torque, max_foot_pitch=self.max_foot_pitch,
             max_foot_slip=self.max_foot_slip, max_cop_error=self.max_cop_error,
             double_support_time=self.liftoff_time - t_td, switch_delay=self.switch_time - t_td,
-            impact_time=self.impact_time - t_td, transient_time=end - t_td, max_penetration=self.max_penetration)
+            impact_time=self.impact_time - t_td, transient_time=end - t_td, max_penetration=self.max_penetration,
+            zmp_start=float(self.zmp[0]), zmp_end=float(self.zmp[1]), target_speed=self.target_speed)
 
 
 class MujocoWalk:
@@ -625,10 +709,10 @@ class MujocoWalk:
         self.controller = controller
         self.settings = settings or EngineSettings()
         route = self.settings.route or ("native" if native.AVAILABLE else "reference")
+        self.route = route
         if route == "native":
             native.require()
-            self._laws = {side: controller.native(side) for side in SIDES}
-        self.route = route
+        self._refresh_laws()
         self._delta: float | None = None  # the controller model's impact factor, when first asked
         p = plant
         self._y_q = {side: p.q_index[side][_INV] for side in SIDES}
@@ -637,6 +721,52 @@ class MujocoWalk:
         self._y_sign = StanceModel.SIGN[_INV]
         self._x = np.zeros(native.STATE_SIZE)
         self._weight = plant.biped.mass * plant.biped.gravity
+        s = self.settings
+        if s.corrects and controller.tracks_time:
+            raise OptionError("corrects the ZMP law; a clock-driven law has no ZMP row to correct",
+                              option="row_correction" if s.row_correction != "none" else "observer_time",
+                              value=type(controller).__name__)
+        self.row = RowCorrection(s.row_gain) if s.row_correction == "wrench" else None
+        self.observer = TorqueObserver(s.observer_time, 1.0 / s.control_rate) if s.observer_time > 0.0 else None
+        self._tau_held = np.zeros(6)
+
+    def correct(self, side: str, s: float, sddot: float, trusted: bool) -> float:
+        """Apply the measurements' corrections to the command just written into `ctrl` (law s̈ `sddot`
+        at path parameter s): the row bias moves s̈ by -Δ / den and τ by M q_d' (its change), since the law
+        is affine in the row's b (eq. 28, then eq. 29); the observer's τ̂ is subtracted from τ. `trusted`:
+        the samples may teach (single support beyond the transient). Returns the corrected s̈."""
+        d, idx = self.plant.data, self.plant.ctrl_index[side]
+        q, dq = self.plant.joints(side)
+        c = self.controller
+        M, h, W, _ = c.biped.stance_model(side).terms(q, dq)
+        if self.row is not None:
+            _, dqd, _ = c.gait.path(s)
+            den = float((W[2] + c.gait.zmp(s) * W[1]) @ dqd)
+            change = -self.row.bias / den
+            d.ctrl[idx] += M @ dqd * change
+            sddot += change
+        if self.observer is not None:
+            self.observer.learn(M, h, dq, self._tau_held, trusted)
+            d.ctrl[idx] -= self.observer.estimate
+        self._tau_held = d.ctrl[idx].copy()  # held over the coming period: what the observer's next sample saw
+        return sddot
+
+    def _refresh_laws(self) -> None:
+        """The extension's laws for the controller's current gait (a regulator replaces its ZMP path)."""
+        if self.route == "native":
+            self._laws = {side: self.controller.native(side) for side in SIDES}
+
+    def use_gait(self, gait: Gait) -> None:
+        """Let the law follow `gait` from its next evaluation on (the regulator's ZMP path of a step)."""
+        self.controller.gait = gait
+        self._refresh_laws()
+
+    def start_error(self, side: str, gait: Gait, sdot: float) -> tuple[float, float]:
+        """The largest joint error [rad] and rate error [rad/s] against `gait`'s path at s = 0 and ṡ
+        `sdot`, on MuJoCo's joints in role order for stance `side` (what `SpeedRegulator.choose` reads)."""
+        qd, dqd, _ = gait.path(0.0)
+        q, dq = self.plant.joints(side)
+        return float(np.max(np.abs(qd - q))), float(np.max(np.abs(dqd * sdot - dq)))
 
     def command(self, side: str, s: float, ds: float) -> float:
         """The law at MuJoCo's joint state (role order for stance `side`) and the controller's (s, ṡ):
@@ -669,13 +799,40 @@ class MujocoWalk:
         """ṡ by eq. 32 on MuJoCo's joint rates in role order for stance `side`, at path parameter s."""
         return float(self.controller.sdot_after_impact(self.controller.gait.path_sdot(self.plant.joints(side)[1], s)))
 
-    def run(self, initial: InitialState, steps: int, on_step: Callable[[EngineStep], None] | None = None
-            ) -> EngineResult:
-        """Walk `steps` steps from `initial` (its stance sole flat on the floor at its x, still)."""
+    def run(self, initial: InitialState, steps: int, on_step: Callable[[EngineStep], None] | None = None,
+            regulator: SpeedRegulator | None = None) -> EngineResult:
+        """Walk `steps` steps from `initial` (its stance sole flat on the floor at its x, still).
+
+        With a `regulator` each step's ZMP path is its choice (`SpeedRegulator.choose`) from the step's
+        ṡ⁺ (the initial ṡ, then the hand-over's at each switch) and MuJoCo's joint errors there, after it
+        has learnt from the step just ended (`SpeedRegulator.learn`: the law's (s, ṡ) at the control
+        instants up to the touchdown, the step's length and duration), as `speed.simulate_regulated`
+        does in the rigid simulator. The controller's gait is restored afterwards."""
         if not (isinstance(steps, int) and steps >= 1):
             raise OptionError(f"must be a positive integer, got {steps}", option="steps", value=steps)
+        if regulator is not None and initial.s != 0.0:
+            raise OptionError(f"speed regulation starts a step at s = 0, not at s = {initial.s}", option="initial",
+                              value=initial.s)
+        base = self.controller.gait
+        try:
+            return self._run(initial, steps, on_step, regulator)
+        finally:
+            if self.controller.gait is not base:
+                self.use_gait(base)
+
+    def _regulate(self, regulator: SpeedRegulator, base: Gait, step: _StepStats, side: str, sdot: float) -> Gait:
+        """The regulator's gait for `step` (stance `side`, starting at ṡ⁺ = `sdot`), used by the law."""
+        decision = regulator.choose(step.index, sdot, self.start_error(side, base, sdot))
+        gait = replace(base, zmp_start=decision.zmp_start, zmp_end=decision.zmp_end)
+        self.use_gait(gait)
+        step.zmp, step.target_speed = (decision.zmp_start, decision.zmp_end), decision.target_speed
+        return gait
+
+    def _run(self, initial: InitialState, steps: int, on_step: Callable[[EngineStep], None] | None,
+             regulator: SpeedRegulator | None) -> EngineResult:
         mujoco = self.plant.mujoco
         plant, settings, gait = self.plant, self.settings, self.controller.gait
+        base = gait
         m, d = plant.model, plant.data
         mujoco.mj_resetData(m, d)
         plant.set_state(initial.side, initial.q, initial.dq, initial.stance_x)
@@ -686,7 +843,14 @@ class MujocoWalk:
         side, s, ds, sddot = initial.side, float(initial.s), float(initial.ds), 0.0
         law_step = 0
         x0 = plant.sole_pose(side)[0]
-        stats = _StepStats(0, side, 0.0, x0)  # the step whose stance foot touched down last
+        stats = _StepStats(0, side, 0.0, x0, (gait.zmp_start, gait.zmp_end))  # the step whose foot landed last
+        if regulator is not None:
+            gait = self._regulate(regulator, base, stats, side, ds)
+        path_s: list[float] = []   # the law's (s, ṡ) at the control instants of its step, for the regulator
+        path_ds: list[float] = []
+        # the corrections learn from the last MuJoCo step's wrench, at the ZMP the law last aimed at
+        correcting, in_transient, l_commanded = settings.corrects, True, gait.zmp(s)
+        w = plant.floor_wrenches()
         prev: _StepStats | None = None        # the step whose hand-over is under way
         stance_x = {side: x0, other_side(side): math.nan}
         armed = False                         # the swing foot has risen off the floor since the switch
@@ -707,18 +871,40 @@ class MujocoWalk:
                     if pending_switch:  # the law takes the new stance leg, s = 0, ṡ⁺ now
                         side, s, law_step = stats.side, 0.0, law_step + 1
                         ds = prev.sdot_after = self.sdot_after_switch(side, ds)
+                        if regulator is not None:
+                            t_td, s_td, ds_td, x_td = prev.touchdown
+                            regulator.learn(prev.index, np.array([*path_s, s_td]), np.array([*path_ds, ds_td]),
+                                            x_td - prev.stance_x, t_td - prev.t_start)
+                            gait = self._regulate(regulator, base, stats, side, ds)
+                        path_s.clear()
+                        path_ds.clear()
+                        if self.row is not None:
+                            self.row.bias = 0.0
+                        if self.observer is not None:
+                            self.observer.reset()
                         prev.switch_time, prev.reestimated = t, prev.impact_time is not None
                         pending_switch, armed = False, False
                     elif pending_estimate:  # eq. 32 again now that the impact is over
                         ds = prev.sdot_after = self.sdot_estimate(side, s)
                         prev.reestimated, pending_estimate = True, False
+                    if stats.side == side and stats.touchdown is None:
+                        path_s.append(s)
+                        path_ds.append(ds)
                     if hold and prev is not None and prev.switch_time is None:
                         sddot = 0.0  # the impact: the old law's last torque held, the path state frozen
                     else:
+                        # the last MuJoCo step's wrench may teach once the hand-over is over: single support
+                        trusted = prev is None and w[_SIDE_INDEX[other_side(side)], 1] == 0.0
+                        if self.row is not None and trusted:
+                            pose = plant.sole_pose(side)
+                            self.row.learn(w[_SIDE_INDEX[side]], pose[0], pose[1], l_commanded)
                         try:
                             sddot = self.command(side, s, ds)
+                            if correcting:
+                                sddot = self.correct(side, s, sddot, trusted)
                         except ControlError as exc:
                             raise _Failed(EngineFailure("control_singular", str(exc), t, law_step)) from None
+                        l_commanded = gait.zmp(s)
                     countdown = n_sub
                 mujoco.mj_step(m, d)
                 countdown -= 1
@@ -735,7 +921,8 @@ class MujocoWalk:
                                                         f"s = {s:.4f} < {s_low}", t, law_step))
                         x_land = plant.sole_pose(swing)[0]
                         stats.touchdown = (t, s, ds, x_land)
-                        prev, stats = stats, _StepStats(stats.index + 1, swing, t, x_land)
+                        prev, stats = stats, _StepStats(stats.index + 1, swing, t, x_land,
+                                                        (gait.zmp_start, gait.zmp_end))
                         stance_x[swing] = x_land
                         if rule == "touchdown":
                             pending_switch, countdown = True, 0
@@ -867,15 +1054,17 @@ class MujocoWalk:
 
 def mujoco_walk(controller: Controller, initial: InitialState, steps: int = 10,
                 settings: EngineSettings | None = None, plant: Biped | None = None,
-                on_step: Callable[[EngineStep], None] | None = None) -> EngineResult:
+                on_step: Callable[[EngineStep], None] | None = None,
+                regulator: SpeedRegulator | None = None) -> EngineResult:
     """Walk `steps` steps of the controller's gait in MuJoCo from `initial` (module docstring).
 
     `plant` is the robot MuJoCo simulates (its own `Biped`; default: a fresh one from the controller's
-    URDF and description); `on_step` is called with each step as soon as its hand-over is complete."""
+    URDF and description); `on_step` is called with each step as soon as its hand-over is complete;
+    `regulator` chooses each step's ZMP path (`MujocoWalk.run`; its `decisions` say what it chose)."""
     settings = settings or EngineSettings()
     biped = plant or Biped(controller.biped.urdf_path, controller.biped.description)
     mj_plant = MujocoPlant(biped, settings.timestep, settings.contact, settings.integrator)
-    return MujocoWalk(mj_plant, controller, settings).run(initial, steps, on_step)
+    return MujocoWalk(mj_plant, controller, settings).run(initial, steps, on_step, regulator)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -1,0 +1,1 @@
+"""Experiment scripts: thin drivers of the package that reproduce measured findings in docs/."""
