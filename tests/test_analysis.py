@@ -3,6 +3,7 @@ the centroidal route, scipy's ODE integrator, Pinocchio's impulseDynamics, the i
 shipped gait's conditions on a fine grid."""
 from __future__ import annotations
 
+import json
 import math
 import re
 
@@ -314,3 +315,19 @@ def test_w_between_the_nodes_solves_the_zero_dynamics_integrated_directly(biped)
     ref = solve_ivp(rhs, (0.0, 1.0), [w0], t_eval=s, rtol=1e-11, atol=1e-12).y[0]
     np.testing.assert_allclose(rmap.w_at(w0, s), ref, rtol=1e-8)
     np.testing.assert_allclose(rmap.w_at(w0, rmap.grid.s), rmap.w_from(w0), rtol=1e-14)
+
+
+def test_zmp_analyse_json_of_a_flat_gait_keeps_its_keys(tmp_path, capsys, orbit):
+    """Other tools read `zmp-analyse --json`: a flat-foot gait writes `gait`, `urdf` and `orbit` (the
+    walk's orbit report) and nothing of the rotation analysis; the printout has no foot-rotation line."""
+    from dataclasses import fields
+
+    from zmp_pathfollow.cli.analyse import main
+    from zmp_pathfollow.walk import OrbitReport
+    out = tmp_path / "analysis.json"
+    assert main(["--json", str(out)]) == 0
+    assert not any(line.startswith("foot rotation") for line in capsys.readouterr().out.splitlines())
+    record = json.loads(out.read_text())
+    assert set(record) == {"gait", "urdf", "orbit"}
+    assert set(record["orbit"]) == {f.name for f in fields(OrbitReport)}
+    assert record["orbit"]["eigenvalue"] == pytest.approx(orbit.eigenvalue, rel=1e-12)

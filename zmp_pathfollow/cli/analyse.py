@@ -5,21 +5,27 @@
 (`python -m scripts.analyse` from the repository runs the same command.) Exit status: 0 every
 analytic condition holds, 1 one fails (printed), 2 bad input or a Poincaré map that cannot be
 evaluated (one line on stderr).
+
+A gait with a foot rotation (format version 2) prints its two-phase orbit and the conditions of both
+phases (docs/rotation.md); its JSON adds a `foot_rotation` object. `--speed-range` sweeps the linear ZMP
+paths of a flat-foot gait and refuses a rotation gait; `--poincare` on one runs if the simulator takes
+it, and otherwise says so naming the option.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import asdict
 from pathlib import Path
 
 from zmp_pathfollow import poincare, speed
-from zmp_pathfollow.analysis import analyse
+from zmp_pathfollow.analysis import Condition, OrbitAnalysis, analyse
 from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.controller import Controller
 from zmp_pathfollow.errors import OptionError, ZmpPathfollowError
-from zmp_pathfollow.gait import load_gait
+from zmp_pathfollow.gait import Gait, load_gait
 from zmp_pathfollow.model import Biped
 from zmp_pathfollow.simulate import DEFAULT_DT, SimulationSettings
 from zmp_pathfollow.walk import check_output_file, orbit_report
@@ -47,7 +53,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help=f"integration step of the simulated map [s] (default {DEFAULT_DT})")
     p.add_argument("--speed-range", action="store_true",
                    help="also sweep the linear ZMP paths over the sole (within the design's margin) and print the "
-                        "speeds the gait's joint path walks at through its ZMP path, with the path of each")
+                        "speeds the gait's joint path walks at through its ZMP path, with the path of each (flat-foot "
+                        "gaits only)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the results here as JSON")
     return p
 
@@ -68,6 +75,35 @@ def poincare_record(result: poincare.PoincareAnalysis) -> dict:
     }
 
 
+def condition_record(c: Condition) -> dict:
+    """One condition of the JSON output: its name, whether it holds, its value, relation and bound."""
+    return {"name": c.name, "holds": c.holds, "value": _finite(c.value), "relation": c.relation,
+            "bound": _finite(c.bound)}
+
+
+def _finite(value: float) -> float | None:
+    """A float for JSON, None where it is not finite (JSON has no nan or inf)."""
+    return float(value) if math.isfinite(value) else None
+
+
+def rotation_record(orbit: OrbitAnalysis) -> dict:
+    """The `foot_rotation` object of a rotation gait's JSON output: s_r, the phases' Φ and I, the
+    two-phase map (δ, λ, Ψ, w*, period), the rotation's start time on the orbit, the foot's pitch at the
+    impact and its largest value, the toe reaction's margins, the landing pose and every condition."""
+    f = orbit.foot_rotation
+    return {
+        "s_r": f.start,
+        "phases": {"flat": {"Phi": _finite(f.Phi1), "I": _finite(f.I1)},
+                   "rotation": {"Phi": _finite(f.Phi2), "I": _finite(f.I2)}},
+        "delta": _finite(orbit.delta), "eigenvalue": _finite(orbit.eigenvalue), "Psi": _finite(orbit.Psi),
+        "w_star": _finite(orbit.w_star), "step_duration": _finite(orbit.step_duration),
+        "rotation_start_time": _finite(f.start_time), "final_foot_pitch": f.final_pitch,
+        "max_foot_pitch": f.max_pitch, "heel_lift_margin": f.heel_lift_margin,
+        "min_toe_normal_force": _finite(f.min_toe_normal_force),
+        "max_toe_friction_ratio": _finite(f.max_toe_friction_ratio),
+        "landing_pose": [_finite(v) for v in f.landing_pose],
+        "conditions": [condition_record(c) for c in orbit.conditions],
+    }
 
 
 def speed_range_record(result: speed.SpeedRange) -> dict:
@@ -80,6 +116,19 @@ def speed_range_record(result: speed.SpeedRange) -> dict:
     }
 
 
+def _poincare(biped: Biped, gait: Gait, orbit: OrbitAnalysis, args: argparse.Namespace) -> poincare.PoincareAnalysis:
+    """The Poincaré map of `--poincare`; on a rotation gait a refusal or failure names the option (the
+    simulator's rotation phase may not take the gait, and then the map cannot be taken)."""
+    try:
+        return poincare.analyse_poincare(Biped(args.urdf), Controller(biped, gait), orbit,
+                                         SimulationSettings(dt=args.dt))
+    except ZmpPathfollowError as exc:
+        if gait.foot_rotation is None:
+            raise
+        raise OptionError(f"cannot take the Poincare map of a gait with a foot rotation: {exc}",
+                          option="--poincare") from None
+
+
 def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     """Run `zmp-analyse` with `argv` (default: the process's arguments); returns the exit status."""
     args = parser(prog).parse_args(argv)
@@ -89,12 +138,17 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
         check_output_file(args.json, "--json")
         biped = Biped(args.urdf)
         gait = load_gait(args.gait, biped.description)
+        if args.speed_range and gait.foot_rotation is not None:
+            raise OptionError(f"sweeps the linear ZMP paths of a flat-foot gait; {args.gait} has a foot rotation "
+                              f"from s = {gait.foot_rotation.start:g}, whose ZMP path ends at the toe",
+                              option="--speed-range")
         orbit = analyse(biped, gait)
         print(orbit.summary(), flush=True)
         record = {"gait": str(args.gait), "urdf": str(args.urdf), "orbit": asdict(orbit_report(orbit))}
+        if orbit.foot_rotation is not None:
+            record["foot_rotation"] = rotation_record(orbit)
         if args.poincare:
-            result = poincare.analyse_poincare(Biped(args.urdf), Controller(biped, gait), orbit,
-                                               SimulationSettings(dt=args.dt))
+            result = _poincare(biped, gait, orbit, args)
             print(result.summary(), flush=True)
             record["poincare"] = poincare_record(result)
         if args.speed_range:
