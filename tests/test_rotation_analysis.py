@@ -107,7 +107,7 @@ def test_the_rotation_phases_zero_dynamics_are_the_laws_sddot_on_the_path(biped,
 def test_the_two_phase_return_map_is_the_integrated_zero_dynamics_of_both_laws(biped, rotating, w0):
     """w(1) = Φ₂ (Φ₁ (w0 + I₁) + I₂) and w(s) inside both phases (`w_at`, the phases' interpolants)
     against DOP853 at 1e-12 on dw/ds = 2 s̈(s, √w), s̈ from the flat law up to s_r and the rotation law
-    after it, at the path's states (measured 3e-12 relative at s = 1)."""
+    after it, at the path's states (measured 3e-12 relative, inside the phases and at s = 1)."""
     law = Controller(biped, rotating)
     rmap = rotation_return_map(biped, rotating)
 
