@@ -206,6 +206,10 @@ def test_a_start_too_slow_to_cross_the_step_falls_back(gait, walk_start):
     (dict(timestep=0.0), "timestep"),
     (dict(route="gpu"), "route"),
     (dict(transient=-1.0), "transient"),
+    (dict(row_correction="torque"), "row_correction"),
+    (dict(row_gain=0.0), "row_gain"),
+    (dict(row_gain=3.0), "row_gain"),
+    (dict(observer_time=-1.0), "observer_time"),
 ])
 def test_engine_settings_refuse_what_they_cannot_run_naming_the_option(kwargs, option):
     with pytest.raises(OptionError) as info:
@@ -271,3 +275,120 @@ def test_a_heavier_plant_walks_when_sdot_plus_is_the_models_impact_factor_not_eq
     assert model.steps[0].sdot_after_impact == pytest.approx(delta * model.steps[0].sdot_before_impact, rel=1e-3)
     with pytest.raises(OptionError, match="sdot_estimate"):
         EngineSettings(sdot_estimate="guess")
+
+
+# ------------------------------------------------------------------------------------------------
+# Speed regulation and the law's corrections from measurements (docs/mujoco.md, "Speed regulation in
+# MuJoCo" and "Authority")
+# ------------------------------------------------------------------------------------------------
+def _plant(tmp_path, name, **change):
+    from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+    return Biped(perturbed_urdf(DEFAULT_URDF, [LinkChange("torso", **change)], tmp_path / f"{name}.urdf"))
+
+
+def _regulator(gait, schedule):
+    from zmp_pathfollow.speed import SpeedRegulator, zmp_family, zmp_line
+    family = zmp_family(Biped(), gait)
+    return SpeedRegulator(family, zmp_line(family), schedule)
+
+
+@pytest.fixture(scope="module")
+def orbit_start(gait):
+    return sim.initial_state_on_path(gait, sdot=analyse(Biped(), gait).sdot_after_impact)
+
+
+def test_the_regulator_chooses_each_steps_zmp_path_from_the_hand_overs_sdot_plus(gait, orbit_start):
+    """From the orbit, 0.42 then 0.5 m/s from step 2: every step walks the path chosen for it, from the ṡ⁺
+    its hand-over gave, and records it; step 3 walks 0.5 m/s (measured 0.5013, 0.26 % off; the rigid
+    simulator's deadbeat step is exact, MuJoCo's soft impact is not the model's)."""
+    regulator = _regulator(gait, ((0, 0.42), (2, 0.5)))
+    controller = Controller(Biped(), gait)
+    result = mujoco_walk(controller, orbit_start, 4, EngineSettings(sdot_estimate="impact_factor"),
+                         regulator=regulator)
+    assert result.status == "walking", result.failure
+    assert controller.gait is gait  # the regulator's paths were the walk's only
+    decisions = regulator.decisions
+    assert [d.step for d in decisions] == [0, 1, 2, 3, 4]  # step 4's path: the last hand-over needs one
+    assert decisions[0].sdot_after_impact == orbit_start.ds
+    for st, d in zip(result.steps, decisions, strict=False):
+        assert (st.zmp_start, st.zmp_end, st.target_speed) == (d.zmp_start, d.zmp_end, d.target_speed)
+        assert st.speed == st.length / st.duration
+    for before, d in zip(result.steps, decisions[1:], strict=True):
+        assert d.sdot_after_impact == before.sdot_after_impact
+    assert [st.target_speed for st in result.steps] == [0.42, 0.42, 0.5, 0.5]
+    assert result.steps[2].zmp_end != gait.zmp_end
+    assert result.steps[3].speed == pytest.approx(0.5, rel=5e-3)
+
+
+def test_an_unregulated_step_records_the_gaits_zmp_path_and_no_target(short_walk, gait):
+    result, _ = short_walk
+    assert all((st.zmp_start, st.zmp_end, st.target_speed) == (gait.zmp_start, gait.zmp_end, None)
+               for st in result.steps)
+
+
+def test_the_regulator_walks_a_plant_that_falls_back_unregulated(gait, walk_start, tmp_path):
+    """The torso CoM 2 cm back falls back in step 3 unregulated (either ṡ⁺ estimate); regulated at
+    0.42 m/s it walks, the last 3 of 12 steps within 1 % (measured 0.4211-0.4218 m/s)."""
+    back = _plant(tmp_path, "back", com_shift=(-0.02, 0.0))
+    settings = EngineSettings(sdot_estimate="impact_factor")
+    plain = mujoco_walk(Controller(Biped(), gait), walk_start, 5, settings, plant=back)
+    assert plain.status == "fell" and plain.failure.reason == "fell_back", plain.failure
+    result = mujoco_walk(Controller(Biped(), gait), walk_start, 12, settings, plant=back,
+                         regulator=_regulator(gait, ((0, 0.42),)))
+    assert result.status == "walking", result.failure
+    np.testing.assert_allclose([st.speed for st in result.steps[-3:]], 0.42, rtol=0.01)
+
+
+def test_a_speed_regulated_walk_starts_its_step_at_s_zero(gait, walk_start):
+    off = sim.InitialState(side="left", q=walk_start.q, dq=walk_start.dq, s=0.1, ds=walk_start.ds)
+    with pytest.raises(OptionError, match="s = 0"):
+        mujoco_walk(Controller(Biped(), gait), off, 1, regulator=_regulator(gait, ((0, 0.42),)))
+
+
+def test_the_measured_wrench_puts_a_heavier_plants_cop_on_the_zmp_path(gait, orbit_start, tmp_path):
+    """The torso 30 % heavier: the law on its model leaves the CoP 12 mm off l_d (measured 11.6-11.7 mm
+    after the transient); with the ZMP row corrected by the stance foot's measured wrench it is within
+    0.2 mm (measured 0.12 mm at most, in the first control period after the hand-over)."""
+    heavy = _plant(tmp_path, "heavy", mass_scale=1.3)
+    runs = {kind: mujoco_walk(Controller(Biped(), gait), orbit_start, 3,
+                              EngineSettings(sdot_estimate="impact_factor", row_correction=kind), plant=heavy)
+            for kind in ("none", "wrench")}
+    assert all(r.status == "walking" for r in runs.values())
+    assert min(st.max_cop_error for st in runs["none"].steps[1:]) > 0.01
+    assert max(st.max_cop_error for st in runs["wrench"].steps[1:]) < 2e-4
+    # the log's CoP against the contact list's: the wrench the correction read is the floor's
+    log = runs["wrench"].log
+    settled = ~log.transient & (log.step >= 1)
+    assert np.nanmax(np.abs(log.zmp - log.zmp_desired)[settled]) < 2e-4
+
+
+def test_the_observer_recovers_a_constant_model_error_torque_at_its_rate():
+    """On samples of M q̈ + h = τ + τ_d with constant M, h and τ_d, the momentum observer's estimate is
+    τ_d (1 - (1 - Δ/T)^n) after n trusted samples: the discrete identity is exact, the filter first order."""
+    from zmp_pathfollow.mujoco_engine import TorqueObserver
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6))
+    M, h, tau_d = A @ A.T + 6.0 * np.eye(6), rng.normal(size=6), rng.normal(size=6)
+    period, T = 1e-3, 0.02
+    obs = TorqueObserver(T, period)
+    dq = np.zeros(6)
+    obs.learn(M, h, dq, np.zeros(6), trusted=True)  # the first sample only records
+    assert np.all(obs.estimate == 0.0)
+    n = 50
+    for _ in range(n):
+        tau = rng.normal(size=6)
+        dq = dq + period * np.linalg.solve(M, tau + tau_d - h)
+        obs.learn(M, h, dq, tau, trusted=True)
+    expected = tau_d * (1.0 - (1.0 - period / T) ** n)
+    np.testing.assert_allclose(obs.estimate, expected, rtol=1e-9, atol=1e-9)
+    obs.reset()
+    assert np.all(obs.estimate == 0.0)
+
+
+def test_corrections_refuse_a_clock_driven_law(gait, plant):
+    from zmp_pathfollow.controller import TimeTracking
+    clock = TimeTracking(Biped(), gait, analyse(Biped(), gait).sdot_after_impact)
+    with pytest.raises(OptionError) as info:
+        MujocoWalk(plant, clock, EngineSettings(row_correction="wrench"))
+    assert info.value.option == "row_correction"

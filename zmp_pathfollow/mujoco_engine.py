@@ -893,8 +893,10 @@ class MujocoWalk:
                     if hold and prev is not None and prev.switch_time is None:
                         sddot = 0.0  # the impact: the old law's last torque held, the path state frozen
                     else:
-                        # the last MuJoCo step's wrench may teach once the hand-over is over: single support
-                        trusted = prev is None and w[_SIDE_INDEX[other_side(side)], 1] == 0.0
+                        # the last MuJoCo step's wrench may teach in single support once the hand-over is
+                        # over (the start: once the first foot has settled on the floor)
+                        trusted = (prev is None and w[_SIDE_INDEX[other_side(side)], 1] == 0.0
+                                   and (law_step > 0 or t > settings.transient))
                         if self.row is not None and trusted:
                             pose = plant.sole_pose(side)
                             self.row.learn(w[_SIDE_INDEX[side]], pose[0], pose[1], l_commanded)

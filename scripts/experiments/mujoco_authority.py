@@ -9,7 +9,7 @@ speed, under each correction of the law from MuJoCo's measurements:
     both      the two together
 
     python -m scripts.experiments.mujoco_authority [--plants torso_x1.3,com_-2cm] [--corrections none,wrench]
-                                                   [--steps 20] [--target 0.42] [--observer-time 0.02]
+                                                   [--steps 20] [--target 0.42] [--observer-time 0.3]
 
 One line per walk: steps walked (and the failure), mean speed of the last 5 steps and its error against
 the target, the largest CoP error after the transient over steps 5 on (and its median), the largest foot pitch.
@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--corrections", default=",".join(CORRECTIONS))
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--target", type=float, default=0.42)
-    parser.add_argument("--observer-time", type=float, default=0.02)
+    parser.add_argument("--observer-time", type=float, default=0.3)
     args = parser.parse_args(argv)
     gait = load_gait(DEFAULT_GAIT)
     start = walk_start(Biped(), gait)
