@@ -899,8 +899,8 @@ def _samples(biped: Biped, dyn: PathDynamics, t: np.ndarray, w: np.ndarray) -> O
 def phase_samples(samples: int, start: float) -> tuple[np.ndarray, np.ndarray]:
     """Uniform samples of the flat phase [0, s_r] and of the rotation phase [s_r, 1], `samples` + 1 in
     all (s_r in both), spaced as `samples` uniform points of [0, 1] would be (at least 2 per phase)."""
-    n_flat = min(samples - 1, max(2, round((samples - 1) * start) + 1))
-    return np.linspace(0.0, start, n_flat), np.linspace(start, 1.0, samples + 1 - n_flat)
+    n_flat = max(2, min(samples - 1, round((samples - 1) * start) + 1))
+    return np.linspace(0.0, start, n_flat), np.linspace(start, 1.0, max(2, samples + 1 - n_flat))
 
 
 def orbit_samples(biped: Biped, gait: Gait, rmap: ReturnMap | RotationReturnMap, side: str, samples: int,
