@@ -1034,6 +1034,8 @@ def _real_roots_inside(coefficients: np.ndarray, end: float) -> np.ndarray:
     if len(coefficients) < 2 or not np.any(coefficients[:-1]):
         return np.empty(0)
     r = np.roots(np.trim_zeros(coefficients, "f"))
+    # a simple real root comes out real; a pair within round-off of a double root is an inflection
+    # of the integral, never its extremum, so it may be dropped
     r = r.real[np.abs(r.imag) <= 1e-9 * max(1.0, end)]
     return r[(r > 0.0) & (r < end)]
 
