@@ -392,3 +392,21 @@ def test_corrections_refuse_a_clock_driven_law(gait, plant):
     with pytest.raises(OptionError) as info:
         MujocoWalk(plant, clock, EngineSettings(row_correction="wrench"))
     assert info.value.option == "row_correction"
+
+
+def test_the_measured_wrench_and_the_observer_give_the_regulator_authority_on_the_torso_30_percent_heavier(
+        gait, walk_start, tmp_path):
+    """Regulated at 0.42 m/s, the torso 30 % heavier settles 16 % fast on the plain law (0.487 m/s: its
+    steps start 7 rad/s off the path's rates, so the regulator never trusts them to learn from), with
+    its CoP 12 mm off l_d. With the row corrected by the measured wrench and a 0.3 s observer the last
+    3 of 12 steps are within 1 % (measured 0.4225-0.4236 m/s) and the CoP within 0.25 mm (0.17-0.22)."""
+    heavy = _plant(tmp_path, "heavy", mass_scale=1.3)
+    walks = {}
+    for name, kw in (("plain", {}), ("corrected", dict(row_correction="wrench", observer_time=0.3))):
+        walks[name] = mujoco_walk(Controller(Biped(), gait), walk_start, 12,
+                                  EngineSettings(sdot_estimate="impact_factor", **kw), plant=heavy,
+                                  regulator=_regulator(gait, ((0, 0.42),)))
+        assert walks[name].status == "walking", walks[name].failure
+    assert all(st.speed > 1.1 * 0.42 for st in walks["plain"].steps[-3:])
+    np.testing.assert_allclose([st.speed for st in walks["corrected"].steps[-3:]], 0.42, rtol=0.01)
+    assert max(st.max_cop_error for st in walks["corrected"].steps[1:]) < 2.5e-4

@@ -49,6 +49,16 @@ b/k = 2 d tc ζ² ≈ 30 ms, and the robot riding on it shifts the CoP by up to 
 penetration: its first `transient` is a transient too. `max_cop_error` is the CoP error after the
 transient; `max_zmp_error` includes it (the impact's own centre of pressure is 50-80 mm off l_d).
 
+Speed regulation (`mujoco_walk(..., regulator=)`). A `speed.SpeedRegulator` chooses each step's ZMP
+path at the law's switch, from the hand-over's ṡ⁺ and MuJoCo's joint errors there, after learning from
+the step just ended, as `speed.simulate_regulated` does at the rigid simulator's impacts.
+
+Corrections from measurements (`EngineSettings.row_correction`, `observer_time`; docs/mujoco.md,
+"Authority"). `RowCorrection` adds to the law's ZMP row the bias the stance foot's measured wrench
+shows, which puts the measured CoP on l_d (a foot force sensor); `TorqueObserver` estimates the joints'
+model error torque by a momentum observer and takes it off τ, which puts the joints on the commanded
+q̈. Each changes the command the law wrote (the law is affine in the row's b), so the native law stays.
+
 Results (`EngineResult`): `EngineStep` per step (the rigid `StepRecord`'s fields where they mean the
 same, with the foot's pitch and slip, the CoP error, the hand-over's timing and the penetration), an
 `EngineLog` (a `simulate.SimulationLog` with MuJoCo's own fields, for the figures and the viewer), and a status
