@@ -187,6 +187,33 @@ class PlanarChain:
         dJ[:, 3:, :] = np.einsum("rab,ja->rjb", c.hessian[0], _S)
         return J, dJ
 
+    def toe_floating_jacobian(self, q: np.ndarray, theta: float, toe_x: float) -> tuple[np.ndarray, np.ndarray]:
+        """J₂ (3x9) of the swing sole in the toe model (`model.ToeModel`: root x, z, pitch at the stance
+        toe edge, then the native joints) with the stance foot pitched θ about its toe at x = toe_x of
+        its sole, and ∂J₂/∂(θ, q) (3x9x7, q in role coordinates).
+
+        World from stance sole: p ↦ t + R(θ)(p - t), t = (toe_x, 0). The root pitch turns the sole
+        about the toe, ∂p/∂θ = ⊥(R(θ)(p - t)); a joint's column is R(θ) times its column in the
+        stance sole's frame, and ∂(R(θ) v)/∂θ = ⊥(R(θ) v) with ⊥(a, b) = (b, -a)."""
+        c = self.poses(q, hessian=True)
+        Jr, H = c.jacobian[0], c.hessian[0]
+        co, si = math.cos(theta), math.sin(theta)
+        R = np.array([[co, si], [-si, co]])
+        r = R @ (c.pose[0, :2] - np.array([toe_x, 0.0]))
+        J = np.zeros((3, 9))
+        J[0, 0] = J[1, 1] = 1.0
+        J[:2, 2] = _perp(r)
+        J[2, 2] = 1.0
+        RJ = R @ Jr[:2]  # role columns
+        J[:2, 3:] = RJ @ _S
+        J[2, 3:] = Jr[2] @ _S
+        dJ = np.zeros((3, 9, N_JOINTS + 1))
+        dJ[:2, 2, 0] = _perp(_perp(r))
+        dJ[:2, 3:, 0] = _perp(RJ.T).T @ _S
+        dJ[:2, 2, 1:] = _perp(RJ.T).T
+        dJ[:2, 3:, 1:] = np.einsum("ij,jab,ac->icb", R, H[:2], _S)
+        return J, dJ
+
 
 # -- the path dynamics with derivatives ------------------------------------------------------------
 @dataclass(frozen=True)
@@ -216,11 +243,12 @@ def _role_rows(f9: np.ndarray) -> np.ndarray:
     return out
 
 
-def _role_matrix(d9: np.ndarray) -> np.ndarray:
-    """(…, 9, 6) native rows, native columns → wrench and role-ordered rows, role columns."""
+def _role_matrix(d9: np.ndarray, columns: np.ndarray = _S) -> np.ndarray:
+    """(…, 9, k) native rows, native columns → wrench and role-ordered rows, the path's columns
+    (`columns`: S for the six joints)."""
     rows = np.array(d9, copy=True)
     rows[..., 3:, :] = np.einsum("ij,...jk->...ik", _S, d9[..., 3:, :])
-    return rows @ _S
+    return rows @ columns
 
 
 @dataclass(frozen=True)
@@ -274,8 +302,15 @@ def path_terms(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, ddq: np.n
     in role order, N x 6; l the ZMP, N), with their partial derivatives (module docstring).
     `primitives` (`path_primitives` of the same samples) serve several ZMP paths of one joint path."""
     p = primitives if primitives is not None else path_primitives(biped, side, q, dq, ddq)
+    return _row_terms(p, zmp, _S)
+
+
+def _row_terms(p: PathPrimitives, zmp: np.ndarray, columns: np.ndarray) -> PathTerms:
+    """`PathTerms` of the row r = (0, l, 1) of the root rows on primitives `p`, whose partials' native
+    columns map to the path's own by `columns` (S for the flat phase, `TOE_COLUMNS` for rotation)."""
     g, m1, nn, Mf, dg, dm1, dn, dnv = p.g, p.m1, p.n, p.M, p.dg, p.dm1, p.dn, p.dnv
     n = len(g)
+    k = Mf.shape[-1]
     zmp = np.broadcast_to(np.asarray(zmp, dtype=float), (n,))
     r = np.zeros((n, 9))
     r[:, 1] = zmp
@@ -288,17 +323,17 @@ def path_terms(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, ddq: np.n
     alpha = -row(nn) / den
     beta = -row(g) / den
     # partials in native columns: (∂/∂y, ∂/∂y', ∂/∂y'') of den, α, β
-    d_den = (row(dm1), row(Mf), np.zeros((n, 6)))
+    d_den = (row(dm1), row(Mf), np.zeros((n, k)))
     d_alpha = tuple(-(row(dnx) + alpha[:, None] * dd) / den[:, None]
                     for dnx, dd in zip((dn, dnv, Mf), d_den, strict=True))
     d_beta = (-(row(dg) + beta[:, None] * d_den[0]) / den[:, None],
-              -(beta[:, None] * d_den[1]) / den[:, None], np.zeros((n, 6)))
+              -(beta[:, None] * d_den[1]) / den[:, None], np.zeros((n, k)))
     l_den = m1[:, 1]
     l_alpha = -(nn[:, 1] + alpha * l_den) / den
     l_beta = -(g[:, 1] + beta * l_den) / den
     f_w = alpha[:, None] * m1 + nn
     f_0 = beta[:, None] * m1 + g
-    zeros = np.zeros((n, 9, 6))
+    zeros = np.zeros((n, 9, k))
     d_fw = tuple(m1[:, :, None] * da[:, None, :] + alpha[:, None, None] * dm + dnx
                  for da, dm, dnx in zip(d_alpha, (dm1, Mf, zeros), (dn, dnv, Mf), strict=True))
     d_f0 = tuple(m1[:, :, None] * db[:, None, :] + beta[:, None, None] * dm + dgx
@@ -306,13 +341,91 @@ def path_terms(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, ddq: np.n
     l_fw = m1 * l_alpha[:, None]
     l_f0 = m1 * l_beta[:, None]
     partials = []
-    for k in range(3):
-        partials.append({"denominator": d_den[k] @ _S, "alpha": d_alpha[k] @ _S, "beta": d_beta[k] @ _S,
-                         "f_w": _role_matrix(d_fw[k]), "f_0": _role_matrix(d_f0[k])})
+    for j in range(3):
+        partials.append({"denominator": d_den[j] @ columns, "alpha": d_alpha[j] @ columns,
+                         "beta": d_beta[j] @ columns, "f_w": _role_matrix(d_fw[j], columns),
+                         "f_0": _role_matrix(d_f0[j], columns)})
     return PathTerms(denominator=den, alpha=alpha, beta=beta, f_w=_role_rows(f_w), f_0=_role_rows(f_0),
                      d_q=partials[0], d_dq=partials[1], d_ddq=partials[2],
                      d_l={"denominator": l_den, "alpha": l_alpha, "beta": l_beta, "f_w": _role_rows(l_fw),
                           "f_0": _role_rows(l_f0)})
+
+
+# -- the rotation phase's path dynamics with derivatives -------------------------------------------
+def toe_native(Q: np.ndarray) -> np.ndarray:
+    """(θ_f, q) (N x 7, q in role order) in the toe model's coordinates (θ_f, y = S q)."""
+    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    out = np.empty_like(Q)
+    out[:, 0] = Q[:, 0]
+    out[:, 1:] = StanceModel.to_native(Q[:, 1:])
+    return out
+
+
+#: The rotation phase's columns (θ_f, then the joints): native (θ_f, y) to (θ_f, q in role order).
+TOE_COLUMNS = np.zeros((N_JOINTS + 1, N_JOINTS + 1))
+TOE_COLUMNS[0, 0] = 1.0
+TOE_COLUMNS[1:, 1:] = _S
+
+
+def toe_path_primitives(biped: Biped, side: str, Q: np.ndarray, dQ: np.ndarray, ddQ: np.ndarray) -> PathPrimitives:
+    """`PathPrimitives` of the rotation phase at N samples of its 7-D path Q = (θ_f, q) (q in role order,
+    N x 7) on `model.ToeModel` (the tree rooted at the toe edge, its translation at rest, its pitch
+    θ_f): the root rows are the toe reaction (R_x, R_z) and the moment about the toe (the pivot row),
+    the columns are (θ_f, y)."""
+    toe = biped.toe_model(side)
+    model, data = toe.model, toe.data
+    n = len(Q)
+    Y, dY, ddY = (toe_native(a) for a in (Q, dQ, ddQ))
+    zero = np.zeros(model.nv)
+    k = N_JOINTS + 1
+    out = PathPrimitives(g=np.empty((n, 9)), m1=np.empty((n, 9)), n=np.empty((n, 9)), M=np.empty((n, 9, k)),
+                         dg=np.empty((n, 9, k)), dm1=np.empty((n, 9, k)), dn=np.empty((n, 9, k)),
+                         dnv=np.empty((n, 9, k)))
+    y9, v9, a9 = np.zeros(9), np.zeros(9), np.zeros(9)
+    for i in range(n):
+        y9[2:], v9[2:], a9[2:] = Y[i], dY[i], ddY[i]
+        g = pin.computeGeneralizedGravity(model, data, y9).copy()
+        out.g[i] = g
+        dg = _pitch_fixed(pin.computeGeneralizedGravityDerivatives(model, data, y9), g)
+        out.dg[i] = dg
+        d_q, _, M = pin.computeRNEADerivatives(model, data, y9, zero, v9)
+        M = np.triu(M) + np.triu(M, 1).T
+        out.M[i] = M[:, 2:]
+        out.m1[i] = M[:, 2:] @ dY[i]
+        out.dm1[i] = _pitch_fixed(d_q, M @ v9 + g) - dg
+        d_q, d_v, _ = pin.computeRNEADerivatives(model, data, y9, v9, a9)
+        tau = data.tau.copy()
+        out.n[i] = tau - g
+        out.dn[i] = _pitch_fixed(d_q, tau) - dg
+        out.dnv[i] = d_v[:, 2:]
+    return out
+
+
+#: The generator of the toe model's root pitch on its world-axes translation rates: rotating the whole
+#: robot by dα about the toe turns a root velocity (ẋ, ż) by E (ẋ, ż) dα, E (x, z) = (z, -x).
+_ROOT_TURN = np.zeros((9, 9))
+_ROOT_TURN[0, 1], _ROOT_TURN[1, 0] = 1.0, -1.0
+
+
+def _pitch_fixed(d_q: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Columns (θ_f, y) of a toe-model derivative ∂τ/∂q from Pinocchio's (9x9), at a state whose root
+    translation rate and acceleration are zero: Pinocchio differentiates the composite root along its
+    own moving frame, in which the world-axes root rows turn with the pitch, so its pitch column is
+    ∂τ/∂θ + Eᵀ τ (E `_ROOT_TURN`; measured against central differences, and `tests/test_design_rotation`
+    holds the result to them); the joint columns are the coordinates' own."""
+    out = d_q[:, 2:].copy()
+    out[:, 0] -= _ROOT_TURN.T @ tau
+    return out
+
+
+def toe_path_terms(biped: Biped, side: str, Q: np.ndarray, dQ: np.ndarray, ddQ: np.ndarray) -> PathTerms:
+    """The rotation phase's zero dynamics at N samples of Q = (θ_f, q) (N x 7, q in role order) with
+    their partials in (θ_f, q), (θ_f', q'), (θ_f'', q'') (7 columns): the pivot row r = (0, 0, 1) of the
+    toe model's root rows (the moment about the toe) in place of the ZMP row, so `denominator` is
+    m₀·Q_d', α = -(m₀·Q_d'' + b_c) / (m₀·Q_d'), β = -b_g / (m₀·Q_d') (`analysis.rotation_dynamics`),
+    `f_w`, `f_0` the toe reaction (R_x, R_z), the pivot moment (zero on the path) and the torques."""
+    p = toe_path_primitives(biped, side, Q, dQ, ddQ)
+    return _row_terms(p, np.zeros(len(Q)), TOE_COLUMNS)
 
 
 # -- the impact map with derivatives ---------------------------------------------------------------
@@ -375,6 +488,75 @@ def impact_terms(biped: Biped, side: str, q: np.ndarray, chain: PlanarChain | No
     return ImpactTerms(Delta=SWAP @ joints, impulse=Lam, old_stance_rate=V[:3], landing_rate=landing,
                        d_Delta=np.einsum("ab,bik->aik", SWAP, d_joints), d_impulse=dLam,
                        d_old_stance_rate=dV[:3], d_landing_rate=d_landing)
+
+
+@dataclass(frozen=True)
+class ToeImpactTerms:
+    """The impact of a flat landing while the old stance foot stands on its toe edge pitched by θ, per
+    unit (θ̇_f, q̇)⁻ (old roles; 7 columns), and ∂/∂(θ, q) of each (a trailing axis of 7).
+
+    `Delta` (6x7): joint velocity after impact in the new, swapped roles; `impulse` (3x7) on the landing
+    sole at its origin; `old_stance_rate` (3x7): the old stance toe edge's (ẋ, ż) and the foot's ω after
+    impact (world axes); `landing_rate` (3x7): the landing sole's (ẋ, ż, ω) before it."""
+
+    Delta: np.ndarray
+    impulse: np.ndarray
+    old_stance_rate: np.ndarray
+    landing_rate: np.ndarray
+    d_Delta: np.ndarray
+    d_impulse: np.ndarray
+    d_old_stance_rate: np.ndarray
+    d_landing_rate: np.ndarray
+
+
+def toe_impact_terms(biped: Biped, side: str, theta: float, q: np.ndarray,
+                     chain: PlanarChain | None = None) -> ToeImpactTerms:
+    """The impact on the toe with its derivatives, on the toe model (`model.ToeModel`, floating): its root
+    is the old stance toe edge, so the pre-impact map is T₇ = [0; 0; e_θ; S] (the toe at rest, the foot
+    turning) and K [V; Λ] = [M_f T₇; 0], K = [[M_f, -J₂ᵀ], [J₂, 0]], as `impact_terms`, with
+    K ∂[V; Λ] = [∂M_f (T₇ - V) + ∂J₂ᵀ Λ; -∂J₂ V] in (θ, q) (J₂: `PlanarChain.toe_floating_jacobian`).
+    The same map as `analysis.toe_impact_map` (the floating model's), by another route."""
+    toe = biped.toe_model(side)
+    model, data = toe.model, toe.data
+    chain = chain or PlanarChain.of(biped, side)
+    y9 = np.zeros(9)
+    y9[2] = theta
+    y9[3:] = StanceModel.to_native(np.asarray(q, dtype=float))
+    Mf = pin.crba(model, data, y9)
+    Mf = np.triu(Mf) + np.triu(Mf, 1).T
+    J2, dJ2 = chain.toe_floating_jacobian(q, theta, biped.description.toe_x)
+    k = N_JOINTS + 1
+    K = np.zeros((12, 12))
+    K[:9, :9] = Mf
+    K[:9, 9:] = -J2.T
+    K[9:, :9] = J2
+    T = np.zeros((9, k))
+    T[2, 0] = 1.0
+    T[3:, 1:] = _S
+    rhs = np.zeros((12, k))
+    rhs[:9] = Mf @ T
+    lu = np.linalg.inv(K)
+    sol = lu @ rhs
+    V, Lam = sol[:9], sol[9:]
+    dg = pin.computeGeneralizedGravityDerivatives(model, data, y9)[:, 3:] @ _S
+    zero = np.zeros(9)
+    U = T - V
+    dMU = np.empty((9, k, k))  # [row, column of U, ∂(θ, q)]
+    # θ turns the whole robot about the toe: the kinetic energy is invariant when the root's world-axes
+    # rates turn with it, so ∂M_f/∂θ = -(Eᵀ M_f + M_f E) (E `_ROOT_TURN`)
+    dMU[:, :, 0] = -(_ROOT_TURN.T @ Mf @ U + Mf @ _ROOT_TURN @ U)
+    for i in range(k):
+        d_q, _, _ = pin.computeRNEADerivatives(model, data, y9, zero, U[:, i])
+        dMU[:, i, 1:] = d_q[:, 3:] @ _S - dg
+    dJT_Lam = np.einsum("rjk,ri->jik", dJ2, Lam)
+    dJ_V = np.einsum("rjk,ji->rik", dJ2, V)
+    dsol = np.einsum("ab,bik->aik", lu, np.concatenate([dMU + dJT_Lam, -dJ_V], axis=0))
+    dV, dLam = dsol[:9], dsol[9:]
+    joints = _S @ V[3:]
+    d_joints = np.einsum("ab,bik->aik", _S, dV[3:])
+    return ToeImpactTerms(Delta=SWAP @ joints, impulse=Lam, old_stance_rate=V[:3], landing_rate=J2 @ T,
+                          d_Delta=np.einsum("ab,bik->aik", SWAP, d_joints), d_impulse=dLam,
+                          d_old_stance_rate=dV[:3], d_landing_rate=np.einsum("rjk,ji->rik", dJ2, T))
 
 
 # -- forward-mode values ---------------------------------------------------------------------------

@@ -56,10 +56,12 @@ from .derivatives import (
     path_primitives,
     path_terms,
     stack,
+    toe_impact_terms,
+    toe_path_terms,
 )
-from .description import SIDES, RobotDescription
+from .description import SIDES, RobotDescription, other_side
 from .errors import DesignError, DesignFailure
-from .gait import Gait
+from .gait import FootRotation, Gait
 from .model import Biped, swap_roles
 
 # -- default bounds (units in the names) -------------------------------------------------------------
@@ -240,6 +242,9 @@ class DesignSettings:
     refinements: int = REFINEMENTS
     restarts: int = RESTARTS
     continuation: bool = False
+    foot_rotation: bool = False
+    rotation_start: float | None = None
+    rotation_pitch_min: float = 0.0
 
     def __post_init__(self) -> None:
         """Refuse a bound or a budget the designer cannot use (`DesignError` names the setting)."""
@@ -276,10 +281,35 @@ class DesignSettings:
         if self.objective not in OBJECTIVES:
             raise DesignError(f"objective = {self.objective!r} must be one of {', '.join(OBJECTIVES)}",
                               setting="objective", value=self.objective)
+        self._check_rotation()
         if self.objective == "speed-range" and (self.zmp_start is not None or self.zmp_end is not None):
             raise DesignError("the speed-range objective chooses both ZMP paths: it takes a ZMP travel, not "
                               "fixed ZMP end points", setting="zmp_start" if self.zmp_start is not None
                               else "zmp_end", value=self.zmp_start if self.zmp_start is not None else self.zmp_end)
+
+    def _check_rotation(self) -> None:
+        """Refuse a foot-rotation setting the designer cannot use (`DesignError` names it)."""
+        if not self.foot_rotation:
+            for name, unset in (("rotation_start", None), ("rotation_pitch_min", 0.0)):
+                if getattr(self, name) != unset:
+                    raise DesignError(f"{name} = {getattr(self, name)} needs foot_rotation", setting=name,
+                                      value=getattr(self, name))
+            return
+        if self.objective != "torque":
+            raise DesignError(f"foot_rotation designs for the torque objective only, not {self.objective!r}",
+                              setting="objective", value=self.objective)
+        if self.zmp_end is not None:
+            raise DesignError("with foot_rotation the ZMP path ends at the toe at s_r: zmp_end cannot be fixed",
+                              setting="zmp_end", value=self.zmp_end)
+        lo, hi = ROTATION_START_BOUNDS
+        if self.rotation_start is not None and not (math.isfinite(self.rotation_start)
+                                                    and lo <= self.rotation_start <= hi):
+            raise DesignError(f"rotation_start = {self.rotation_start} must lie in [{lo}, {hi}]",
+                              setting="rotation_start", value=self.rotation_start)
+        lo, hi = ROTATION_PITCH_BOUNDS_RAD
+        if not (math.isfinite(self.rotation_pitch_min) and lo <= self.rotation_pitch_min < hi):
+            raise DesignError(f"rotation_pitch_min = {self.rotation_pitch_min} rad must lie in [{lo}, {hi})",
+                              setting="rotation_pitch_min", value=self.rotation_pitch_min)
 
     @property
     def zmp_constrained(self) -> bool:
@@ -413,9 +443,10 @@ class DesignResult:
     @property
     def basin_margin(self) -> float:
         """1 - ṡ⁺²_min / ṡ⁺²* on the fine orbit: how far below the orbit's post-impact ṡ² a step still
-        completes, relative to it (`ReturnMap.slowest_start`) [-]."""
+        completes, relative to it (`ReturnMap.slowest_start`; of a rotation gait, through both phases) [-]."""
         a = self.analysis
-        return 1.0 - a.return_map.slowest_start() / a.sdot_after_impact ** 2
+        slowest = a.slowest_start if isinstance(a, RotationAnalysis) else a.return_map.slowest_start()
+        return 1.0 - slowest / a.sdot_after_impact ** 2
 
     def summary(self) -> str:
         """A few lines: the orbit, the cost, the optimiser's counts and every constraint's margins."""
@@ -480,6 +511,8 @@ class DesignResult:
                       "max_torque": a.max_torque, "min_normal_force": a.min_normal_force,
                       "max_friction_ratio": a.max_friction_ratio, "energy_loss": a.impact.energy_loss},
             "orbits": [asdict(o) for o in self.orbits],
+            "foot_rotation": None if self.gait.foot_rotation is None else {
+                **self.gait.foot_rotation.to_dict(), "end_pitch": float(self.gait.foot_rotation.pitch(1.0)[0][()])},
             "polish": None if self.polish is None else {
                 "accepted": self.polish.accepted, "kkt_residual_before": self.polish.gradient_before,
                 "kkt_residual_after": self.polish.gradient_after, "active": self.polish.active,
@@ -817,6 +850,95 @@ def landing_posture(chain: PlanarChain, knees: tuple[float, float], torso: float
     return LandingPosture(q=q, jacobian=J, height2=h2, height2_gradient=dr1s - 2.0 * a * da)
 
 
+def landing_posture_at(chain: PlanarChain, knees: tuple[float, float], torso: float,
+                       target: tuple[float, float, float], tol: float = 1e-13, max_newton: int = 6) -> LandingPosture:
+    """`landing_posture` for a swing sole at any pose `target` = (x, z, pitch) relative to the stance
+    sole [m, m, rad] (the stance foot on its toe sees the ground tilted): the same triangle, with the
+    landing ankle at (x, z) - R(pitch - p₆) p₆ and the swing ankle angle closing the pitch. `jacobian`
+    (6 x 6) and `height2_gradient` (6) are in (stance knee, swing knee, torso pitch relative to the
+    stance sole, x, z, pitch)."""
+    ch = chain
+    tx, tz, tp = (float(v) for v in target)
+    y1, y4 = -knees[0], knees[1]
+    base0 = ch.pitch(0)
+    o0 = ch.vector(0)
+    v1, dv1 = _virtual_link(ch.vector(1), ch.pitch(1), ch.vector(2), y1)
+    v2, dv2 = _virtual_link(ch.vector(4), ch.pitch(4), ch.vector(5), y4)
+    sole = _rot(tp - ch.pitch(6), ch.vector(6))
+    ankle = np.array([tx, tz]) - sole
+    c = o0 + _rot(torso, ch.vector(3))
+    e = ankle - c
+    D2 = float(e @ e)
+    D = math.sqrt(D2)
+    r1s, r2s = float(v1 @ v1), float(v2 @ v2)
+    a = (r1s - r2s + D2) / (2.0 * D)
+    h2 = r1s - a * a
+    h = math.sqrt(max(h2, 0.0))
+    eh = e / D
+    u = a * eh + h * np.array([-eh[1], eh[0]])
+    y0 = _wrap(_angle(v1) - _angle(u) - base0)
+    y2 = _wrap(torso - (base0 + y0 + ch.pitch(1) + y1 + ch.pitch(2)))
+    y3 = _wrap(_angle(v2) - _angle(e - u) - torso - ch.pitch(3))
+    y5 = _wrap(tp - (torso + ch.pitch(3) + y3 + ch.pitch(4) + y4 + ch.pitch(5) + ch.pitch(6)))
+    q = np.array([-y2, knees[0], -y0, y3, knees[1], y5])
+    goal = np.array([tx, tz, tp, torso])
+    unknown, known = [0, 2, 3, 5], [1, 4]
+    t_row = ch.torso_row()
+    for _ in range(max_newton):
+        cp = ch.poses(q)
+        r = np.append(cp.pose[0], t_row @ q + ch.torso_offset) - goal
+        if np.max(np.abs(r)) < tol:
+            break
+        G = np.vstack([cp.jacobian[0], t_row])
+        q[unknown] -= np.linalg.solve(G[:, unknown], r)
+    G = np.vstack([ch.poses(q).jacobian[0], t_row])
+    rhs = np.zeros((4, 6))
+    rhs[:, :2] = -G[:, known]
+    rhs[3, 2] = 1.0  # ∂torso
+    rhs[0, 3] = rhs[1, 4] = rhs[2, 5] = 1.0  # ∂x, ∂z, ∂pitch
+    J = np.zeros((6, 6))
+    J[unknown] = np.linalg.solve(G[:, unknown], rhs)
+    J[1, 0] = J[4, 1] = 1.0
+    rot3 = _rot(torso, ch.vector(3))
+    dD2 = np.zeros(6)
+    dD2[2] = -2.0 * float(e @ np.array([rot3[1], -rot3[0]]))
+    dD2[3], dD2[4] = 2.0 * e[0], 2.0 * e[1]
+    dD2[5] = -2.0 * float(e @ np.array([sole[1], -sole[0]]))
+    dr1s = np.zeros(6)
+    dr1s[0] = -2.0 * float(v1 @ dv1)  # y1 = -knee_st
+    dr2s = np.zeros(6)
+    dr2s[1] = 2.0 * float(v2 @ dv2)
+    da = (dr1s - dr2s + dD2) / (2.0 * D) - a * dD2 / (2.0 * D2)
+    return LandingPosture(q=q, jacobian=J, height2=h2, height2_gradient=dr1s - 2.0 * a * da)
+
+
+def toe_landing_target(theta: float, step_length: float, toe_x: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where the swing sole must be, relative to the stance sole, to land flat at (L, 0) while the
+    stance foot stands on its toe edge (x = toe_x of its sole) pitched θ: (x, z, pitch) =
+    (t + cos θ (L - t), sin θ (L - t), -θ) (world from sole: p ↦ t + R(θ)(p - t)), and its derivative
+    in (L, θ) (3 x 2)."""
+    c, s = math.cos(theta), math.sin(theta)
+    d = step_length - toe_x
+    target = np.array([toe_x + c * d, s * d, -theta])
+    return target, np.array([[c, -s * d], [s, c * d], [0.0, -1.0]])
+
+
+def toe_landing_posture(chain: PlanarChain, knees: tuple[float, float], torso: float, theta: float,
+                        step_length: float, toe_x: float) -> LandingPosture:
+    """q₁ of a rotation gait: the stance foot on its toe edge pitched θ [rad], the swing sole flat on
+    the ground at x = L [m] in the world, the knees at `knees` and the torso at world pitch `torso`
+    [rad] (relative to the stance sole: torso - θ) (`landing_posture_at`, `toe_landing_target`).
+    `jacobian` (6 x 5) and `height2_gradient` (5) are in (stance knee, swing knee, torso, L, θ)."""
+    target, dt = toe_landing_target(theta, step_length, toe_x)
+    lp = landing_posture_at(chain, knees, torso - theta, target)
+    chain_rule = np.zeros((6, 5))  # (knee_st, knee_sw, torso_rel, x, z, pitch) per (knee_st, knee_sw, torso, L, θ)
+    chain_rule[0, 0] = chain_rule[1, 1] = chain_rule[2, 2] = 1.0
+    chain_rule[2, 4] = -1.0
+    chain_rule[3:, 3:] = dt
+    return LandingPosture(q=lp.q, jacobian=lp.jacobian @ chain_rule, height2=lp.height2,
+                          height2_gradient=lp.height2_gradient @ chain_rule)
+
+
 def landing_variables(biped: Biped, side: str, q1: np.ndarray) -> np.ndarray:
     """The landing posture's variables of a posture q₁: stance knee, swing knee, torso pitch [rad]."""
     chain = PlanarChain.of(biped, side)
@@ -971,6 +1093,7 @@ _FAMILIES = {
     "impact_factor": _Family("impact_factor", "-", 1.0),
     "end_velocity": _Family("end_velocity", "rad", 1.0),
     "basin_bound": _Family("basin_bound", "1/s^2", 1.0),
+    "heel_rise": _Family("heel_rise", "rad", 0.1),
 }
 #: Families held by construction (the inverse kinematics lands the sole exactly): reported, not
 #: handed to the optimiser, whose gradient of them vanishes.
@@ -1867,6 +1990,21 @@ def kkt_polish(prob: _Problem, x: np.ndarray, multipliers: np.ndarray, steps: in
                      accepted=ok)
 
 
+def _parametrisation(st: DesignSettings) -> Parametrisation:
+    """The request's parametrisation: of a rotation gait with `st.foot_rotation`, else of a flat-foot one."""
+    return (RotationParametrisation if st.foot_rotation else Parametrisation).create(st.degree, st.step_length)
+
+
+def _problem(biped: Biped, param: Parametrisation, st: DesignSettings, x: np.ndarray, **grids) -> _Problem:
+    """The request's problem (`_RotationProblem` with `st.foot_rotation`) with the denominator's sign at
+    s = 0 of x's path; `grids`: `_Problem`'s nodes, kinematic samples and between-samples flag."""
+    if st.foot_rotation:
+        gait, _ = param.gait(biped, x, st.side)
+        den0 = analysis.path_dynamics(biped, gait, st.side, np.array([0.0])).denominator[0]
+        return _RotationProblem(biped, param, st, float(np.sign(den0)) or 1.0, **grids)
+    return _Problem(biped, param, st, _denominator_sign(biped, param, st, x), **grids)
+
+
 def _denominator_sign(biped: Biped, param: Parametrisation, st: DesignSettings, x: np.ndarray) -> float:
     """Sign of a·q_d' (eq. 28's denominator) at s = 0 on the path of x: the sign the design keeps."""
     gait, _ = param.gait(biped, x, st.side)
@@ -1911,17 +2049,17 @@ def _run_start(biped: Biped, settings: DesignSettings, x0: np.ndarray, index: in
                choose_zmp: bool, abandon: bool) -> StartOutcome:
     t0 = time.perf_counter()
     st = settings
-    param = Parametrisation.create(st.degree, st.step_length)
+    param = _parametrisation(st)
     x = np.asarray(x0, dtype=float)
     iterations = evaluations = 0
     stages = [st.zmp_free(), st] if st.continuation and st.zmp_constrained else [st]
     res = None
     prob = None
     for k, stage in enumerate(stages):
-        prob = _Problem(biped, param, stage, _denominator_sign(biped, param, stage, x))
+        prob = _problem(biped, param, stage, x)
         x = prob.extend(x)
         if k == 0 and choose_zmp:
-            x = _start_zmp(prob, x)
+            x = _rotation_start(prob, x) if stage.foot_rotation else _start_zmp(prob, x)
         iterates = _Iterates(prob, x, t0=t0, abandon=abandon)
         # a start that stalls is not restarted: the other starts are the search's restarts
         x, res = _solve_with_restarts(prob, x, stage.tolerance, iterates, restarts=0)
@@ -2151,6 +2289,11 @@ def _objective_value(st: DesignSettings, checked: _Checked, cost: float) -> floa
 
 
 def _orbit_summaries(st: DesignSettings, checked: _Checked) -> tuple[OrbitSummary, ...]:
+    if isinstance(checked.fine, RotationAnalysis):
+        a = checked.fine
+        return (OrbitSummary(name="nominal", zmp_start=checked.gait.zmp_start, zmp_end=checked.gait.zmp_end,
+                             speed=a.speed, period=a.step_duration, eigenvalue=a.eigenvalue, cost=a.cost,
+                             admissible=a.admissible),)
     named = [("nominal", checked.fine)]
     if checked.others:
         named = [("slow", checked.others[0]), ("nominal", checked.fine), ("fast", checked.others[1])]
@@ -2258,7 +2401,7 @@ def _speed_range_start(biped: Biped, param: Parametrisation, st: DesignSettings,
 def _design(biped: Biped, st: DesignSettings, warm_start: Gait | None,
             progress: Callable[[DesignProgress], None] | None) -> DesignResult:
     t0 = time.perf_counter()
-    param = Parametrisation.create(st.degree, st.step_length)
+    param = _parametrisation(st)
     if st.objective == "speed-range":
         # the widest span starts from the torque-optimal joint path with its slowest and fastest
         # admissible ZMP paths: from the drawn starts, three orbits at once rarely become feasible
@@ -2270,8 +2413,10 @@ def _design(biped: Biped, st: DesignSettings, warm_start: Gait | None,
         evaluations += best.evaluations
     else:
         if warm_start is not None:
-            bounds = np.array(_bounds(biped, param, st))
+            bounds = np.array(_rotation_bounds(biped, param, st) if st.foot_rotation else _bounds(biped, param, st))
             starts = [np.clip(param.from_gait(biped, warm_start, st.side), bounds[:, 0], bounds[:, 1])]
+        elif st.foot_rotation:
+            starts = rotation_start_points(biped, param, st)
         else:
             starts = start_points(biped, param, st)
         outcomes = _run_starts(biped, st, starts, progress, t0, choose_zmp=warm_start is None)
@@ -2285,7 +2430,7 @@ def _polish(biped: Biped, st: DesignSettings, param: Parametrisation, best: Star
             progress: Callable[[DesignProgress], None] | None, t0: float) -> DesignResult:
     """The best start's end point polished (SLSQP to `polish_tolerance`, then `kkt_polish`), checked on
     the fine grid and re-solved on denser grids while a constraint fails there."""
-    prob = _Problem(biped, param, st, _denominator_sign(biped, param, st, best.x), between_samples=True)
+    prob = _problem(biped, param, st, best.x, between_samples=True)
     iterates = _Iterates(prob, best.x, progress, t0, count=iterations)
     x = prob.extend(best.x) if len(best.x) < prob.size else best.x
     polish = None
@@ -2297,7 +2442,7 @@ def _polish(biped: Biped, st: DesignSettings, param: Parametrisation, best: Star
         usable = res.get("multipliers") is not None and prob.violation(prob.value(x)) <= KKT_START_VIOLATION
         polish = kkt_polish(prob, x, np.asarray(res.multipliers)) if usable else None
         x = polish.x if polish is not None else x
-        checked = _fine_check(biped, prob, x, str(res.message))
+        checked = (_rotation_fine_check if st.foot_rotation else _fine_check)(biped, prob, x, str(res.message))
         if all(c.holds for c in checked.report) or round_ == st.refinements:
             break
         evaluations += prob.evaluations
@@ -2306,12 +2451,863 @@ def _polish(biped: Biped, st: DesignSettings, param: Parametrisation, best: Star
         iterates.prob, iterates.best_key = prob, (math.inf, math.inf)
     evaluations += prob.evaluations
     fine = checked.fine
-    cost = effort_per_metre(fine.return_map, fine.step_length)
+    cost = fine.cost if st.foot_rotation else effort_per_metre(fine.return_map, fine.step_length)
     return DesignResult(gait=checked.gait, analysis=fine, cost=cost, iterations=iterates.count,
                         evaluations=evaluations, wall_time=time.perf_counter() - t0, success=bool(res.success),
                         message=str(res.message), constraints=checked.report, x=x, settings=st,
                         objective_value=_objective_value(st, checked, cost), starts=tuple(outcomes),
                         best_start=best.index, orbits=_orbit_summaries(st, checked), polish=polish)
+
+
+# -- foot rotation: the parametrisation ------------------------------------------------------------
+#: Foot rotation (`DesignSettings.foot_rotation`, docs/design.md "Foot rotation"): bounds of the
+#: rotation's start s_r [-], of the stance foot's pitch at the landing θ_d(1) [rad] and of its rate
+#: θ_d'(1) [rad per unit s]; the starts begin from ROTATION_GUESS (s_r, θ_d(1), θ_d'(1)) [-, rad, rad].
+ROTATION_START_BOUNDS = (0.4, 0.95)
+ROTATION_PITCH_BOUNDS_RAD = (0.0, 0.6)
+ROTATION_RATE_BOUNDS = (0.0, 6.0)
+ROTATION_GUESS = (0.8, 0.04, 0.4)
+#: The heel rises through the whole rotation phase: θ_d(σ) / σ² (linear in σ for the cubic θ_d) is at
+#: least this on (0, 1 - s_r] [rad] (at its two ends, its extrema).
+ROTATION_CURVATURE_MIN_RAD = 0.2
+#: The rotation starts screened per start (`_rotation_start`) [-].
+START_ROTATION_STARTS = (0.7, 0.8, 0.9)
+
+
+def rotation_coefficients(theta1, rate1, sigma1):
+    """(b₃, b₂) of the cubic θ_d(σ) = b₃ σ³ + b₂ σ² with θ_d(σ₁) = θ₁ and θ_d'(σ₁) = θ₁' (σ₁ = 1 - s_r):
+    b₂ = (3 θ₁ - θ₁' σ₁) / σ₁², b₃ = (θ₁' σ₁ - 2 θ₁) / σ₁³ (floats or `Tangent`s)."""
+    b3 = (rate1 * sigma1 - 2.0 * theta1) / (sigma1 * sigma1 * sigma1)
+    return b3, (3.0 * theta1 - rate1 * sigma1) / (sigma1 * sigma1)
+
+
+@dataclass(frozen=True)
+class RotationPathValues(PathValues):
+    """`PathValues` of a rotation gait, with the rotation's start s_r, the foot's pitch θ_d(1) and rate
+    θ_d'(1) at the landing, and `end_jacobian` (7 x width): ∂(θ_d(1), q₁)/∂x."""
+
+    rotation_start: Tangent = field(default_factory=lambda: Tangent(0.0))
+    theta1: Tangent = field(default_factory=lambda: Tangent(0.0))
+    rate1: Tangent = field(default_factory=lambda: Tangent(0.0))
+    end_jacobian: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class RotationParametrisation(Parametrisation):
+    """Decision vector x ↔ rotation gait (format version 2): the `Parametrisation` of q_d with the
+    landing on the toe, the ZMP path's end (the toe, at s_r) dropped and the rotation added.
+
+    x = [landing posture at s = 1 (stance knee, swing knee, world torso pitch), q_d(s_j) at the d-3
+    interior s_j, q_d'(1), κ, l_d(0)/ZMP_UNIT_M, s_r, θ_d(1), θ_d'(1)] (+ L in speed mode). The posture
+    at s = 1 stands the stance foot on its toe edge at pitch θ_d(1) with the swing sole flat on the
+    ground at x = L (`toe_landing_posture`); q_d'(0) = κ Δ(θ_d(1), q₁) (θ_d'(1), q_d'(1)), Δ the impact on
+    the toe (`derivatives.toe_impact_terms`); θ_d is the cubic in σ = s - s_r with those end values
+    (`rotation_coefficients`), zero with zero slope at s_r.
+    """
+
+    @property
+    def size(self) -> int:
+        """Length of x."""
+        return 3 + 6 * (1 + self.n_interior) + 5 + int(self.free_length)
+
+    @property
+    def rotation_index(self) -> int:
+        """Index of s_r in x (θ_d(1), θ_d'(1) follow)."""
+        return self.kappa_index + 2
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+        """As `Parametrisation.split`; the ZMP path's end is the robot's toe, not in x (nan here)."""
+        k = self.n_interior
+        kx = self.kappa_index
+        return (x[:3], x[3:3 + 6 * k].reshape(k, 6), x[3 + 6 * k:kx], float(x[kx]), float(x[kx + 1]) * ZMP_UNIT_M,
+                math.nan)
+
+    def rotation(self, x: np.ndarray) -> tuple[float, float, float]:
+        """(s_r, θ_d(1), θ_d'(1)) of x."""
+        r = self.rotation_index
+        return float(x[r]), float(x[r + 1]), float(x[r + 2])
+
+    def values(self, biped: Biped, chain: PlanarChain, x: np.ndarray, side: str, width: int | None = None,
+               jacobian: bool = True) -> RotationPathValues:
+        """The interpolation values of q_d, the landing on the toe and the rotation, with Jacobians in the
+        first `width` decision variables (none with `jacobian` False)."""
+        width = len(x) if width is None else width
+        landing, qi, dq1, kappa, _, _ = self.split(x)
+        s_r, th1, rate1 = self.rotation(x)
+        L = self.length(x)
+        lp = toe_landing_posture(chain, (landing[0], landing[1]), landing[2], th1, L, biped.description.toe_x)
+        q1 = lp.q
+        kx, ri = self.kappa_index, self.rotation_index
+        if jacobian:
+            E = np.eye(width)[:self.size]
+            Jq1 = lp.jacobian[:, :3] @ E[:3] + np.outer(lp.jacobian[:, 4], E[ri + 1])
+            if self.free_length:
+                Jq1 = Jq1 + np.outer(lp.jacobian[:, 3], E[self.size - 1])
+            J_dq1, J_kappa, J_qi = E[kx - 6:kx], E[kx], E[3:kx - 6].reshape(self.n_interior, 6, width)
+            J_L = E[self.size - 1] if self.free_length else np.zeros(width)
+            J_sr, J_th, J_rate = E[ri], E[ri + 1], E[ri + 2]
+            end = np.vstack([J_th, Jq1])
+        else:
+            Jq1 = J_dq1 = J_kappa = J_qi = J_L = J_sr = J_th = J_rate = end = None
+        imp = toe_impact_terms(biped, side, th1, q1, chain)
+        q1_t, dq1_t, kappa_t = Tangent(q1, Jq1), Tangent(dq1, J_dq1), Tangent(kappa, J_kappa)
+        th_t, rate_t = Tangent(th1, J_th), Tangent(rate1, J_rate)
+        Delta = Tangent(imp.Delta, None if end is None else np.einsum("abk,kx->abx", imp.d_Delta, end))
+        dq0 = kappa_t * matvec(Delta, concatenate([rate_t, dq1_t]))
+        swapped = Tangent(SWAP @ q1, None if Jq1 is None else SWAP @ Jq1)
+        rows = [swapped, dq0] + [Tangent(qi[j], None if J_qi is None else J_qi[j]) for j in range(self.n_interior)]
+        rows += [q1_t, dq1_t]
+        return RotationPathValues(values=stack(rows), q1=q1_t, dq1=dq1_t, kappa=kappa_t, length=Tangent(L, J_L),
+                                  impact=imp, q1_jacobian=Jq1, landing=lp, rotation_start=Tangent(s_r, J_sr),
+                                  theta1=th_t, rate1=rate_t, end_jacobian=end)
+
+    def gait(self, biped: Biped, x: np.ndarray, side: str, description: str = "",
+             chain: PlanarChain | None = None) -> tuple[Gait, float]:
+        """The rotation gait for x (version 2: l_d to the toe at s_r, θ_d from s_r) and κ."""
+        chain = chain or PlanarChain.of(biped, side)
+        pv = self.values(biped, chain, x, side, jacobian=False)
+        _, _, _, kappa, l0, _ = self.split(x)
+        s_r, th1, rate1 = self.rotation(x)
+        b3, b2 = rotation_coefficients(th1, rate1, 1.0 - s_r)
+        coefficients = (self.interp_inverse @ pv.values.value).T
+        return Gait(coefficients=coefficients, zmp_start=l0, zmp_end=biped.description.toe_x, description=description,
+                    foot_rotation=FootRotation(s_r, (float(b3), float(b2))), version=2), kappa
+
+    def from_gait(self, biped: Biped, gait: Gait, side: str) -> np.ndarray:
+        """Decision vector of a gait: of a rotation gait, its own rotation; of a flat-foot gait, its joint
+        path with the rotation ROTATION_GUESS (its landing then moves onto the toe)."""
+        q1, dq1, _ = gait.path(1.0)
+        _, dq0, _ = gait.path(0.0)
+        qi = [gait.path(s)[0] for s in interior_points(self.degree)]
+        chain = PlanarChain.of(biped, side)
+        if gait.foot_rotation is None:
+            s_r, th1, rate1 = ROTATION_GUESS
+            u = analysis.impact_map(biped, side, q1).Delta @ dq1
+        else:
+            s_r = gait.foot_rotation.start
+            th1, rate1, _ = (float(v) for v in gait.foot_rotation.pitch(1.0))
+            u = toe_impact_terms(biped, side, th1, q1, chain).Delta @ np.r_[rate1, dq1]
+        kappa = float(dq0 @ u / (u @ u))
+        torso = chain.torso_row() @ q1 + chain.torso_offset + (th1 if gait.foot_rotation is not None else 0.0)
+        x = np.concatenate([[q1[1], q1[4], torso], *qi, dq1, [kappa, gait.zmp_start / ZMP_UNIT_M, s_r, th1, rate1]])
+        if self.free_length:
+            pose = chain.poses(q1).pose[0]
+            length = pose[0] if gait.foot_rotation is None else _world_sole_x(pose, th1, biped.description.toe_x)
+            x = np.append(x, length)
+        return x
+
+
+def _world_sole_x(pose: np.ndarray, theta: float, toe_x: float) -> float:
+    """World x of a sole at `pose` relative to a stance sole pitched θ about its toe edge at toe_x."""
+    return float(toe_x + math.cos(theta) * (pose[0] - toe_x) + math.sin(theta) * pose[1])
+
+
+
+# -- foot rotation: the evaluation -----------------------------------------------------------------
+def _path_at(coefficients: Tangent, s: Tangent, degree: int) -> tuple[Tangent, Tangent, Tangent]:
+    """q_d, q_d', q_d'' (N x 6) at points s (N) that move with x: ∂q⁽ᵏ⁾(s)/∂x = P_k(s) ∂C/∂x +
+    q⁽ᵏ⁺¹⁾(s) ∂s/∂x, C the coefficients ((d+1) x 6, highest power first)."""
+    C = coefficients
+    P = [_powers(degree, s.value, k) for k in range(4)]
+    out = []
+    for k in range(3):
+        value = P[k] @ C.value
+        if C.jac is None and s.jac is None:
+            out.append(Tangent(value))
+            continue
+        jac = np.einsum("np,pjx->njx", P[k], C.jac) if C.jac is not None else 0.0
+        if s.jac is not None:
+            jac = jac + (P[k + 1] @ C.value)[:, :, None] * s.jac[:, None, :]
+        out.append(Tangent(value, jac))
+    return out[0], out[1], out[2]
+
+
+def _pitch_path(pv: RotationPathValues, u: np.ndarray) -> tuple[Tangent, Tangent, Tangent]:
+    """θ_d, θ_d', θ_d'' (per unit s) at s = s_r + (1 - s_r) u: with σ₁ = 1 - s_r, θ_d = a u² + b u³,
+    a = 3 θ₁ - θ₁' σ₁ = b₂ σ₁², b = θ₁' σ₁ - 2 θ₁ = b₃ σ₁³ (`rotation_coefficients`)."""
+    sigma1 = 1.0 - pv.rotation_start
+    a = 3.0 * pv.theta1 - pv.rate1 * sigma1
+    b = pv.rate1 * sigma1 - 2.0 * pv.theta1
+    th = a * u ** 2 + b * u ** 3
+    dth = (a * (2.0 * u) + b * (3.0 * u ** 2)) / sigma1
+    ddth = (2.0 * a + b * (6.0 * u)) / (sigma1 * sigma1)
+    return th, dth, ddth
+
+
+def _hstack(a: Tangent, b: Tangent) -> Tangent:
+    """(N,) and (N, k) Tangents side by side: (N, k + 1)."""
+    value = np.column_stack([a.value, b.value])
+    if a.jac is None and b.jac is None:
+        return Tangent(value)
+    n = (a.jac if a.jac is not None else b.jac).shape[-1]
+    ja = a.jac if a.jac is not None else np.zeros(a.value.shape + (n,))
+    jb = b.jac if b.jac is not None else np.zeros(b.value.shape + (n,))
+    return Tangent(value, np.concatenate([ja[:, None, :], jb], axis=1))
+
+
+def _phase_map(alpha: Tangent, beta: Tangent, grid: analysis.SpectralGrid, length: Tangent
+               ) -> tuple[Tangent, Tangent]:
+    """A(u) = ∫ 2α ds and I(u) = ∫ 2β e^{-A} ds at a phase's nodes s = start + length u (the grid's
+    cumulative rule scaled by the phase's length)."""
+    A = (2.0 * alpha).left(grid.cumulative) * length
+    I = (2.0 * beta * (-A).exp()).left(grid.cumulative) * length
+    return A, I
+
+
+class _RotationProblem(_Problem):
+    """The design problem of a rotation gait (`RotationParametrisation`; objective torque): the flat
+    phase on [0, s_r] with the ZMP row (l_d from l_d(0) to the toe), the rotation phase on [s_r, 1] with
+    the pivot row of the toe model (`derivatives.toe_path_terms`), each on its own Chebyshev nodes
+    (which move with s_r), the two-phase return map w⁻ ↦ λ w⁻ + Ψ, λ = δ² Φ₁ Φ₂, and every constraint of
+    both phases and of the impact on the toe (`_rotation_margins`), with exact Jacobians."""
+
+    def refined(self) -> "_RotationProblem":
+        out = _RotationProblem(self.biped, self.param, self.st, self.den_sign, self.nodes + REFINE_NODES_ADDED,
+                               2 * self.kinematic_samples - 1, self.between_samples)
+        out.evaluations = self.evaluations
+        return out
+
+    def bounds(self) -> list[tuple[float, float]]:
+        return _rotation_bounds(self.biped, self.param, self.st)
+
+    def extend(self, x: np.ndarray) -> np.ndarray:
+        b = np.array(self.bounds())
+        return np.clip(np.asarray(x, dtype=float)[:self.size], b[:, 0], b[:, 1])
+
+    def evaluate(self, x: np.ndarray, jacobian: bool = True, screen=None,
+                 screen_nominal: bool = True) -> tuple[Tangent, Evaluation]:
+        self.evaluations += 1
+        st, biped, grids = self.st, self.biped, self.grids
+        grid, u = grids.spectral, grids.spectral.s
+        param = self.param
+        pv = param.values(biped, self.chain, x, st.side, width=self.size, jacobian=jacobian)
+        C = pv.values.left(param.interp_inverse)
+        s_r = pv.rotation_start
+        sigma1 = 1.0 - s_r
+        toe_x = biped.description.toe_x
+        kx = param.kappa_index
+        z0 = Tangent(x[kx + 1] * ZMP_UNIT_M, None if not jacobian else ZMP_UNIT_M * np.eye(self.size)[kx + 1])
+        # flat phase: its nodes s = s_r u, l_d = l_d(0) (1 - u) + toe u there (s_r drops out)
+        q, dq, ddq = _path_at(C, s_r * u, param.degree)
+        l = z0 * (1.0 - u) + toe_x * u
+        terms = path_terms(biped, st.side, q.value, dq.value, ddq.value, l.value)
+        alpha1, beta1, den1, fw1, f01 = (_chain_rule(terms, n, q, dq, ddq, l)
+                                         for n in ("alpha", "beta", "denominator", "f_w", "f_0"))
+        # rotation phase: s = s_r + σ₁ u on the 7-D path (θ_d, q_d)
+        q2, dq2, ddq2 = _path_at(C, s_r + sigma1 * u, param.degree)
+        th, dth, ddth = _pitch_path(pv, u)
+        Q, dQ, ddQ = _hstack(th, q2), _hstack(dth, dq2), _hstack(ddth, ddq2)
+        terms2 = toe_path_terms(biped, st.side, Q.value, dQ.value, ddQ.value)
+        zero = Tangent(np.zeros(len(u)))
+        alpha2, beta2, den2, fw2, f02 = (_chain_rule(terms2, n, Q, dQ, ddQ, zero)
+                                         for n in ("alpha", "beta", "denominator", "f_w", "f_0"))
+        A1, I1 = _phase_map(alpha1, beta1, grid, s_r)
+        A2, I2 = _phase_map(alpha2, beta2, grid, sigma1)
+        Phi1, Phi2 = A1[-1].exp(), A2[-1].exp()
+        delta = 1.0 / pv.kappa
+        lam = delta * delta * Phi1 * Phi2
+        Psi = Phi2 * (Phi1 * I1[-1] + I2[-1])
+        w_star = Psi / (1.0 - lam).maximum(_ONE_MINUS_LAMBDA_FLOOR)
+        w0 = delta * delta * w_star
+        w1 = A1.exp() * (I1 + w0)
+        wr = w1[-1]
+        w2 = A2.exp() * (I2 + wr)
+        L = pv.length
+        weights = grid.weights[None, :]
+
+        def phase_effort(w: Tangent, f_w: Tangent, f_0: Tangent) -> tuple[Tangent, Tangent]:
+            tau = f_w[:, 3:] * w[:, None] + f_0[:, 3:]
+            return ((tau * tau).sum(-1) / w.maximum(_W_FLOOR).sqrt()).left(weights)[0], \
+                (1.0 / w.maximum(_W_FLOOR).sqrt()).left(weights)[0]
+
+        e1, t1 = phase_effort(w1, fw1, f01)
+        e2, t2 = phase_effort(w2, fw2, f02)
+        cost = (s_r * e1 + sigma1 * e2) / L
+        duration = s_r * t1 + sigma1 * t2
+        # the orbit along both phases: nodes, and in the polish interpolated samples between them and
+        # each constraint at its least point (`_minima_margins`, per phase)
+        ws, fws, f0s = [w1, w2], [fw1, fw2], [f01, f02]
+        extra: dict[str, Tangent] = {}
+        if grids.sample_map is not None:
+            E = grids.sample_map
+            for A, I, start, f_w, f_0 in ((A1, I1, w0, fw1, f01), (A2, I2, wr, fw2, f02)):
+                ws.append(A.left(E).exp() * (I.left(E) + start))
+                fws.append(f_w.left(E))
+                f0s.append(f_0.left(E))
+                for name, m in _minima_margins(st, grid, A, I, start, f_w, f_0).items():
+                    extra[name] = concatenate([extra[name], m]) if name in extra else m
+        w_all = concatenate(ws)
+        f_w_all, f_0_all = fws[0], f0s[0]
+        for a, b in zip(fws[1:], f0s[1:], strict=True):
+            f_w_all, f_0_all = _stack_rows(f_w_all, a), _stack_rows(f_0_all, b)
+        wn = w_all[:, None]
+        tau_all = f_w_all[:, 3:] * wn + f_0_all[:, 3:]
+        wrench = f_w_all[:, :3] * wn + f_0_all[:, :3]
+        imp, end = pv.impact, pv.end_jacobian
+
+        def at_end(value: np.ndarray, d: np.ndarray) -> Tangent:
+            return Tangent(value, None if end is None else np.einsum("abk,kx->abx", d, end))
+
+        dQ1 = concatenate([pv.rate1, pv.dq1])
+        orbit = OrbitData(w=w_all, den=concatenate([den1, den2]), tau=tau_all, R_x=wrench[:, 0], R_z=wrench[:, 1],
+                          w_star=w_star, eigenvalue=lam, duration=duration, cost=cost,
+                          impulse=matvec(at_end(imp.impulse, imp.d_impulse), dQ1),
+                          old_rate=matvec(at_end(imp.old_stance_rate, imp.d_old_stance_rate), dQ1),
+                          land_rate=matvec(at_end(imp.landing_rate, imp.d_landing_rate), dQ1),
+                          land_pose=Tangent(np.zeros(3)), zmp_start=z0, zmp_end=Tangent(toe_x), length=L,
+                          extra=extra)
+        margins = _rotation_path_margins(biped, st, self.chain, grids, pv, C, param.interp_inverse)
+        for name, m in _rotation_orbit_margins(biped, st, orbit, pv.theta1, self.den_sign).items():
+            margins[name] = concatenate([margins[name], m]) if name in margins else m
+        I_all = concatenate([I1, I2])
+        ev = Evaluation(orbits=(orbit,), path=None, I=I_all, w0=w0, margins=margins)
+        if not self.eq_names and not self.ineq_names:
+            self.eq_names = [n for n in margins if _FAMILIES[n].equality and n not in _BY_CONSTRUCTION]
+            self.ineq_names = [n for n in margins if not _FAMILIES[n].equality and n not in _AS_BOUNDS]
+            self._n_eq = sum(margins[n].value.size for n in self.eq_names)
+        return (orbit.cost / COST_SCALE).log(), ev
+
+
+def _rotation_bounds(biped: Biped, param: RotationParametrisation, st: DesignSettings) -> list[tuple[float, float]]:
+    """SLSQP's bounds on a rotation gait's x: the flat designer's, without the ZMP path's end, with the
+    rotation's (ROTATION_*_BOUNDS)."""
+    flat = _bounds(biped, param, st)
+    kx = param.kappa_index
+    s_r = ROTATION_START_BOUNDS if st.rotation_start is None else (st.rotation_start, st.rotation_start)
+    pitch = (max(ROTATION_PITCH_BOUNDS_RAD[0], st.rotation_pitch_min), ROTATION_PITCH_BOUNDS_RAD[1])
+    out = flat[:kx + 2] + [s_r, pitch, ROTATION_RATE_BOUNDS]
+    return out + ([STEP_LENGTH_BOUNDS_M] if param.free_length else [])
+
+
+def _rotation_kinematics(biped: Biped, st: DesignSettings, chain: PlanarChain, coefficients: np.ndarray,
+                         rotation: tuple[float, float, float], s: np.ndarray) -> np.ndarray:
+    """The kinematic margins of a rotation gait at points s, values only (points x 4): the swing heel's and
+    toe's clearance above the required shape, and the torso's world pitch within its bound, above and
+    below (`_rotation_path_margins` on plain arrays)."""
+    s_r, th1, rate1 = rotation
+    q = _powers(coefficients.shape[0] - 1, s, 0) @ coefficients
+    pose = chain.poses(q).pose
+    b3, b2 = rotation_coefficients(th1, rate1, 1.0 - s_r)
+    sigma = np.maximum(s - s_r, 0.0)
+    th = b2 * sigma ** 2 + b3 * sigma ** 3
+    d = biped.description
+    _, z, pitch = (v.value for v in _world_poses(Tangent(pose), Tangent(th), d.toe_x))
+    shape = st.clearance * (4 * s * (1 - s)) ** 2
+    torso = q @ chain.torso_row() + chain.torso_offset + th
+    return np.column_stack([z - np.sin(pitch) * d.heel_x - shape, z - np.sin(pitch) * d.toe_x - shape,
+                            st.torso_pitch_max - torso, st.torso_pitch_max + torso])
+
+
+def _rotation_kinematic_minima(biped: Biped, st: DesignSettings, chain: PlanarChain, pv: RotationPathValues,
+                               coefficients: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Where each kinematic margin of `_rotation_kinematics` is least inside the step (4 points), from the
+    samples s refined by successive parabolas (`_refine_minima`); as constants, by the envelope theorem."""
+    inner = np.sort(s[(s > 1e-9) & (s < 1 - 1e-9)])
+    rotation = (float(pv.rotation_start.value), float(pv.theta1.value), float(pv.rate1.value))
+
+    def at(points: np.ndarray) -> np.ndarray:
+        return _rotation_kinematics(biped, st, chain, coefficients, rotation, points)
+
+    return _refine_minima(inner, at(inner), at)
+
+
+def _world_poses(pose: Tangent, theta: Tangent, toe_x: float) -> tuple[Tangent, Tangent, Tangent]:
+    """World (x, z, pitch) of sole poses `pose` (M x 3) relative to a stance sole pitched θ (M) about its
+    toe edge at toe_x: t + R(θ)(p - t), pitch + θ."""
+    dx, dz = pose[:, 0] - toe_x, pose[:, 1]
+    c, s = theta.cos(), theta.sin()
+    return toe_x + c * dx + s * dz, -s * dx + c * dz, pose[:, 2] + theta
+
+
+def _rotation_path_margins(biped: Biped, st: DesignSettings, chain: PlanarChain, grids: "_Grids",
+                           pv: RotationPathValues, C: Tangent, interp_inverse: np.ndarray) -> dict[str, Tangent]:
+    """The kinematic constraints of a rotation gait as margins: the swing heel's and toe's clearance and
+    the torso's world pitch on the kinematic samples (the stance foot pitched θ_d(s) after s_r), the
+    joints and knees at their polynomials' extrema, the landing (by construction), its reach, the heel
+    rising through the rotation and the parametrisation's bounds."""
+    s = grids.kinematic_s
+    kmap = grids.kinematic_map
+    m = len(s)
+    if grids.sample_map is not None:
+        # the polish: each kinematic margin also at its own least point between the samples (that point
+        # bounds only its function: the others' gradients there are not the envelope theorem's)
+        extra = _rotation_kinematic_minima(biped, st, chain, pv, C.value, s)
+        s = np.concatenate([s, extra])
+        kmap = np.vstack([kmap, _powers(C.shape[0] - 1, extra, 0) @ interp_inverse])
+    qk = pv.values.left(kmap)
+    poses = chain.poses(qk.value)
+    pose = Tangent(poses.pose, None if qk.jac is None else np.einsum("mrk,mkx->mrx", poses.jacobian, qk.jac))
+    sigma1 = 1.0 - pv.rotation_start
+    a = 3.0 * pv.theta1 - pv.rate1 * sigma1
+    b = pv.rate1 * sigma1 - 2.0 * pv.theta1
+    uk = (s - pv.rotation_start) / sigma1
+    after = (uk.value > 0.0).astype(float)  # θ_d = 0 before s_r, where it is C¹ with zero slope
+    th = (a * uk * uk + b * uk * uk * uk) * after
+    d = biped.description
+    _, z, pitch = _world_poses(pose, th, d.toe_x)
+    inner = np.flatnonzero((s[:m] > 1e-9) & (s[:m] < 1 - 1e-9))
+    own = np.arange(m, len(s))  # the least points of heel, toe, torso from above and from below
+    heel_at, toe_at = np.append(inner, own[:1]), np.append(inner, own[1:2])
+    upper_at, lower_at = np.append(np.arange(m), own[2:3]), np.append(np.arange(m), own[3:4])
+    shape = st.clearance * (4 * s * (1 - s)) ** 2
+    sin = pitch.sin()
+    torso = (qk * chain.torso_row()).sum(-1) + chain.torso_offset + th
+    lo, hi = _design_limits(biped, st)
+    ext = path_extrema(C, chain.torso_row())
+    qx = ext[:6]
+    n = qx.shape[1]
+    knees = concatenate([qx[1], qx[4]])
+    lo_f, hi_f = np.repeat(lo, n), np.repeat(hi, n)
+    qx = qx.ravel()
+    lp = pv.landing
+    land_q = chain.poses(pv.q1.value)
+    lx, lz, lpitch = _world_poses(Tangent(land_q.pose), Tangent(np.array([pv.theta1.value])), d.toe_x)
+    reach = Tangent(lp.height2)
+    if pv.q1_jacobian is not None:
+        param_width = pv.q1_jacobian.shape[1]
+        g = np.zeros(param_width)
+        g[:3] = lp.height2_gradient[:3]
+        g += lp.height2_gradient[4] * pv.theta1.jac
+        if pv.length.jac is not None:
+            g += lp.height2_gradient[3] * pv.length.jac
+        reach = Tangent(lp.height2, g)
+    cmin = ROTATION_CURVATURE_MIN_RAD
+    return {
+        "landing_pose": concatenate([lx - pv.length.value, lz, lpitch]),
+        "landing_reach": concatenate([reach - LANDING_HEIGHT_MIN_M ** 2]),
+        "impact_factor": concatenate([pv.kappa - KAPPA_BOUNDS[0], KAPPA_BOUNDS[1] - pv.kappa]),
+        "end_velocity": concatenate([VELOCITY_BOUND - pv.dq1, VELOCITY_BOUND + pv.dq1]),
+        "heel_clearance": z[heel_at] - sin[heel_at] * d.heel_x - shape[heel_at],
+        "toe_clearance": z[toe_at] - sin[toe_at] * d.toe_x - shape[toe_at],
+        "knee_bending": knees - st.knee_min,
+        "torso_upright": concatenate([st.torso_pitch_max - torso[upper_at], st.torso_pitch_max + torso[lower_at]]),
+        "joint_limits": concatenate([qx - lo_f, hi_f - qx]),
+        # θ_d / σ² = b₂ + b₃ σ is linear: at least cmin at σ = 0 (b₂) and at σ₁ (θ₁ / σ₁²)
+        "heel_rise": concatenate([a / (sigma1 * sigma1) - cmin, pv.theta1 / (sigma1 * sigma1) - cmin]),
+    }
+
+
+def _rotation_orbit_margins(biped: Biped, st: DesignSettings, o: OrbitData, theta1: Tangent,
+                            den_sign: float) -> dict[str, Tangent]:
+    """The orbit's constraints of a rotation gait as margins: both phases' w, ground or toe reaction,
+    friction, torques and eq. 28's or the pivot row's denominator (one sign through s_r, where the two
+    rows agree), λ, l_d(0) on the sole and the travel to the toe, the impact on the toe (impulse in the
+    cone with its centre of pressure on the landing sole; the old stance toe edge and heel rising), the
+    gentle landing of the flat swing sole, and the speed and budget of the request."""
+    muz = st.mu * st.friction_use * o.R_z
+    sdm = o.w_star.maximum(st.w_min).sqrt()
+    d = biped.description
+    cop_lo, cop_hi = _zmp_range(biped, st)
+    lam = o.impulse
+    # the old stance foot turns about its toe edge: its heel, R(θ₁)(heel_x - toe_x, 0) from it, rises at
+    # ż_toe - ω (heel_x - toe_x) cos θ₁
+    lift = o.old_rate * sdm
+    lift_z = concatenate([lift[1], lift[1] - lift[2] * theta1.cos() * (d.heel_x - d.toe_x)])
+    land = o.land_rate * sdm  # the landing sole is flat (world pitch 0) at the impact
+    heel_v = (land[0], land[1] - land[2] * d.heel_x)
+    toe_v = (land[0], land[1] - land[2] * d.toe_x)
+    amax = int(np.argmax(np.abs(o.den.value)))
+    den_scale = o.den[amax] * float(np.sign(o.den.value[amax]))
+    m = {
+        "w_min": o.w - st.w_min,
+        "eigenvalue": concatenate([st.eigenvalue_max - o.eigenvalue]),
+        "zmp_denominator": den_sign * o.den / den_scale - 0.05,
+        "normal_force": o.R_z - st.normal_force_min,
+        "friction": concatenate([muz - o.R_x, muz + o.R_x]),
+        "torque_limits": concatenate([(st.torque_limit - o.tau).ravel(), (st.torque_limit + o.tau).ravel()]),
+        "zmp_on_sole": concatenate([o.zmp_start - cop_lo, cop_hi - o.zmp_start]),
+        "zmp_travel": concatenate([o.zmp_end - o.zmp_start - st.zmp_travel_min]),
+        "impact_normal": concatenate([lam[1]]),
+        "impact_friction": concatenate([st.mu * st.friction_use * lam[1] - lam[0],
+                                        st.mu * st.friction_use * lam[1] + lam[0]]),
+        "impact_cop": concatenate([-lam[2] - cop_lo * lam[1], cop_hi * lam[1] + lam[2]]),
+        "liftoff": lift_z - st.liftoff_speed_min,
+        "landing_descent": concatenate([-heel_v[1], -toe_v[1]]) - st.landing_descent_min,
+        "landing_speed": concatenate([st.landing_speed_max ** 2 - (heel_v[0] * heel_v[0] + heel_v[1] * heel_v[1]),
+                                      st.landing_speed_max ** 2 - (toe_v[0] * toe_v[0] + toe_v[1] * toe_v[1])]),
+    }
+    for name, more in o.extra.items():
+        m[name] = concatenate([m[name], more])
+    if st.speed is not None:
+        m["speed"] = concatenate([o.length - st.speed * o.duration])
+    if st.torque_budget is not None:
+        m["torque_budget"] = concatenate([st.torque_budget - o.cost])
+    return m
+
+
+# -- foot rotation: the check by the analysis' own routes ------------------------------------------
+@dataclass(frozen=True)
+class RotationImpact:
+    """The impact of a rotation gait on its orbit: the landing impulse (Λ_x, Λ_z, Λ_My) [N·s, N·s, N·m·s],
+    its centre of pressure -Λ_My/Λ_z [m], the old stance toe's and heel's vertical speed after it [m/s]
+    and the fraction of kinetic energy it takes [-]."""
+
+    impulse: np.ndarray
+    impulse_cop: float
+    toe_rise: float
+    heel_rise: float
+    energy_loss: float
+
+
+@dataclass(frozen=True)
+class RotationAnalysis:
+    """A rotation gait's orbit and conditions, from the analysis' own routes (not the designer's
+    derivatives): `analysis.rotation_return_map` (λ = δ² Φ₁ Φ₂, w*), the flat phase's
+    `analysis.path_dynamics` and the rotation phase's `analysis.rotation_dynamics` with
+    `model.ToeModel.terms` for the toe reaction and torques, the world kinematics of
+    `Biped.toe_configuration`, and the impact by Pinocchio's `impulseDynamics` on the floating model with
+    the stance foot on its toe. `samples` (s, w, R_x, R_z, torques, heel and toe clearance, foot pitch)
+    are uniform in s; the names of the flat analysis' fields where they mean the same."""
+
+    Phi: float
+    Psi: float
+    delta: float
+    eigenvalue: float
+    w_star: float
+    sdot_before_impact: float
+    sdot_after_impact: float
+    step_duration: float
+    step_length: float
+    speed: float
+    cost: float
+    min_normal_force: float
+    max_friction_ratio: float
+    max_torque: float
+    min_heel_clearance: float
+    min_toe_clearance: float
+    slowest_start: float
+    impact: RotationImpact
+    conditions: tuple[analysis.Condition, ...]
+    samples: dict = field(repr=False, default_factory=dict)
+
+    @property
+    def failed(self) -> tuple[analysis.Condition, ...]:
+        """The conditions that do not hold."""
+        return tuple(c for c in self.conditions if not c.holds)
+
+    @property
+    def exists(self) -> bool:
+        """An orbit exists (every condition before the eigenvalue's), is unique and stable (λ in [0, 1))."""
+        return all(c.holds for c in self.conditions[:6])
+
+    @property
+    def unique(self) -> bool:
+        """The return map is affine: an orbit that exists is unique."""
+        return self.exists
+
+    @property
+    def stable(self) -> bool:
+        """The orbit exists and 0 <= λ < 1."""
+        return self.exists and 0.0 <= self.eigenvalue < 1.0
+
+    @property
+    def admissible(self) -> bool:
+        """Every condition holds."""
+        return all(c.holds for c in self.conditions)
+
+
+def _holds(name: str, value: float, relation: str, bound: float) -> analysis.Condition:
+    ok = {"<": value < bound, "<=": value <= bound, ">": value > bound, ">=": value >= bound}[relation]
+    return analysis.Condition(name=name, holds=bool(ok) and math.isfinite(value), value=float(value),
+                              bound=float(bound), relation=relation)
+
+
+def _rotation_phase_samples(biped: Biped, gait: Gait, side: str, s: np.ndarray):
+    """The rotation phase at s (>= s_r) by `model.ToeModel.terms`: α, β, the pivot row's denominator and
+    the toe reaction (R_x, R_z) and torques per unit w and constant (on the path, s̈ = α w + β)."""
+    q, dq, ddq = gait.path_grid(s)
+    th, dth, ddth = gait.foot_rotation.pitch(s)
+    toe = biped.toe_model(side)
+    n = len(s)
+    alpha, beta, den = np.empty(n), np.empty(n), np.empty(n)
+    f_w, f_0 = np.empty((n, 8)), np.empty((n, 8))
+    for i in range(n):
+        M7, h7, W, w = toe.terms(float(th[i]), q[i], float(dth[i]), dq[i])
+        _, hg, _, wg = toe.terms(float(th[i]), q[i], 0.0, np.zeros(6))
+        dQ, ddQ = np.r_[dth[i], dq[i]], np.r_[ddth[i], ddq[i]]
+        den[i] = M7[0] @ dQ
+        alpha[i] = -(M7[0] @ ddQ + h7[0] - hg[0]) / den[i]
+        beta[i] = -hg[0] / den[i]
+        acc_w, acc_0 = dQ * alpha[i] + ddQ, dQ * beta[i]
+        f_w[i] = np.r_[W @ acc_w + w - wg, M7[1:] @ acc_w + h7[1:] - hg[1:]]
+        f_0[i] = np.r_[W @ acc_0 + wg, M7[1:] @ acc_0 + hg[1:]]
+    return _PivotRows(alpha=alpha, beta=beta, denominator=den), f_w, f_0
+
+
+@dataclass(frozen=True)
+class _PivotRows:
+    """α, β and the denominator m₀·Q_d' of the rotation phase's pivot row at some samples."""
+
+    alpha: np.ndarray
+    beta: np.ndarray
+    denominator: np.ndarray
+
+
+def analyse_rotation(biped: Biped, gait: Gait, side: str = "left", mu: float = analysis.DEFAULT_MU,
+                     nodes: int = analysis.DEFAULT_NODES, samples: int = DEFAULT_FINE_SAMPLES) -> RotationAnalysis:
+    """Every condition of a walkable rotation gait (docs/design.md, "Foot rotation"), by the analysis'
+    routes (`RotationAnalysis`): position periodicity and impact compatibility on the toe, δ > 0, the
+    denominators of both phases one-signed, w* > 0 and w > 0 along the step, 0 <= λ < 1, θ_d > 0 on
+    (s_r, 1], the swing sole landing flat in the world, R_z > 0 and friction in both phases (the ground
+    under the flat foot, the toe edge in rotation), l_d(0) on the sole, swing clearance inside the step,
+    URDF joint and torque limits, and the impact: Λ_z > 0, friction, its centre of pressure on the
+    landing sole, the old stance toe and heel rising.
+
+    w(s) on each phase's Chebyshev-Lobatto nodes (`nodes`), interpolated to `samples` uniform points."""
+    rotation = gait.foot_rotation
+    if rotation is None:
+        raise DesignError("the gait has no foot rotation", setting="foot_rotation")
+    s_r = rotation.start
+    grid = analysis.spectral_grid(nodes)
+    d = biped.description
+    u = np.linspace(0.0, 1.0, samples)
+    flat_nodes = analysis.path_dynamics(biped, gait, side, s_r * grid.s)
+    rot_nodes, fw2n, f02n = _rotation_phase_samples(biped, gait, side, s_r + (1.0 - s_r) * grid.s)
+    rmap = _two_phase_map(biped, gait, side, grid, flat_nodes, rot_nodes)
+    w0 = rmap.delta ** 2 * rmap.w_star
+    phases = []
+    start, effort_sum, duration, slow = w0, 0.0, 0.0, -math.inf
+    i_end1 = 0.0
+    for k, (alpha, beta, length) in enumerate(((flat_nodes.alpha, flat_nodes.beta, s_r),
+                                               (rot_nodes.alpha, rot_nodes.beta, 1.0 - s_r))):
+        A = length * (grid.cumulative @ (2.0 * alpha))
+        I = length * (grid.cumulative @ (2.0 * beta * np.exp(-A)))
+        w_nodes = np.exp(A) * (start + I)
+        tau = (flat_nodes.torques(w_nodes) if k == 0 else fw2n[:, 2:] * w_nodes[:, None] + f02n[:, 2:])
+        effort_sum += length * float(grid.weights @ (np.sum(tau * tau, axis=1) / np.sqrt(w_nodes)))
+        duration += length * float(grid.weights @ (1.0 / np.sqrt(w_nodes)))
+        # the slowest w(0) that completes the step: w(0) + I₁ > 0, then Φ₁ (w(0) + I₁(s_r)) + I₂ > 0
+        slow = max(slow, float(np.max(-I))) if k == 0 else max(slow, float(np.max(-I / rmap.Phi1 - i_end1)))
+        i_end1 = float(I[-1])
+        phases.append((A, I, start))
+        start = float(w_nodes[-1])
+    in_flat = u <= s_r
+    s_flat, s_rot = u[in_flat], u[~in_flat]
+    flat = analysis.path_dynamics(biped, gait, side, s_flat)
+    rot, fw2, f02 = _rotation_phase_samples(biped, gait, side, s_rot)
+    w = np.empty(samples)
+    for k, (A, I, st0) in enumerate(phases):
+        mask = in_flat if k == 0 else ~in_flat
+        uu = u[mask] / s_r if k == 0 else (u[mask] - s_r) / (1.0 - s_r)
+        w[mask] = np.exp(grid.interpolate(A, uu)) * (st0 + grid.interpolate(I, uu))
+    wf, wr = w[in_flat], w[~in_flat]
+    wrench = flat.wrench(wf)
+    R = np.vstack([wrench[:, :2], fw2[:, :2] * wr[:, None] + f02[:, :2]])
+    tau = np.vstack([flat.torques(wf), fw2[:, 2:] * wr[:, None] + f02[:, 2:]])
+    th = np.r_[np.zeros(len(s_flat)), rotation.pitch(s_rot)[0]]
+    q = gait.path_grid(u)[0]
+    poses = np.array([biped.sole_pose(other_side(side), biped.toe_configuration(side, float(t), qi))
+                      for t, qi in zip(th, q, strict=True)])
+    heel, toe = poses[:, 1] - np.sin(poses[:, 2]) * d.heel_x, poses[:, 1] - np.sin(poses[:, 2]) * d.toe_x
+    inner = (u >= analysis.CLEARANCE_INTERIOR[0]) & (u <= analysis.CLEARANCE_INTERIOR[1])
+    lo, hi, effort_max = analysis.joint_limits(biped, side)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        friction = np.abs(R[:, 0]) / R[:, 1]
+        zmp_err = float(np.max(np.abs(-wrench[:, 2] / wrench[:, 1] - flat.zmp)))
+    den = np.r_[flat_nodes.denominator, rot_nodes.denominator]
+    den_sign = float(np.min(den * np.sign(den[0])) / np.max(np.abs(den)))
+    imp = _rotation_impact(biped, gait, side, rmap)
+    q0, dq0, _ = gait.path(0.0)
+    q1 = gait.path(1.0)[0]
+    post = rmap.post_impact
+    residual = float(np.linalg.norm(post - rmap.delta * dq0) / np.linalg.norm(post))
+    sdm = math.sqrt(rmap.w_star) if rmap.w_star > 0 else math.nan
+    land = poses[-1]
+    th_rot = rotation.pitch(s_rot[s_rot > s_r])[0]
+    conds = (
+        _holds("position_periodic", float(np.max(np.abs(q0 - swap_roles(q1)))), "<=",
+               analysis.POSITION_PERIODICITY_TOL),
+        _holds("impact_compatible", residual, "<=", analysis.IMPACT_RESIDUAL_TOL),
+        _holds("impact_factor_positive", rmap.delta, ">", 0.0),
+        _holds("denominator_keeps_sign", den_sign, ">", 0.0),
+        _holds("fixed_point_positive", rmap.w_star, ">", 0.0),
+        _holds("w_positive_along_step", float(np.min(w)), ">", 0.0),
+        _holds("eigenvalue_in_unit_interval", rmap.eigenvalue, "<", 1.0),
+        _holds("eigenvalue_nonnegative", rmap.eigenvalue, ">=", 0.0),
+        _holds("heel_up_in_rotation", float(np.min(th_rot)) if th_rot.size else math.nan, ">", 0.0),
+        _holds("landing_height", abs(land[1]), "<=", analysis.LANDING_TOL),
+        _holds("landing_pitch", abs(land[2]), "<=", analysis.LANDING_TOL),
+        _holds("normal_force_positive", float(np.min(R[:, 1])), ">", 0.0),
+        _holds("toe_reaction_positive", float(np.min(R[~in_flat, 1])) if (~in_flat).any() else math.nan, ">", 0.0),
+        _holds("friction", float(np.max(friction)), "<=", mu),
+        _holds("zmp_start_on_sole", gait.zmp_start, ">=", d.heel_x),
+        _holds("zmp_tracks_path", zmp_err, "<=", 1e-9),
+        _holds("swing_heel_clearance", float(np.min(heel[inner])), ">", 0.0),
+        _holds("swing_toe_clearance", float(np.min(toe[inner])), ">", 0.0),
+        _holds("swing_foot_above_ground", float(np.min(np.minimum(heel, toe))), ">=", -analysis.LANDING_TOL),
+        _holds("joint_limits", float(np.min(np.minimum(q - lo, hi - q))), ">=", 0.0),
+        _holds("torque_limits", float(np.min(effort_max - np.abs(tau))), ">=", 0.0),
+        _holds("impact_normal_positive", float(imp.impulse[1]), ">", 0.0),
+        _holds("impact_friction", abs(float(imp.impulse[0])) / float(imp.impulse[1]), "<=", mu),
+        _holds("impact_cop_behind_toe", imp.impulse_cop, "<=", d.toe_x),
+        _holds("impact_cop_ahead_of_heel", imp.impulse_cop, ">=", d.heel_x),
+        _holds("old_stance_toe_lifts_off", imp.toe_rise, ">", 0.0),
+        _holds("old_stance_heel_lifts_off", imp.heel_rise, ">", 0.0),
+    )
+    length = float(land[0])
+    return RotationAnalysis(
+        Phi=rmap.Phi1 * rmap.Phi2, Psi=rmap.Psi, delta=rmap.delta, eigenvalue=rmap.eigenvalue, w_star=rmap.w_star,
+        sdot_before_impact=sdm, sdot_after_impact=rmap.delta * sdm, step_duration=duration, step_length=length,
+        speed=length / duration, cost=effort_sum / length, min_normal_force=float(np.min(R[:, 1])),
+        max_friction_ratio=float(np.max(friction)), max_torque=float(np.max(np.abs(tau))),
+        min_heel_clearance=float(np.min(heel[inner])), min_toe_clearance=float(np.min(toe[inner])),
+        slowest_start=max(slow, 0.0), impact=imp, conditions=conds,
+        samples={"s": u, "w": w, "R_x": R[:, 0], "R_z": R[:, 1], "torques": tau, "foot_pitch": th,
+                 "heel_clearance": heel, "toe_clearance": toe})
+
+
+@dataclass(frozen=True)
+class _TwoPhaseMap:
+    """Φ₁ Φ₂, I₁, I₂, δ, λ, Ψ and w* of a rotation gait (`_two_phase_map`), and the joint velocity after
+    the impact per unit ṡ⁻ (new roles)."""
+
+    Phi1: float
+    Phi2: float
+    delta: float
+    eigenvalue: float
+    Psi: float
+    w_star: float
+    post_impact: np.ndarray
+
+
+def _two_phase_map(biped: Biped, gait: Gait, side: str, grid: analysis.SpectralGrid,
+                   flat: analysis.PathDynamics, rot: _PivotRows) -> _TwoPhaseMap:
+    """The return map w⁻ ↦ λ w⁻ + Ψ of a rotation gait from both phases' α, β at their nodes
+    (s_r times the grid, then s_r + (1 - s_r) times it): w(1) = Φ₂ (Φ₁ (w(0) + I₁) + I₂), λ = δ² Φ₁ Φ₂,
+    with δ from eq. 32 on the joint velocities after Pinocchio's `impulseDynamics` on the toe."""
+    s_r = gait.foot_rotation.start
+    ends = []
+    for alpha, beta, length in ((flat.alpha, flat.beta, s_r), (rot.alpha, rot.beta, 1.0 - s_r)):
+        A = length * (grid.cumulative @ (2.0 * alpha))
+        ends.append((math.exp(A[-1]), float(length * (grid.cumulative @ (2.0 * beta * np.exp(-A)))[-1])))
+    (Phi1, I1), (Phi2, I2) = ends
+    post = _toe_impact_velocity(biped, gait, side, 1.0)[2]
+    dq0 = gait.path(0.0)[1]
+    delta = float(dq0 @ post / (dq0 @ dq0))
+    lam = delta ** 2 * Phi1 * Phi2
+    Psi = Phi2 * (Phi1 * I1 + I2)
+    return _TwoPhaseMap(Phi1=Phi1, Phi2=Phi2, delta=delta, eigenvalue=lam, Psi=Psi,
+                        w_star=Psi / (1.0 - lam) if lam < 1.0 else math.nan, post_impact=post)
+
+
+def _toe_impact_velocity(biped: Biped, gait: Gait, side: str, sdot: float):
+    """Pinocchio's `impulseDynamics` at the landing of a rotation gait: the floating model with the
+    stance foot on its toe at θ_d(1), q̇_f⁻ = T₇ (θ_d'(1), q_d'(1)) ṡ⁻, the landing sole's three
+    velocities to zero. Returns (q_f, q̇_f⁻, joint velocity after the impact in the new roles, q̇_f⁺, the
+    impulse (Λ_x, Λ_z, Λ_My))."""
+    import pinocchio as pin  # only here: the check's independent impact
+
+    q1, dq1, _ = gait.path(1.0)
+    th1, dth1, _ = (float(v) for v in gait.foot_rotation.pitch(1.0))
+    q_f = biped.toe_configuration(side, th1, q1)
+    v_minus = biped.toe_velocity_map(side, q_f) @ np.r_[dth1, dq1] * sdot
+    other = other_side(side)
+    J2 = biped.sole_jacobian(other, q_f)
+    v_plus = np.array(pin.impulseDynamics(biped.model, biped.data, q_f, v_minus, J2, 0.0, 0.0))
+    impulse = np.array(biped.data.impulse_c)[:3].copy()
+    return q_f, v_minus, v_plus[biped.joint_indices(other)], v_plus, impulse
+
+
+def _rotation_impact(biped: Biped, gait: Gait, side: str, rmap: _TwoPhaseMap) -> RotationImpact:
+    """The impact on the orbit by Pinocchio's `impulseDynamics`: the floating model with the stance foot
+    on its toe at θ_d(1), q̇_f⁻ = T₇ (θ_d'(1), q_d'(1)) ṡ⁻*, the landing sole's three velocities to zero."""
+    import pinocchio as pin  # only here: the kinetic energy
+
+    q_f, v_minus, _, v_plus, impulse = _toe_impact_velocity(biped, gait, side, math.sqrt(max(rmap.w_star, 0.0)))
+    M = pin.crba(biped.model, biped.data, q_f)
+    M = np.triu(M) + np.triu(M, 1).T
+    pts = biped.foot_points(biped.sole_pose(side, q_f), biped.sole_velocity(side, q_f, v_plus))
+    e_minus, e_plus = 0.5 * v_minus @ M @ v_minus, 0.5 * v_plus @ M @ v_plus
+    return RotationImpact(impulse=impulse, impulse_cop=float(-impulse[2] / impulse[1]),
+                          toe_rise=float(pts.toe_velocity[1]), heel_rise=float(pts.heel_velocity[1]),
+                          energy_loss=float(1.0 - e_plus / e_minus))
+
+
+# -- foot rotation: the search and its check -------------------------------------------------------
+def rotation_start_points(biped: Biped, param: RotationParametrisation, settings: DesignSettings,
+                          count: int | None = None, seed: int | None = None) -> list[np.ndarray]:
+    """The starts of a rotation design: the flat designer's (`start_points`, the same draws for the same
+    seed and index) with the rotation ROTATION_GUESS (s_r, θ_d(1) at least the requested minimum,
+    θ_d'(1)), which `run_start` screens with `_rotation_start`."""
+    st = settings
+    flat = Parametrisation.create(param.degree, param.step_length)
+    kx = param.kappa_index
+    b = np.array(_rotation_bounds(biped, param, st))
+    s_r, th1, rate1 = ROTATION_GUESS
+    rotation = [st.rotation_start if st.rotation_start is not None else s_r, max(th1, st.rotation_pitch_min), rate1]
+    out = []
+    for x in start_points(biped, flat, st, count, seed):
+        xr = np.concatenate([x[:kx + 2], rotation, x[kx + 3:]])
+        out.append(np.clip(xr, b[:, 0], b[:, 1]))
+    return out
+
+
+def _rotation_start(prob: "_RotationProblem", x: np.ndarray) -> np.ndarray:
+    """x with the l_d(0) and s_r of its joint path that violate the constraints least (then cost least):
+    START_ZMP_STARTS start points over the sole (a fixed one kept) times START_ROTATION_STARTS (a fixed
+    s_r kept), as `_start_zmp` for a flat-foot start."""
+    st = prob.st
+    lo, hi = _zmp_range(prob.biped, st)
+    kx, ri = prob.param.kappa_index, prob.param.rotation_index
+    starts = [st.zmp_start] if st.zmp_start is not None else list(np.linspace(lo, hi, START_ZMP_STARTS))
+    starts = [z for z in starts if prob.biped.description.toe_x - z >= st.zmp_travel_min - 1e-12] or starts
+    s_rs = [st.rotation_start] if st.rotation_start is not None else list(START_ROTATION_STARTS)
+    ranked = []
+    with np.errstate(all="ignore"):
+        for z0 in starts:
+            for s_r in s_rs:
+                xx = np.array(x, copy=True)
+                xx[kx + 1], xx[ri] = z0 / ZMP_UNIT_M, s_r
+                xx = prob.extend(xx)
+                _, ev = prob.evaluate(xx, jacobian=False)
+                prob.evaluations -= 1
+                viol = 0.0
+                for n, m in ev.margins.items():
+                    if n in _BY_CONSTRUCTION:
+                        continue
+                    v = m.value / _FAMILIES[n].scale
+                    short = float(np.max(np.abs(v))) if _FAMILIES[n].equality else float(-np.min(np.append(v, 0.0)))
+                    viol = max(viol, short)
+                cost = float(ev.orbits[0].cost.value)
+                ranked.append(((viol if math.isfinite(viol) else math.inf, cost if math.isfinite(cost) else math.inf,
+                                len(ranked)), xx))
+    return min(ranked, key=lambda r: r[0])[1]
+
+
+def _analyse_rotation_checked(biped: Biped, gait: Gait, st: DesignSettings, message: str) -> RotationAnalysis:
+    try:
+        return analyse_rotation(biped, gait, st.side, mu=st.mu, samples=st.fine_samples)
+    except (FloatingPointError, ValueError, OverflowError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
+        raise DesignFailure(f"the optimiser's rotation gait cannot be analysed ({exc}); optimiser said: {message}",
+                            optimizer_message=message, cause=str(exc)) from None
+
+
+def _rotation_fine_check(biped: Biped, prob: "_RotationProblem", x: np.ndarray, message: str) -> _Checked:
+    """The rotation gait of x, its check by the analysis' routes (`analyse_rotation`) on the fine grid,
+    and every constraint family's margins on the optimiser's grid and on a fine one (the designer's
+    route on analysis.DEFAULT_NODES nodes per phase with the samples between them and each orbit
+    constraint at its least point, and `fine_samples` kinematic samples)."""
+    st = prob.st
+    gait, _ = prob.param.gait(biped, x, st.side, description=st.description, chain=prob.chain)
+    fine = _analyse_rotation_checked(biped, gait, st, message)
+    fine_prob = _RotationProblem(biped, prob.param, st, prob.den_sign, max(analysis.DEFAULT_NODES, prob.nodes),
+                                 max(st.fine_samples, prob.kinematic_samples), between_samples=True)
+    with np.errstate(all="ignore"):
+        _, coarse = prob.evaluate(x, jacobian=False)
+        _, dense = fine_prob.evaluate(x, jacobian=False)
+    prob.evaluations -= 1
+    out = []
+    for name, values in coarse.margins.items():
+        fam = _FAMILIES[name]
+        cv, fv = values.value, dense.margins[name].value
+        if fam.equality:
+            cm, fm, active = float(np.max(np.abs(cv))), float(np.max(np.abs(fv))), True
+        else:
+            cm, fm = float(np.min(cv)), float(np.min(fv))
+            active = cm <= ACTIVE_TOL * fam.scale
+        out.append(ConstraintReport(name=name, unit=fam.unit, coarse_margin=cm, fine_margin=fm, active=active,
+                                    equality=fam.equality, tolerance=FEASIBILITY_TOL * fam.scale))
+    return _Checked(gait=gait, fine=fine, others=(), report=tuple(out))
 
 
 # -- timing ----------------------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """`zmp-design`: design a gait (minimal torque effort, widest basin or widest speed range) and write it.
 
     zmp-design --step-length M | --speed MPS [--objective torque|basin|speed-range] [--torque-budget J]
+               [--foot-rotation [--rotation-start S] [--rotation-pitch-min RAD]]
                [--seed N] [--starts N] [--workers N] [--out FILE] [--json REPORT] [--urdf FILE] [--quiet]
     zmp-design --sweep 0.3 0.4 0.5 [--out-dir DIR] [--json REPORT]
 
@@ -35,6 +36,8 @@ OPTION_OF_SETTING = {
     "eigenvalue_max": "--eigenvalue-max", "zmp_travel_min": "--zmp-travel", "zmp_start": "--zmp-start",
     "zmp_end": "--zmp-end", "max_iterations": "--max-iter", "objective": "--objective",
     "torque_budget": "--torque-budget", "seed": "--seed", "starts": "--starts", "workers": "--workers",
+    "foot_rotation": "--foot-rotation", "rotation_start": "--rotation-start",
+    "rotation_pitch_min": "--rotation-pitch-min",
 }
 
 
@@ -73,6 +76,16 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "the ZMP path (default torque)")
     p.add_argument("--torque-budget", type=float, default=None, metavar="J",
                    help="the gait's (1/L) int tau^T tau dt at most this [N^2 m^2 s/m] (default: no budget)")
+    p.add_argument("--foot-rotation", action="store_true",
+                   help="design a gait whose stance heel rises about the toe from s_r on (gait format version 2): "
+                        "s_r and the foot's pitch theta_d(s) are optimised with the joint path, the ZMP runs to the "
+                        "toe at s_r (torque objective only)")
+    lo, hi = design.ROTATION_START_BOUNDS
+    p.add_argument("--rotation-start", type=float, default=None, metavar="S",
+                   help=f"with --foot-rotation: fix s_r, in [{lo}, {hi}] (default: optimised)")
+    p.add_argument("--rotation-pitch-min", type=float, default=0.0, metavar="RAD",
+                   help="with --foot-rotation: the stance foot's pitch at the landing theta_d(1) at least this [rad] "
+                        f"(default 0; below {design.ROTATION_PITCH_BOUNDS_RAD[1]})")
     p.add_argument("--degree", type=int, default=4, metavar="N",
                    help=f"polynomial degree of q_d, 3 to {design.DEGREE_MAX} (default 4)")
     p.add_argument("--seed", type=int, default=design.SEED, metavar="N",
@@ -117,15 +130,18 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
 
 def _settings(args: argparse.Namespace, step_length: float | None, speed: float | None) -> design.DesignSettings:
     goal = f"step length {step_length} m" if step_length is not None else f"speed {speed} m/s"
+    rotation = ", with foot rotation" if args.foot_rotation else ""
     description = args.description or (f"designed by scripts.design_gait for {goal}, degree {args.degree}, "
-                                       f"objective {args.objective}, seed {args.seed}")
+                                       f"objective {args.objective}, seed {args.seed}{rotation}")
     workers = args.workers if args.workers is not None else design.available_workers()
     return design.DesignSettings(step_length=step_length, speed=speed, degree=args.degree, description=description,
                                  objective=args.objective, torque_budget=args.torque_budget, mu=args.mu,
                                  clearance=args.clearance, torque_limit=args.torque_limit,
                                  landing_speed_max=args.landing_speed, eigenvalue_max=args.eigenvalue_max,
                                  zmp_travel_min=args.zmp_travel, zmp_start=args.zmp_start, zmp_end=args.zmp_end,
-                                 max_iterations=args.max_iter, seed=args.seed, starts=args.starts, workers=workers)
+                                 max_iterations=args.max_iter, seed=args.seed, starts=args.starts, workers=workers,
+                                 foot_rotation=args.foot_rotation, rotation_start=args.rotation_start,
+                                 rotation_pitch_min=args.rotation_pitch_min)
 
 
 def _progress(quiet: bool) -> Callable[[design.DesignProgress], None] | None:
