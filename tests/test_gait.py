@@ -265,12 +265,11 @@ def test_a_bad_rotation_is_named_by_its_key(tmp_path, mutate, key, words):
     assert error.key == key and words in str(error) and str(tmp_path) in str(error)
 
 
-def test_tools_that_take_flat_feet_only_refuse_a_rotation_gait_naming_it(tmp_path):
-    from zmp_pathfollow import Biped, Controller
-    from zmp_pathfollow.analysis import analyse
+def test_the_time_tracking_baseline_refuses_a_rotation_gait_naming_it(tmp_path):
+    """The baseline's clock is the flat-foot orbit's: a rotation gait is refused with its key."""
+    from zmp_pathfollow import Biped
+    from zmp_pathfollow.controller import TimeTracking
     from zmp_pathfollow.simulate import Run
     gait = load_gait(_write(tmp_path, _rotation()))
-    for build, what in ((lambda: Run.create(Biped(), Controller(Biped(), gait)), "the simulator"),
-                        (lambda: analyse(Biped(), gait), "the flat-foot analysis after s_r")):
-        with pytest.raises(GaitError, match=f"foot-rotation phase from s = 0.8, which {what} does not take"):
-            build()
+    with pytest.raises(GaitError, match="foot-rotation phase from s = 0.8, which the time-tracking baseline does not"):
+        Run.create(Biped(), TimeTracking(Biped(), gait, 1.0))

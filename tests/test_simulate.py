@@ -2,6 +2,8 @@
 sampled-data mode, plant/controller separation, every failure reason, the return map step by step."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from helpers_gait import ik_gait
@@ -11,7 +13,7 @@ from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.controller import Controller
 from zmp_pathfollow.description import DEFAULT_URDF, RobotDescription
 from zmp_pathfollow.errors import ControlError, OptionError
-from zmp_pathfollow.gait import DEFAULT_GAIT, Gait, load_gait
+from zmp_pathfollow.gait import DEFAULT_GAIT, FootRotation, Gait, load_gait
 from zmp_pathfollow.model import Biped
 from zmp_pathfollow.simulate import (
     FAILURE_REASONS,
@@ -279,6 +281,14 @@ def test_each_failure_reason_is_produced_by_a_constructed_case(tmp_path, plant, 
     still = Controller(Biped(), Gait(coefficients=np.column_stack((np.zeros(6), q)), zmp_start=0.0, zmp_end=0.0))
     f = _failure(simulate(plant, still, InitialState("left", q, np.zeros(6), 0.0, 1.0), steps=1), "control_singular")
     assert "denominator" in f.message
+    seen.add(f.reason)
+
+    # a rotation phase whose θ_d turns the heel down (-0.4 σ²): the heel goes into the floor
+    down = dataclasses.replace(load_gait(DEFAULT_GAIT), foot_rotation=FootRotation(0.8, (-0.4,)),
+                               zmp_end=plant.description.toe_x)
+    f = _failure(simulate(plant, Controller(Biped(), down), initial_state_on_path(down, sdot=1.5), steps=1),
+                 "heel_strike")
+    assert "stance heel 1.05 mm below the ground" in f.message
     seen.add(f.reason)
 
     assert seen == set(FAILURE_REASONS)

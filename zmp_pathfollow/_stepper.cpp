@@ -172,13 +172,14 @@ struct Law {
   Eigen::MatrixXd stack;  // 18 x (d+1), highest power first: rows y_d, y_d', y_d''
   double zmp_start, zmp_slope, nu, epsilon, singular_tol;
   bool clock;
+  double zmp_s_max;  // l_d stops at s = zmp_s_max (a rotation gait's s_r: the toe), +inf otherwise
   double last_den = 0.0, last_scale = 0.0, last_s = 0.0;  // of the last evaluation
   Eigen::VectorXd q9, v9;
 
   Law(const Model & m, const Eigen::MatrixXd & stack_, double zmp_start_, double zmp_slope_, double nu_,
-      double epsilon_, double singular_tol_, bool clock_)
+      double epsilon_, double singular_tol_, bool clock_, double zmp_s_max_)
       : model(m), data(m), stack(stack_), zmp_start(zmp_start_), zmp_slope(zmp_slope_), nu(nu_),
-        epsilon(epsilon_), singular_tol(singular_tol_), clock(clock_), q9(Eigen::VectorXd::Zero(9)),
+        epsilon(epsilon_), singular_tol(singular_tol_), clock(clock_), zmp_s_max(zmp_s_max_), q9(Eigen::VectorXd::Zero(9)),
         v9(Eigen::VectorXd::Zero(9)) {
     if (model.nq != 9 || model.nv != 9) throw ModelError("the controller model must have nq = nv = 9");
     if (stack.rows() != 18 || stack.cols() < 1) throw ModelError("the path stack must be 18 x (degree + 1)");
@@ -215,7 +216,7 @@ struct Law {
     last_s = s;
     double p[18];
     path_rows(stack, s, p);
-    const double l_d = zmp_start + zmp_slope * s;
+    const double l_d = zmp_start + zmp_slope * std::min(s, zmp_s_max);
     double sddot = 0.0;
     if (clock) {
       double dy_path[NJ], ff[NJ];
@@ -696,6 +697,252 @@ class Stepper {
   }
 };
 
+// The plant of one stance side in the rotation phase: the floating model rooted at the stance toe
+// edge (`model.ToeModel`), whose root translation is held at the toe and whose root pitch is the foot's.
+struct ToePlant {
+  Model floating;
+  Data fdata, jdata;
+  pin::FrameIndex sole, torso;
+  Eigen::VectorXd q9, v9;
+  Eigen::Matrix<double, 6, Eigen::Dynamic> J;
+  Eigen::Matrix<double, 9, 1> g;  // J_t^T F on the toe model: root rows (x, z, pitch), then y's
+
+  ToePlant(const Model & f, int sole_, int torso_)
+      : floating(f), fdata(f), jdata(f), sole(static_cast<pin::FrameIndex>(sole_)),
+        torso(static_cast<pin::FrameIndex>(torso_)), q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)),
+        J(6, 9), g(Eigen::Matrix<double, 9, 1>::Zero()) {
+    if (floating.nv != 9) throw ModelError("the toe model must have nv = 9");
+    if (sole >= floating.frames.size() || torso >= floating.frames.size())
+      throw ModelError("swing sole or torso frame index out of range");
+  }
+
+  // q9 = (0, 0, theta, y), v9 = (0, 0, thetadot, ydot) from the native state.
+  void load(const double * x) {
+    for (int i = 0; i < 7; ++i) {
+      q9[2 + i] = x[2 + i];
+      v9[2 + i] = x[11 + i];
+    }
+  }
+
+  const Eigen::Matrix<double, 9, 1> & torso_force(const double * x, const double * force) {
+    load(x);
+    zmp_stepper::frame_jacobian(floating, jdata, q9, torso, J);
+    g = J.row(0).transpose() * force[0] + J.row(2).transpose() * force[1];
+    return g;
+  }
+};
+
+// The rotation phase's closed loop (`simulate.NativeRotationIntegrator`): the laws of `RotationLaw` on
+// the plant's toe models, in the native layout with the foot's pitch theta at x[2] and its rate at x[11].
+// The plant's dynamics are M_f[2:, 2:] Qddot + h_f[2:] = (0, tau_y) + g[2:] (Cholesky), the toe
+// reaction (R_x, R_z) = M_f[:2, 2:] Qddot + h_f[:2] - g[:2], reported as a wrench at the flat stance
+// sole's origin with M_y = -toe_x R_z (the ZMP at the toe); the swing sole relative to that origin.
+class RotationStepper {
+ public:
+  RotationStepper(std::shared_ptr<RotationLaw> left, std::shared_ptr<RotationLaw> right, const Model & left_floating,
+                  int left_sole, int left_torso, const Model & right_floating, int right_sole, int right_torso,
+                  bool shared, double toe_x)
+      : laws_{std::move(left), std::move(right)},
+        plants_{ToePlant(left_floating, left_sole, left_torso), ToePlant(right_floating, right_sole, right_torso)},
+        shared_(shared), toe_x_(toe_x) {
+    for (auto & limit : limits_) limit.setConstant(std::numeric_limits<double>::infinity());
+  }
+
+  void set_torque_limit(int side, const Arr & limit) {
+    if (limit.ndim() != 1 || limit.shape(0) != NJ) throw std::invalid_argument("a torque limit has 6 values");
+    for (int i = 0; i < NJ; ++i) {
+      if (!(limit.data()[i] > 0.0)) throw std::invalid_argument("a torque limit must be positive");
+      limits_[check_side(side)][i] = limit.data()[i];
+    }
+  }
+
+  py::object advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
+                     double hold_sddot) {
+    const State x = load(x_in);
+    Sample sample;
+    State k1;
+    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
+    Arr out(NX);
+    const bool finite = rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot,
+                            out.mutable_data());
+    return step_result(sample, out, finite);
+  }
+
+  py::object sample(int side, const Arr & x_in, int mode, const std::optional<Arr> & hold_tau, double hold_sddot) {
+    const State x = load(x_in);
+    Sample s;
+    State k1;
+    grid_sample(side, x, mode, hold_tau, hold_sddot, s, k1);
+    return sample_result(s);
+  }
+
+  py::tuple swing_pose_at(int side, const Arr & x_in) {
+    double pose[3];
+    plant_swing_pose(side, load(x_in), pose);
+    return py::make_tuple(pose[0], pose[1], pose[2]);
+  }
+
+  double swing_height(int side, const Arr & x_in) {
+    double pose[3];
+    plant_swing_pose(side, load(x_in), pose);
+    return pose[1];
+  }
+
+  void set_force(double fx, double fz) {
+    if (!std::isfinite(fx) || !std::isfinite(fz)) throw std::invalid_argument("a force must be finite");
+    force_[0] = fx;
+    force_[1] = fz;
+    forced_ = fx != 0.0 || fz != 0.0;
+  }
+
+  py::tuple force() const { return py::make_tuple(force_[0], force_[1]); }
+
+  Eigen::VectorXd generalized_force(int side, const Arr & x_in) {
+    const State x = load(x_in);
+    return plants_[check_side(side)].torso_force(x.data(), force_);
+  }
+
+  bool shared() const { return shared_; }
+
+ private:
+  using Mat7 = Eigen::Matrix<double, 7, 7>;
+  using Vec7 = Eigen::Matrix<double, 7, 1>;
+  std::array<std::shared_ptr<RotationLaw>, 2> laws_;
+  std::array<ToePlant, 2> plants_;
+  bool shared_;
+  double toe_x_;
+  std::array<Vec6, 2> limits_;
+  double force_[2] = {0.0, 0.0};
+  bool forced_ = false;
+
+  static int check_side(int side) {
+    if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
+    return side;
+  }
+
+  static State load(const Arr & x_in) {
+    if (x_in.ndim() != 1 || x_in.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
+    State x;
+    std::copy(x_in.data(), x_in.data() + NX, x.begin());
+    return x;
+  }
+
+  bool clip(int side, Vec6 & tau) const {
+    const Vec6 & lim = limits_[side];
+    const Vec6 clipped = tau.cwiseMin(lim).cwiseMax(-lim);
+    const bool saturated = (clipped.array() != tau.array()).any();
+    tau = clipped;
+    return saturated;
+  }
+
+  void plant_swing_pose(int side, const State & x, double * pose) {
+    ToePlant & p = plants_[check_side(side)];
+    p.load(x.data());
+    zmp_stepper::forward_kinematics(p.floating, p.fdata, p.q9);
+    swing_pose(p.floating, p.fdata, p.sole, pose);
+    pose[0] += toe_x_;
+  }
+
+  // Qddot (and the toe reaction into `reaction` if given) from M_f (upper triangle) and h_f at a state:
+  // M_f[2:, 2:] Qddot = (0, tau + g_y) + g_theta - h_f[2:].
+  void solve(const Eigen::MatrixXd & Mf, const Eigen::VectorXd & hf, const Vec6 & tau, const double * g,
+             Vec7 & ddQ, double * reaction) const {
+    const Mat7 M7 = Mf.bottomRightCorner<7, 7>().selfadjointView<Eigen::Upper>();
+    Vec7 rhs;
+    rhs[0] = -hf[2];
+    for (int i = 0; i < NJ; ++i) rhs[1 + i] = tau[i] - hf[3 + i];
+    if (g != nullptr)
+      for (int i = 0; i < 7; ++i) rhs[i] += g[2 + i];
+    ddQ = Eigen::LLT<Mat7>(M7).solve(rhs);
+    if (reaction != nullptr) {
+      for (int r = 0; r < 2; ++r) reaction[r] = Mf.block<1, 7>(r, 2).dot(ddQ) + hf[r] - (g != nullptr ? g[r] : 0.0);
+      reaction[2] = -toe_x_ * reaction[1];
+    }
+  }
+
+  static void fill(const State & x, const Vec7 & ddQ, double sddot, State & k) {
+    k.fill(0.0);
+    for (int j = 0; j < 7; ++j) {
+      k[2 + j] = x[11 + j];
+      k[11 + j] = ddQ[j];
+    }
+    k[S_IDX] = x[DS_IDX];
+    k[DS_IDX] = sddot;
+  }
+
+  // The plant's terms at x: the law's when it was just evaluated there and the models are the same,
+  // the plant's own crba and nonLinearEffects otherwise.
+  std::pair<const Eigen::MatrixXd *, const Eigen::VectorXd *> terms(int side, const State & x, bool control) {
+    if (control && shared_) {
+      const RotationLaw & law = *laws_[side];
+      return {&law.data.M, &law.data.nle};
+    }
+    ToePlant & p = plants_[side];
+    p.load(x.data());
+    zmp_stepper::crba(p.floating, p.fdata, p.q9);
+    zmp_stepper::nonlinear_effects(p.floating, p.fdata, p.q9, p.v9);
+    return {&p.fdata.M, &p.fdata.nle};
+  }
+
+  void derivative(int side, const State & x, bool control, Vec6 & tau, double & sddot, State & k) {
+    if (control) {
+      sddot = laws_[side]->command(x.data(), tau.data());
+      clip(side, tau);
+    }
+    const double * g = forced_ ? plants_[side].torso_force(x.data(), force_).data() : nullptr;
+    const auto [Mf, hf] = terms(side, x, control);
+    Vec7 ddQ;
+    solve(*Mf, *hf, tau, g, ddQ, nullptr);
+    fill(x, ddQ, sddot, k);
+  }
+
+  void grid_sample(int side, const State & x, int mode, const std::optional<Arr> & hold_tau, double hold_sddot,
+                   Sample & out, State & k1) {
+    if (mode != CONTINUOUS && mode != HOLD && mode != CONTROL_AND_HOLD)
+      throw std::invalid_argument("mode must be 0 (continuous), 1 (hold) or 2 (control and hold)");
+    check_side(side);
+    const bool control = mode != HOLD;
+    if (control) {
+      out.sddot = laws_[side]->command(x.data(), out.tau.data());
+    } else {
+      if (!hold_tau || hold_tau->ndim() != 1 || hold_tau->shape(0) != NJ)
+        throw std::invalid_argument("a held command needs tau with 6 values");
+      out.tau = Eigen::Map<const Vec6>(hold_tau->data());
+      out.sddot = hold_sddot;
+    }
+    out.saturated = clip(side, out.tau);
+    const double * g = forced_ ? plants_[side].torso_force(x.data(), force_).data() : nullptr;
+    const auto [Mf, hf] = terms(side, x, control);
+    Vec7 ddQ;
+    solve(*Mf, *hf, out.tau, g, ddQ, out.wrench);
+    fill(x, ddQ, out.sddot, k1);
+    plant_swing_pose(side, x, out.pose);
+  }
+
+  bool rk4(int side, const State & x, double h, const State & k1, int mode, const Vec6 & tau_hold,
+           double sddot_hold, double * out) {
+    const bool control = mode == CONTINUOUS;
+    State xs, k2, k3, k4;
+    Vec6 tau = tau_hold;
+    double sddot = sddot_hold;
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k1[i];
+    derivative(side, xs, control, tau, sddot, k2);
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k2[i];
+    if (!control) tau = tau_hold;
+    derivative(side, xs, control, tau, sddot, k3);
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + h * k3[i];
+    if (!control) tau = tau_hold;
+    derivative(side, xs, control, tau, sddot, k4);
+    bool finite = true;
+    const double c = h / 6.0;
+    for (int i = 0; i < NX; ++i) {
+      out[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+      if (!std::isfinite(out[i])) finite = false;
+    }
+    return finite;
+  }
+};
+
 // (tau_y, sddot) of a law at the native state x, for Python.
 template <typename L>
 py::tuple law_command(L & law, const Arr & x) {
@@ -745,9 +992,10 @@ PYBIND11_MODULE(_stepper, m) {
           });
 
   py::class_<Law, std::shared_ptr<Law>>(m, "Law", "Eqs. 17-29 for one stance side (`controller.NativeLaw`).")
-      .def(py::init<const Model &, const Eigen::MatrixXd &, double, double, double, double, double, bool>(),
+      .def(py::init<const Model &, const Eigen::MatrixXd &, double, double, double, double, double, bool, double>(),
            py::arg("model"), py::arg("stack"), py::arg("zmp_start"), py::arg("zmp_slope"), py::arg("nu"),
-           py::arg("epsilon"), py::arg("singular_tol"), py::arg("clock") = false)
+           py::arg("epsilon"), py::arg("singular_tol"), py::arg("clock") = false,
+           py::arg("zmp_s_max") = std::numeric_limits<double>::infinity())
       .def("command", &law_command<Law>, py::arg("x"),
            "(tau_y, sddot) at the native state x; raises Singular when eq. 28 is singular.")
       .def_readonly("last_den", &Law::last_den)
@@ -793,4 +1041,23 @@ PYBIND11_MODULE(_stepper, m) {
       .def("generalized_force", &Stepper::generalized_force, py::arg("side"), py::arg("x"))
       .def_property_readonly("shared", &Stepper::shared, "Whether the plant takes the controller's terms.")
       .def("time_calls", &Stepper::time_calls, py::arg("side"), py::arg("x"), py::arg("n") = 20000);
+
+  py::class_<RotationStepper>(m, "RotationStepper",
+                              "Grid samples and RK4 steps of the rotation phase's closed loop, both stance sides.")
+      .def(py::init<std::shared_ptr<RotationLaw>, std::shared_ptr<RotationLaw>, const Model &, int, int,
+                    const Model &, int, int, bool, double>(),
+           py::arg("left").none(false), py::arg("right").none(false), py::arg("left_floating"), py::arg("left_sole"),
+           py::arg("left_torso"), py::arg("right_floating"), py::arg("right_sole"), py::arg("right_torso"),
+           py::arg("shared"), py::arg("toe_x"))
+      .def("advance", &RotationStepper::advance, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
+           py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
+      .def("sample", &RotationStepper::sample, py::arg("side"), py::arg("x"), py::arg("mode"),
+           py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
+      .def("swing_height", &RotationStepper::swing_height, py::arg("side"), py::arg("x"))
+      .def("swing_pose", &RotationStepper::swing_pose_at, py::arg("side"), py::arg("x"))
+      .def("set_torque_limit", &RotationStepper::set_torque_limit, py::arg("side"), py::arg("limit"))
+      .def("set_force", &RotationStepper::set_force, py::arg("fx"), py::arg("fz"))
+      .def_property_readonly("force", &RotationStepper::force, "The force (F_x, F_z) [N] on the torso CoM now set.")
+      .def("generalized_force", &RotationStepper::generalized_force, py::arg("side"), py::arg("x"))
+      .def_property_readonly("shared", &RotationStepper::shared, "Whether the plant takes the controller's terms.");
 }

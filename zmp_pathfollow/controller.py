@@ -101,6 +101,7 @@ class Controller:
         self.gait = gait
         self.params = params or ControllerParams()
         self._native: dict[str, NativeLaw] = {}
+        self._native_rotation: dict[str, NativeRotationLaw] = {}
 
     def native(self, side: str) -> "NativeLaw":
         """The same law in the native coordinates of the `side` stance model (the native route's loop).
@@ -111,6 +112,15 @@ class Controller:
         current = (self.biped, self.gait, self.params)
         if law is None or any(a is not b for a, b in zip(law.source, current, strict=True)):
             law = self._native[side] = NativeLaw(self, side)
+        return law
+
+    def native_rotation(self, side: str) -> "NativeRotationLaw":
+        """The rotation phase's law (`compute_rotation`) in the native coordinates of the `side` toe
+        model (the native route's rotation phase), cached and rebuilt as `native`."""
+        law = self._native_rotation.get(side)
+        current = (self.biped, self.gait, self.params)
+        if law is None or any(a is not b for a, b in zip(law.source, current, strict=True)):
+            law = self._native_rotation[side] = NativeRotationLaw(self, side)
         return law
 
     #: whether s̈ is the orbit's clock (`TimeTracking`) rather than the ZMP row at the state
@@ -256,6 +266,21 @@ class NativeLaw:
         """The error `Controller.compute` raises, for the law's last evaluation (where eq. 28's
         denominator vanished: `native.Singular`)."""
         return singular_error(self.law.last_s, self.law.last_den, self.law.last_scale, self.singular_tol)
+
+
+class NativeRotationLaw(NativeLaw):
+    """`Controller.compute_rotation`'s (τ_y, s̈) for one stance side in the native coordinates of its toe
+    model (`model.ToeModel`): the state x = (q9, v9, s, ṡ) with q9 = (0, 0, θ_f, y) (`native.rotation_state`);
+    the extension's `RotationLaw` runs one crba and one nonLinearEffects on its copy of the toe model."""
+
+    def __init__(self, controller: Controller, side: str):
+        self.side = side
+        self.source = (controller.biped, controller.gait, controller.params)
+        p = controller.params
+        self.singular_tol = float(p.singular_tol)
+        #: the toe model the law was built on (`native.rotation_stepper` shares its terms with an identical plant)
+        self.model = controller.biped.toe_model(side).model
+        self.law = native.rotation_law(self.model, controller.gait, p.nu, p.epsilon, self.singular_tol)
 
 
 def path_acceleration(W: np.ndarray, w: np.ndarray, l_d: float, dqd: np.ndarray, v: np.ndarray, s: float,

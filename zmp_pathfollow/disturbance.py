@@ -148,6 +148,8 @@ class PushRecord:
     dq: np.ndarray
     dq_jump: np.ndarray
     ground_impulse: np.ndarray
+    #: the stance foot's pitch-rate jump [rad/s] of a push in the rotation phase (0 with the foot flat)
+    foot_pitch_rate_jump: float = 0.0
 
     #: an impulsive push (`ForceRecord.kind` tells a finite push from a force)
     kind = "push"
@@ -191,6 +193,21 @@ def push_jump(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, impulse: t
     rhs = (Mf @ (fs.T @ dq_jump) - Jt_f.T @ P)[base]
     ground = np.linalg.solve(Jc[:, base].T, rhs)
     return dq_jump, ground
+
+
+def toe_push_jump(biped: Biped, side: str, theta: float, q: np.ndarray, impulse: tuple[float, float]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(ΔQ̇, Λ) of an impulse P on the torso CoM in the rotation phase, the `side` foot pivoting on its
+    toe edge at pitch θ (`model.ToeModel`): M₇ ΔQ̇ = J_tᵀ P on Q = (θ_f, q) (the pivot transmits no
+    moment, so the foot's rate jumps too), and the toe's impulse Λ = (W ΔQ̇ - (J_t,fᵀ P)[:2], -toe_x Λ_z)
+    at the flat sole's origin (the force through the toe)."""
+    toe = biped.toe_model(side)
+    q = np.asarray(q, dtype=float)
+    M7, _, W, _ = toe.terms(theta, q, 0.0, np.zeros(len(q)))
+    g7, g_root = toe.torso_force(theta, q, impulse)
+    dQ_jump = np.linalg.solve(M7, g7)
+    ground = W @ dQ_jump - g_root
+    return dQ_jump, np.array([ground[0], ground[1], -toe.toe_x * ground[1]])
 
 
 @dataclass(frozen=True)

@@ -109,12 +109,29 @@ def impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance_x: flo
 
     `gait` supplies q_d'(0) for ṡ⁺ (eq. 32); without it `sdot` is None.
     """
-    model, data = biped.model, biped.data
     q = np.asarray(q, dtype=float)
-    dq = np.asarray(dq, dtype=float)
-    landing = other_side(side)
     q_f = biped.configuration(side, q, stance_x)
-    v_before = biped.velocity_map(side, q_f) @ dq
+    return floating_impact(biped, side, q_f, biped.velocity_map(side, q_f) @ np.asarray(dq, dtype=float), mu, gait)
+
+
+def toe_impact(biped: Biped, side: str, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray,
+               stance_x: float = 0.0, mu: float = DEFAULT_MU, gait: Gait | None = None) -> ImpactResult:
+    """The swing sole lands flat while the `side` foot stands on its toe edge, pitched θ [rad] (heel up)
+    and turning at θ̇ [rad/s] (the rotation phase, `model.ToeModel`): the same impact on the floating
+    model at q_f = `Biped.toe_configuration`, q̇_f⁻ = T₇ (θ̇, q̇) (`Biped.toe_velocity_map`); the old
+    stance foot, released, must leave the floor with its toe and heel."""
+    q_f = biped.toe_configuration(side, theta, np.asarray(q, dtype=float), stance_x)
+    v_before = biped.toe_velocity_map(side, q_f, stance_x) @ np.r_[dtheta, np.asarray(dq, dtype=float)]
+    return floating_impact(biped, side, q_f, v_before, mu, gait)
+
+
+def floating_impact(biped: Biped, side: str, q_f: np.ndarray, v_before: np.ndarray, mu: float = DEFAULT_MU,
+                    gait: Gait | None = None) -> ImpactResult:
+    """The impact of the swing sole of stance `side` at the floating state (q_f, q̇_f⁻) (module docstring):
+    Pinocchio's `impulseDynamics` on the landing sole's three constraints, the admissibility values, and
+    the leg swap."""
+    model, data = biped.model, biped.data
+    landing = other_side(side)
     J2 = biped.sole_jacobian(landing, q_f)
     landing_pose = biped.sole_pose(landing, q_f)
     landing_velocity = J2 @ v_before

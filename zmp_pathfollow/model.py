@@ -522,6 +522,8 @@ class ToeModel:
 
     def __init__(self, fixed: pin.Model, description: RobotDescription, side: str):
         self.side = side
+        #: the toe edge's x on the stance sole [m], where the root sits
+        self.toe_x = float(description.toe_x)
         self.model, self.swing_sole_id, self.torso_com_id = _reversed_tree(
             fixed, description, side, floating=True, pivot_x=description.toe_x)
         self.data = self.model.createData()
@@ -544,6 +546,24 @@ class ToeModel:
         sel, sign = self._sel, self._sign
         M7 = Mf[np.ix_(sel, sel)] * np.outer(sign, sign)
         return M7, hf[sel] * sign, Mf[:2][:, sel] * sign, hf[:2].copy()
+
+    def swing_pose(self, theta: float, q: np.ndarray) -> np.ndarray:
+        """Swing sole (x, z, pitch) in the world relative to the stance sole's flat origin (the toe edge at
+        (toe_x, 0)) with the stance foot pitched θ [rad] and joints q (role order)."""
+        self._load(theta, q, 0.0, np.zeros(len(q)))
+        pin.forwardKinematics(self.model, self.data, self._q)
+        pose = planar_pose(pin.updateFramePlacement(self.model, self.data, self.swing_sole_id))
+        pose[0] += self.toe_x
+        return pose
+
+    def torso_force(self, theta: float, q: np.ndarray, force: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """A force F = (F_x, F_z) [N] on the torso CoM: its generalized force on Q = (θ_f, q) (7, added to
+        (0, τ) in M₇ Q̈ + h₇ = (0, τ) + J_tᵀ F) and on the root's translation (2), which the toe reaction
+        loses: R = W Q̈ + w - (J_t,fᵀ F)[:2]."""
+        self._load(theta, q, 0.0, np.zeros(len(q)))
+        J = pin.computeFrameJacobian(self.model, self.data, self._q, self.torso_com_id, _LWA)
+        g = J[0] * force[0] + J[2] * force[1]
+        return self._sign * g[self._sel], g[:2]
 
 
 @dataclass(frozen=True)

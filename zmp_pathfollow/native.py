@@ -24,6 +24,7 @@ its law here (`law`), and `stepper` takes the laws.
 """
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 
@@ -152,11 +153,12 @@ def law(model: pin.Model, gait: Gait, nu: float, epsilon: float, singular_tol: f
         clock: bool = False) -> "_stepper.Law":
     """The extension's eqs. 17-29 on its copy of a stance `model`, for `gait` and the feedback gains;
     `clock`: s̈ of eq. 28 on the path's state (`controller.TimeTracking`) instead of the actual one.
-    Flat-foot gaits only: the extension's l_d(s) is the flat phase's line, with no rotation phase."""
-    gait.require_flat_foot("the native law")
+    For a rotation gait, the flat phase's law: l_d(s) stops at the toe from s_r on (`Gait.zmp`), where
+    the simulator hands over to `rotation_law`."""
     require()
+    s_max = gait.foot_rotation.start if gait.foot_rotation is not None else math.inf
     return _stepper.Law(native_model(model), path_stack(gait), gait.zmp_start, gait.zmp_slope, nu, epsilon,
-                        singular_tol, clock)
+                        singular_tol, clock, s_max)
 
 
 def rotation_law(model: pin.Model, gait: Gait, nu: float, epsilon: float, singular_tol: float
@@ -178,6 +180,21 @@ def rotation_state(theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray, s
     x = native_state(q, dq, s, ds)
     x[2], x[11] = theta, dtheta
     return x
+
+
+def rotation_stepper(laws: Sequence["_stepper.RotationLaw"], plant: Biped, law_models: Sequence[pin.Model],
+                     share: bool = True) -> "_stepper.RotationStepper":
+    """The extension's closed loop of the rotation phase's `laws` (one per stance side, `SIDES` order) on
+    the plant's toe models (`Biped.toe_model`), which take the laws' terms when each is identical to the
+    model its law was built on (`law_models`) and `share`, as `stepper`."""
+    require()
+    plants = []
+    shared = share
+    for side, law_model in zip(SIDES, law_models, strict=True):
+        toe = plant.toe_model(side)
+        shared = shared and same_dynamics(toe.model, law_model)
+        plants += [native_model(toe.model), toe.swing_sole_id, toe.torso_com_id]
+    return _stepper.RotationStepper(*laws, *plants, shared, plant.description.toe_x)
 
 
 def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[pin.Model],

@@ -146,6 +146,44 @@ def zmp(log: SimulationLog, steps: Sequence[StepRecord], robot: RobotDescription
     for a in (ax, ax_err):
         a.grid(True, alpha=0.3)
         _step_boundaries(a, steps)
+    _rotation_windows(ax, steps)
+    return fig
+
+
+def _rotation_windows(ax: object, steps: Sequence[StepRecord]) -> None:
+    """Shade each step's rotation phase (heel up, the ZMP at the toe), from s_r to the touchdown."""
+    label = "foot on its toe (heel up)"
+    for st in steps:
+        start = getattr(st, "rotation_start_time", float("nan"))
+        if np.isfinite(start):
+            ax.axvspan(start, st.t_start + st.duration, color="C1", alpha=0.12, lw=0, label=label)
+            label = None
+    if label is None:
+        ax.legend(loc="upper right", fontsize=8, ncol=2)
+
+
+def foot_rotation(log: SimulationLog, steps: Sequence[StepRecord], gait: Gait) -> Figure:
+    """The rotation phase: the stance foot's pitch θ_f against the path's θ_d(s) (top), and the stance
+    foot's normal force R_z (bottom), on the flat sole up to s_r and on the toe edge after it."""
+    fig = Figure(figsize=ZMP_FIG_SIZE, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, ax_f = fig.subplots(2, 1, sharex=True)
+    ax.set_title("Stance foot rotation about its toe")
+    pitch = np.asarray(log.foot_pitch, dtype=float)
+    desired = gait.foot_rotation.pitch(np.asarray(log.s, dtype=float))[0]
+    ax.plot(*_broken_at_impacts(log, pitch), color="C1", lw=2.2, label=r"actual $\theta_f$")
+    ax.plot(*_broken_at_impacts(log, desired), color="k", ls="--", lw=1.2, label=r"desired $\theta_d(s)$")
+    ax.set_ylabel("foot pitch, heel up [rad]")
+    r_z = np.asarray(log.reaction, dtype=float)[:, 1]
+    on_toe = pitch > 0.0
+    ax_f.plot(*_broken_at_impacts(log, np.where(on_toe, np.nan, r_z)), color="C0", lw=1.5, label="flat sole $R_z$")
+    ax_f.plot(*_broken_at_impacts(log, np.where(on_toe, r_z, np.nan)), color="C1", lw=1.5, label="toe $R_z$")
+    ax_f.set_ylabel("normal force [N]")
+    ax_f.set_xlabel("time [s]")
+    for a in (ax, ax_f):
+        a.grid(True, alpha=0.3)
+        _step_boundaries(a, steps)
+        a.legend(loc="upper left", fontsize=8)
     return fig
 
 
@@ -342,6 +380,8 @@ def write_figures(directory: str | Path, log: SimulationLog, steps: Sequence[Ste
         figures["disturbances"] = lambda: disturbances(log, steps, pushes, robot, orbit)
     if decisions:
         figures["speed_regulation"] = lambda: speed_regulation(steps, decisions, robot)
+    if gait.foot_rotation is not None and log.foot_pitch is not None:
+        figures["foot_rotation"] = lambda: foot_rotation(log, steps, gait)
     paths = {}
     for name, draw in figures.items():
         path = out / f"{name}.png"

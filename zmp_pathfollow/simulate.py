@@ -47,7 +47,18 @@ Failures (`FAILURE_REASONS`) end the run and keep the log up to the failing samp
 - "no_touchdown": no touchdown within `max_step_time` of the step's start, or s > 1 + `touchdown_window`;
 - "non_finite": a non-finite state;
 - "inadmissible_impact": the impact violates an admissibility condition (`ImpactResult.violations`);
-- "control_singular": the controller raised `ControlError` (eq. 28's denominator vanished).
+- "control_singular": the controller raised `ControlError` (eq. 28's denominator vanished);
+- "heel_strike": in the rotation phase, the stance heel comes back below the ground by more than
+  `scuff_tolerance` (θ_f < 0: the foot would land flat again).
+
+Foot rotation (a gait with `foot_rotation`, docs/rotation.md): where s crosses s_r (located inside the
+grid step by Brent's method on the RK4 map's s, as a push), the run switches to the rotation phase's
+integrator (`ReferenceRotationIntegrator`, `NativeRotationIntegrator`): the plant pivots on its stance
+toe edge (`model.ToeModel`, 7 DOF) and the law on the pivot row (`Controller.compute_rotation`); the
+state is continuous there (θ_f = θ̇_f = 0), the switch is a control instant of the sampled-data mode.
+The stance checks become the toe's (R_z > 0, friction, the heel up); the ZMP is at the toe by
+construction. The touchdown's impact is `impact.toe_impact`. A plant whose ZMP reaches the toe before
+s_r fails "zmp_off_sole" there: the simulator does not model a rotation that the law has not scheduled.
 """
 from __future__ import annotations
 
@@ -55,7 +66,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
@@ -64,15 +75,15 @@ from scipy.optimize import brentq, minimize_scalar
 from . import native
 from .controller import Controller
 from .description import SIDES
-from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNoise, push_jump
+from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNoise, push_jump, toe_push_jump
 from .errors import ControlError, OptionError
 from .gait import Gait
-from .impact import DEFAULT_MU, ImpactResult, impact
+from .impact import DEFAULT_MU, ImpactResult, impact, toe_impact
 from .model import Biped, StanceModel, heel_toe_heights
 
 FAILURE_REASONS: tuple[str, ...] = (
     "zmp_off_sole", "foot_lift", "slip", "fell_back", "scuffing", "no_touchdown", "non_finite",
-    "inadmissible_impact", "control_singular",
+    "inadmissible_impact", "control_singular", "heel_strike",
 )
 #: Default integration step [s].
 DEFAULT_DT = 1e-3
@@ -166,6 +177,8 @@ class SimulationLog:
     stance_x: np.ndarray
     step: np.ndarray
     q_f: np.ndarray
+    #: the stance foot's pitch θ_f [rad] (heel up; 0 with the foot flat), None where not recorded
+    foot_pitch: np.ndarray | None = field(default=None, kw_only=True)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -199,6 +212,13 @@ class StepRecord:
     impulse: np.ndarray
     impact_admissible: bool
     impact: ImpactResult
+    #: the rotation phase (a gait with `foot_rotation`): when s reached s_r [s] (nan: the foot stayed
+    #: flat), the largest stance-foot pitch [rad], the least toe reaction R_z [N] and the largest toe
+    #: friction ratio |R_x|/R_z over the phase's samples (nan without the phase)
+    rotation_start_time: float = math.nan
+    max_foot_rotation: float = math.nan
+    min_toe_force: float = math.nan
+    max_toe_friction_ratio: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -402,6 +422,8 @@ class ReferenceIntegrator:
     #: index of s in the state (ṡ follows), and the state's size
     S_INDEX = 12
     STATE_WIDTH = 14
+    #: index of the stance foot's pitch θ_f in a rotation phase's state (`ReferenceRotationIntegrator`)
+    PITCH_INDEX = 14
 
     def __init__(self, plant: Biped, controller: Controller, limits: dict[str, np.ndarray] | None = None):
         self.plant = plant
@@ -437,6 +459,11 @@ class ReferenceIntegrator:
         x = x.copy()
         x[6:12] += dq_jump
         return x
+
+    def push_jump(self, side: str, x: np.ndarray, impulse: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """(Δq̇, Λ) of an impulse on the torso CoM at x (`disturbance.push_jump`, the plant's model)."""
+        q, dq = self.roles(x)
+        return push_jump(self.plant, side, q, dq, impulse)
 
     # -- dynamics -----------------------------------------------------------------------------
     def derivative(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None,
@@ -528,6 +555,8 @@ class NativeIntegrator:
 
     S_INDEX = native.S_IDX
     STATE_WIDTH = native.STATE_SIZE
+    #: index of the stance foot's pitch θ_f (the root's pitch slot: 0 with the foot flat)
+    PITCH_INDEX = 2
 
     def __init__(self, plant: Biped, controller: Controller, share: bool = True,
                  limits: dict[str, np.ndarray] | None = None):
@@ -575,6 +604,11 @@ class NativeIntegrator:
         x = x.copy()
         x[native.DY0:native.DY0 + 6] += StanceModel.to_native(dq_jump)
         return x
+
+    def push_jump(self, side: str, x: np.ndarray, impulse: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """(Δq̇, Λ) of an impulse on the torso CoM at x (`disturbance.push_jump`, the plant's model)."""
+        q, dq = self.roles(x)
+        return push_jump(self.plant, side, q, dq, impulse)
 
     def _singular(self, side: str) -> ControlError:
         return self._laws[_SIDE_INDEX[side]].singular()
@@ -627,6 +661,129 @@ class NativeIntegrator:
         self.stepper.set_force(*force)
 
 
+class ReferenceRotationIntegrator(ReferenceIntegrator):
+    """The rotation phase on the reference route: x = (q, q̇, s, ṡ, θ_f, θ̇_f) (16 values, the first 14
+    laid out as `ReferenceIntegrator`'s), the controller's `compute_rotation` and the plant's toe-model
+    dynamics M₇ Q̈ = (0, τ) + J_tᵀ F - h₇ (`model.ToeModel`, Cholesky) at every RK4 stage. The sample's
+    wrench is the toe reaction (R_x, R_z) = W Q̈ + w - (J_t,fᵀ F)[:2] with M_y = -toe_x R_z at the flat
+    sole's origin (the ZMP at the toe); the swing sole is relative to that origin."""
+
+    STATE_WIDTH = 16
+    #: index of θ_f in the state (θ̇_f follows)
+    PITCH_INDEX = 14
+
+    def enter_rotation(self, x: np.ndarray) -> np.ndarray:
+        """The rotation phase's state at the switch from the flat phase's x: θ_f = θ̇_f = 0 (continuous)."""
+        return np.concatenate((x, (0.0, 0.0)))
+
+    def enter(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
+        """The state at (q, q̇, s, ṡ) (role order) with the foot flat (θ_f = θ̇_f = 0)."""
+        return np.concatenate((q, dq, (s, ds, 0.0, 0.0)))
+
+    def foot(self, x: np.ndarray) -> tuple[float, float]:
+        """(θ_f, θ̇_f) [rad, rad/s] at x."""
+        return float(x[14]), float(x[15])
+
+    def jump_velocity(self, x: np.ndarray, dq_jump: np.ndarray) -> np.ndarray:
+        """x with (θ̇_f, q̇) jumped by `dq_jump` (7: the foot's rate first, then role order)."""
+        x = x.copy()
+        x[15] += dq_jump[0]
+        x[6:12] += dq_jump[1:]
+        return x
+
+    def command(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
+        out = self.controller.compute_rotation(side, x[14], x[:6], x[15], x[6:12], x[12], x[13])
+        return out.tau, out.sddot
+
+    def derivative(self, side: str, x: np.ndarray, hold: tuple[np.ndarray, float] | None, terms=None
+                   ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, bool]:
+        """(ẋ, τ, s̈, Q̈, saturated) at x (`ReferenceIntegrator.derivative` on the toe model)."""
+        theta, q, dtheta, dq = x[14], x[:6], x[15], x[6:12]
+        tau, sddot = self.command(side, x) if hold is None else hold
+        saturated = False
+        if self.limits is not None:
+            clipped = np.clip(tau, -self.limits[side], self.limits[side])
+            saturated, tau = not np.array_equal(clipped, tau), clipped
+        toe = self.plant.toe_model(side)
+        M7, h7, W, w = toe.terms(theta, q, dtheta, dq) if terms is None else terms
+        applied = np.r_[0.0, tau]
+        if self.force is not None:
+            applied = applied + toe.torso_force(theta, q, self.force)[0]
+        ddQ = solve_spd(M7, applied - h7)
+        self.evaluations += 1
+        dx = np.empty(16)
+        dx[:6], dx[6:12], dx[12], dx[13], dx[14], dx[15] = dq, ddQ[1:], x[13], sddot, dtheta, ddQ[0]
+        return dx, tau, sddot, ddQ, saturated
+
+    def _sample(self, side: str, x: np.ndarray, hold, control_now: bool) -> tuple[GridStep, np.ndarray]:
+        if control_now:
+            hold = self.command(side, x)
+        toe = self.plant.toe_model(side)
+        terms = toe.terms(x[14], x[:6], x[15], x[6:12])
+        k1, tau, sddot, ddQ, saturated = self.derivative(side, x, hold, terms)
+        r_x, r_z = terms[2] @ ddQ + terms[3]
+        if self.force is not None:
+            r_x, r_z = np.array((r_x, r_z)) - toe.torso_force(x[14], x[:6], self.force)[1]
+        pose = toe.swing_pose(x[14], x[:6])
+        return GridStep(tau, sddot, float(r_x), float(r_z), -toe.toe_x * float(r_z), float(pose[0]),
+                        float(pose[1]), float(pose[2]), saturated, float(np.max(np.abs(tau)))), k1
+
+    def swing_pose(self, side: str, x: np.ndarray) -> tuple[float, float, float]:
+        pose = self.plant.toe_model(side).swing_pose(x[14], x[:6])
+        return float(pose[0]), float(pose[1]), float(pose[2])
+
+    def push_jump(self, side: str, x: np.ndarray, impulse: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """(ΔQ̇, Λ) of an impulse on the torso CoM at x (`disturbance.toe_push_jump`)."""
+        return toe_push_jump(self.plant, side, float(x[14]), x[:6], impulse)
+
+    PITCH_RATE_INDEX = 15
+
+
+class NativeRotationIntegrator(NativeIntegrator):
+    """The rotation phase on the native route: the native layout with θ_f at x[2] and θ̇_f at x[11]
+    (`native.rotation_state`), each grid sample and its RK4 step one call of the extension's
+    `RotationStepper` (the controller's `NativeRotationLaw`s on the plant's toe models)."""
+
+    PITCH_INDEX = 2
+
+    def _build(self) -> None:
+        force = (0.0, 0.0) if self.stepper is None else self.stepper.force
+        self._laws = [self.controller.native_rotation(side) for side in SIDES]
+        self.stepper = native.rotation_stepper([law.law for law in self._laws], self.plant,
+                                               [law.model for law in self._laws], self.share)
+        self.stepper.set_force(*force)
+        self._advance = self.stepper.advance
+        for i, side in enumerate(SIDES):
+            if self.limits is not None:
+                self.stepper.set_torque_limit(i, np.abs(StanceModel.to_native(self.limits[side])))
+
+    def begin_step(self) -> None:
+        if any(self.controller.native_rotation(side) is not law for side, law in zip(SIDES, self._laws, strict=True)):
+            self._build()
+
+    def enter_rotation(self, x: np.ndarray) -> np.ndarray:
+        """The rotation phase's state at the switch: the flat phase's native x, whose pitch slots hold 0."""
+        return x.copy()
+
+    def foot(self, x: np.ndarray) -> tuple[float, float]:
+        """(θ_f, θ̇_f) [rad, rad/s] at x."""
+        return float(x[2]), float(x[11])
+
+    def jump_velocity(self, x: np.ndarray, dq_jump: np.ndarray) -> np.ndarray:
+        """x with (θ̇_f, q̇) jumped by `dq_jump` (7: the foot's rate first, then role order)."""
+        x = x.copy()
+        x[11] += dq_jump[0]
+        x[native.DY0:native.DY0 + 6] += StanceModel.to_native(dq_jump[1:])
+        return x
+
+    def push_jump(self, side: str, x: np.ndarray, impulse: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """(ΔQ̇, Λ) of an impulse on the torso CoM at x (`disturbance.toe_push_jump`)."""
+        q, _ = self.roles(x)
+        return toe_push_jump(self.plant, side, float(x[2]), q, impulse)
+
+    PITCH_RATE_INDEX = 11
+
+
 Integrator = ReferenceIntegrator | NativeIntegrator
 
 
@@ -655,9 +812,32 @@ class ContactMonitor:
         self.reset()
 
     def reset(self) -> None:
-        """Start a step's statistics."""
+        """Start a step's statistics, with the stance foot flat."""
         self.max_zmp_error, self.min_normal_force, self.max_friction_ratio = 0.0, math.inf, 0.0
         self.max_abs_torque, self.saturated_samples = 0.0, 0
+        #: whether the stance foot pivots on its toe (the rotation phase): the ZMP is the toe's x
+        self.pivot = False
+        self.max_foot_pitch = 0.0
+        self._flat = (math.inf, 0.0)
+
+    def start_rotation(self) -> None:
+        """The rotation phase begins: the reaction's statistics from here on are the toe's."""
+        self.pivot = True
+        self._flat = (self.min_normal_force, self.max_friction_ratio)
+        self.min_normal_force, self.max_friction_ratio = math.inf, 0.0
+
+    def step_statistics(self) -> tuple[float, float, float, float]:
+        """(min R_z, max |R_x|/R_z) over the whole step, and the rotation phase's own (nan without it)."""
+        if not self.pivot:
+            return self.min_normal_force, self.max_friction_ratio, math.nan, math.nan
+        flat_min, flat_ratio = self._flat
+        return (min(flat_min, self.min_normal_force), max(flat_ratio, self.max_friction_ratio),
+                self.min_normal_force, self.max_friction_ratio)
+
+    def zmp_and_friction(self, r_x: float, r_z: float, m_y: float) -> tuple[float, float]:
+        """`zmp_and_friction` of a sample's wrench; the toe's x in the rotation phase (the pivot)."""
+        zmp, ratio = zmp_and_friction(r_x, r_z, m_y)
+        return (self.toe_x if self.pivot else zmp), ratio
 
     def observe(self, r_x: float, r_z: float, m_y: float, l_d: float, tau_max: float, saturated: bool
                 ) -> tuple[float, float]:
@@ -668,6 +848,8 @@ class ContactMonitor:
         if saturated:
             self.saturated_samples += 1
         zmp, ratio = zmp_and_friction(r_x, r_z, m_y)
+        if self.pivot:  # -M_y / R_z with M_y = -toe_x R_z: the toe, but for round-off
+            zmp = self.toe_x
         err = abs(zmp - l_d)
         if err > self.max_zmp_error:
             self.max_zmp_error = err
@@ -708,6 +890,17 @@ class ContactMonitor:
             return Failure("fell_back", f"sdot = {ds:.4g} 1/s <= 0 at s = {s:.4f}", t, step)
         return None
 
+    def check_heel(self, t: float, step: int, s: float, theta: float) -> Failure | None:
+        """The rotation phase's stance foot: its heel, (toe_x - heel_x) sin θ_f above the ground, must not
+        come back below it by more than the scuff tolerance; keeps the step's largest θ_f."""
+        if theta > self.max_foot_pitch:
+            self.max_foot_pitch = theta
+        heel = (self.toe_x - self.heel_x) * math.sin(theta)
+        if heel < -self.scuff:
+            return Failure("heel_strike", f"stance heel {-heel * 1e3:.3g} mm below the ground during the foot's "
+                           f"rotation (pitch {theta:.4g} rad) at s = {s:.4f}", t, step)
+        return None
+
     def check_landing(self, t: float, step: int, s: float, pitch: float) -> Failure | None:
         """The touchdown itself: near s = 1, and the landing sole flat (heel and toe not below the ground)."""
         if s < 1.0 - self.touchdown_window:
@@ -745,7 +938,13 @@ class LogRecorder:
         n = len(self.rows)
         if n:
             xs, taus, *scalars = zip(*self.rows, strict=True)
-            x, tau = np.array(xs, dtype=float), np.array(taus, dtype=float)
+            if len(set(map(len, xs))) == 1:
+                x = np.array(xs, dtype=float)
+            else:  # the reference route's rotation phase appends (θ_f, θ̇_f) to the flat layout
+                x = np.zeros((n, max(map(len, xs))))
+                for i, row in enumerate(xs):
+                    x[i, :len(row)] = row
+            tau = np.array(taus, dtype=float)
             sole_x, sole_z, pitch, t, zmp, l_d, r_x, r_z, stance_x = (np.array(v, dtype=float) for v in scalars[:9])
             side_idx, step = (np.array(v, dtype=int) for v in scalars[9:])
             pose = np.column_stack((sole_x, sole_z, pitch))
@@ -754,15 +953,19 @@ class LogRecorder:
             t = zmp = l_d = r_x = r_z = stance_x = np.empty(0)
             side_idx = step = np.empty(0, dtype=int)
         q, dq = integrator.roles(x)
+        pi = integrator.PITCH_INDEX
+        foot_pitch = x[:, pi].copy() if x.shape[1] > pi else np.zeros(n)
         q_f = np.empty((n, plant.model.nq))
         for i, side in enumerate(SIDES):
             rows = side_idx == i
             if rows.any():
                 q_f[rows] = plant.configurations(side, q[rows], stance_x[rows])
+            for j in np.flatnonzero(rows & (foot_pitch != 0.0)):  # on its toe: the configuration turned about it
+                q_f[j] = plant.toe_configuration(side, float(foot_pitch[j]), q[j], float(stance_x[j]))
         si = integrator.S_INDEX
         fields = dict(t=t, q=q, dq=dq, s=x[:, si], ds=x[:, si + 1], tau=integrator.roles_tau(tau), zmp=zmp,
                       zmp_desired=l_d, reaction=np.column_stack((r_x, r_z)), swing_pose=pose,
-                      stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f)
+                      stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f, foot_pitch=foot_pitch)
         for name, arr in fields.items():
             arr = np.array(arr)
             arr.setflags(write=False)
@@ -833,7 +1036,10 @@ class Run:
         self.plant = plant
         self.controller = controller
         self.settings = settings
+        #: the integrator of the phase now integrated: `flat`, or the rotation phase's (`rotation_integrator`)
         self.integrator = integrator
+        self.flat = integrator
+        self._rotation: Integrator | None = None
         self.monitor = ContactMonitor(plant, settings)
         self.log = LogRecorder()
         self.disturbances: list[PushRecord | ForceRecord] = []
@@ -853,12 +1059,27 @@ class Run:
     def create(cls, plant: Biped, controller: Controller, settings: SimulationSettings | None = None) -> "Run":
         """A run of `controller` on `plant` with `settings` (default `SimulationSettings()`), on its route."""
         settings = settings or SimulationSettings()
-        controller.gait.require_flat_foot("the simulator")
+        if controller.tracks_time:
+            controller.gait.require_flat_foot("the time-tracking baseline")
         route = resolve_route(settings.route)
         limits = torque_limits(plant, settings.torque_limit)
         integrator = (NativeIntegrator(plant, controller, limits=limits) if route == "native"
                       else ReferenceIntegrator(plant, controller, limits))
         return cls(plant, controller, settings, integrator)
+
+    def rotation_integrator(self) -> Integrator:
+        """The rotation phase's integrator on the run's route, built when first asked."""
+        if self._rotation is None:
+            flat = self.flat
+            self._rotation = (NativeRotationIntegrator(self.plant, self.controller, limits=flat.limits)
+                              if isinstance(flat, NativeIntegrator)
+                              else ReferenceRotationIntegrator(self.plant, self.controller, flat.limits))
+        return self._rotation
+
+    @property
+    def evaluations(self) -> int:
+        """Right-hand sides evaluated by both phases' integrators."""
+        return self.flat.evaluations + (self._rotation.evaluations if self._rotation is not None else 0)
 
     def fail(self, reason: str, message: str, t: float | None = None) -> _Failed:
         """The exception that ends the run with a `Failure` at time t (default: now) of this step."""
@@ -867,10 +1088,15 @@ class Run:
     def single_support(self, side: str, x: np.ndarray, stance_x: float, t_start: float
                        ) -> tuple[StepRecord, np.ndarray]:
         """Integrate from x until touchdown; apply the impact. Returns the record and the new x."""
-        integ, monitor, log = self.integrator, self.monitor, self.log
+        self.integrator = integ = self.flat
+        monitor, log = self.monitor, self.log
         integ.begin_step()
         monitor.reset()
         settings, gait = self.settings, self.controller.gait
+        # a rotation gait's switch to the rotation phase at s_r (never for a flat-foot gait)
+        s_r = gait.foot_rotation.start if gait.foot_rotation is not None else math.inf
+        rotating = False
+        self.rotation_time = math.nan
         dt, n_hold, log_every = settings.dt, settings.n_hold, settings.log_every
         limits = monitor.limits
         si = integ.S_INDEX
@@ -919,6 +1145,8 @@ class Run:
             low = min(heel_toe_heights(z, pitch, heel_x, toe_x))
             if not sample_passes(r_z, zmp, ratio, ds, low, t - t_start, s, limits):
                 failure = monitor.check(t, self.step, t - t_start, s, ds, r_x, r_z, zmp, ratio, z, pitch)
+            if rotating and failure is None:
+                failure = monitor.check_heel(t, self.step, s, float(x[integ.PITCH_INDEX]))
             if failure is None and low_1 < low_2 and low_1 <= low and 2.0 * low_1 - max(low_2, low) < graze_band:
                 failure = self.graze(side, last + pieces)  # a local minimum near the ground: between the samples?
             low_2, low_1 = low_1, low
@@ -936,14 +1164,82 @@ class Run:
             x_next = out.x
             if h < dt:
                 x_next = self.integrate(side, x_next, hold, t + h, dt - h, pieces)
-            while pending and float(x_next[si]) >= pending[0].s:  # s crosses a push's s in this grid step
-                pushed = self.push(side, pending[0], pieces, x_next)
-                if pushed is None:  # the touchdown comes first: the push is not this step's
-                    break
-                pending.pop(0)
-                x_next, pieces = pushed
+            x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf if rotating else s_r)
+            if not rotating and float(x_next[si]) >= s_r:  # s crosses s_r in this grid step: the foot turns
+                switched = self.rotate(side, pieces, x_next, s_r, measurements if measures else None)
+                if switched is not None:
+                    x_next, pieces, hold = switched
+                    integ, rotating = self.integrator, True
+                    x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf)
             x = x_next
             k += 1
+
+    def apply_pushes(self, side: str, pending: list[Push], pieces: list[Piece], x_end: np.ndarray, s_below: float
+                     ) -> tuple[np.ndarray, list[Piece]]:
+        """The pushes of `pending` (sorted by s) whose s the grid step made of `pieces` crosses, below
+        `s_below` (s_r while the rotation phase is still ahead: the later ones are the rotation's),
+        applied in order (`push`); the state at the step's end and its pieces."""
+        si = self.integrator.S_INDEX
+        while pending and pending[0].s < s_below and float(x_end[si]) >= pending[0].s:
+            pushed = self.push(side, pending[0], pieces, x_end)
+            if pushed is None:  # the touchdown comes first: the push is not this step's
+                break
+            pending.pop(0)
+            x_end, pieces = pushed
+        return x_end, pieces
+
+    def rotate(self, side: str, pieces: list[Piece], x_end: np.ndarray, s_r: float,
+               measurements: list[np.ndarray] | None) -> tuple[np.ndarray, list[Piece], tuple | None] | None:
+        """Switch to the rotation phase where s crosses s_r inside the grid step made of `pieces` (ending at
+        `x_end`): the crossing by Brent's method on the re-integrated s(h), there the rotation phase's
+        state (θ_f = θ̇_f = 0) and integrator, the toe's contact checked, and the rest of the step in the
+        rotation phase. In the sampled-data mode the switch is a control instant (with `measurements`,
+        on what the controller measures), whose command the rest holds. Returns the state at the step's
+        end, its pieces (the rotation phase's) and the command held (None for the continuous law); None,
+        with nothing changed, when the swing foot lands before s reaches s_r."""
+        flat, si = self.integrator, self.integrator.S_INDEX
+        ends = [p[0] for p in pieces[1:]] + [x_end]
+        i = next(j for j, xe in enumerate(ends) if float(xe[si]) >= s_r)
+        x0, hold, t0, length = pieces[i]
+        rest = sum(p[3] for p in pieces[i + 1:])
+
+        def gap(h: float) -> float:
+            return float(flat.step(side, x0, h, hold).x[si]) - s_r
+
+        try:
+            self.set_force_at(t0)
+            h = 0.0 if float(x0[si]) >= s_r else brentq(gap, 0.0, length, xtol=TOUCHDOWN_XTOL,
+                                                         rtol=4 * np.finfo(float).eps, maxiter=200)
+            x_r = flat.step(side, x0, h, hold).x if h > 0.0 else x0
+        except ControlError as exc:
+            raise self.fail("control_singular", str(exc)) from None
+        t_r = t0 + h
+        if self.landed_before(side, x_r):
+            self.set_force_at(pieces[-1][2])
+            return None
+        rot = self.rotation_integrator()
+        rot.begin_step()
+        rot.set_force(self.force_now)
+        self.integrator = rot
+        self.rotation_time = t_r
+        self.monitor.start_rotation()
+        x_rot = rot.enter_rotation(x_r)
+        # s on s_r itself (the root's tolerance moves it by ~1e-14 ṡ): θ_d'' jumps there, and a stage a
+        # round-off below s_r would take the flat side's θ_d'' = 0
+        x_rot[si] = s_r
+        try:
+            if hold is None:
+                hold_r = None
+            else:
+                if measurements is not None:
+                    measurements.clear()  # the rotation phase's own measurements from here
+                hold_r = rot.command(side, x_rot if measurements is None else self.measure(side, x_rot, measurements))
+        except ControlError as exc:
+            raise self.fail("control_singular", str(exc), t_r) from None
+        self.check_contact_at(side, x_rot, hold_r, t_r)
+        kept: list[Piece] = []
+        x_end = self.integrate(side, x_rot, hold_r, t_r, (length - h) + rest, kept)
+        return x_end, kept, hold_r
 
     def set_force_at(self, t: float) -> None:
         """Set the integrator's force to the schedule's at time t, and nothing else (the searches that
@@ -1000,7 +1296,7 @@ class Run:
         except ControlError as exc:
             raise self.fail("control_singular", str(exc), t) from None
         s, ds = float(x[si]), float(x[si + 1])
-        zmp, ratio = zmp_and_friction(out.f_x, out.f_z, out.m_y)
+        zmp, ratio = monitor.zmp_and_friction(out.f_x, out.f_z, out.m_y)
         failure = monitor.check_contact(t, self.step, s, ds, out.f_x, out.f_z, zmp, ratio)
         if failure is not None:
             l_d = self.controller.gait.zmp(s)
@@ -1051,6 +1347,9 @@ class Run:
         si = integ.S_INDEX
         out = measurements[0].copy()
         out[si], out[si + 1] = x[si], x[si + 1]
+        if integ is not self.flat:  # the foot's pitch and rate are measured exact (an IMU's)
+            pi, ri = integ.PITCH_INDEX, integ.PITCH_RATE_INDEX
+            out[pi], out[ri] = x[pi], x[ri]
         return out
 
     def push(self, side: str, push: Push, pieces: list[Piece], x_end: np.ndarray
@@ -1086,9 +1385,11 @@ class Run:
                 self.apply_force(side, x_p, t_p)
             else:
                 q, dq = integ.roles(x_p)
-                dq_jump, ground = push_jump(self.plant, side, q, dq, push.impulse)
+                dq_jump, ground = integ.push_jump(side, x_p, push.impulse)
+                pitch_jump = float(dq_jump[0]) if len(dq_jump) > 6 else 0.0  # on the toe: (θ̇_f, q̇) jump
                 self.disturbances.append(PushRecord(push=push, time=t_p, s=float(x_p[si]), stance_side=side, q=q,
-                                                    dq=dq, dq_jump=dq_jump, ground_impulse=ground))
+                                                    dq=dq, dq_jump=dq_jump[-6:], ground_impulse=ground,
+                                                    foot_pitch_rate_jump=pitch_jump))
                 if not any(push.impulse):
                     self.set_force_at(pieces[-1][2])
                     return x_end, pieces
@@ -1133,28 +1434,43 @@ class Run:
         l_d = self.controller.gait.zmp(s)
         zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d, out.tau_max, out.saturated)
         self.log.record(side, x, out, stance_x, self.t, zmp, l_d, self.step)
+        rotating = integ is not self.flat
         # the touchdown instant is the step's last single-support sample: the contact must hold there too
         failure = (monitor.check_contact(self.t, self.step, s, ds, out.f_x, out.f_z, zmp, ratio)
+                   or (monitor.check_heel(self.t, self.step, s, integ.foot(x)[0]) if rotating else None)
                    or monitor.check_landing(self.t, self.step, s, out.pitch))
         if failure is not None:
             raise _Failed(failure)
         q, dq = integ.roles(x)
-        result = impact(self.plant, side, q, dq, stance_x, mu=self.settings.mu, gait=self.controller.gait)
+        gait, mu = self.controller.gait, self.settings.mu
+        if rotating:  # the stance foot stands on its toe
+            theta, dtheta = integ.foot(x)
+            result = toe_impact(self.plant, side, theta, q, dtheta, dq, stance_x, mu=mu, gait=gait)
+        else:
+            result = impact(self.plant, side, q, dq, stance_x, mu=mu, gait=gait)
         # the law's own restart: eq. 32 on the post-impact state (`Controller`), or a clock's (`TimeTracking`)
         sdot_plus = self.controller.sdot_after_impact(float(result.sdot))
+        min_rz, max_ratio, min_toe, max_toe = monitor.step_statistics()
         record = StepRecord(
             index=self.step, stance_side=side, t_start=t_start, duration=self.t - t_start,
             length=result.stance_x - stance_x, s_at_touchdown=s, sdot_before_impact=ds,
             sdot_after_impact=sdot_plus, max_zmp_error=float(monitor.max_zmp_error),
-            min_normal_force=float(monitor.min_normal_force), max_friction_ratio=float(monitor.max_friction_ratio),
+            min_normal_force=float(min_rz), max_friction_ratio=float(max_ratio),
             max_abs_torque=float(monitor.max_abs_torque), saturated_samples=int(monitor.saturated_samples),
-            impulse=result.impulse, impact_admissible=result.admissible, impact=result)
-        return record, integ.enter(result.q, result.dq, 0.0, sdot_plus)
+            impulse=result.impulse, impact_admissible=result.admissible, impact=result,
+            rotation_start_time=self.rotation_time,
+            max_foot_rotation=float(monitor.max_foot_pitch) if rotating else math.nan,
+            min_toe_force=float(min_toe), max_toe_friction_ratio=float(max_toe))
+        return record, self.flat.enter(result.q, result.dq, 0.0, sdot_plus)
 
     def walk(self, initial: InitialState, steps: int,
              on_step: Callable[[StepRecord], None] | None = None) -> SimulationResult:
         """Walk `steps` steps from `initial`; a failure ends the run and keeps what was computed."""
-        integ = self.integrator
+        integ = self.flat
+        rotation = self.controller.gait.foot_rotation
+        if rotation is not None and not initial.s < rotation.start:
+            raise OptionError(f"a run of a rotation gait starts in its flat phase, s < s_r = {rotation.start}; "
+                              f"got s = {initial.s}", option="initial", value=initial.s)
         x = integ.enter(initial.q, initial.dq, initial.s, initial.ds)
         side, stance_x, t = initial.side, float(initial.stance_x), 0.0
         records: list[StepRecord] = []
@@ -1189,7 +1505,7 @@ class Run:
         return SimulationResult(status="walking" if failure is None else "fell", failure=failure,
                                 log=self.log.freeze(integ, self.plant), steps=tuple(records), final=final,
                                 dt=self.settings.dt, control_rate=self.settings.control_rate, wall_time=wall,
-                                rhs_evaluations=integ.evaluations,
+                                rhs_evaluations=self.evaluations,
                                 disturbances=tuple(sorted(self.disturbances, key=lambda r: r.time)),
                                 saturated_samples=saturated)
 

@@ -263,7 +263,9 @@ class StepReport:
     (length / duration) [m/s], the ZMP path it walked (`zmp_start`, `zmp_end` [m]) and, under speed
     regulation, its `target_speed` [m/s] (and `predicted_sdot_before_impact` then the regulator's); in
     MuJoCo also the stance foot's largest pitch [rad] and slip [m], the centre of pressure's largest
-    error against l_d(s) beyond the touchdown transient [m] and the double support's duration [s]."""
+    error against l_d(s) beyond the touchdown transient [m] and the double support's duration [s]; with
+    a foot rotation, when it began [s], the stance foot's largest pitch [rad] and the toe reaction's
+    least R_z [N] and largest friction ratio during it."""
 
     index: int
     stance_side: str
@@ -287,6 +289,10 @@ class StepReport:
     max_foot_slip: float | None = None
     max_cop_error: float | None = None
     double_support_time: float | None = None
+    rotation_start_time: float | None = None
+    max_foot_rotation: float | None = None
+    min_toe_force: float | None = None
+    max_toe_friction_ratio: float | None = None
 
 
 @dataclass(frozen=True)
@@ -471,12 +477,15 @@ def step_reports(steps: tuple[sim.StepRecord, ...], orbit: OrbitAnalysis, gait: 
             speed=float(st.length / st.duration) if st.duration > 0 else None,
             zmp_start=None if zmp[0] is None else float(zmp[0]), zmp_end=None if zmp[1] is None else float(zmp[1]),
             target_speed=None if target is None else float(target),
-            **{name: _finite(getattr(st, name)) for name in _ENGINE_STEP_FIELDS if hasattr(st, name)}))
+            **{name: _finite(getattr(st, name)) for name in _ENGINE_STEP_FIELDS + _ROTATION_STEP_FIELDS
+               if hasattr(st, name)}))
     return tuple(out)
 
 
 #: What a step in MuJoCo reports beyond the rigid simulator's (`mujoco_engine.EngineStep`).
 _ENGINE_STEP_FIELDS = ("max_foot_pitch", "max_foot_slip", "max_cop_error", "double_support_time")
+#: What a step with a foot rotation reports (`simulate.StepRecord`; None for a flat-foot step).
+_ROTATION_STEP_FIELDS = ("rotation_start_time", "max_foot_rotation", "min_toe_force", "max_toe_friction_ratio")
 
 
 def walk_summary(steps: tuple[StepReport, ...], log: sim.SimulationLog, orbit: OrbitAnalysis,
@@ -664,8 +673,12 @@ def format_step(st: sim.StepRecord | EngineStep) -> str:
     if isinstance(st, EngineStep):
         return head + (f"max |CoP err| = {st.max_cop_error:.1e} m, foot pitch {st.max_foot_pitch * 1e3:.2f} mrad, "
                        f"slip {st.max_foot_slip * 1e3:.2f} mm, min Fz = {st.min_normal_force:.0f} N")
-    return head + (f"max |ZMP err| = {st.max_zmp_error:.1e} m, min Fz = {st.min_normal_force:.0f} N, "
-                   f"impact {'ok' if st.impact_admissible else 'NOT admissible'}")
+    rotation = ""
+    if math.isfinite(st.rotation_start_time):
+        rotation = (f"heel up at t = {st.rotation_start_time:.3f} s to {st.max_foot_rotation:.3f} rad, toe "
+                    f"min Fz = {st.min_toe_force:.0f} N, |Fx|/Fz <= {st.max_toe_friction_ratio:.3f}, ")
+    return head + (f"max |ZMP err| = {st.max_zmp_error:.1e} m, min Fz = {st.min_normal_force:.0f} N, " + rotation
+                   + f"impact {'ok' if st.impact_admissible else 'NOT admissible'}")
 
 
 def check_control_period(control_rate: float | None, orbit: OrbitAnalysis) -> None:
@@ -683,11 +696,26 @@ def check_control_period(control_rate: float | None, orbit: OrbitAnalysis) -> No
                           value=control_rate)
 
 
+def check_rotation_options(gait: Gait, options: WalkOptions) -> None:
+    """Refuse (`OptionError`) what a gait with a foot rotation cannot take yet: the speed regulator (its
+    ZMP-path family is the flat foot's) and the MuJoCo engine (its hand-over is the flat foot's)."""
+    if gait.foot_rotation is None:
+        return
+    if options.schedule:
+        option = "--target-speed" if options.target_speed is not None else "--speed-schedule"
+        raise OptionError(f"regulates the ZMP path of a flat-foot gait; {options.gait} has a foot rotation from "
+                          f"s = {gait.foot_rotation.start:g}", option=option, value=options.schedule)
+    if options.engine == "mujoco":
+        raise OptionError(f"MuJoCo walks flat-foot gaits only; {options.gait} has a foot rotation from "
+                          f"s = {gait.foot_rotation.start:g}", option="--engine", value=options.engine)
+
+
 def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutcome:
     """Validate, load, analyse, simulate and report one walk (nothing is written here)."""
     options.validate()
     biped = Biped(options.urdf)
     gait = load_gait(options.gait, biped.description)
+    check_rotation_options(gait, options)
     # A gait far from walking makes the analysis divide by zero; its conditions report that, once.
     with np.errstate(all="ignore"):
         orbit = analyse(biped, gait, side=options.side, mu=options.mu)
