@@ -141,6 +141,17 @@ def test_settings_refuse_a_budget_the_designer_cannot_use_and_name_it(field, val
     assert info.value.setting == field and info.value.value is value
 
 
+def test_the_basin_objective_without_a_torque_budget_is_refused_in_one_line_naming_the_budget(capsys):
+    """Unbudgeted, the widest basin runs to the torque limit and fails between the samples
+    (docs/design.md): the request is refused before optimising, by the settings and the command."""
+    with pytest.raises(DesignError) as err:
+        design.DesignSettings(step_length=0.4, objective="basin")
+    assert err.value.setting == "torque_budget"
+    assert design_cli.main(["--step-length", "0.4", "--objective", "basin"]) == design_cli.EXIT_BAD_INPUT
+    out = capsys.readouterr().err
+    assert out.count("\n") == 1 and out.startswith("error: --torque-budget: the basin objective needs"), out
+
+
 def test_the_speed_range_objective_refuses_fixed_zmp_end_points():
     with pytest.raises(DesignError) as info:
         design.DesignSettings(step_length=0.4, objective="speed-range", zmp_end=0.05)

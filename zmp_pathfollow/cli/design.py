@@ -72,8 +72,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                       help=f"design one gait per step length [m], each in [{lo}, {hi}], and print a table")
     p.add_argument("--objective", choices=design.OBJECTIVES, default="torque",
                    help="torque: least (1/L) int tau^T tau dt; basin: the slowest sdot+ that completes a step as "
-                        "far below the orbit's as possible; speed-range: the widest span of orbit speeds through "
-                        "the ZMP path (default torque)")
+                        "far below the orbit's as possible (needs --torque-budget); speed-range: the widest span of "
+                        "orbit speeds through the ZMP path (default torque)")
     p.add_argument("--torque-budget", type=float, default=None, metavar="J",
                    help="the gait's (1/L) int tau^T tau dt at most this [N^2 m^2 s/m] (default: no budget)")
     p.add_argument("--foot-rotation", action="store_true",
