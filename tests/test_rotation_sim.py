@@ -12,15 +12,24 @@ import pytest
 from helpers_native import needs_native
 from scipy.integrate import solve_ivp
 
-from zmp_pathfollow import Controller
+from zmp_pathfollow import Controller, poincare
+from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.description import SIDES
 from zmp_pathfollow.disturbance import Force, Push, toe_push_jump, torso_com_jacobian
-from zmp_pathfollow.gait import FootRotation
+from zmp_pathfollow.gait import DEFAULT_GAIT, FootRotation, load_gait
 from zmp_pathfollow.impact import toe_impact
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.simulate import ReferenceRotationIntegrator, Run, SimulationSettings, initial_state_on_path
+from zmp_pathfollow.simulate import (
+    ReferenceRotationIntegrator,
+    Run,
+    SimulationSettings,
+    initial_state_on_path,
+    simulate,
+)
 
 S_R = 0.8
+#: The shipped gait with a foot rotation (made by `zmp-design --foot-rotation`, its record beside it).
+ROTATION_GAIT = DEFAULT_GAIT.parent / "rotation_gait.json"
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -254,3 +263,47 @@ def test_a_push_on_the_toe_changes_the_momentum_by_the_impulses(biped, rotating,
     lever = data.oMi[torso].act(model.inertias[torso].lever)[[0, 2]] - toe
     assert after[1] - before[1] == pytest.approx(lever[1] * P[0] - lever[0] * P[1], abs=1e-11)
     assert ground[2] == pytest.approx(-biped.description.toe_x * ground[1], rel=1e-15)
+
+
+@pytest.fixture(scope="module")
+def shipped_rotation(biped):
+    """The shipped rotation gait (zmp_pathfollow/data/rotation_gait.json) and its two-phase analysis."""
+    gait = load_gait(ROTATION_GAIT)
+    return gait, analyse(biped, gait)
+
+
+def test_the_rotation_gait_walks_its_analytic_two_phase_orbit(biped, shipped_rotation):
+    """On the orbit (ṡ⁺*, no error) each simulated step ends at ṡ⁻* and lasts the analytic period; off
+    it by 2 %, w⁻ - w* contracts by λ = δ² Φ₁ Φ₂ (measured at dt = 1 ms: ṡ⁻ 2.7e-5, durations 4.7e-7,
+    λ 1.9e-4 and 4e-4 apart)."""
+    gait, orbit = shipped_rotation
+    assert orbit.admissible and orbit.foot_rotation is not None
+    on = simulate(biped, Controller(Biped(), gait), initial_state_on_path(gait, sdot=orbit.sdot_after_impact), steps=3)
+    assert on.status == "walking", on.failure
+    for st in on.steps:
+        assert st.sdot_before_impact == pytest.approx(orbit.sdot_before_impact, abs=1e-4)
+        assert st.duration == pytest.approx(orbit.step_duration, abs=1e-4)
+        assert st.rotation_start_time - st.t_start == pytest.approx(orbit.foot_rotation.start_time, abs=1e-4)
+    off = simulate(biped, Controller(Biped(), gait),
+                   initial_state_on_path(gait, sdot=1.02 * orbit.sdot_after_impact), steps=3)
+    w = np.array([st.sdot_before_impact ** 2 for st in off.steps]) - orbit.sdot_before_impact ** 2
+    np.testing.assert_allclose(w[1:] / w[:-1], orbit.eigenvalue, atol=1e-3)
+
+
+def test_the_full_order_poincare_map_of_the_rotation_gait_has_lambda_as_its_only_eigenvalue(shipped_rotation):
+    """The simulated step map (13 states after the impact) across both phases and the toe impact: its
+    fixed point by Newton, its leading eigenvalue λ's to the integrator's error (measured 3.0e-4 at
+    1 ms), the others below 1e-3."""
+    gait, orbit = shipped_rotation
+    result = poincare.analyse_poincare(Biped(), Controller(Biped(), gait), orbit, step_sizes=(1e-6,))
+    assert result.fixed_point_residual <= poincare.FIXED_POINT_TOL
+    mags = np.sort(np.abs(result.eigenvalues))[::-1]
+    assert mags[0] == pytest.approx(orbit.eigenvalue, abs=1e-3) and mags[1] < 1e-3
+
+
+def test_the_zmp_path_family_refuses_a_rotation_gait_naming_it(biped, shipped_rotation):
+    """The speed regulator's family moves the whole linear ZMP path, which a rotation gait holds at the toe."""
+    from zmp_pathfollow.errors import GaitError
+    from zmp_pathfollow.speed import zmp_family
+    with pytest.raises(GaitError, match="which the ZMP-path family does not take"):
+        zmp_family(biped, shipped_rotation[0])

@@ -477,3 +477,41 @@ def test_the_walk_in_mujoco_reports_the_foot_and_the_centre_of_pressure(tmp_path
     # MuJoCo steps at 0.5 ms: 2 kHz is a whole number of its steps, 1.5 kHz is not
     assert run_cli("--engine", "mujoco", "--control-rate", "2000", "--steps", "1", "--quiet").returncode == 0
     assert_bad_input(run_cli("--engine", "mujoco", "--control-rate", "1500"), "--control-rate", "MuJoCo's step")
+
+
+def test_a_rotation_gait_walks_with_its_heel_rising_and_says_so(tmp_path):
+    """The shipped rotation gait: each step reports when the heel rose, how far the foot turned and the
+    toe's reaction; the foot-rotation figure is drawn; what the rotation cannot take yet is refused."""
+    gait = str(ROOT / "zmp_pathfollow" / "data" / "rotation_gait.json")
+    out, plots = tmp_path / "r.json", tmp_path / "plots"
+    proc = run_cli("--gait", gait, "--steps", "2", "--json", str(out), "--plots", str(plots))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count("heel up at t = ") == 2
+    report = json.loads(out.read_text())
+    for st in report["steps"]:
+        assert st["t_start"] < st["rotation_start_time"] < st["t_start"] + st["duration"]
+        assert st["max_foot_rotation"] == pytest.approx(0.1, abs=1e-3)  # θ_d(1) = 0.1 rad at the landing
+        assert 0.0 < st["min_toe_force"] and 0.0 < st["max_toe_friction_ratio"] < 0.7
+        assert st["impact_admissible"]
+    assert (plots / "foot_rotation.png").stat().st_size > 0
+    flat = tmp_path / "flat.json"
+    assert run_cli("--steps", "1", "--quiet", "--json", str(flat)).returncode == 0
+    assert json.loads(flat.read_text())["steps"][0]["rotation_start_time"] is None
+    assert_bad_input(run_cli("--gait", gait, "--target-speed", "0.5"), "--target-speed", "has a foot rotation")
+    assert_bad_input(run_cli("--gait", gait, "--engine", "mujoco"), "--engine", "flat-foot gaits only")
+
+
+def test_the_speed_regulator_and_the_measured_corrections_run_in_mujoco(tmp_path):
+    """`--engine mujoco --target-speed` with the measured wrench and the joint observer: each step says its
+    target and ZMP path; the corrections are refused without MuJoCo."""
+    pytest.importorskip("mujoco", exc_type=ImportError)
+    out = tmp_path / "mj.json"
+    proc = run_cli("--engine", "mujoco", "--steps", "3", "--target-speed", "0.42", "--sdot-estimate", "impact_factor",
+                   "--row-correction", "wrench", "--observer-time", "0.3", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(out.read_text())
+    assert [st["target_speed"] for st in report["steps"]] == [0.42] * 3
+    assert all(st["zmp_start"] is not None and st["zmp_end"] is not None for st in report["steps"])
+    assert report["settings"]["row_correction"] == "wrench" and report["settings"]["observer_time"] == 0.3
+    assert_bad_input(run_cli("--row-correction", "wrench"), "--row-correction", "give --engine mujoco")
+    assert_bad_input(run_cli("--engine", "mujoco", "--observer-time", "-1"), "--observer-time", ">= 0")

@@ -277,7 +277,9 @@ def zmp_family(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT
                margin: float = ZMP_MARGIN_M, nodes: int = DEFAULT_NODES,
                samples: int = DEFAULT_SAMPLES) -> ZmpFamily:
     """The `ZmpFamily` of `gait`'s joint path: its parts at the nodes and samples, δ and the step
-    length from `analyse` of the gait itself (which also checks the joint path's own conditions)."""
+    length from `analyse` of the gait itself (which also checks the joint path's own conditions).
+    Flat-foot gaits only: a rotation gait's ZMP path is held at the toe after s_r."""
+    gait.require_flat_foot("the ZMP-path family")
     d = biped.description
     if not 0.0 <= margin < 0.5 * (d.toe_x - d.heel_x):
         raise OptionError(f"a ZMP margin of {margin} m leaves no room on the sole [{d.heel_x}, {d.toe_x}] m",

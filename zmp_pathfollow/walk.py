@@ -31,7 +31,7 @@ from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, heel_toe_heights
 from .mujoco_engine import DEFAULT_CONTROL_RATE as ENGINE_CONTROL_RATE
 from .mujoco_engine import DEFAULT_TIMESTEP as ENGINE_TIMESTEP
-from .mujoco_engine import EngineSettings, EngineStep, mujoco_walk
+from .mujoco_engine import ROW_CORRECTIONS, EngineSettings, EngineStep, mujoco_walk
 from .speed import SpeedDecision, SpeedRegulator, simulate_regulated, zmp_family, zmp_line
 
 #: Engines a walk runs on: the package's rigid simulator, or MuJoCo with unilateral foot contact.
@@ -111,8 +111,9 @@ class WalkOptions:
     joint's effort); `target_speed` [m/s] or `speed_schedule` ((step, speed) pairs from step 0)
     regulate the speed step to step through the ZMP path (`speed.SpeedRegulator`); `engine` "rigid"
     (the package's simulator) or "mujoco" (`mujoco_engine`, unilateral contact; sampled at
-    `control_rate`, default 1 kHz, none of the disturbances or the regulator yet; `sdot_estimate`
-    its ṡ⁺ at each hand-over, `mujoco_engine.SDOT_ESTIMATES`). Output paths are optional.
+    `control_rate`, default 1 kHz, none of the disturbances; `sdot_estimate` its ṡ⁺ at each hand-over,
+    `mujoco_engine.SDOT_ESTIMATES`; `row_correction` the ZMP row corrected by the measured foot wrench,
+    `observer_time` [s] a joint momentum observer's time constant, 0 for none). Output paths are optional.
     """
 
     gait: Path = DEFAULT_GAIT
@@ -139,6 +140,8 @@ class WalkOptions:
     speed_schedule: tuple[tuple[int, float], ...] = ()
     engine: str = "rigid"
     sdot_estimate: str = "eq32"
+    row_correction: str = "none"
+    observer_time: float = 0.0
 
     @property
     def schedule(self) -> tuple[tuple[int, float], ...]:
@@ -202,12 +205,22 @@ class WalkOptions:
         if self.sdot_estimate != "eq32" and self.engine != "mujoco":
             raise OptionError("chooses MuJoCo's hand-over estimate: give --engine mujoco", option="--sdot-estimate",
                               value=self.sdot_estimate)
+        if self.row_correction not in ROW_CORRECTIONS:
+            raise OptionError(f"must be one of {', '.join(ROW_CORRECTIONS)}, got {self.row_correction!r}",
+                              option="--row-correction", value=self.row_correction)
+        if not (math.isfinite(self.observer_time) and self.observer_time >= 0.0):
+            raise OptionError(f"must be a time constant >= 0 in seconds, got {self.observer_time}",
+                              option="--observer-time", value=self.observer_time)
+        for option, given in (("--row-correction", self.row_correction != "none"),
+                              ("--observer-time", self.observer_time > 0.0)):
+            if given and self.engine != "mujoco":
+                raise OptionError("corrects the law from MuJoCo's measurements: give --engine mujoco", option=option,
+                                  value=self.row_correction if option == "--row-correction" else self.observer_time)
         if self.engine == "mujoco":
             taken = [name for name, given in (("--push", self.pushes), ("--force", self.forces),
                                               ("--noise-q", self.noise_q), ("--noise-dq", self.noise_dq),
-                                              ("--delay", self.delay), ("--torque-limit", self.torque_limit),
-                                              ("--target-speed", self.target_speed),
-                                              ("--speed-schedule", self.speed_schedule)) if given]
+                                              ("--delay", self.delay), ("--torque-limit", self.torque_limit))
+                     if given]
             if taken:
                 raise OptionError(f"--engine mujoco does not take {', '.join(taken)} (the rigid simulator's)",
                                   option="--engine", value=taken)
@@ -339,7 +352,8 @@ class RunSettings:
     (e = q_d(0) - q, role order) [rad], initial ṡ [1/s], friction coefficient [-], first stance side,
     the role order of every 6-vector, the disturbances asked for (`pushes` as (step, s, P_x, P_z,
     duration), `forces` as (t0, duration, F_x, F_z)), the speed regulation's (step, target) pairs
-    (`speed_schedule`, empty: unregulated) and the `engine`."""
+    (`speed_schedule`, empty: unregulated), the `engine` and MuJoCo's hand-over estimate and
+    corrections (`sdot_estimate`, `row_correction`, `observer_time` [s])."""
 
     steps: int
     dt: float
@@ -360,6 +374,9 @@ class RunSettings:
     forces: tuple[tuple[float, ...], ...] = ()
     speed_schedule: tuple[tuple[int, float], ...] = ()
     engine: str = "rigid"
+    sdot_estimate: str = "eq32"
+    row_correction: str = "none"
+    observer_time: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -639,7 +656,7 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
                          f"ZMP path ({d.zmp_start:+.4f}, {d.zmp_end:+.4f}) m")
             progress(line)
     if options.engine == "mujoco":
-        return _in_mujoco(plant, controller, initial, options, on_step)
+        return _in_mujoco(plant, controller, initial, options, on_step, regulator)
     settings = sim.SimulationSettings(
         dt=options.dt, control_rate=options.control_rate, mu=options.mu, pushes=options.pushes, forces=options.forces,
         noise=SensorNoise(options.noise_q, options.noise_dq, options.seed) if options.noise_q or options.noise_dq
@@ -650,13 +667,16 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
 
 
 def _in_mujoco(plant: Biped, controller: Controller, initial: sim.InitialState, options: WalkOptions,
-               on_step: Callable[[EngineStep], None] | None) -> sim.SimulationResult:
-    """The walk in MuJoCo (`mujoco_engine.mujoco_walk`), as the rigid walk's result type: its steps
-    (`EngineStep`, the `StepRecord` fields and MuJoCo's own), its log as a `SimulationLog`, its failure
-    (`EngineFailure`, reasons of `mujoco_engine.ENGINE_FAILURE_REASONS`)."""
+               on_step: Callable[[EngineStep], None] | None, regulator: SpeedRegulator | None = None
+               ) -> sim.SimulationResult:
+    """The walk in MuJoCo (`mujoco_engine.mujoco_walk`, with the speed `regulator` if given), as the
+    rigid walk's result type: its steps (`EngineStep`, the `StepRecord` fields and MuJoCo's own), its log
+    as a `SimulationLog`, its failure (`EngineFailure`, reasons of `mujoco_engine.ENGINE_FAILURE_REASONS`)."""
     settings = EngineSettings(control_rate=options.control_rate or ENGINE_CONTROL_RATE,
-                              sdot_estimate=options.sdot_estimate)
-    result = mujoco_walk(controller, initial, options.steps, settings, plant=plant, on_step=on_step)
+                              sdot_estimate=options.sdot_estimate, row_correction=options.row_correction,
+                              observer_time=options.observer_time)
+    result = mujoco_walk(controller, initial, options.steps, settings, plant=plant, on_step=on_step,
+                         regulator=regulator)
     return sim.SimulationResult(status=result.status, failure=result.failure, log=result.log,
                                 steps=result.steps, final=None, dt=settings.timestep,
                                 control_rate=settings.control_rate, wall_time=result.wall_time,
@@ -762,7 +782,9 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
                              delay=options.delay, torque_limit=options.torque_limit,
                              pushes=tuple((p.step, p.s, *p.impulse, p.duration) for p in options.pushes),
                              forces=tuple((f.t0, f.duration, *f.force) for f in options.forces),
-                             speed_schedule=options.schedule, engine=options.engine),
+                             speed_schedule=options.schedule, engine=options.engine,
+                             sdot_estimate=options.sdot_estimate, row_correction=options.row_correction,
+                             observer_time=options.observer_time),
         disturbances=tuple(disturbance_report(r) for r in result.disturbances))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial,
                        decisions=tuple(regulator.decisions) if regulator else ())

@@ -19,6 +19,7 @@ from zmp_pathfollow import walk
 from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.disturbance import MIN_DURATION, Force, Push
 from zmp_pathfollow.errors import ZmpPathfollowError
+from zmp_pathfollow.mujoco_engine import ROW_CORRECTIONS
 
 #: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
 PROG = "zmp-walk"
@@ -46,6 +47,12 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="with --engine mujoco, the law's sdot+ at each hand-over: eq. 32 on MuJoCo's joint rates "
                         "(default), or the controller model's impact factor on the law's own sdot- (a plant whose "
                         "landing rebounds through the joints)")
+    p.add_argument("--row-correction", choices=ROW_CORRECTIONS, default="none",
+                   help="with --engine mujoco, correct the ZMP row from the stance foot's measured wrench (wrench), "
+                        "as a foot force sensor would; default none")
+    p.add_argument("--observer-time", type=float, default=0.0, metavar="SECONDS",
+                   help="with --engine mujoco, subtract the model error torque that a joint momentum observer of "
+                        "this time constant estimates (0.3 s measured to work, 0.02 s unstable); default 0: none")
     p.add_argument("--steps", type=int, default=walk.DEFAULT_STEPS, metavar="N",
                    help=f"steps to walk (default {walk.DEFAULT_STEPS})")
     p.add_argument("--dt", type=float, default=walk.DEFAULT_DT, metavar="SECONDS",
@@ -171,7 +178,7 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
         forces=tuple(args.force), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
         noise_dq=args.noise_dq, seed=args.seed, delay=args.delay, torque_limit=args.torque_limit,
         target_speed=args.target_speed, speed_schedule=args.speed_schedule, engine=args.engine,
-        sdot_estimate=args.sdot_estimate)
+        sdot_estimate=args.sdot_estimate, row_correction=args.row_correction, observer_time=args.observer_time)
 
 
 def _say(line: str) -> None:
