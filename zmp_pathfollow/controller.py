@@ -248,12 +248,15 @@ class NativeLaw:
         self.side = side
         #: what the law was built from (`Controller.native` rebuilds it when one is replaced)
         self.source = (controller.biped, controller.gait, controller.params)
+        self.singular_tol = float(controller.params.singular_tol)
+        #: the model the law was built on (`native.stepper` shares its terms with an identical plant), and the law
+        self.model, self.law = self._build(controller, side)
+
+    def _build(self, controller: Controller, side: str) -> tuple:
         p = controller.params
-        self.singular_tol = float(p.singular_tol)
-        #: the stance model the law was built on (`native.stepper` shares its terms with an identical plant)
-        self.model = controller.biped.stance_model(side).model
-        self.law = native.law(self.model, controller.gait, p.nu, p.epsilon, self.singular_tol,
-                              clock=controller.tracks_time)
+        model = controller.biped.stance_model(side).model
+        return model, native.law(model, controller.gait, p.nu, p.epsilon, self.singular_tol,
+                                 clock=controller.tracks_time)
 
     def command(self, x: np.ndarray) -> tuple[np.ndarray, float]:
         """(τ_y, s̈) at the native state x; `ControlError` as `Controller.compute` if eq. 28 is singular."""
@@ -273,14 +276,10 @@ class NativeRotationLaw(NativeLaw):
     model (`model.ToeModel`): the state x = (q9, v9, s, ṡ) with q9 = (0, 0, θ_f, y) (`native.rotation_state`);
     the extension's `RotationLaw` runs one crba and one nonLinearEffects on its copy of the toe model."""
 
-    def __init__(self, controller: Controller, side: str):
-        self.side = side
-        self.source = (controller.biped, controller.gait, controller.params)
+    def _build(self, controller: Controller, side: str) -> tuple:
         p = controller.params
-        self.singular_tol = float(p.singular_tol)
-        #: the toe model the law was built on (`native.rotation_stepper` shares its terms with an identical plant)
-        self.model = controller.biped.toe_model(side).model
-        self.law = native.rotation_law(self.model, controller.gait, p.nu, p.epsilon, self.singular_tol)
+        model = controller.biped.toe_model(side).model
+        return model, native.rotation_law(model, controller.gait, p.nu, p.epsilon, self.singular_tol)
 
 
 def path_acceleration(W: np.ndarray, w: np.ndarray, l_d: float, dqd: np.ndarray, v: np.ndarray, s: float,
