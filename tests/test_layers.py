@@ -18,7 +18,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("model",),
     ("native",),
     ("controller", "disturbance", "impact"),
-    ("analysis", "derivatives", "simulate"),
+    ("analysis", "derivatives", "identification", "simulate"),
     ("speed",),
     ("design", "mujoco_engine", "peer", "plots", "poincare", "robustness", "viz"),
     ("walk", "bench"),
