@@ -12,8 +12,9 @@ from helpers_native import needs_native
 
 from zmp_pathfollow import native
 from zmp_pathfollow.controller import Controller, ControllerParams
+from zmp_pathfollow.disturbance import Delay, Force, Push, SensorNoise
 from zmp_pathfollow.errors import ControlError, ModelError, OptionError
-from zmp_pathfollow.gait import Gait
+from zmp_pathfollow.gait import DEFAULT_GAIT, Gait, load_gait
 from zmp_pathfollow.model import PLANAR_ROWS, Biped, StanceModel, heel_toe_heights
 from zmp_pathfollow.simulate import (
     NativeIntegrator,
@@ -432,3 +433,62 @@ def test_native_law_follows_a_replaced_gait_or_gains(biped, rng):
     ref = ctrl.compute("left", q, dq, 0.4, 1.3)
     assert sddot == pytest.approx(ref.sddot, rel=1e-12, abs=1e-11)
     np.testing.assert_allclose(StanceModel.from_native(tau), ref.tau, rtol=1e-12, atol=1e-10)
+
+
+def _rotation_gait():
+    return load_gait(DEFAULT_GAIT.parent / "rotation_gait.json")
+
+
+_LOOP_CASES = {
+    # name: (gait maker, initial state's ṡ and joint error, steps, settings)
+    "continuous": ("ik", 1.5, KNEE_ERROR, 2, {}),
+    "sampled 500 Hz, clipped torques, log every 3": ("ik", 1.5, KNEE_ERROR, 2,
+                                                  dict(control_rate=500.0, torque_limit=140.0, log_every=3)),
+    "pushes and forces": ("ik", 1.5, 0.003, 2, dict(
+        pushes=(Push(0, 0.4, (3.0, 0.0)), Push(1, 0.3, (2.0, 0.0), duration=0.01)),
+        forces=(Force(0.3505, 0.03, (30.0, -10.0)),))),
+    "noise and delay at 250 Hz": ("ik", 1.5, 0.003, 2, dict(
+        control_rate=250.0, noise=SensorNoise(q_std=1e-4, dq_std=1e-3, seed=3), delay=Delay(1))),
+    "rotation gait, sampled, pushed": ("rotation", None, 0.002, 2, dict(
+        control_rate=500.0, pushes=(Push(0, 0.9, (1.5, 0.0)),))),
+    "falls back (fell_back)": ("ik", 0.3, 0.0, 1, {}),
+    "slips (slip), sampled": ("ik", 1.5, 0.0, 1, dict(mu=0.2, control_rate=1000.0)),
+}
+
+
+@pytest.mark.parametrize("case", list(_LOOP_CASES))
+def test_the_native_loop_walks_bit_for_bit_as_one_call_per_sample(biped, case):
+    """`SimulationSettings.native_loop`: the grid samples run in one extension call per stretch between
+    the samples Python handles give every logged array, step record, disturbance, failure and count
+    exactly (np.array_equal) as one extension call per sample; and the loop ran most samples."""
+    from zmp_pathfollow import analysis
+    from zmp_pathfollow.simulate import SimulationSettings
+    kind, sdot, error, steps, kwargs = _LOOP_CASES[case]
+    gait = ik_gait() if kind == "ik" else _rotation_gait()
+    if sdot is None:
+        sdot = analysis.analyse(Biped(), gait).sdot_after_impact
+    init = initial_state_on_path(gait, sdot=sdot, joint_error=error)
+    runs, results = [], []
+    for native_loop in (True, False):
+        run = Run.create(biped, Controller(Biped(), gait), SimulationSettings(native_loop=native_loop, **kwargs))
+        runs.append(run)
+        results.append(run.walk(init, steps))
+    fast, slow = results
+    assert (fast.status, fast.failure, fast.rhs_evaluations, fast.saturated_samples) == (
+        slow.status, slow.failure, slow.rhs_evaluations, slow.saturated_samples)
+    for name in fast.log.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(fast.log, name), getattr(slow.log, name), err_msg=name)
+    assert len(fast.steps) == len(slow.steps)
+    for a, b in zip(fast.steps, slow.steps, strict=True):
+        for name in a.__dataclass_fields__:
+            if name != "impact":
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert [(d.time, d.s) for d in fast.disturbances] == [(d.time, d.s) for d in slow.disturbances]
+    if fast.final is not None:
+        np.testing.assert_array_equal(fast.final.dq, slow.final.dq)
+    if "torque_limit" in kwargs:
+        assert fast.saturated_samples > 0  # the limit clipped commands inside the loop's stretches
+    # every grid sample but the events' (and, with noise, the control instants': 1 in 4 here) is the loop's
+    grid = len(fast.log) * kwargs.get("log_every", 1)
+    share = 0.7 if "noise" in kwargs else 0.9
+    assert runs[1].native_samples == 0 and runs[0].native_samples > share * grid, (runs[0].native_samples, grid)

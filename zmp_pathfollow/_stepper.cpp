@@ -19,6 +19,7 @@
 
 #include <Eigen/Cholesky>
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -434,6 +435,16 @@ void swing_pose(const Model & model, Data & data, pin::FrameIndex frame, double 
   pose[2] = std::atan2(R(0, 2), R(0, 0));
 }
 
+// The held command of a Python call in `mode` (checked there; zeros where the mode computes its own).
+Vec6 held(int mode, const std::optional<Arr> & hold_tau) {
+  if (mode != CONTINUOUS && mode != HOLD && mode != CONTROL_AND_HOLD)
+    throw std::invalid_argument("mode must be 0 (continuous), 1 (hold) or 2 (control and hold)");
+  if (mode != HOLD) return Vec6::Zero();
+  if (!hold_tau || hold_tau->ndim() != 1 || hold_tau->shape(0) != NJ)
+    throw std::invalid_argument("a held command needs tau with 6 values");
+  return Eigen::Map<const Vec6>(hold_tau->data());
+}
+
 class Stepper {
  public:
   Stepper(std::shared_ptr<Law> left, std::shared_ptr<Law> right, const Model & left_floating,
@@ -462,7 +473,8 @@ class Stepper {
                      double hold_sddot) {
     Sample sample;
     Arr out(NX);
-    const bool finite = sample_and_step(side, load(x_in), h, mode, hold_tau, hold_sddot, sample, out.mutable_data());
+    const Vec6 hold = held(mode, hold_tau);
+    const bool finite = sample_and_step(side, load(x_in), h, mode, &hold, hold_sddot, sample, out.mutable_data());
     return step_result(sample, out, finite);
   }
 
@@ -471,7 +483,8 @@ class Stepper {
     const State x = load(x_in);
     Sample s;
     State k1;
-    grid_sample(side, x, mode, hold_tau, hold_sddot, s, k1);
+    const Vec6 hold = held(mode, hold_tau);
+    grid_sample(side, x, mode, &hold, hold_sddot, s, k1);
     return sample_result(s);
   }
 
@@ -586,11 +599,6 @@ class Stepper {
     return x;
   }
 
-  static Vec6 held(const std::optional<Arr> & hold_tau) {
-    if (!hold_tau || hold_tau->ndim() != 1 || hold_tau->shape(0) != NJ)
-      throw std::invalid_argument("a held command needs tau with 6 values");
-    return Eigen::Map<const Vec6>(hold_tau->data());
-  }
 
   // xdot at x with (tau, sddot) from the law (`control`) or as given; the plant's yddot by a Cholesky
   // solve on the law's M_f, h_f when plant and controller share one model and the law was just
@@ -630,17 +638,15 @@ class Stepper {
   // The sample's xdot (k1), command, ground wrench and swing sole, all from one crba and one
   // nonLinearEffects on the stance sole's floating model: the law's when it was evaluated here and
   // the plant shares its model, the plant's own otherwise.
-  void grid_sample(int side, const State & x, int mode, const std::optional<Arr> & hold_tau, double hold_sddot,
-                   Sample & out, State & k1) {
-    if (mode != CONTINUOUS && mode != HOLD && mode != CONTROL_AND_HOLD)
-      throw std::invalid_argument("mode must be 0 (continuous), 1 (hold) or 2 (control and hold)");
+  void grid_sample(int side, const State & x, int mode, const Vec6 * hold_tau, double hold_sddot, Sample & out,
+                   State & k1) {
     Law & law = *laws_[check_side(side)];
     Plant & p = plant(side);
     const bool control = mode != HOLD;
     if (control) {
       out.sddot = law.command(x.data(), out.tau.data());
     } else {
-      out.tau = held(hold_tau);
+      out.tau = *hold_tau;
       out.sddot = hold_sddot;
     }
     out.saturated = clip(side, out.tau);
@@ -665,8 +671,9 @@ class Stepper {
   }
 
   // The grid sample at x, then the RK4 step of length h from it into `out`; whether it is finite.
-  bool sample_and_step(int side, const State & x, double h, int mode, const std::optional<Arr> & hold_tau,
-                       double hold_sddot, Sample & sample, double * out) {
+ public:
+  bool sample_and_step(int side, const State & x, double h, int mode, const Vec6 * hold_tau, double hold_sddot,
+                       Sample & sample, double * out) {
     State k1;
     grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
     return rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot, out);
@@ -758,13 +765,10 @@ class RotationStepper {
 
   py::object advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
                      double hold_sddot) {
-    const State x = load(x_in);
     Sample sample;
-    State k1;
-    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
     Arr out(NX);
-    const bool finite = rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot,
-                            out.mutable_data());
+    const Vec6 hold = held(mode, hold_tau);
+    const bool finite = sample_and_step(side, load(x_in), h, mode, &hold, hold_sddot, sample, out.mutable_data());
     return step_result(sample, out, finite);
   }
 
@@ -772,8 +776,17 @@ class RotationStepper {
     const State x = load(x_in);
     Sample s;
     State k1;
-    grid_sample(side, x, mode, hold_tau, hold_sddot, s, k1);
+    const Vec6 hold = held(mode, hold_tau);
+    grid_sample(side, x, mode, &hold, hold_sddot, s, k1);
     return sample_result(s);
+  }
+
+  // The grid sample at x, then the RK4 step of length h from it into `out`; whether it is finite.
+  bool sample_and_step(int side, const State & x, double h, int mode, const Vec6 * hold_tau, double hold_sddot,
+                       Sample & sample, double * out) {
+    State k1;
+    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
+    return rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot, out);
   }
 
   py::tuple swing_pose_at(int side, const Arr & x_in) {
@@ -896,18 +909,14 @@ class RotationStepper {
     fill(x, ddQ, sddot, k);
   }
 
-  void grid_sample(int side, const State & x, int mode, const std::optional<Arr> & hold_tau, double hold_sddot,
-                   Sample & out, State & k1) {
-    if (mode != CONTINUOUS && mode != HOLD && mode != CONTROL_AND_HOLD)
-      throw std::invalid_argument("mode must be 0 (continuous), 1 (hold) or 2 (control and hold)");
+  void grid_sample(int side, const State & x, int mode, const Vec6 * hold_tau, double hold_sddot, Sample & out,
+                   State & k1) {
     check_side(side);
     const bool control = mode != HOLD;
     if (control) {
       out.sddot = laws_[side]->command(x.data(), out.tau.data());
     } else {
-      if (!hold_tau || hold_tau->ndim() != 1 || hold_tau->shape(0) != NJ)
-        throw std::invalid_argument("a held command needs tau with 6 values");
-      out.tau = Eigen::Map<const Vec6>(hold_tau->data());
+      out.tau = *hold_tau;
       out.sddot = hold_sddot;
     }
     out.saturated = clip(side, out.tau);
@@ -942,6 +951,182 @@ class RotationStepper {
     return finite;
   }
 };
+
+// The single-support loop of `simulate.Run` over grid samples, natively (`Loop.run`): each grid sample
+// and its RK4 step, then what the Python loop does with a sample that needs nothing of Python (the ZMP
+// and friction ratio, the step's statistics, `sample_passes`, the heel check of the rotation phase, the
+// grazing test, the log row, arming the touchdown), with the same arithmetic in the same order, until
+// a sample that Python must handle itself. The loop stops BEFORE a sample (a force's edge at it or
+// inside its grid step, a control instant on measurements) or AT one, with nothing of that sample
+// kept (the swing sole at the ground once armed, a failing check, a grazing candidate, eq. 28 singular,
+// a non-finite step, s crossing the next push's s or s_r): Python then runs that sample as it runs every
+// sample, re-computing it, so that every walk is the per-sample loop's to the bit.
+enum Stop : int { STOP_BEFORE = 1, STOP_AT = 2 };
+
+// A force's start or end this close to a grid sample acts at the sample [s] (`simulate.EDGE_TOL`).
+constexpr double EDGE_TOL = 1e-12;
+constexpr int LOG_SCALARS = 8;  // sole x in the world, sole z, pitch, t, ZMP, l_d, F_x, F_z
+
+// A grid step of the loop as `simulate.Piece` keeps it: its start state, the command it held, its time.
+struct Piece {
+  State x;
+  bool has_hold = false;
+  Vec6 hold_tau = Vec6::Zero();
+  double hold_sddot = 0.0;
+  double t = 0.0;
+};
+
+struct Loop {
+  // the run's constants (`simulate.ContactMonitor`, `SimulationSettings`, l_d of the gait)
+  double dt = 1e-3, heel_x = 0.0, toe_x = 0.0, mu = 1.0, scuff = 0.0, max_step_time = 0.0, s_high = 0.0;
+  double lift_height = 0.0, graze_band = 0.0, zmp_start = 0.0, zmp_slope = 0.0;
+  double zmp_s_max = std::numeric_limits<double>::infinity();
+  int n_hold = 0, log_every = 1;  // n_hold 0: the continuous law
+  bool measures = false;
+  // this call's step and its events
+  double t_start = 0.0, stance_x = 0.0;
+  double next_edge = std::numeric_limits<double>::infinity();
+  double push_s = std::numeric_limits<double>::infinity(), s_r = std::numeric_limits<double>::infinity();
+  bool rotating = false;
+  // the Python loop's state, carried in and out
+  long k = 0;
+  bool armed = false;
+  double low_1 = -std::numeric_limits<double>::infinity(), low_2 = -std::numeric_limits<double>::infinity();
+  bool has_hold = false;
+  Vec6 hold_tau = Vec6::Zero();
+  double hold_sddot = 0.0;
+  // `ContactMonitor`'s statistics
+  double max_zmp_error = 0.0, min_normal_force = std::numeric_limits<double>::infinity();
+  double max_friction_ratio = 0.0, max_abs_torque = 0.0, max_foot_pitch = 0.0;
+  long saturated = 0;
+  // what the last call ran: its samples, its last two grid steps (newest first), its log rows
+  long processed = 0;
+  std::array<Piece, 2> last;
+  std::vector<double> log_x, log_tau, log_scalars;
+
+  // Samples from x at sample k until one that Python handles; x is left at that sample.
+  template <typename S>
+  int run(S & stepper, int side, State & x) {
+    constexpr double nan = std::numeric_limits<double>::quiet_NaN();
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    processed = 0;
+    log_x.clear();
+    log_tau.clear();
+    log_scalars.clear();
+    for (;;) {
+      const double t = t_start + static_cast<double>(k) * dt;
+      // `Run.single_support`: a force's edge at or inside this grid step is Python's (apply_force, pieces)
+      if (next_edge <= t + EDGE_TOL || !(next_edge >= t + dt - EDGE_TOL)) return STOP_BEFORE;
+      const bool control_now = n_hold > 0 && k % n_hold == 0;
+      if (control_now && measures) return STOP_BEFORE;
+      const int mode = control_now ? CONTROL_AND_HOLD : (has_hold ? HOLD : CONTINUOUS);
+      Sample out;
+      State x_next;
+      bool finite;
+      try {
+        finite = stepper.sample_and_step(side, x, dt, mode, &hold_tau, hold_sddot, out, x_next.data());
+      } catch (const Singular &) {
+        return STOP_AT;  // Python's own call raises it again, with the law's diagnostics
+      }
+      const double z = out.pose[1], pitch = out.pose[2];
+      if (armed && z <= 0.0) return STOP_AT;  // the touchdown
+      const double s = x[S_IDX], ds = x[DS_IDX];
+      const double l_d = zmp_start + zmp_slope * std::min(s, zmp_s_max);
+      const double r_x = out.wrench[0], r_z = out.wrench[1], m_y = out.wrench[2];
+      // `zmp_and_friction`; the rotation phase's ZMP is the toe (`ContactMonitor.observe`)
+      double zmp = r_z != 0.0 ? -m_y / r_z : nan;
+      const double ratio = r_z > 0.0 ? std::fabs(r_x) / r_z : inf;
+      if (rotating) zmp = toe_x;
+      // `heel_toe_heights` and the lower of the two (Python's min keeps the first of equals)
+      const double sn = std::sin(pitch);
+      const double heel_z = z - sn * heel_x, toe_z = z - sn * toe_x;
+      const double low = toe_z < heel_z ? toe_z : heel_z;
+      // `sample_passes`, comparison for comparison (NaN fails it)
+      const bool passes = r_z > 0.0 && heel_x <= zmp && zmp <= toe_x && ratio <= mu && ds > 0.0 && low >= -scuff
+                          && t - t_start <= max_step_time && s <= s_high;
+      if (!passes) return STOP_AT;
+      double theta = 0.0;
+      if (rotating) {  // `ContactMonitor.check_heel`
+        theta = x[2];
+        if ((toe_x - heel_x) * std::sin(theta) < -scuff) return STOP_AT;
+      }
+      if (low_1 < low_2 && low_1 <= low && 2.0 * low_1 - (low > low_2 ? low : low_2) < graze_band) return STOP_AT;
+      if (!finite) return STOP_AT;
+      if (x_next[S_IDX] >= push_s) return STOP_AT;
+      if (!rotating && x_next[S_IDX] >= s_r) return STOP_AT;
+      // the sample is the loop's: keep it as `Run.single_support` does
+      if (control_now) {
+        has_hold = true;
+        hold_tau = out.tau;
+        hold_sddot = out.sddot;
+      }
+      const double tau_max = out.tau.cwiseAbs().maxCoeff();
+      if (tau_max > max_abs_torque) max_abs_torque = tau_max;
+      if (out.saturated) ++saturated;
+      const double err = std::fabs(zmp - l_d);
+      if (err > max_zmp_error) max_zmp_error = err;
+      if (r_z < min_normal_force) min_normal_force = r_z;
+      if (ratio > max_friction_ratio) max_friction_ratio = ratio;
+      if (rotating && theta > max_foot_pitch) max_foot_pitch = theta;
+      low_2 = low_1;
+      low_1 = low;
+      if (k % log_every == 0) {
+        log_x.insert(log_x.end(), x.begin(), x.end());
+        log_tau.insert(log_tau.end(), out.tau.data(), out.tau.data() + NJ);
+        const double row[LOG_SCALARS] = {out.pose[0] + stance_x, z, pitch, t, zmp, l_d, r_x, r_z};
+        log_scalars.insert(log_scalars.end(), row, row + LOG_SCALARS);
+      }
+      // right after an impact (s = 0) the swing foot must first lift; a start mid-step in the air at once
+      if (!armed && (z > lift_height || (k == 0 && s > 0.0 && z > 0.0))) armed = true;
+      last[1] = last[0];
+      last[0] = Piece{x, has_hold, hold_tau, hold_sddot, t};
+      x = x_next;
+      ++k;
+      ++processed;
+    }
+  }
+};
+
+Arr state_array(const State & x) {
+  Arr out(NX);
+  std::copy(x.begin(), x.end(), out.mutable_data());
+  return out;
+}
+
+Arr rows_array(const std::vector<double> & values, py::ssize_t width) {
+  Arr out({static_cast<py::ssize_t>(values.size()) / width, width});
+  std::copy(values.begin(), values.end(), out.mutable_data());
+  return out;
+}
+
+// `Loop.run` for Python: the loop without the GIL, then (stop, x at the stopping sample, the log rows
+// (x, tau, scalars) or None, the last grid steps as `simulate.Piece`s, oldest first).
+template <typename S>
+py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in) {
+  if (x_in.ndim() != 1 || x_in.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
+  if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
+  if (!(loop.dt > 0.0) || loop.log_every < 1 || loop.n_hold < 0)
+    throw std::invalid_argument("the loop needs dt > 0, log_every >= 1 and n_hold >= 0");
+  State x;
+  std::copy(x_in.data(), x_in.data() + NX, x.begin());
+  int stop;
+  {
+    py::gil_scoped_release release;
+    stop = loop.run(stepper, side, x);
+  }
+  py::object log = py::none();
+  if (!loop.log_scalars.empty())
+    log = py::make_tuple(rows_array(loop.log_x, NX), rows_array(loop.log_tau, NJ),
+                         rows_array(loop.log_scalars, LOG_SCALARS));
+  py::list pieces;
+  for (long i = std::min<long>(loop.processed, 2) - 1; i >= 0; --i) {
+    const Piece & p = loop.last[i];
+    py::object hold = py::none();
+    if (p.has_hold) hold = py::make_tuple(tau_array(p.hold_tau), p.hold_sddot);
+    pieces.append(py::make_tuple(state_array(p.x), hold, p.t, loop.dt));
+  }
+  return py::make_tuple(stop, state_array(x), log, pieces);
+}
 
 // (tau_y, sddot) of a law at the native state x, for Python.
 template <typename L>
@@ -1041,6 +1226,62 @@ PYBIND11_MODULE(_stepper, m) {
       .def("generalized_force", &Stepper::generalized_force, py::arg("side"), py::arg("x"))
       .def_property_readonly("shared", &Stepper::shared, "Whether the plant takes the controller's terms.")
       .def("time_calls", &Stepper::time_calls, py::arg("side"), py::arg("x"), py::arg("n") = 20000);
+
+  py::class_<Loop>(m, "Loop",
+                   "The single-support loop over grid samples until one that Python handles (`simulate.Run`).")
+      .def(py::init<>())
+      .def_readwrite("dt", &Loop::dt)
+      .def_readwrite("heel_x", &Loop::heel_x)
+      .def_readwrite("toe_x", &Loop::toe_x)
+      .def_readwrite("mu", &Loop::mu)
+      .def_readwrite("scuff", &Loop::scuff)
+      .def_readwrite("max_step_time", &Loop::max_step_time)
+      .def_readwrite("s_high", &Loop::s_high)
+      .def_readwrite("lift_height", &Loop::lift_height)
+      .def_readwrite("graze_band", &Loop::graze_band)
+      .def_readwrite("zmp_start", &Loop::zmp_start)
+      .def_readwrite("zmp_slope", &Loop::zmp_slope)
+      .def_readwrite("zmp_s_max", &Loop::zmp_s_max)
+      .def_readwrite("n_hold", &Loop::n_hold)
+      .def_readwrite("log_every", &Loop::log_every)
+      .def_readwrite("measures", &Loop::measures)
+      .def_readwrite("t_start", &Loop::t_start)
+      .def_readwrite("stance_x", &Loop::stance_x)
+      .def_readwrite("next_edge", &Loop::next_edge)
+      .def_readwrite("push_s", &Loop::push_s)
+      .def_readwrite("s_r", &Loop::s_r)
+      .def_readwrite("rotating", &Loop::rotating)
+      .def_readwrite("k", &Loop::k)
+      .def_readwrite("armed", &Loop::armed)
+      .def_readwrite("low_1", &Loop::low_1)
+      .def_readwrite("low_2", &Loop::low_2)
+      .def_property(
+          "hold", [](const Loop & loop) -> py::object {
+            if (!loop.has_hold) return py::none();
+            return py::make_tuple(tau_array(loop.hold_tau), loop.hold_sddot);
+          },
+          [](Loop & loop, const py::object & hold) {
+            if (hold.is_none()) {
+              loop.has_hold = false;
+              return;
+            }
+            const auto pair = hold.cast<std::pair<Arr, double>>();
+            if (pair.first.ndim() != 1 || pair.first.shape(0) != NJ)
+              throw std::invalid_argument("a held command needs tau with 6 values");
+            loop.hold_tau = Eigen::Map<const Vec6>(pair.first.data());
+            loop.hold_sddot = pair.second;
+            loop.has_hold = true;
+          },
+          "The command held now, (tau_y, sddot), or None (the continuous law).")
+      .def_readwrite("max_zmp_error", &Loop::max_zmp_error)
+      .def_readwrite("min_normal_force", &Loop::min_normal_force)
+      .def_readwrite("max_friction_ratio", &Loop::max_friction_ratio)
+      .def_readwrite("max_abs_torque", &Loop::max_abs_torque)
+      .def_readwrite("max_foot_pitch", &Loop::max_foot_pitch)
+      .def_readwrite("saturated", &Loop::saturated)
+      .def_readonly("processed", &Loop::processed, "Samples the last `run` kept.")
+      .def("run", &run_loop<Stepper>, py::arg("stepper"), py::arg("side"), py::arg("x"))
+      .def("run", &run_loop<RotationStepper>, py::arg("stepper"), py::arg("side"), py::arg("x"));
 
   py::class_<RotationStepper>(m, "RotationStepper",
                               "Grid samples and RK4 steps of the rotation phase's closed loop, both stance sides.")

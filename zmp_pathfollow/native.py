@@ -197,6 +197,14 @@ def rotation_stepper(laws: Sequence["_stepper.RotationLaw"], plant: Biped, law_m
     return _stepper.RotationStepper(*laws, *plants, shared, plant.description.toe_x)
 
 
+def new_loop() -> "_stepper.Loop":
+    """The extension's single-support loop (`_stepper.Loop`, configured by `simulate.Run.native_loop`):
+    grid samples and RK4 steps with `simulate.Run.single_support`'s statistics, checks, log rows and
+    arming, in C++ without the GIL, until a sample that the Python loop must handle."""
+    require()
+    return _stepper.Loop()
+
+
 def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[pin.Model],
             share: bool = True) -> "_stepper.Stepper":
     """The extension's closed loop of the `laws` (one per stance side, `SIDES` order) on `plant`.

@@ -295,7 +295,9 @@ class SimulationSettings:
     on it over time windows (`disturbance.Force`); `noise` and `delay` on the
     controller's measurements (`disturbance.SensorNoise`, `Delay`; sampled-data mode only);
     `torque_limit` [N·m] what the plant's joints can give: |τ| clipped to one value, to six (role
-    order), or to each joint's URDF effort ("urdf"); None: no limit.
+    order), or to each joint's URDF effort ("urdf"); None: no limit. `native_loop` (native route):
+    the stretches of grid samples that need nothing of Python run in one extension call each
+    (`Run.run_native`), the walk bit for bit the one of a call per sample (False).
     """
 
     dt: float = DEFAULT_DT
@@ -312,6 +314,9 @@ class SimulationSettings:
     noise: SensorNoise | None = None
     delay: Delay | None = None
     torque_limit: float | str | tuple[float, ...] | None = None
+    #: on the native route, run the grid samples that need nothing of Python in one extension call
+    #: (`_stepper.Loop`), bit-identical to False: one extension call per grid sample
+    native_loop: bool = True
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -915,17 +920,21 @@ class ContactMonitor:
 
 
 class LogRecorder:
-    """The logged samples as they come, one tuple per sample: the integrated state x in the run's own
-    layout, τ as the integrator has it, the swing sole's world x, z, pitch, t, ZMP, l_d, R_x, R_z, the
-    stance x, side and step. Every x and τ the run logs is a fresh object it never writes again, so a
-    sample costs one list append; `freeze` converts them to the `SimulationLog` arrays at once (role
-    order, floating configurations)."""
+    """The logged samples as they come: one tuple per sample the Python loop logs (the integrated state x
+    in the run's own layout, τ as the integrator has it, the swing sole's world x, z, pitch, t, ZMP, l_d,
+    R_x, R_z, the stance x, side and step), and the native loop's rows in blocks of arrays
+    (`record_block`), in the order they came. Every x and τ the run logs is a fresh object it never
+    writes again, so a sample costs one list append; `freeze` converts them to the `SimulationLog`
+    arrays at once (role order, floating configurations)."""
 
     def __init__(self) -> None:
         self.rows: list[tuple] = []
+        #: what came before `rows`: (x, τ, the 9 floats of a row, side, step) arrays per stretch
+        self.segments: list[tuple[np.ndarray, ...]] = []
+        self._count = 0
 
     def __len__(self) -> int:
-        return len(self.rows)
+        return self._count + len(self.rows)
 
     def record(self, side: str, x: np.ndarray, out, stance_x: float, t: float, zmp: float, l_d: float,
                step: int) -> None:
@@ -933,20 +942,49 @@ class LogRecorder:
         self.rows.append((x, out.tau, out.sole_x + stance_x, out.sole_z, out.pitch, t, zmp, l_d, out.f_x, out.f_z,
                           stance_x, _SIDE_INDEX[side], step))
 
+    def record_block(self, block: tuple[np.ndarray, np.ndarray, np.ndarray], side: str, stance_x: float,
+                     step: int) -> None:
+        """Log the native loop's rows (`_stepper.Loop.run`): states (n, 20), τ_y (n, 6) and per row the
+        swing sole's world x, z, pitch, t, ZMP, l_d, R_x, R_z (n, 8), all of one step."""
+        xs, taus, scalars = block
+        self._flush()
+        n = len(xs)
+        self.segments.append((xs, taus, np.column_stack((scalars, np.full(n, stance_x))),
+                              np.full(n, _SIDE_INDEX[side]), np.full(n, step)))
+        self._count += n
+
+    def _flush(self) -> None:
+        """The pending rows into a segment."""
+        if not self.rows:
+            return
+        rows, self.rows = self.rows, []
+        xs, taus, *scalars = zip(*rows, strict=True)
+        if len(set(map(len, xs))) == 1:
+            x = np.array(xs, dtype=float)
+        else:  # the reference route's rotation phase appends (θ_f, θ̇_f) to the flat layout
+            x = np.zeros((len(rows), max(map(len, xs))))
+            for i, row in enumerate(xs):
+                x[i, :len(row)] = row
+        self.segments.append((x, np.array(taus, dtype=float), np.array(scalars[:9], dtype=float).T,
+                              np.array(scalars[9], dtype=int), np.array(scalars[10], dtype=int)))
+        self._count += len(rows)
+
     def freeze(self, integrator: Integrator, plant: Biped) -> SimulationLog:
         """The log as read-only arrays in role order."""
-        n = len(self.rows)
+        self._flush()
+        n = self._count
         if n:
-            xs, taus, *scalars = zip(*self.rows, strict=True)
-            if len(set(map(len, xs))) == 1:
-                x = np.array(xs, dtype=float)
-            else:  # the reference route's rotation phase appends (θ_f, θ̇_f) to the flat layout
-                x = np.zeros((n, max(map(len, xs))))
-                for i, row in enumerate(xs):
-                    x[i, :len(row)] = row
-            tau = np.array(taus, dtype=float)
-            sole_x, sole_z, pitch, t, zmp, l_d, r_x, r_z, stance_x = (np.array(v, dtype=float) for v in scalars[:9])
-            side_idx, step = (np.array(v, dtype=int) for v in scalars[9:])
+            width = max(seg[0].shape[1] for seg in self.segments)
+            x = np.zeros((n, width))
+            row = 0
+            for seg in self.segments:
+                x[row:row + len(seg[0]), :seg[0].shape[1]] = seg[0]
+                row += len(seg[0])
+            tau = np.concatenate([seg[1] for seg in self.segments])
+            sole_x, sole_z, pitch, t, zmp, l_d, r_x, r_z, stance_x = np.concatenate(
+                [seg[2] for seg in self.segments]).T.copy()
+            side_idx = np.concatenate([seg[3] for seg in self.segments])
+            step = np.concatenate([seg[4] for seg in self.segments])
             pose = np.column_stack((sole_x, sole_z, pitch))
         else:
             x, tau, pose = np.empty((0, integrator.STATE_WIDTH)), np.empty((0, 6)), np.empty((0, 3))
@@ -967,7 +1005,9 @@ class LogRecorder:
                       zmp_desired=l_d, reaction=np.column_stack((r_x, r_z)), swing_pose=pose,
                       stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f, foot_pitch=foot_pitch)
         for name, arr in fields.items():
-            arr = np.array(arr)
+            arr = np.asarray(arr)
+            if arr.base is not None or not arr.flags.c_contiguous:  # a view: the log owns its arrays
+                arr = arr.copy()
             arr.setflags(write=False)
             fields[name] = arr
         return SimulationLog(**fields)
@@ -1054,6 +1094,21 @@ class Run:
         self.stance_x = 0.0
         #: whether the step's swing foot has risen enough for its touchdown to count (`single_support`)
         self.armed = False
+        #: grid samples the native loop ran (`run_native`), of all the run's
+        self.native_samples = 0
+        #: the extension's single-support loop (native route with `native_loop`), None otherwise
+        self.loop = self.native_loop() if isinstance(integrator, NativeIntegrator) and settings.native_loop else None
+
+    def native_loop(self) -> "native.Loop":
+        """The extension's loop over grid samples (`_stepper.Loop`) with this run's constants: the grid,
+        the control period, the checks' limits (`ContactMonitor`) and the touchdown's lift height."""
+        loop, monitor, settings = native.new_loop(), self.monitor, self.settings
+        loop.dt, loop.n_hold, loop.log_every = settings.dt, settings.n_hold or 0, settings.log_every
+        loop.measures = settings.measures
+        loop.heel_x, loop.toe_x, loop.mu, loop.scuff = monitor.heel_x, monitor.toe_x, monitor.mu, monitor.scuff
+        loop.max_step_time, loop.s_high = monitor.max_step_time, monitor.s_high
+        loop.lift_height, loop.graze_band = settings.lift_height, -0.5 * monitor.scuff
+        return loop
 
     @classmethod
     def create(cls, plant: Biped, controller: Controller, settings: SimulationSettings | None = None) -> "Run":
@@ -1116,8 +1171,18 @@ class Run:
         measurements: list[np.ndarray] = []
         self.stance_x = stance_x
         self.apply_force(side, x, t_start)
+        loop = self.loop if self.loop is not None and "advance" not in vars(integ) else None
+        if loop is not None:  # the step's constants; l_d(s) = start + slope min(s, s_max) as `Gait.zmp`
+            loop.t_start, loop.stance_x = t_start, stance_x
+            loop.zmp_start, loop.zmp_slope, loop.zmp_s_max = gait.zmp_start, gait.zmp_slope, s_r
         k = 0
         while True:
+            if loop is not None and not (measures and k % n_hold == 0):
+                # the samples up to the next one that needs Python, natively; then that one here
+                x, k, hold, armed, low_1, low_2, pieces, last = self.run_native(
+                    loop, side, x, k, hold, armed, low_1, low_2, pieces, last,
+                    next_push=pending[0].s if pending and (rotating or pending[0].s < s_r) else math.inf,
+                    rotating=rotating, s_r=s_r)
             self.t = t = t_start + k * dt
             if self.next_edge <= t + EDGE_TOL:
                 self.apply_force(side, x, t)
@@ -1170,9 +1235,40 @@ class Run:
                 if switched is not None:
                     x_next, pieces, hold = switched
                     integ, rotating = self.integrator, True
+                    if loop is not None and "advance" in vars(integ):
+                        loop = None
                     x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf)
             x = x_next
             k += 1
+
+    def run_native(self, loop: "native.Loop", side: str, x: np.ndarray, k: int, hold, armed: bool, low_1: float,
+                   low_2: float, pieces: list[Piece], last: list[Piece], *, next_push: float, rotating: bool,
+                   s_r: float) -> tuple:
+        """The grid samples from sample k at x in one extension call (`_stepper.Loop.run`), up to the
+        first one that needs Python (a force's edge, a control instant on measurements, the touchdown,
+        a failing or grazing sample, a non-finite step, s crossing `next_push` or, in the flat phase,
+        `s_r`); each sample it runs is `single_support`'s (statistics, log row, arming) to the bit.
+        Returns the loop's variables at that sample (x, k, hold, armed, low_1, low_2, pieces, last)."""
+        monitor, integ = self.monitor, self.integrator
+        loop.k, loop.armed, loop.low_1, loop.low_2, loop.hold = k, armed, low_1, low_2, hold
+        loop.next_edge, loop.push_s, loop.rotating, loop.s_r = self.next_edge, next_push, rotating, s_r
+        loop.max_zmp_error, loop.min_normal_force = monitor.max_zmp_error, monitor.min_normal_force
+        loop.max_friction_ratio, loop.max_abs_torque = monitor.max_friction_ratio, monitor.max_abs_torque
+        loop.saturated, loop.max_foot_pitch = monitor.saturated_samples, monitor.max_foot_pitch
+        _, x, block, kept = loop.run(integ.stepper, _SIDE_INDEX[side], x)
+        n = loop.processed
+        if n == 0:
+            return x, k, hold, armed, low_1, low_2, pieces, last
+        integ.evaluations += 4 * n
+        self.native_samples += n
+        monitor.max_zmp_error, monitor.min_normal_force = loop.max_zmp_error, loop.min_normal_force
+        monitor.max_friction_ratio, monitor.max_abs_torque = loop.max_friction_ratio, loop.max_abs_torque
+        monitor.saturated_samples, monitor.max_foot_pitch = loop.saturated, loop.max_foot_pitch
+        if block is not None:
+            self.log.record_block(block, side, self.stance_x, self.step)
+        self.armed = loop.armed
+        last, pieces = ([kept[0]], [kept[1]]) if n >= 2 else (pieces, [kept[0]])
+        return x, loop.k, loop.hold, loop.armed, loop.low_1, loop.low_2, pieces, last
 
     def apply_pushes(self, side: str, pending: list[Push], pieces: list[Piece], x_end: np.ndarray, s_below: float
                      ) -> tuple[np.ndarray, list[Piece]]:
