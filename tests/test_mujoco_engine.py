@@ -210,6 +210,10 @@ def test_a_start_too_slow_to_cross_the_step_falls_back(gait, walk_start):
     (dict(row_gain=0.0), "row_gain"),
     (dict(row_gain=3.0), "row_gain"),
     (dict(observer_time=-1.0), "observer_time"),
+    (dict(adapt_after_steps=-1), "adapt_after_steps"),
+    (dict(adapt_after_steps=1.5), "adapt_after_steps"),
+    (dict(adapt_after_steps=True), "adapt_after_steps"),
+    (dict(adapt_after_steps=2, integrator="RK4"), "adapt_after_steps"),
 ])
 def test_engine_settings_refuse_what_they_cannot_run_naming_the_option(kwargs, option):
     with pytest.raises(OptionError) as info:
@@ -410,3 +414,62 @@ def test_the_measured_wrench_and_the_observer_give_the_regulator_authority_on_th
     assert all(st.speed > 1.1 * 0.42 for st in walks["plain"].steps[-3:])
     np.testing.assert_allclose([st.speed for st in walks["corrected"].steps[-3:]], 0.42, rtol=0.01)
     assert max(st.max_cop_error for st in walks["corrected"].steps[1:]) < 2.5e-4
+
+
+def test_adaptation_fits_the_plants_torso_from_mujocos_measurements_and_walks_on_the_adapted_law(
+        gait, walk_start, tmp_path):
+    """The torso 30 % heavier, its CoM 5 mm forward and 10 mm up: the fit to step 0's samples (MuJoCo's
+    q, q̇, qacc and the stance foot's wrench) is the plant's torso to round-off (measured: 1e-15
+    relative; MuJoCo's contact forces and qacc obey the same rigid-body base rows, the soft contact
+    does not bias them). From step 1 the law runs on the adapted model: its CoP error after the
+    transient falls from 14 mm to within 2 mm, and the caller's controller is back after the walk."""
+    from zmp_pathfollow.identification import TorsoParameters
+    heavy = _plant(tmp_path, "heavy_fwd", mass_scale=1.3, com_shift=(0.005, 0.01))
+    controller = Controller(Biped(), gait)
+    walk = MujocoWalk(MujocoPlant(heavy), controller, EngineSettings(sdot_estimate="impact_factor",
+                                                                     adapt_after_steps=1))
+    result = walk.run(walk_start, 3)
+    assert result.status == "walking", result.failure
+    a = result.adaptation
+    assert a.adapted and a.step == 1 and a.samples > 500, a
+    est, truth = a.estimate.estimate, TorsoParameters.of(heavy)
+    assert abs(est.mass / truth.mass - 1.0) < 1e-10
+    np.testing.assert_allclose(est.com, truth.com, rtol=0.0, atol=1e-10)
+    assert abs(est.inertia / truth.inertia - 1.0) < 1e-9
+    assert max(a.estimate.residual_rms) < 1e-9 * max(a.estimate.rhs_rms)
+    assert a.estimate.model == TorsoParameters.of(Biped())
+    assert 0.01 < a.impact_residual < 0.05  # the joint path was designed on the shipped torso
+    assert result.steps[0].max_cop_error > 5e-3
+    assert max(st.max_cop_error for st in result.steps[1:]) < COP_ERROR_MAX
+    assert walk.controller is controller and controller.biped.urdf_path == Biped().urdf_path
+
+
+def test_a_regulated_adaptation_settles_one_step_on_the_adapted_lines_own_path(gait, walk_start, tmp_path):
+    """Regulated, the switch to step 2 rebuilds the regulator on the adapted model (its family waives the
+    impact residual, every other condition kept); step 2 walks the adapted line's own path with no
+    decision (its CoP within 2 mm of l_d after the transient) and the regulator chooses again from step 3."""
+    heavy = _plant(tmp_path, "heavy", mass_scale=1.3)
+    regulator = _regulator(gait, ((0, 0.42),))
+    result = mujoco_walk(Controller(Biped(), gait), walk_start, 5,
+                         EngineSettings(sdot_estimate="impact_factor", adapt_after_steps=2), plant=heavy,
+                         regulator=regulator)
+    assert result.status == "walking", result.failure
+    assert result.adaptation.adapted and result.adaptation.step == 2
+    assert [d.step for d in regulator.decisions] == [0, 1, 3, 4, 5]
+    settle = result.steps[2]
+    assert (settle.zmp_start, settle.zmp_end) == (gait.zmp_start, gait.zmp_end) and settle.target_speed is None
+    assert result.steps[3].target_speed == 0.42
+    assert settle.max_cop_error < COP_ERROR_MAX
+
+
+def test_an_adaptation_the_walk_does_not_reach_is_not_recorded(gait, walk_start):
+    result = mujoco_walk(Controller(Biped(), gait), walk_start, 1, EngineSettings(adapt_after_steps=3))
+    assert result.status == "walking" and result.adaptation is None
+
+
+def test_adaptation_refuses_a_clock_driven_law(gait, plant):
+    from zmp_pathfollow.controller import TimeTracking
+    clock = TimeTracking(Biped(), gait, analyse(Biped(), gait).sdot_after_impact)
+    with pytest.raises(OptionError) as info:
+        MujocoWalk(plant, clock, EngineSettings(adapt_after_steps=1))
+    assert info.value.option == "adapt_after_steps"

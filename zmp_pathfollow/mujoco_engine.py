@@ -59,6 +59,18 @@ shows, which puts the measured CoP on l_d (a foot force sensor); `TorqueObserver
 model error torque by a momentum observer and takes it off τ, which puts the joints on the commanded
 q̈. Each changes the command the law wrote (the law is affine in the row's b), so the native law stays.
 
+Adapting the model (`EngineSettings.adapt_after_steps` N; docs/mujoco.md, "(c) Adapting the model").
+Over the law's first N steps, in single support beyond each transient, every MuJoCo step keeps the
+state it started from, its qacc and the floor's wrench (both of that state); at the switch to step N
+`identification.estimate_torso` fits the torso's mass, CoM and pitch inertia to them (the floating
+base rows of the rigid-body dynamics, which MuJoCo's constraint forces obey exactly: the estimate is
+the plant's to round-off), `identification.adapted_biped` rebuilds the controller's model, and the walk
+goes on with a `Controller` on it (and its impact factor for ṡ⁺). Under a regulator a new
+`SpeedRegulator` on the adapted model's family (`adapted_family`) takes over, sharing the old one's
+`decisions`; step N itself walks the adapted line's own ZMP path with no decision (it starts 7-10
+rad/s off the path's rates, left by the old law, which neither the prediction nor the learning gate
+accept), and the regulator chooses again from step N + 1. `EngineResult.adaptation` records the fit.
+
 Results (`EngineResult`): `EngineStep` per step (the rigid `StepRecord`'s fields where they mean the
 same, with the foot's pitch and slip, the CoP error, the hand-over's timing and the penetration), an
 `EngineLog` (a `simulate.SimulationLog` with MuJoCo's own fields, for the figures and the viewer), and a status
@@ -74,6 +86,7 @@ lands at s < 1 - `touchdown_window`), "fell_back" (ṡ <= 0), "control_singular"
 from __future__ import annotations
 
 import math
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -85,11 +98,12 @@ from . import native
 from .analysis import analyse, return_map
 from .controller import Controller
 from .description import SIDES, other_side
-from .errors import ControlError, DependencyError, GaitError, OptionError
+from .errors import ControlError, DependencyError, GaitError, ModelError, OptionError
 from .gait import Gait
+from .identification import IdentificationError, TorsoEstimate, WrenchSamples, adapted_biped, estimate_torso
 from .model import Biped, StanceModel, heel_toe_heights
 from .simulate import DEFAULT_LIFT_HEIGHT, Failure, InitialState, SimulationLog, initial_state_on_path
-from .speed import SpeedRegulator
+from .speed import DEFAULT_ZMP_SPACING_M, SpeedRegulator, ZmpFamily, ZmpLine, zmp_family, zmp_line
 
 #: MuJoCo's time step [s].
 DEFAULT_TIMESTEP = 5e-4
@@ -400,6 +414,47 @@ ROUTES = ("native", "reference")
 #: What corrects the law's ZMP row from MuJoCo's measurements (`EngineSettings.row_correction`): nothing,
 #: or the measured ground wrench of the stance foot (a foot force sensor): `RowCorrection`.
 ROW_CORRECTIONS = ("none", "wrench")
+#: MuJoCo integrators whose step leaves in qacc the acceleration at the state the step started from,
+#: consistent with that step's contact forces (semi-implicit Euler: q̇ₖ₊₁ = q̇ₖ + h qaccₖ), which the
+#: model's adaptation reads.
+ADAPT_INTEGRATORS = ("Euler", "implicitfast")
+#: Largest impact residual [-] (`analysis.ReturnMap.impact_residual`, |Δ q_d'(1) - δ q_d'(0)| relative) of
+#: the adapted model that its regulator's family accepts. A joint path is designed impact-compatible on
+#: its model (residual ~1e-14 on the shipped one); on another torso the rigid impact leaves the joints
+#: off the path's tangent by this fraction (measured: 1.0-2.9 % for the torso x1.1-x1.3 and its CoM
+#: 1-2 cm back or forward), which the finite-time feedback takes back in the step, so the adapted
+#: family waives "impact_compatible" up to this residual and keeps every other condition.
+ADAPT_IMPACT_RESIDUAL_MAX = 0.05
+
+
+def adapted_family(biped: Biped, gait: Gait) -> tuple[ZmpFamily, ZmpLine, float]:
+    """The regulator's family and line on an adapted model (`EngineSettings.adapt_after_steps`), and
+    the model's impact residual: `speed.zmp_family` of `gait`'s joint path on `biped` with the
+    "impact_compatible" condition waived up to `ADAPT_IMPACT_RESIDUAL_MAX`, and its `speed.zmp_line`
+    through the gait's own ZMP path or, where that path has no admissible orbit on this model (a torso
+    CoM behind the model's: the plant falls back on it), through the admissible path nearest it on the
+    sole's grid (`speed.DEFAULT_ZMP_SPACING_M`). `OptionError` if another joint-path condition fails,
+    the residual is larger, or no path is admissible."""
+    family = zmp_family(biped, gait)
+    residual = float(return_map(biped, gait).impact_residual)
+    others = tuple(f for f in family.joint_path_failures if f != "impact_compatible")
+    if others or residual > ADAPT_IMPACT_RESIDUAL_MAX:
+        why = ", ".join(others) if others else f"impact residual {residual:.3g} > {ADAPT_IMPACT_RESIDUAL_MAX}"
+        raise OptionError(f"the gait's joint path fails on the adapted model ({why})", option="adapt_after_steps",
+                          value=gait.source)
+    family = replace(family, joint_path_failures=())
+    own = family.orbits(gait.zmp_start, gait.zmp_end)
+    if not own.admissible[0]:
+        lo, hi = family.zmp_bounds
+        ends = np.arange(lo, hi + 0.5 * DEFAULT_ZMP_SPACING_M, DEFAULT_ZMP_SPACING_M)
+        l0, l1 = (v.ravel() for v in np.meshgrid(ends, ends, indexing="ij"))
+        ok = np.flatnonzero(family.orbits(l0, l1).admissible)
+        if not ok.size:
+            raise OptionError(f"no linear ZMP path in [{lo:.3f}, {hi:.3f}] m gives an admissible orbit on the "
+                              "adapted model", option="adapt_after_steps", value=gait.source)
+        i = ok[np.argmin(np.hypot(l0[ok] - gait.zmp_start, l1[ok] - gait.zmp_end))]
+        family = replace(family, gait=replace(gait, zmp_start=float(l0[i]), zmp_end=float(l1[i])))
+    return family, zmp_line(family), residual
 
 
 def _positive(value: object) -> bool:
@@ -432,7 +487,15 @@ class EngineSettings:
     `row_correction` "wrench" adds to the ZMP row the bias that the stance foot's measured wrench
     shows (`RowCorrection`, integral gain `row_gain` [-] per control instant); `observer_time` [s] > 0
     subtracts from τ the model error torque of a momentum observer on the joints with that time
-    constant (`TorqueObserver`; 0: off)."""
+    constant (`TorqueObserver`; 0: off).
+
+    Adaptation of the controller's model (docs/mujoco.md, "(c) Adapting the model"), off by default:
+    `adapt_after_steps` N >= 1 fits the torso's mass, CoM and pitch inertia to the samples of the law's
+    first N steps (`identification.estimate_torso` on MuJoCo's q, q̇, qacc and the stance foot's wrench,
+    in single support beyond each hand-over's transient) and, at the switch to step N, rebuilds the
+    controller's `Biped` with that torso, its `Controller` and the regulator's family and line
+    (`EngineResult.adaptation`); 0: off. It reads the qacc of an explicit step, so it takes the
+    "Euler" or "implicitfast" integrator."""
 
     timestep: float = DEFAULT_TIMESTEP
     control_rate: float = DEFAULT_CONTROL_RATE
@@ -454,6 +517,7 @@ class EngineSettings:
     row_correction: str = "none"
     row_gain: float = 1.0
     observer_time: float = 0.0
+    adapt_after_steps: int = 0
 
     def __post_init__(self) -> None:
         for name in ("timestep", "control_rate", "touchdown_force", "impact_end_ratio", "foot_rotation_limit",
@@ -481,6 +545,14 @@ class EngineSettings:
             raise OptionError(f"must be one of {ROUTES}, got {self.route!r}", option="route", value=self.route)
         if not isinstance(self.contact, ContactSettings):
             raise OptionError("must be a ContactSettings", option="contact", value=self.contact)
+        n = self.adapt_after_steps
+        if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 0):
+            raise OptionError(f"must be a whole number of steps >= 0 (0: off), got {n!r}", option="adapt_after_steps",
+                              value=n)
+        if n > 0 and self.integrator not in ADAPT_INTEGRATORS:
+            raise OptionError(f"adapting the model reads the qacc of an explicit MuJoCo step: integrator "
+                              f"{self.integrator!r} is not one of {ADAPT_INTEGRATORS}", option="adapt_after_steps",
+                              value=n)
 
     @property
     def substeps(self) -> int:
@@ -626,9 +698,34 @@ class EngineLog(SimulationLog):
 
 
 @dataclass(frozen=True)
+class Adaptation:
+    """The controller's model adapted during a MuJoCo walk (`EngineSettings.adapt_after_steps`): at the
+    law's switch to step `step` (time `time` [s]) from `samples` samples of the steps before it, the
+    torso's `estimate` (`identification.TorsoEstimate`: the fit against the model's torso, its residual
+    and condition number) and the adapted model's URDF text (`urdf`). `error` says why the model was
+    kept instead (the fit refused, or the adapted model's orbit not admissible for the regulator); then
+    `estimate` and `urdf` may be None. `impact_residual` [-] is the adapted model's rigid impact off the
+    joint path's tangent (`ADAPT_IMPACT_RESIDUAL_MAX`)."""
+
+    step: int
+    time: float
+    samples: int
+    estimate: TorsoEstimate | None
+    urdf: str | None = None
+    error: str | None = None
+    impact_residual: float = math.nan
+
+    @property
+    def adapted(self) -> bool:
+        """Whether the walk went on with the adapted model."""
+        return self.error is None
+
+
+@dataclass(frozen=True)
 class EngineResult:
     """A MuJoCo walk: `status` "walking" (every step done) or "fell" (`failure` says why), the steps,
-    the log, `wall_time` [s] of the loop, the `mujoco_steps` it took and the `settings`."""
+    the log, `wall_time` [s] of the loop, the `mujoco_steps` it took and the `settings`; `adaptation`
+    the model's adaptation (None when off, or when the walk ended before it)."""
 
     status: str
     failure: EngineFailure | None
@@ -637,6 +734,7 @@ class EngineResult:
     wall_time: float
     mujoco_steps: int
     settings: EngineSettings
+    adaptation: Adaptation | None = None
 
     @property
     def sdot_before_impact(self) -> np.ndarray:
@@ -736,6 +834,9 @@ class MujocoWalk:
             raise OptionError("corrects the ZMP law; a clock-driven law has no ZMP row to correct",
                               option="row_correction" if s.row_correction != "none" else "observer_time",
                               value=type(controller).__name__)
+        if s.adapt_after_steps and controller.tracks_time:
+            raise OptionError("rebuilds the ZMP law on the adapted model; a clock-driven law is not one",
+                              option="adapt_after_steps", value=type(controller).__name__)
         self.row = RowCorrection(s.row_gain) if s.row_correction == "wrench" else None
         self.observer = TorqueObserver(s.observer_time, 1.0 / s.control_rate) if s.observer_time > 0.0 else None
         self._tau_held = np.zeros(6)
@@ -817,18 +918,56 @@ class MujocoWalk:
         ṡ⁺ (the initial ṡ, then the hand-over's at each switch) and MuJoCo's joint errors there, after it
         has learnt from the step just ended (`SpeedRegulator.learn`: the law's (s, ṡ) at the control
         instants up to the touchdown, the step's length and duration), as `speed.simulate_regulated`
-        does in the rigid simulator. The controller's gait is restored afterwards."""
+        does in the rigid simulator. With `EngineSettings.adapt_after_steps` the model is adapted during
+        the walk (module docstring); the caller's controller and gait are restored afterwards."""
         if not (isinstance(steps, int) and steps >= 1):
             raise OptionError(f"must be a positive integer, got {steps}", option="steps", value=steps)
         if regulator is not None and initial.s != 0.0:
             raise OptionError(f"speed regulation starts a step at s = 0, not at s = {initial.s}", option="initial",
                               value=initial.s)
-        base = self.controller.gait
+        controller = self.controller
+        base = controller.gait
         try:
             return self._run(initial, steps, on_step, regulator)
         finally:
+            if self.controller is not controller:  # the walk adapted the model: the caller's law again
+                self.controller, self._delta = controller, None
+                self._refresh_laws()
             if self.controller.gait is not base:
                 self.use_gait(base)
+
+    def _adapt(self, rows: list[tuple], step: int, t: float, base: Gait, regulator: SpeedRegulator | None
+               ) -> tuple[Adaptation, SpeedRegulator | None]:
+        """Fit the torso to the samples `rows` ((q_f, v_f, a_f, floor wrench) each) and, if the fit and the
+        adapted model's regulator line exist, go on from step `step` on the adapted model: the law
+        rebuilt on it (`Controller` with the gait `base` and the same gains) and, under a regulator, a new
+        `SpeedRegulator` on its family and line with the same schedule and gains, appending to the same
+        `decisions` (it starts without the old model's learnt corrections: they were that model's
+        errors). Otherwise the walk keeps its model and the record says why. Returns the record and the
+        regulator to go on with."""
+        old = self.controller
+        nq, nv = self.plant.biped.model.nq, self.plant.biped.model.nv
+        columns = list(zip(*rows, strict=True)) if rows else [np.empty((0, k)) for k in (nq, nv, nv, 3)]
+        estimate = None
+        try:
+            estimate = estimate_torso(old.biped, WrenchSamples(*(np.array(c) for c in columns)))
+            with tempfile.TemporaryDirectory() as folder:  # the Biped reads its URDF once, when built
+                biped = adapted_biped(old.biped, estimate, Path(folder) / f"adapted_step{step}.urdf")
+                urdf = biped.urdf_path.read_text()
+            adapted_regulator, residual = regulator, float(return_map(biped, base).impact_residual)
+            if regulator is not None:
+                family, line, residual = adapted_family(biped, base)
+                adapted_regulator = SpeedRegulator(family, line, regulator.schedule, regulator.prediction_gain,
+                                                   regulator.speed_gain)
+                adapted_regulator.decisions = regulator.decisions
+        except (IdentificationError, ModelError, OptionError) as exc:
+            return Adaptation(step=step, time=t, samples=len(rows), estimate=estimate, error=str(exc)), regulator
+        self.controller = Controller(biped, base, old.params)
+        self._delta = None
+        self._refresh_laws()
+        record = Adaptation(step=step, time=t, samples=len(rows), estimate=estimate, urdf=urdf,
+                            impact_residual=residual)
+        return record, adapted_regulator
 
     def _regulate(self, regulator: SpeedRegulator, base: Gait, step: _StepStats, side: str, sdot: float) -> Gait:
         """The regulator's gait for `step` (stance `side`, starting at ṡ⁺ = `sdot`), used by the law."""
@@ -870,6 +1009,10 @@ class MujocoWalk:
         records: list[EngineStep] = []
         rows: list[tuple] = []
         failure = None
+        # the model's adaptation: samples (q_f, v_f, qacc, floor wrench) of the law's steps before it
+        adapt_at, adaptation = settings.adapt_after_steps, None
+        collecting, id_rows, pin_q = adapt_at > 0, [], plant.pin_q_index
+        settling = -1  # the step walked on the adapted line's own path before the regulator acts again
         countdown = 0
         j = 0
         wall = time.perf_counter()
@@ -880,11 +1023,23 @@ class MujocoWalk:
                 if control:
                     if pending_switch:  # the law takes the new stance leg, s = 0, ṡ⁺ now
                         side, s, law_step = stats.side, 0.0, law_step + 1
+                        adapted_now = collecting and law_step == adapt_at
+                        if adapted_now:  # before ṡ⁺: the adapted model's impact factor takes it
+                            adaptation, regulator = self._adapt(id_rows, law_step, t, base, regulator)
+                            collecting = False
+                            id_rows.clear()
                         ds = prev.sdot_after = self.sdot_after_switch(side, ds)
-                        if regulator is not None:
+                        if regulator is not None and adapted_now and adaptation.adapted:
+                            # the settling step: the adapted line's own path, no decision (module docstring)
+                            settling = stats.index
+                            gait = replace(base, zmp_start=regulator.line.base[0], zmp_end=regulator.line.base[1])
+                            self.use_gait(gait)
+                            stats.zmp = regulator.line.base
+                        elif regulator is not None:
                             t_td, s_td, ds_td, x_td = prev.touchdown
-                            regulator.learn(prev.index, np.array([*path_s, s_td]), np.array([*path_ds, ds_td]),
-                                            x_td - prev.stance_x, t_td - prev.t_start)
+                            if prev.index != settling:  # the settling step was no decision of the regulator
+                                regulator.learn(prev.index, np.array([*path_s, s_td]), np.array([*path_ds, ds_td]),
+                                                x_td - prev.stance_x, t_td - prev.t_start)
                             gait = self._regulate(regulator, base, stats, side, ds)
                         path_s.clear()
                         path_ds.clear()
@@ -918,6 +1073,8 @@ class MujocoWalk:
                             raise _Failed(EngineFailure("control_singular", str(exc), t, law_step)) from None
                         l_commanded = gait.zmp(s)
                     countdown = n_sub
+                if collecting:
+                    q_pre, v_pre = d.qpos[pin_q], d.qvel[pin_q]  # the state the step starts from (copies)
                 mujoco.mj_step(m, d)
                 countdown -= 1
                 w = plant.floor_wrenches()
@@ -973,6 +1130,9 @@ class MujocoWalk:
                         if len(records) == steps:
                             break
                 in_transient = prev is not None or t <= transient_end
+                if collecting and not in_transient and f_swing == 0.0 and w[_SIDE_INDEX[side], 1] > 0.0:
+                    # the step's qacc and floor wrench both belong to the state it started from
+                    id_rows.append((q_pre, v_pre, d.qacc[pin_q], w.sum(axis=0)))
                 # -- the statistics of the step whose stance foot is stats.side
                 foot = stats.side
                 pose = plant.sole_pose(foot)
@@ -1022,7 +1182,8 @@ class MujocoWalk:
             failure = exc.failure
         wall = time.perf_counter() - wall
         return EngineResult(status="walking" if failure is None else "fell", failure=failure, steps=tuple(records),
-                            log=self.freeze(rows), wall_time=wall, mujoco_steps=j, settings=settings)
+                            log=self.freeze(rows), wall_time=wall, mujoco_steps=j, settings=settings,
+                            adaptation=adaptation)
 
     def body_contact(self, t: float, step: int) -> EngineFailure:
         """The failure of a floor contact on the torso or a leg segment, naming the bodies."""
