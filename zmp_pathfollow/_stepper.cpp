@@ -474,7 +474,13 @@ class Stepper {
     Sample sample;
     Arr out(NX);
     const Vec6 hold = held(mode, hold_tau);
-    const bool finite = sample_and_step(side, load(x_in), h, mode, &hold, hold_sddot, sample, out.mutable_data());
+    const State x = load(x_in);
+    double * x_new = out.mutable_data();
+    bool finite;
+    {
+      py::gil_scoped_release release;  // other walks' threads run meanwhile (`simulate.simulate_many`)
+      finite = sample_and_step(side, x, h, mode, &hold, hold_sddot, sample, x_new);
+    }
     return step_result(sample, out, finite);
   }
 
@@ -768,7 +774,13 @@ class RotationStepper {
     Sample sample;
     Arr out(NX);
     const Vec6 hold = held(mode, hold_tau);
-    const bool finite = sample_and_step(side, load(x_in), h, mode, &hold, hold_sddot, sample, out.mutable_data());
+    const State x = load(x_in);
+    double * x_new = out.mutable_data();
+    bool finite;
+    {
+      py::gil_scoped_release release;  // other walks' threads run meanwhile (`simulate.simulate_many`)
+      finite = sample_and_step(side, x, h, mode, &hold, hold_sddot, sample, x_new);
+    }
     return step_result(sample, out, finite);
   }
 

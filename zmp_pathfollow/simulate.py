@@ -62,10 +62,14 @@ s_r fails "zmp_off_sole" there: the simulator does not model a rotation that the
 """
 from __future__ import annotations
 
+import copy
 import logging
 import math
+import os
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,7 +77,7 @@ from scipy.linalg.lapack import dposv as _dposv
 from scipy.optimize import brentq, minimize_scalar
 
 from . import native
-from .controller import Controller
+from .controller import Controller, NativeLaw, NativeRotationLaw
 from .description import SIDES
 from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNoise, push_jump, toe_push_jump
 from .errors import ControlError, OptionError
@@ -563,20 +567,42 @@ class NativeIntegrator:
     #: index of the stance foot's pitch θ_f (the root's pitch slot: 0 with the foot flat)
     PITCH_INDEX = 2
 
+    #: the law of one stance side this route builds, and the controller's cached one
+    LAW = NativeLaw
+
     def __init__(self, plant: Biped, controller: Controller, share: bool = True,
-                 limits: dict[str, np.ndarray] | None = None):
+                 limits: dict[str, np.ndarray] | None = None, private: bool = False):
         self.plant = plant
         self.controller = controller
         self.share = share
         #: |τ| the plant's joints can give per stance side (role order), None for no limit
         self.limits = limits
+        #: laws of this integrator's own instead of the controller's cached ones (`Controller.native`),
+        #: so that runs on other threads share no extension object (`simulate_many`)
+        self.private = private
         self.evaluations = 0
         self.stepper = None
+        self._laws: list[NativeLaw] = []
         self._build()
+
+    def cached_law(self, side: str) -> NativeLaw:
+        """The controller's own law of `side` (`Controller.native`)."""
+        return self.controller.native(side)
+
+    def laws(self) -> list[NativeLaw]:
+        """The laws of both sides for the controller as it is now: the controller's cached ones, or (private)
+        this integrator's, rebuilt when the controller's model, gait or gains were replaced."""
+        if not self.private:
+            return [self.cached_law(side) for side in SIDES]
+        now = (self.controller.biped, self.controller.gait, self.controller.params)
+        if len(self._laws) == len(SIDES) and all(a is b for law in self._laws for a, b in zip(law.source, now,
+                                                                                               strict=True)):
+            return self._laws
+        return [self.LAW(self.controller, side) for side in SIDES]
 
     def _build(self) -> None:
         force = (0.0, 0.0) if self.stepper is None else self.stepper.force  # a rebuild keeps the force on
-        self._laws = [self.controller.native(side) for side in SIDES]
+        self._laws = self.laws()
         self.stepper = native.stepper([law.law for law in self._laws], self.plant,
                                       [law.model for law in self._laws], self.share)
         self.stepper.set_force(*force)
@@ -588,7 +614,7 @@ class NativeIntegrator:
     def begin_step(self) -> None:
         """Rebuild the extension's loop if the controller was given another gait, gains or model (in
         `on_step`): the reference route reads the controller at every call, this one at every step."""
-        if any(self.controller.native(side) is not law for side, law in zip(SIDES, self._laws, strict=True)):
+        if any(new is not law for new, law in zip(self.laws(), self._laws, strict=True)):
             self._build()
 
     def enter(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
@@ -750,10 +776,15 @@ class NativeRotationIntegrator(NativeIntegrator):
     `RotationStepper` (the controller's `NativeRotationLaw`s on the plant's toe models)."""
 
     PITCH_INDEX = 2
+    LAW = NativeRotationLaw
+
+    def cached_law(self, side: str) -> NativeRotationLaw:
+        """The controller's own rotation-phase law of `side` (`Controller.native_rotation`)."""
+        return self.controller.native_rotation(side)
 
     def _build(self) -> None:
         force = (0.0, 0.0) if self.stepper is None else self.stepper.force
-        self._laws = [self.controller.native_rotation(side) for side in SIDES]
+        self._laws = self.laws()
         self.stepper = native.rotation_stepper([law.law for law in self._laws], self.plant,
                                                [law.model for law in self._laws], self.share)
         self.stepper.set_force(*force)
@@ -761,10 +792,6 @@ class NativeRotationIntegrator(NativeIntegrator):
         for i, side in enumerate(SIDES):
             if self.limits is not None:
                 self.stepper.set_torque_limit(i, np.abs(StanceModel.to_native(self.limits[side])))
-
-    def begin_step(self) -> None:
-        if any(self.controller.native_rotation(side) is not law for side, law in zip(SIDES, self._laws, strict=True)):
-            self._build()
 
     def enter_rotation(self, x: np.ndarray) -> np.ndarray:
         """The rotation phase's state at the switch: the flat phase's native x, whose pitch slots hold 0."""
@@ -1111,22 +1138,29 @@ class Run:
         return loop
 
     @classmethod
-    def create(cls, plant: Biped, controller: Controller, settings: SimulationSettings | None = None) -> "Run":
-        """A run of `controller` on `plant` with `settings` (default `SimulationSettings()`), on its route."""
+    def create(cls, plant: Biped, controller: Controller, settings: SimulationSettings | None = None,
+               private: bool = False) -> "Run":
+        """A run of `controller` on `plant` with `settings` (default `SimulationSettings()`), on its route.
+        `private` (native route): with extension objects of its own (laws, steppers, both phases built
+        now), so that it may walk on a thread beside other runs of the same controller (`simulate_many`)."""
         settings = settings or SimulationSettings()
         if controller.tracks_time:
             controller.gait.require_flat_foot("the time-tracking baseline")
         route = resolve_route(settings.route)
         limits = torque_limits(plant, settings.torque_limit)
-        integrator = (NativeIntegrator(plant, controller, limits=limits) if route == "native"
+        integrator = (NativeIntegrator(plant, controller, limits=limits, private=private) if route == "native"
                       else ReferenceIntegrator(plant, controller, limits))
-        return cls(plant, controller, settings, integrator)
+        run = cls(plant, controller, settings, integrator)
+        if private and controller.gait.foot_rotation is not None:
+            run.rotation_integrator()
+        return run
 
     def rotation_integrator(self) -> Integrator:
         """The rotation phase's integrator on the run's route, built when first asked."""
         if self._rotation is None:
             flat = self.flat
-            self._rotation = (NativeRotationIntegrator(self.plant, self.controller, limits=flat.limits)
+            self._rotation = (NativeRotationIntegrator(self.plant, self.controller, limits=flat.limits,
+                                                       private=flat.private)
                               if isinstance(flat, NativeIntegrator)
                               else ReferenceRotationIntegrator(self.plant, self.controller, flat.limits))
         return self._rotation
@@ -1651,7 +1685,63 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
     return Run.create(plant, controller, settings).walk(initial, steps, on_step)
 
 
+def _per_walk(value, kind: type, name: str, n: int) -> list:
+    """`value` (one `kind`, or a sequence of n of them) as a list of n."""
+    if value is None or isinstance(value, kind):
+        return [value] * n
+    values = list(value)
+    if len(values) != n or not all(isinstance(v, kind) for v in values):
+        raise OptionError(f"must be one {kind.__name__} or a sequence of {n} (one per walk), got "
+                          f"{len(values)} values", option=name, value=len(values))
+    return values
+
+
+def simulate_many(plant: Biped | Sequence[Biped], controller: Controller | Sequence[Controller],
+                  initials: InitialState | Sequence[InitialState], steps: int = 10, *,
+                  settings: SimulationSettings | Sequence[SimulationSettings] | None = None,
+                  threads: int | None = None) -> list[SimulationResult]:
+    """Independent walks, walk i being `simulate(plant_i, controller_i, initials_i, steps, settings=settings_i)`
+    to the bit (but its `wall_time`), on `threads` threads (default: one per core); each of `plant`,
+    `controller`, `initials` and `settings` is one value for every walk or a sequence of one per walk.
+
+    On the native route a walk spends its time in the extension's single-support loop, which runs
+    without the GIL, so walks on other threads run meanwhile. Walks share no mutable object: each
+    thread walks on its own copy of each plant (`copy.deepcopy`), and each walk has its own extension
+    objects (`Run.create(..., private=True)`: its laws, steppers, both phases'), built one walk at a time.
+    A walk on the reference route (numpy, under the GIL throughout) runs alone, as `simulate` runs it.
+    """
+    # the first sequence given says how many walks
+    n = next((len(v) for v in (plant, controller, initials, settings)
+              if v is not None and not isinstance(v, (Biped, Controller, InitialState, SimulationSettings))), 1)
+    plants = _per_walk(plant, Biped, "plant", n)
+    controllers = _per_walk(controller, Controller, "controller", n)
+    starts = _per_walk(initials, InitialState, "initials", n)
+    configs = [s or SimulationSettings() for s in _per_walk(settings, SimulationSettings, "settings", n)]
+    if not (isinstance(steps, int) and steps >= 1):
+        raise OptionError(f"must be an integer >= 1, got {steps!r}", option="steps", value=steps)
+    threads = (os.cpu_count() or 1) if threads is None else threads
+    if not (isinstance(threads, int) and threads >= 1):
+        raise OptionError(f"must be an integer >= 1, got {threads!r}", option="threads", value=threads)
+    serial = threading.Lock()  # building a run, and a reference-route walk, hold it
+    local = threading.local()
+
+    def walk(i: int) -> SimulationResult:
+        with serial:
+            copies = local.__dict__.setdefault("plants", {})
+            if id(plants[i]) not in copies:
+                copies[id(plants[i])] = copy.deepcopy(plants[i])
+            run = Run.create(copies[id(plants[i])], controllers[i], configs[i], private=True)
+            if not isinstance(run.flat, NativeIntegrator):
+                return run.walk(starts[i], steps)
+        return run.walk(starts[i], steps)
+
+    if threads == 1 or n == 1:
+        return [walk(i) for i in range(n)]
+    with ThreadPoolExecutor(max_workers=min(threads, n), thread_name_prefix="zmp-walk") as pool:
+        return list(pool.map(walk, range(n)))
+
+
 __all__ = [
     "FAILURE_REASONS", "ROUTES", "Failure", "InitialState", "SimulationLog", "SimulationResult",
-    "SimulationSettings", "StepRecord", "initial_state_on_path", "simulate",
+    "SimulationSettings", "StepRecord", "initial_state_on_path", "simulate", "simulate_many",
 ]
