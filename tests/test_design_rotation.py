@@ -266,7 +266,7 @@ def test_the_shipped_rotation_gait_meets_every_condition_and_design_constraint(b
 
 # -- requests and the command line -------------------------------------------------------------------
 @pytest.mark.parametrize("kw, setting", [
-    (dict(foot_rotation=True, objective="basin"), "objective"),
+    (dict(foot_rotation=True, objective="speed-range"), "objective"),
     (dict(foot_rotation=True, zmp_end=0.1), "zmp_end"),
     (dict(foot_rotation=True, rotation_start=0.99), "rotation_start"),
     (dict(foot_rotation=True, rotation_pitch_min=0.7), "rotation_pitch_min"),
@@ -280,7 +280,7 @@ def test_rotation_settings_the_designer_cannot_use_are_refused_naming_them(kw, s
 
 
 @pytest.mark.parametrize("args, option", [
-    (["--foot-rotation", "--objective", "basin"], "--objective"),
+    (["--foot-rotation", "--objective", "speed-range"], "--objective"),
     (["--foot-rotation", "--zmp-end", "0.1"], "--zmp-end"),
     (["--foot-rotation", "--rotation-start", "0.2"], "--rotation-start"),
     (["--rotation-pitch-min", "0.1"], "--rotation-pitch-min"),

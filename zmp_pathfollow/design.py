@@ -2469,7 +2469,7 @@ def _polish(biped: Biped, st: DesignSettings, param: Parametrisation, best: Star
 #: Foot rotation (`DesignSettings.foot_rotation`, docs/design.md "Foot rotation"): bounds of the
 #: rotation's start s_r [-], of the stance foot's pitch at the landing θ_d(1) [rad] and of its rate
 #: θ_d'(1) [rad per unit s]; the starts begin from ROTATION_GUESS (s_r, θ_d(1), θ_d'(1)) [-, rad, rad].
-ROTATION_START_BOUNDS = (0.4, 0.95)
+ROTATION_START_BOUNDS = (0.4, 0.9)
 ROTATION_PITCH_BOUNDS_RAD = (0.0, 0.6)
 ROTATION_RATE_BOUNDS = (0.0, 6.0)
 ROTATION_GUESS = (0.8, 0.04, 0.4)
