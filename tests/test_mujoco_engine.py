@@ -444,10 +444,11 @@ def test_adaptation_fits_the_plants_torso_from_mujocos_measurements_and_walks_on
     assert walk.controller is controller and controller.biped.urdf_path == Biped().urdf_path
 
 
-def test_a_regulated_adaptation_settles_one_step_on_the_adapted_lines_own_path(gait, walk_start, tmp_path):
+def test_a_regulated_adaptation_settles_one_step_on_the_targets_steady_path(gait, walk_start, tmp_path):
     """Regulated, the switch to step 2 rebuilds the regulator on the adapted model (its family waives the
-    impact residual, every other condition kept); step 2 walks the adapted line's own path with no
-    decision (its CoP within 2 mm of l_d after the transient) and the regulator chooses again from step 3."""
+    impact residual, every other condition kept); step 2 walks the adapted line's steady path of the
+    target with no decision (its CoP within 2 mm of l_d after the transient) and the regulator chooses
+    again from step 3."""
     heavy = _plant(tmp_path, "heavy", mass_scale=1.3)
     regulator = _regulator(gait, ((0, 0.42),))
     result = mujoco_walk(Controller(Biped(), gait), walk_start, 5,
@@ -457,7 +458,8 @@ def test_a_regulated_adaptation_settles_one_step_on_the_adapted_lines_own_path(g
     assert result.adaptation.adapted and result.adaptation.step == 2
     assert [d.step for d in regulator.decisions] == [0, 1, 3, 4, 5]
     settle = result.steps[2]
-    assert (settle.zmp_start, settle.zmp_end) == (gait.zmp_start, gait.zmp_end) and settle.target_speed is None
+    assert settle.target_speed == 0.42 and settle.zmp_start == gait.zmp_start  # the line moves l_d(1)
+    assert settle.zmp_end > gait.zmp_end  # the heavier torso's 0.42 m/s orbit needs the ZMP further forward
     assert result.steps[3].target_speed == 0.42
     assert settle.max_cop_error < COP_ERROR_MAX
 

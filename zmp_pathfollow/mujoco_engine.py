@@ -67,9 +67,10 @@ base rows of the rigid-body dynamics, which MuJoCo's constraint forces obey exac
 the plant's to round-off), `identification.adapted_biped` rebuilds the controller's model, and the walk
 goes on with a `Controller` on it (and its impact factor for ṡ⁺). Under a regulator a new
 `SpeedRegulator` on the adapted model's family (`adapted_family`) takes over, sharing the old one's
-`decisions`; step N itself walks the adapted line's own ZMP path with no decision (it starts 7-10
-rad/s off the path's rates, left by the old law, which neither the prediction nor the learning gate
-accept), and the regulator chooses again from step N + 1. `EngineResult.adaptation` records the fit.
+`decisions`; step N itself walks the steady path of its target speed on the adapted line with no
+decision (it starts 7-10 rad/s off the path's rates, left by the old law, which neither the
+prediction nor the learning gate accept), and the regulator chooses again from step N + 1.
+`EngineResult.adaptation` records the fit.
 
 Results (`EngineResult`): `EngineStep` per step (the rigid `StepRecord`'s fields where they mean the
 same, with the foot's pitch and slip, the CoP error, the hand-over's timing and the penetration), an
@@ -1030,11 +1031,12 @@ class MujocoWalk:
                             id_rows.clear()
                         ds = prev.sdot_after = self.sdot_after_switch(side, ds)
                         if regulator is not None and adapted_now and adaptation.adapted:
-                            # the settling step: the adapted line's own path, no decision (module docstring)
-                            settling = stats.index
-                            gait = replace(base, zmp_start=regulator.line.base[0], zmp_end=regulator.line.base[1])
+                            # the settling step: the target's steady path, no decision (module docstring)
+                            settling, target = stats.index, regulator.target(stats.index)
+                            path = regulator.line.path(regulator.steady(target)[0])
+                            gait = replace(base, zmp_start=float(path[0]), zmp_end=float(path[1]))
                             self.use_gait(gait)
-                            stats.zmp = regulator.line.base
+                            stats.zmp, stats.target_speed = (gait.zmp_start, gait.zmp_end), target
                         elif regulator is not None:
                             t_td, s_td, ds_td, x_td = prev.touchdown
                             if prev.index != settling:  # the settling step was no decision of the regulator
