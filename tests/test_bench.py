@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ISSUE_KEYS = {"rtf_continuous", "rtf_sampled", "us_per_step_continuous", "us_per_step_sampled",
               "pinocchio_floor_us_per_step", "mujoco_us_per_step", "mujoco_ratio", "return_map_ms", "design_s",
               "poincare_step_ms", "cases_per_s_1", "cases_per_s_2", "mujoco_walk_us_per_step", "mujoco_walk_rtf",
-              "machine", "versions"}
+              "floor_ratio_continuous", "floor_ratio_sampled", "batch_speedup_2", "machine", "versions"}
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +62,13 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
     assert all(math.isfinite(v) and v > 0.0 for v in (f.crba, f.nonlinear_effects, f.aba, f.frame_placement,
                                                       f.native_crba, f.native_nonlinear_effects, f.native_aba,
                                                       f.native_frame_placement))
-    b = quick.breakdown_continuous
-    assert b.controller > 0.0 and b.dynamics > 0.0 and b.event_handling > 0.0 and b.logging > 0.0
+    for b in (quick.breakdown_continuous, quick.breakdown_sampled):
+        # the native loop's sample holds the controller and plant dynamics timed alone, and less than the walk's
+        assert 0.0 < b.controller and 0.0 < b.dynamics and b.controller + b.dynamics < b.native_loop < b.measured
+        assert b.per_sample > 0.0
+    batch = quick.batch
+    assert out["batch_speedup_2"] == batch.speedup == batch.wall_1 / batch.wall_n > 0.0
+    assert (batch.walks, batch.steps, batch.threads) == (bench.BATCH_WALKS, 1, 2) and len(batch.samples_1) >= 3
     assert out["versions"]["pin"] != "not installed"
     assert out["machine"]["logical_cpus"] >= 1
 
@@ -72,8 +77,9 @@ def test_table_names_every_figure(quick):
     table = quick.table()
     for label in ("real-time factor", "us per control step", "Pinocchio floor from Python", "Pinocchio floor in C++",
                   "gap to it",
-                  "MuJoCo RK4", "MuJoCo Euler", "controller", "plant dynamics", "integration",
-                  "event handling", "logging", "bare Python loop", "return map", "gait design", "Poincare",
+                  "MuJoCo RK4", "MuJoCo Euler", "controller", "plant dynamics", "native loop per grid sample",
+                  "floor_ratio_*", "batch_speedup_2", "one extension call per sample", "return map", "gait design",
+                  "Poincare",
                   "versions: "):
         assert label in table, label
 

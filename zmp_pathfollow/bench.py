@@ -5,14 +5,16 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
 
 - walk: wall time of `simulate` (continuous controller, and sampled-data at 1 kHz), µs per control
   step = wall / (simulated time / dt), real-time factor = simulated time / wall;
-- breakdown: each part of one native-route step timed alone at a mid-step state and multiplied by its
-  count per step: controller (crba + nonLinearEffects + eqs. 17-29, timed inside the extension),
-  plant dynamics (the Cholesky solve on shared terms, or ABA), event handling (swing sole placement
-  in the extension, then the ZMP and the checks in Python), logging; integration is the extension
-  call's own rest (RK4 combinations, argument and result conversion); the rest of the measured step
-  is the Python loop;
-- bare loop: a straight-line Python loop making only the extension's calls (no checks or logging):
-  what the simulator's bookkeeping costs on top of it;
+- breakdown: the controller (crba + nonLinearEffects + eqs. 17-29) and the plant dynamics (the
+  Cholesky solve on shared terms, or ABA), each timed alone inside the extension at a mid-step state
+  and multiplied by its count per step; the extension's single-support loop per grid sample
+  (`_stepper.Loop.run` over a whole step from the orbit's start), whose rest beyond those two is the
+  RK4 combinations, the swing sole, the checks, statistics and log rows; the rest of the measured
+  step is Python's (the touchdown search, the impacts, the run's set-up and the log's conversion,
+  spread over the step's grid samples);
+- one call per sample: the same walk with one extension call per grid sample (`native_loop=False`);
+- batch: `simulate_many` of `BATCH_WALKS` walks from the orbit (starts 1 % apart in ṡ) on 1 and on 2
+  threads, median walls, `batch_speedup_2` their ratio;
 - floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA per
   plant evaluation that cannot share them, one frame placement per grid sample), each timed alone and
   summed, both from Python (what a Python loop around Pinocchio cannot beat) and from C++ inside the
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
+import math
 import os
 import platform
 import statistics
@@ -49,7 +52,7 @@ from .controller import Controller
 from .description import SIDES
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
-from .model import Biped, heel_toe_heights
+from .model import Biped
 from .simulate import (
     DEFAULT_DT,
     NativeIntegrator,
@@ -57,8 +60,8 @@ from .simulate import (
     SimulationResult,
     SimulationSettings,
     initial_state_on_path,
-    sample_passes,
     simulate,
+    simulate_many,
 )
 
 #: Simulated steps of each benchmark walk.
@@ -69,6 +72,9 @@ DT = DEFAULT_DT
 CONTROL_RATE = 1000.0
 #: Calls per timing sample of a micro-benchmark.
 _MICRO_CALLS = 2000
+#: Walks of the batch timing (`batch_timing`), and the threads it compares [-].
+BATCH_WALKS = 4
+BATCH_THREADS = 2
 
 
 @dataclass(frozen=True)
@@ -104,26 +110,45 @@ class WalkTiming:
 
 @dataclass(frozen=True)
 class Breakdown:
-    """Cost of one native-route control step [µs] by part (count per step x per-call median).
-
-    `bare_loop`: a straight-line Python loop making only the extension's calls (no checks, statistics,
-    logging or touchdown search): the best a Python loop around them does; `measured` minus it is the
-    hybrid simulator's bookkeeping.
-    """
+    """Cost of one native-route control step [µs] by part: `controller` and `dynamics` (count per step x
+    per-call median in the extension), `native_loop` the extension's loop per grid sample (median over
+    whole steps), `measured` the walk's; `per_sample` the same walk with one extension call per grid
+    sample (`SimulationSettings.native_loop` False)."""
 
     controller: float
     dynamics: float
-    integration: float
-    event_handling: float
-    logging: float
+    native_loop: float
     measured: float
-    bare_loop: float
+    per_sample: float
 
     @property
-    def loop(self) -> float:
-        """The rest of the measured step: the Python loop around the parts (calls, branches, tuples)."""
-        return self.measured - (self.controller + self.dynamics + self.integration + self.event_handling
-                                + self.logging)
+    def loop_rest(self) -> float:
+        """The native loop's own per sample: RK4 combinations, swing sole, checks, statistics, log rows."""
+        return self.native_loop - self.controller - self.dynamics
+
+    @property
+    def python(self) -> float:
+        """The measured step's rest, Python's: touchdown search, impacts, set-up and log, per grid sample."""
+        return self.measured - self.native_loop
+
+
+@dataclass(frozen=True)
+class BatchTiming:
+    """`simulate_many` of `walks` walks of `steps` steps on 1 thread and on `threads`: median walls [s]
+    over the repeats, and the wall samples."""
+
+    walks: int
+    steps: int
+    threads: int
+    wall_1: float
+    wall_n: float
+    samples_1: tuple[float, ...]
+    samples_n: tuple[float, ...]
+
+    @property
+    def speedup(self) -> float:
+        """Wall on 1 thread over wall on `threads` [-]."""
+        return self.wall_1 / self.wall_n
 
 
 @dataclass(frozen=True)
@@ -198,6 +223,18 @@ class BenchResult:
     cases_per_s_2: float | None = None
     #: the package's controller walking in MuJoCo (unilateral contact, 0.5 ms, control at 1 kHz)
     mujoco_walk: mujoco_engine.MujocoWalkTiming | None = None
+    #: `simulate_many` on 1 and 2 threads
+    batch: BatchTiming | None = None
+
+    @property
+    def floor_ratio_continuous(self) -> float:
+        """The continuous step over its Pinocchio calls timed in C++ (issue 16 aims at <= 1.3)."""
+        return self.continuous.us_per_step / self.floor.continuous
+
+    @property
+    def floor_ratio_sampled(self) -> float:
+        """The sampled-data step over its Pinocchio calls timed in C++."""
+        return self.sampled.us_per_step / self.floor.sampled
 
     @property
     def mujoco_ratio(self) -> float:
@@ -215,8 +252,9 @@ class BenchResult:
             "pinocchio_floor_us_per_step_sampled": self.floor.python_sampled,
             "pinocchio_floor_native_us_per_step": self.floor.continuous,
             "pinocchio_floor_native_us_per_step_sampled": self.floor.sampled,
-            "floor_ratio_continuous": self.continuous.us_per_step / self.floor.continuous,
-            "floor_ratio_sampled": self.sampled.us_per_step / self.floor.sampled,
+            "floor_ratio_continuous": self.floor_ratio_continuous,
+            "floor_ratio_sampled": self.floor_ratio_sampled,
+            "batch_speedup_2": None if self.batch is None else self.batch.speedup,
             "mujoco_us_per_step": self.mujoco_rk4.us_per_step,
             "mujoco_ratio": self.mujoco_ratio,
             "mujoco_euler_us_per_step": self.mujoco_euler.us_per_step,
@@ -235,8 +273,9 @@ class BenchResult:
             "repeats": self.repeats,
             "walk": {mode: {**asdict(w), "best_real_time_factor": w.best_real_time_factor}
                      for mode, w in (("continuous", self.continuous), ("sampled", self.sampled))},
+            "batch": None if self.batch is None else {**asdict(self.batch), "speedup": self.batch.speedup},
             "breakdown_us": {
-                mode: {**asdict(b), "loop": b.loop}
+                mode: {**asdict(b), "loop_rest": b.loop_rest, "python": b.python}
                 for mode, b in (("continuous", self.breakdown_continuous), ("sampled", self.breakdown_sampled))},
             "floor_us": {**asdict(self.floor), "python_continuous": self.floor.python_continuous,
                          "python_sampled": self.floor.python_sampled, "continuous": self.floor.continuous,
@@ -266,13 +305,12 @@ class BenchResult:
             f"{'us per control step':34s}{c.us_per_step:14.1f}{s.us_per_step:16.1f}",
             f"{'real-time factor':34s}{c.real_time_factor:14.1f}{s.real_time_factor:16.1f}",
             f"{'  (fastest run)':34s}{c.best_real_time_factor:14.1f}{s.best_real_time_factor:16.1f}",
-            f"{'  controller [us/step]':34s}{bc.controller:14.1f}{bs.controller:16.1f}",
-            f"{'  plant dynamics (Cholesky, ABA)':34s}{bc.dynamics:14.1f}{bs.dynamics:16.1f}",
-            f"{'  integration (RK4, conversions)':34s}{bc.integration:14.1f}{bs.integration:16.1f}",
-            f"{'  event handling (sole, checks)':34s}{bc.event_handling:14.1f}{bs.event_handling:16.1f}",
-            f"{'  logging':34s}{bc.logging:14.1f}{bs.logging:16.1f}",
-            f"{'  Python loop (rest)':34s}{bc.loop:14.1f}{bs.loop:16.1f}",
-            f"{'bare Python loop, same calls':34s}{bc.bare_loop:14.1f}{bs.bare_loop:16.1f}",
+            f"{'  native loop per grid sample':34s}{bc.native_loop:14.1f}{bs.native_loop:16.1f}",
+            f"{'    controller':34s}{bc.controller:14.1f}{bs.controller:16.1f}",
+            f"{'    plant dynamics (Cholesky, ABA)':34s}{bc.dynamics:14.1f}{bs.dynamics:16.1f}",
+            f"{'    RK4, sole, checks, log rows':34s}{bc.loop_rest:14.1f}{bs.loop_rest:16.1f}",
+            f"{'  Python (touchdown, impact, log)':34s}{bc.python:14.1f}{bs.python:16.1f}",
+            f"{'one extension call per sample':34s}{bc.per_sample:14.1f}{bs.per_sample:16.1f}",
             *([] if self.reference is None else [
                 f"{'reference route [us/step]':34s}{self.reference[0].us_per_step:14.1f}"
                 f"{self.reference[1].us_per_step:16.1f}"]),
@@ -280,7 +318,8 @@ class BenchResult:
             f"{'  gap to it':34s}{c.us_per_step / f.python_continuous:13.2f}x"
             f"{s.us_per_step / f.python_sampled:15.2f}x",
             f"{'Pinocchio floor in C++':34s}{f.continuous:14.1f}{f.sampled:16.1f}",
-            f"{'  gap to it':34s}{c.us_per_step / f.continuous:13.2f}x{s.us_per_step / f.sampled:15.2f}x",
+            f"{'  gap to it (floor_ratio_*)':34s}{self.floor_ratio_continuous:13.2f}x"
+            f"{self.floor_ratio_sampled:15.2f}x",
             f"{'MuJoCo RK4 PD loop [us/step]':34s}{m4.us_per_step:14.1f}"
             f"   (its robot {'falls' if m4.fell else 'stays up'}: a joint PD loop does not balance it)",
             f"{'  ratio ours / MuJoCo RK4':34s}{c.us_per_step / m4.us_per_step:13.2f}x"
@@ -301,6 +340,10 @@ class BenchResult:
             f"analytic return map: {self.return_map_ms:.2f} ms per gait",
             f"gait design (step {design.TIMING_STEP_LENGTH_M} m, multi-start on every core): {design_s}",
             f"full-order Poincare map (one step from the impact state): {self.poincare_step_ms:.1f} ms",
+            "walks on threads (simulate_many, batch_speedup_2): " + (
+                "skipped" if self.batch is None else
+                f"{self.batch.walks} walks of {self.batch.steps} steps in {self.batch.wall_1:.3f} s on 1 thread, "
+                f"{self.batch.wall_n:.3f} s on {self.batch.threads} ({self.batch.speedup:.2f}x)"),
             "robustness cases (10-step walks) per second: " + (
                 "skipped" if self.cases_per_s_1 is None else
                 f"{self.cases_per_s_1:.2f} on 1 worker, {self.cases_per_s_2:.2f} on 2 "
@@ -354,12 +397,12 @@ def _simulated_time(result: SimulationResult) -> float:
 
 
 def walk_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, control_rate: float | None,
-                repeats: int, steps: int = WALK_STEPS, route: str = "native") -> WalkTiming:
+                repeats: int, steps: int = WALK_STEPS, route: str = "native", native_loop: bool = True) -> WalkTiming:
     """Median wall time of `simulate` over `repeats` walks (default logging: every grid sample)."""
     init = initial_state_on_path(gait, sdot=sdot)
-    wall, samples, result = _median_wall(
-        lambda: simulate(plant, controller, init, steps=steps, dt=DT, control_rate=control_rate, route=route),
-        repeats)
+    settings = SimulationSettings(dt=DT, control_rate=control_rate, route=route, native_loop=native_loop)
+    wall, samples, result = _median_wall(lambda: simulate(plant, controller, init, steps=steps, settings=settings),
+                                         repeats)
     sim_t = _simulated_time(result)
     mode = "continuous" if control_rate is None else f"sampled {control_rate:g} Hz"
     return WalkTiming(mode=mode if route == "native" else f"{mode}, {route} route",
@@ -399,62 +442,59 @@ def _native_calls(plant: Biped, controller: Controller, x: np.ndarray, repeats: 
     return {key: statistics.median(r[key] for r in runs) for key in runs[0]}
 
 
-def bare_loop_us(plant: Biped, controller: Controller, gait: Gait, sampled: bool, repeats: int,
-                 side: str = "left", steps: int = 500) -> float:
-    """Median cost of one step of a straight-line loop making only the extension's calls [µs] (`Breakdown`).
+def native_loop_us(plant: Biped, controller: Controller, gait: Gait, sdot: float, sampled: bool,
+                   repeats: int) -> float:
+    """Median cost of one grid sample of the extension's single-support loop [µs] (`Breakdown`): one
+    `Loop.run` from the orbit's post-impact state over the step, up to its touchdown, per sample."""
+    init = initial_state_on_path(gait, sdot=sdot)
+    settings = SimulationSettings(dt=DT, control_rate=CONTROL_RATE if sampled else None, route="native")
+    s_r = gait.foot_rotation.start if gait.foot_rotation is not None else math.inf
 
-    From the post-impact state on the path, `steps` calls of `Stepper.advance` (grid sample and RK4
-    step at dt), the controller at every stage (continuous) or at every sample, held (sampled).
-    """
-    stepper = NativeIntegrator(plant, controller).stepper
-    advance, i = stepper.advance, SIDES.index(side)
-    mode = native.CONTROL_AND_HOLD if sampled else native.CONTINUOUS
-    qd, dqd, _ = gait.path(0.0)
-    x0 = native.native_state(qd, dqd, 0.0, 1.0)
+    def one() -> float:
+        run = Run.create(plant, controller, settings)
+        loop = run.prepare_loop(0.0, init.stance_x)
+        x = run.integrator.enter(init.q, init.dq, init.s, init.ds)
+        t0 = time.perf_counter()
+        run.run_native(loop, init.side, x, 0, None, False, -math.inf, -math.inf, [], [], next_push=math.inf,
+                       rotating=False, s_r=s_r)
+        return (time.perf_counter() - t0) / run.native_samples * 1e6
 
-    def run() -> None:
-        x = x0
-        for _ in range(steps):
-            x = advance(i, x, DT, mode).x
-
-    run()
-    return statistics.median(timeit.repeat(run, number=1, repeat=max(repeats, 3))) / steps * 1e6
+    one()
+    return statistics.median(one() for _ in range(max(repeats, 3)))
 
 
-def breakdown(plant: Biped, controller: Controller, gait: Gait, measured: WalkTiming, sampled: bool,
-              repeats: int, side: str = "left") -> Breakdown:
-    """Parts of one native-route step, each timed alone at a mid-step state (module docstring)."""
-    run = Run.create(plant, controller, SimulationSettings(dt=DT, control_rate=1.0 / DT if sampled else None,
-                                                           route="native"))
-    x = _mid_step(gait)
-    inside = _native_calls(plant, controller, x, repeats, side)
-    mode = native.CONTROL_AND_HOLD if sampled else native.CONTINUOUS
-    advance, i = run.integrator.stepper.advance, SIDES.index(side)
-    call = _median_call_us(lambda: advance(i, x, DT, mode), repeats)
+def breakdown(plant: Biped, controller: Controller, gait: Gait, sdot: float, measured: WalkTiming, sampled: bool,
+              repeats: int, steps: int, side: str = "left") -> Breakdown:
+    """Parts of one native-route step (module docstring)."""
+    inside = _native_calls(plant, controller, _mid_step(gait), repeats, side)
     # continuous: the law and the plant's Cholesky solve at all 4 stages; sampled: the law and the
     # solve at the sample, ABA at the 3 inner stages
     n_ctrl = 1 if sampled else 4
     ctrl = n_ctrl * inside["control_law"]
     dyn = n_ctrl * inside["cholesky_solve"] + (3 * inside["aba"] if sampled else 0.0)
-    out = run.integrator.advance(side, x, DT, None, sampled)
-    s, ds, l_d = float(x[native.S_IDX]), float(x[native.DS_IDX]), gait.zmp(0.5)
-    monitor = run.monitor
+    per_sample = walk_timing(plant, controller, gait, sdot, CONTROL_RATE if sampled else None, repeats, steps,
+                             native_loop=False)
+    return Breakdown(controller=ctrl, dynamics=dyn, native_loop=native_loop_us(plant, controller, gait, sdot, sampled,
+                                                                               repeats),
+                     measured=measured.us_per_step, per_sample=per_sample.us_per_step)
 
-    def checks():
-        # what `Run.single_support` does with a grid sample that passes every check
-        zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d, out.tau_max, out.saturated)
-        low = min(heel_toe_heights(out.sole_z, out.pitch, monitor.heel_x, monitor.toe_x))
-        assert sample_passes(out.f_z, zmp, ratio, ds, low, 0.5, s, monitor.limits) \
-            and monitor.max_zmp_error < 1e-9, "the mid-step benchmark state fails a check"
-        return zmp
 
-    ev = inside["frame_placement"] + _median_call_us(checks, repeats)
-    zmp = checks()
-    logging = _median_call_us(lambda: run.log.record(side, x, out, 0.0, 0.0, zmp, l_d, 0), repeats)
-    run.log.rows.clear()
-    return Breakdown(controller=ctrl, dynamics=dyn, integration=call - ctrl - dyn - inside["frame_placement"],
-                     event_handling=ev, logging=logging, measured=measured.us_per_step,
-                     bare_loop=bare_loop_us(plant, controller, gait, sampled, repeats, side))
+def batch_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, repeats: int,
+                 steps: int = WALK_STEPS, walks: int = BATCH_WALKS, threads: int = BATCH_THREADS) -> BatchTiming:
+    """`simulate_many` of `walks` walks from the orbit (ṡ⁺ 1 % apart) on 1 thread and on `threads`,
+    alternately, median walls over `repeats` (module docstring)."""
+    starts = [initial_state_on_path(gait, sdot=sdot * (1.0 + 0.01 * i)) for i in range(walks)]
+    settings = SimulationSettings(dt=DT)
+    simulate_many(plant, controller, starts[:threads], steps=1, settings=settings, threads=threads)
+    samples: dict[int, list[float]] = {1: [], threads: []}
+    for _ in range(max(repeats, 3)):
+        for n in (1, threads):
+            t0 = time.perf_counter()
+            simulate_many(plant, controller, starts, steps=steps, settings=settings, threads=n)
+            samples[n].append(time.perf_counter() - t0)
+    return BatchTiming(walks=walks, steps=steps, threads=threads, wall_1=statistics.median(samples[1]),
+                       wall_n=statistics.median(samples[threads]), samples_1=tuple(samples[1]),
+                       samples_n=tuple(samples[threads]))
 
 
 def return_map_ms(biped: Biped, gait: Gait, repeats: int) -> float:
@@ -516,8 +556,10 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     cont = walk_timing(plant, controller, gait, sdot, None, repeats, steps)
     samp = walk_timing(plant, controller, gait, sdot, CONTROL_RATE, repeats, steps)
     say("breakdown and floor")
-    bc = breakdown(plant, controller, gait, cont, False, repeats)
-    bs = breakdown(plant, controller, gait, samp, True, repeats)
+    bc = breakdown(plant, controller, gait, sdot, cont, False, repeats, steps)
+    bs = breakdown(plant, controller, gait, sdot, samp, True, repeats, steps)
+    say("walks on 1 and 2 threads")
+    batch = batch_timing(plant, controller, gait, sdot, repeats, steps)
     floor = pinocchio_floor(plant, controller, gait, repeats)
     say("MuJoCo")
     duration = cont.simulated_time / max(cont.steps, 1)
@@ -545,7 +587,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
                        mujoco_euler=me, return_map_ms=rmap, design_s=design_s, design_status=design_status,
                        speed_design_s=speed_design_s,
                        poincare_step_ms=pstep, reference=reference, cases_per_s_1=cases[0], cases_per_s_2=cases[1],
-                       mujoco_walk=mj_walk)
+                       mujoco_walk=mj_walk, batch=batch)
 
 
 def median_peer(gait: Gait, step_duration: float, steps: int, integrator: str, repeats: int) -> peer.PeerTiming:

@@ -1205,10 +1205,7 @@ class Run:
         measurements: list[np.ndarray] = []
         self.stance_x = stance_x
         self.apply_force(side, x, t_start)
-        loop = self.loop if self.loop is not None and "advance" not in vars(integ) else None
-        if loop is not None:  # the step's constants; l_d(s) = start + slope min(s, s_max) as `Gait.zmp`
-            loop.t_start, loop.stance_x = t_start, stance_x
-            loop.zmp_start, loop.zmp_slope, loop.zmp_s_max = gait.zmp_start, gait.zmp_slope, s_r
+        loop = self.prepare_loop(t_start, stance_x)
         k = 0
         while True:
             if loop is not None and not (measures and k % n_hold == 0):
@@ -1274,6 +1271,19 @@ class Run:
                     x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf)
             x = x_next
             k += 1
+
+    def prepare_loop(self, t_start: float, stance_x: float) -> "native.Loop | None":
+        """The native loop for a step from t_start on the stance sole at stance_x, with the step's l_d(s)
+        = start + slope min(s, s_r) (`Gait.zmp`); None where the samples are the Python loop's: the
+        reference route, `native_loop` False, or an integrator whose `advance` was replaced on the
+        instance (a test's or a tool's instrumentation sees every sample)."""
+        if self.loop is None or "advance" in vars(self.integrator):
+            return None
+        gait, loop = self.controller.gait, self.loop
+        loop.t_start, loop.stance_x = t_start, stance_x
+        loop.zmp_start, loop.zmp_slope = gait.zmp_start, gait.zmp_slope
+        loop.zmp_s_max = gait.foot_rotation.start if gait.foot_rotation is not None else math.inf
+        return loop
 
     def run_native(self, loop: "native.Loop", side: str, x: np.ndarray, k: int, hold, armed: bool, low_1: float,
                    low_2: float, pieces: list[Piece], last: list[Piece], *, next_push: float, rotating: bool,
