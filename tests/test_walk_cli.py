@@ -515,3 +515,20 @@ def test_the_speed_regulator_and_the_measured_corrections_run_in_mujoco(tmp_path
     assert report["settings"]["row_correction"] == "wrench" and report["settings"]["observer_time"] == 0.3
     assert_bad_input(run_cli("--row-correction", "wrench"), "--row-correction", "give --engine mujoco")
     assert_bad_input(run_cli("--engine", "mujoco", "--observer-time", "-1"), "--observer-time", ">= 0")
+
+
+def test_the_controllers_model_adapted_in_mujoco_is_reported_with_its_torso(tmp_path):
+    """`--adapt-after 1` on the shipped plant: the torso fitted to MuJoCo's measurements is the model's
+    own (the plant is the model), said in one line and written as `adaptation`; refused without MuJoCo
+    or beyond the walk."""
+    pytest.importorskip("mujoco", exc_type=ImportError)
+    out = tmp_path / "ad.json"
+    proc = run_cli("--engine", "mujoco", "--steps", "2", "--adapt-after", "1", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "adaptation at step 1 from" in proc.stderr
+    ad = json.loads(out.read_text())["adaptation"]
+    assert ad["step"] == 1 and ad["adapted"] and ad["samples"] > 100
+    assert ad["mass"] == pytest.approx(ad["model_mass"], rel=1e-8)
+    np.testing.assert_allclose(ad["com"], ad["model_com"], atol=1e-8)
+    assert_bad_input(run_cli("--adapt-after", "1"), "--adapt-after", "give --engine mujoco")
+    assert_bad_input(run_cli("--engine", "mujoco", "--steps", "2", "--adapt-after", "2"), "--adapt-after", "beyond")

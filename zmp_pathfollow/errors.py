@@ -77,3 +77,13 @@ class PoincareError(ZmpPathfollowError):
     def __init__(self, message: str, *, reason: str | None = None):
         self.reason = reason
         super().__init__(message)
+
+
+class IdentificationError(ZmpPathfollowError):
+    """The torso's parameters cannot be estimated from the samples: `samples` how many there were,
+    `condition` the column-scaled regressor's condition number (None if not computed)."""
+
+    def __init__(self, message: str, *, samples: int | None = None, condition: float | None = None):
+        self.samples = samples
+        self.condition = condition
+        super().__init__(message)

@@ -39,7 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 from .disturbance import LinkChange, perturbed_urdf
-from .errors import ModelError, ZmpPathfollowError
+from .errors import IdentificationError, ModelError
 from .model import Biped
 
 #: The torso's parameters that (2) fits, in the torso frame: mass [kg], m c_x and m c_z [kg·m], the
@@ -62,16 +62,6 @@ MIN_MASS = 1e-6
 MIN_INERTIA = 1e-9
 #: The loaded adapted model matches the estimate to this relative tolerance [-] (URDF text round trip).
 ROUND_TRIP_RTOL = 1e-9
-
-
-class IdentificationError(ZmpPathfollowError):
-    """The torso's parameters cannot be estimated from the samples: `samples` how many there were,
-    `condition` the column-scaled regressor's condition number (None if not computed)."""
-
-    def __init__(self, message: str, *, samples: int | None = None, condition: float | None = None):
-        self.samples = samples
-        self.condition = condition
-        super().__init__(message)
 
 
 @dataclass(frozen=True)

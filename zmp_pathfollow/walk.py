@@ -31,7 +31,7 @@ from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, heel_toe_heights
 from .mujoco_engine import DEFAULT_CONTROL_RATE as ENGINE_CONTROL_RATE
 from .mujoco_engine import DEFAULT_TIMESTEP as ENGINE_TIMESTEP
-from .mujoco_engine import ROW_CORRECTIONS, EngineSettings, EngineStep, mujoco_walk
+from .mujoco_engine import ROW_CORRECTIONS, Adaptation, EngineSettings, EngineStep, mujoco_walk
 from .speed import SpeedDecision, SpeedRegulator, simulate_regulated, zmp_family, zmp_line
 
 #: Engines a walk runs on: the package's rigid simulator, or MuJoCo with unilateral foot contact.
@@ -113,7 +113,9 @@ class WalkOptions:
     (the package's simulator) or "mujoco" (`mujoco_engine`, unilateral contact; sampled at
     `control_rate`, default 1 kHz, none of the disturbances; `sdot_estimate` its ṡ⁺ at each hand-over,
     `mujoco_engine.SDOT_ESTIMATES`; `row_correction` the ZMP row corrected by the measured foot wrench,
-    `observer_time` [s] a joint momentum observer's time constant, 0 for none). Output paths are optional.
+    `observer_time` [s] a joint momentum observer's time constant, 0 for none; `adapt_after` the steps
+    after which the controller's torso is fitted to MuJoCo's measurements, 0 for never). Output paths
+    are optional.
     """
 
     gait: Path = DEFAULT_GAIT
@@ -142,6 +144,7 @@ class WalkOptions:
     sdot_estimate: str = "eq32"
     row_correction: str = "none"
     observer_time: float = 0.0
+    adapt_after: int = 0
 
     @property
     def schedule(self) -> tuple[tuple[int, float], ...]:
@@ -211,11 +214,17 @@ class WalkOptions:
         if not (math.isfinite(self.observer_time) and self.observer_time >= 0.0):
             raise OptionError(f"must be a time constant >= 0 in seconds, got {self.observer_time}",
                               option="--observer-time", value=self.observer_time)
-        for option, given in (("--row-correction", self.row_correction != "none"),
-                              ("--observer-time", self.observer_time > 0.0)):
-            if given and self.engine != "mujoco":
+        if not (isinstance(self.adapt_after, int) and self.adapt_after >= 0):
+            raise OptionError(f"must be a number of steps >= 0, got {self.adapt_after}", option="--adapt-after",
+                              value=self.adapt_after)
+        if self.adapt_after >= self.steps:
+            raise OptionError(f"step {self.adapt_after} is beyond the walk's {self.steps} steps",
+                              option="--adapt-after", value=self.adapt_after)
+        for option, value in (("--row-correction", self.row_correction), ("--observer-time", self.observer_time),
+                              ("--adapt-after", self.adapt_after)):
+            if value not in ("none", 0, 0.0) and self.engine != "mujoco":
                 raise OptionError("corrects the law from MuJoCo's measurements: give --engine mujoco", option=option,
-                                  value=self.row_correction if option == "--row-correction" else self.observer_time)
+                                  value=value)
         if self.engine == "mujoco":
             taken = [name for name, given in (("--push", self.pushes), ("--force", self.forces),
                                               ("--noise-q", self.noise_q), ("--noise-dq", self.noise_dq),
@@ -377,6 +386,51 @@ class RunSettings:
     sdot_estimate: str = "eq32"
     row_correction: str = "none"
     observer_time: float = 0.0
+    adapt_after: int = 0
+
+
+@dataclass(frozen=True)
+class AdaptationReport:
+    """The controller's model adapted in MuJoCo (`mujoco_engine.Adaptation`): at the switch to `step`,
+    from `samples` samples, the torso's estimated `mass` [kg], `com` (x, z) [m] and pitch `inertia`
+    [kg·m²] against the model's (`model_mass`, `model_com`, `model_inertia`), the fit's residual RMS
+    per row and condition number; `error` why the model was kept instead (then the estimate is None)."""
+
+    step: int
+    samples: int
+    adapted: bool
+    mass: float | None = None
+    com: tuple[float, float] | None = None
+    inertia: float | None = None
+    model_mass: float | None = None
+    model_com: tuple[float, float] | None = None
+    model_inertia: float | None = None
+    residual_rms: tuple[float, float, float] | None = None
+    condition: float | None = None
+    impact_residual: float | None = None
+    error: str | None = None
+
+
+def adaptation_line(adaptation: Adaptation) -> str:
+    """One progress line: the torso the controller's model was adapted to, or why it was not."""
+    head = f"adaptation at step {adaptation.step} from {adaptation.samples} MuJoCo samples: "
+    if adaptation.estimate is None or not adaptation.adapted:
+        return head + f"model kept ({adaptation.error})"
+    e, m = adaptation.estimate.estimate, adaptation.estimate.model
+    return head + (f"torso {e.mass:.4g} kg (model {m.mass:.4g}), CoM ({e.com[0]:+.4f}, {e.com[1]:+.4f}) m "
+                   f"(model ({m.com[0]:+.4f}, {m.com[1]:+.4f})), inertia {e.inertia:.4g} kg m^2")
+
+
+def adaptation_report(adaptation: Adaptation) -> AdaptationReport:
+    """The report of an `Adaptation`."""
+    fit = adaptation.estimate
+    values = {}
+    if fit is not None:
+        e, m = fit.estimate, fit.model
+        values = dict(mass=e.mass, com=tuple(e.com), inertia=e.inertia, model_mass=m.mass, model_com=tuple(m.com),
+                      model_inertia=m.inertia, residual_rms=tuple(fit.residual_rms), condition=fit.condition)
+    return AdaptationReport(step=int(adaptation.step), samples=int(adaptation.samples), adapted=adaptation.adapted,
+                            impact_residual=_finite(adaptation.impact_residual), error=adaptation.error, **values)
 
 
 @dataclass(frozen=True)
@@ -439,6 +493,8 @@ class WalkReport:
     summary: WalkSummary
     settings: RunSettings
     disturbances: tuple[DisturbanceReport, ...] = ()
+    #: MuJoCo's adapted model (`--adapt-after`), None otherwise
+    adaptation: AdaptationReport | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (non-finite numbers become null)."""
@@ -643,17 +699,20 @@ def default_sdot0(biped: Biped, gait: Gait, orbit: OrbitAnalysis, mu: float) -> 
 
 
 def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, options: WalkOptions,
-              progress: Progress | None, regulator: SpeedRegulator | None = None) -> sim.SimulationResult:
-    """`simulate.simulate` (or `speed.simulate_regulated`, or MuJoCo) with the walk's options; one
-    progress line per step as it lands."""
+              progress: Progress | None, regulator: SpeedRegulator | None = None
+              ) -> tuple[sim.SimulationResult, Adaptation | None]:
+    """`simulate.simulate` (or `speed.simulate_regulated`, or MuJoCo) with the walk's options, and MuJoCo's
+    adapted model if any; one progress line per step as it lands."""
     on_step = None
     if progress is not None:
         def on_step(record: sim.StepRecord) -> None:
             line = format_step(record)
-            if regulator is not None:
-                d = next(x for x in regulator.decisions if x.step == record.index)
+            d = None if regulator is None else next((x for x in regulator.decisions if x.step == record.index), None)
+            if d is not None:
                 line += (f", target {d.target_speed:.3f} m/s, speed {record.length / record.duration:.3f} m/s, "
                          f"ZMP path ({d.zmp_start:+.4f}, {d.zmp_end:+.4f}) m")
+            elif regulator is not None:  # MuJoCo's step that settles on the adapted model (`--adapt-after`)
+                line += ", settling on the adapted model"
             progress(line)
     if options.engine == "mujoco":
         return _in_mujoco(plant, controller, initial, options, on_step, regulator)
@@ -662,25 +721,26 @@ def _simulate(plant: Biped, controller: Controller, initial: sim.InitialState, o
         noise=SensorNoise(options.noise_q, options.noise_dq, options.seed) if options.noise_q or options.noise_dq
         else None, delay=Delay(options.delay) if options.delay else None, torque_limit=options.torque_limit)
     if regulator is not None:
-        return simulate_regulated(plant, controller, initial, options.steps, regulator, settings, on_step)
-    return sim.simulate(plant, controller, initial, options.steps, on_step=on_step, settings=settings)
+        return simulate_regulated(plant, controller, initial, options.steps, regulator, settings, on_step), None
+    return sim.simulate(plant, controller, initial, options.steps, on_step=on_step, settings=settings), None
 
 
 def _in_mujoco(plant: Biped, controller: Controller, initial: sim.InitialState, options: WalkOptions,
                on_step: Callable[[EngineStep], None] | None, regulator: SpeedRegulator | None = None
-               ) -> sim.SimulationResult:
+               ) -> tuple[sim.SimulationResult, Adaptation | None]:
     """The walk in MuJoCo (`mujoco_engine.mujoco_walk`, with the speed `regulator` if given), as the
     rigid walk's result type: its steps (`EngineStep`, the `StepRecord` fields and MuJoCo's own), its log
-    as a `SimulationLog`, its failure (`EngineFailure`, reasons of `mujoco_engine.ENGINE_FAILURE_REASONS`)."""
+    as a `SimulationLog`, its failure (`EngineFailure`, reasons of `mujoco_engine.ENGINE_FAILURE_REASONS`);
+    and the controller's model adapted on the way (`--adapt-after`), if it was."""
     settings = EngineSettings(control_rate=options.control_rate or ENGINE_CONTROL_RATE,
                               sdot_estimate=options.sdot_estimate, row_correction=options.row_correction,
-                              observer_time=options.observer_time)
+                              observer_time=options.observer_time, adapt_after_steps=options.adapt_after)
     result = mujoco_walk(controller, initial, options.steps, settings, plant=plant, on_step=on_step,
                          regulator=regulator)
     return sim.SimulationResult(status=result.status, failure=result.failure, log=result.log,
                                 steps=result.steps, final=None, dt=settings.timestep,
                                 control_rate=settings.control_rate, wall_time=result.wall_time,
-                                rhs_evaluations=result.mujoco_steps)
+                                rhs_evaluations=result.mujoco_steps), result.adaptation
 
 
 def format_step(st: sim.StepRecord | EngineStep) -> str:
@@ -760,10 +820,12 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
         progress(f"speed regulation through the ZMP path ({line.direction[0]:g}, {line.direction[1]:g}) "
                  f"x theta: {line.min_speed:.3f} to {line.max_speed:.3f} m/s; targets "
                  + ", ".join(f"{v:g} m/s from step {k}" for k, v in regulator.schedule))
-    result = _simulate(plant, controller, initial, options, progress, regulator)
+    result, adaptation = _simulate(plant, controller, initial, options, progress, regulator)
     if progress is not None:
         for r in result.disturbances:
             progress(disturbance_line(r))
+        if adaptation is not None:
+            progress(adaptation_line(adaptation))
     steps = step_reports(tuple(result.steps), orbit, gait, tuple(regulator.decisions) if regulator else ())
     failure = None
     if result.failure is not None:
@@ -784,8 +846,9 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
                              forces=tuple((f.t0, f.duration, *f.force) for f in options.forces),
                              speed_schedule=options.schedule, engine=options.engine,
                              sdot_estimate=options.sdot_estimate, row_correction=options.row_correction,
-                             observer_time=options.observer_time),
-        disturbances=tuple(disturbance_report(r) for r in result.disturbances))
+                             observer_time=options.observer_time, adapt_after=options.adapt_after),
+        disturbances=tuple(disturbance_report(r) for r in result.disturbances),
+        adaptation=None if adaptation is None else adaptation_report(adaptation))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial,
                        decisions=tuple(regulator.decisions) if regulator else ())
 

@@ -53,6 +53,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--observer-time", type=float, default=0.0, metavar="SECONDS",
                    help="with --engine mujoco, subtract the model error torque that a joint momentum observer of "
                         "this time constant estimates (0.3 s measured to work, 0.02 s unstable); default 0: none")
+    p.add_argument("--adapt-after", type=int, default=0, metavar="N",
+                   help="with --engine mujoco, fit the controller's torso (mass, CoM, inertia) to MuJoCo's measured "
+                        "floor wrench over the first N steps and walk on with the adapted model; default 0: never")
     p.add_argument("--steps", type=int, default=walk.DEFAULT_STEPS, metavar="N",
                    help=f"steps to walk (default {walk.DEFAULT_STEPS})")
     p.add_argument("--dt", type=float, default=walk.DEFAULT_DT, metavar="SECONDS",
@@ -178,7 +181,8 @@ def _options(args: argparse.Namespace) -> walk.WalkOptions:
         forces=tuple(args.force), plant_urdf=args.plant_urdf, noise_q=args.noise_q,
         noise_dq=args.noise_dq, seed=args.seed, delay=args.delay, torque_limit=args.torque_limit,
         target_speed=args.target_speed, speed_schedule=args.speed_schedule, engine=args.engine,
-        sdot_estimate=args.sdot_estimate, row_correction=args.row_correction, observer_time=args.observer_time)
+        sdot_estimate=args.sdot_estimate, row_correction=args.row_correction, observer_time=args.observer_time,
+        adapt_after=args.adapt_after)
 
 
 def _say(line: str) -> None:
