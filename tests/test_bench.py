@@ -44,9 +44,10 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
     assert out["cases_per_s_1"] is None and out["cases_per_s_2"] is None  # skipped here: timed in test_robustness
     assert out["mujoco_walk_rtf"] == quick.mujoco_walk.rtf and quick.mujoco_walk.status == "walking"
     c, s = quick.continuous, quick.sampled
-    # the gap to the Pinocchio-in-C++ floor measured in the same run (issue 16 asks for <= 1.3)
-    assert out["floor_ratio_continuous"] == c.us_per_step / quick.floor.continuous > 1.0
-    assert out["floor_ratio_sampled"] == s.us_per_step / quick.floor.sampled > 1.0
+    # the gap to the Pinocchio-in-C++ floor measured in the same run (issue 16 asks for <= 1.3); near 1 the
+    # walk and the floor, timed apart on a shared machine, may come out either way round
+    assert out["floor_ratio_continuous"] == c.us_per_step / quick.floor.continuous > 0.0
+    assert out["floor_ratio_sampled"] == s.us_per_step / quick.floor.sampled > 0.0
     assert c.status == s.status == "walking" and c.steps == s.steps == 1
     # the timed walks are the gait's periodic orbit (they start on it): one step lasts the analytic period
     orbit = analyse(Biped(), load_gait(DEFAULT_GAIT))
