@@ -73,7 +73,7 @@ CONTROL_RATE = 1000.0
 #: Calls per timing sample of a micro-benchmark.
 _MICRO_CALLS = 2000
 #: Walks of the batch timing (`batch_timing`), and the threads it compares [-].
-BATCH_WALKS = 4
+BATCH_WALKS = 8
 BATCH_THREADS = 2
 
 

@@ -11,6 +11,9 @@ them the controller (eqs. 17-29), the plant's ÿ = M_y⁻¹ (τ_y - h_y) (Eigen'
 wrench λ = M_f[:3, 3:] ÿ + h_f[:3] and the swing sole (`updateFramePlacement` on crba's kinematics);
 then the RK4 step, with the law at every stage (continuous) or held (sampled data), the plant by the
 same Cholesky solve when it shares the controller's model and by `aba` on its welded model otherwise.
+`Stepper.advance` is one grid sample and its step; `Loop.run` (`new_loop`) runs them one after the
+other with the simulator's per-sample work (statistics, checks, log rows) until a sample that the
+Python loop must handle, without the GIL (`simulate.simulate_many` runs walks on threads).
 
 Every dynamic quantity is Pinocchio's own: the extension compiles Pinocchio's algorithms from its
 headers and runs them on copies of the Python models (`model_spec` → `_stepper.Model`), so nothing

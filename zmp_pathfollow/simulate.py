@@ -16,12 +16,24 @@ grid samples from the plant's own wrench at its own q̈.
 Routes (`route`): "native" (the default when the C++ extension is built) integrates the same
 equations in the native coordinates of the stance models re-rooted at the stance sole
 (`StanceModel`): x = (0, 0, 0, y, 0, 0, 0, ẏ, s, ṡ) with y = S q, each grid sample and its RK4 step
-one call of the C++ extension (`native`): one crba and one nonLinearEffects per controller
-evaluation feed the law, the ground wrench, the swing sole and, when the plant's model equals the
-controller's, the plant's ÿ (Cholesky); a plant with other dynamics gets its ÿ from its own welded
-stance model's ABA and its wrench from its own terms. Role order only in the log (converted once, at
-the end) and at impacts. "reference" is the role-ordered numpy route (`Controller.command`,
-`Biped.support`, Cholesky). `tests/test_fastpath.py` shows the two agree to round-off, step by step.
+in the C++ extension (`native`): one crba and one nonLinearEffects per controller evaluation feed
+the law, the ground wrench, the swing sole and, when the plant's model equals the controller's, the
+plant's ÿ (Cholesky); a plant with other dynamics gets its ÿ from its own welded stance model's ABA
+and its wrench from its own terms. Role order only in the log (converted once, at the end) and at
+impacts. "reference" is the role-ordered numpy route (`Controller.command`, `Biped.support`,
+Cholesky). `tests/test_fastpath.py` shows the two agree to round-off, step by step.
+
+The native loop (`SimulationSettings.native_loop`, on by default): on the native route the stretches
+of grid samples that need nothing of Python run in one extension call each (`_stepper.Loop`, without
+the GIL), which keeps the step's statistics, runs `sample_passes`, the heel and grazing tests, logs
+the rows and arms the touchdown with the Python loop's arithmetic, comparison for comparison. It
+stops at the first sample that Python handles (a force's edge, a control instant on measurements,
+the touchdown, a sample that fails or may graze, a singular law, a non-finite step, s reaching a
+push's s or s_r), which the Python loop then runs as every sample, from its state: the walk is, bit
+for bit, the one of an extension call per grid sample (`native_loop=False`; tested).
+
+`simulate_many` runs independent walks on threads: while one walk is in the native loop, the others
+run.
 
 Forces on the torso (`disturbance.Force`, and a `Push` with a duration) act in the plant's dynamics
 at every RK4 stage: a grid step that a force's start or end falls in is split there, so that each
@@ -973,12 +985,10 @@ class LogRecorder:
                      step: int) -> None:
         """Log the native loop's rows (`_stepper.Loop.run`): states (n, 20), τ_y (n, 6) and per row the
         swing sole's world x, z, pitch, t, ZMP, l_d, R_x, R_z (n, 8), all of one step."""
-        xs, taus, scalars = block
         self._flush()
-        n = len(xs)
-        self.segments.append((xs, taus, np.column_stack((scalars, np.full(n, stance_x))),
-                              np.full(n, _SIDE_INDEX[side]), np.full(n, step)))
-        self._count += n
+        xs, taus, scalars = block
+        self.segments.append((xs, taus, scalars, stance_x, _SIDE_INDEX[side], step))
+        self._count += len(xs)
 
     def _flush(self) -> None:
         """The pending rows into a segment."""
@@ -992,30 +1002,37 @@ class LogRecorder:
             x = np.zeros((len(rows), max(map(len, xs))))
             for i, row in enumerate(xs):
                 x[i, :len(row)] = row
-        self.segments.append((x, np.array(taus, dtype=float), np.array(scalars[:9], dtype=float).T,
-                              np.array(scalars[9], dtype=int), np.array(scalars[10], dtype=int)))
+        self.segments.append((x, np.array(taus, dtype=float), np.array(scalars[:8], dtype=float).T,
+                              np.array(scalars[8], dtype=float), np.array(scalars[9], dtype=int),
+                              np.array(scalars[10], dtype=int)))
         self._count += len(rows)
 
     def freeze(self, integrator: Integrator, plant: Biped) -> SimulationLog:
         """The log as read-only arrays in role order."""
         self._flush()
-        n = self._count
+        n, segments = self._count, self.segments
         if n:
-            width = max(seg[0].shape[1] for seg in self.segments)
-            x = np.zeros((n, width))
-            row = 0
-            for seg in self.segments:
-                x[row:row + len(seg[0]), :seg[0].shape[1]] = seg[0]
-                row += len(seg[0])
-            tau = np.concatenate([seg[1] for seg in self.segments])
-            sole_x, sole_z, pitch, t, zmp, l_d, r_x, r_z, stance_x = np.concatenate(
-                [seg[2] for seg in self.segments]).T.copy()
-            side_idx = np.concatenate([seg[3] for seg in self.segments])
-            step = np.concatenate([seg[4] for seg in self.segments])
-            pose = np.column_stack((sole_x, sole_z, pitch))
+            counts = [len(seg[0]) for seg in segments]
+            widths = [seg[0].shape[1] for seg in segments]
+            if len(set(widths)) == 1:
+                x = np.concatenate([seg[0] for seg in segments])
+            else:  # the reference route's two phases' layouts
+                x = np.zeros((n, max(widths)))
+                row = 0
+                for seg, count, width in zip(segments, counts, widths, strict=True):
+                    x[row:row + count, :width] = seg[0]
+                    row += count
+            tau = np.concatenate([seg[1] for seg in segments])
+            scalars = np.concatenate([seg[2] for seg in segments])
+            pose, t, zmp, l_d = scalars[:, :3], scalars[:, 3], scalars[:, 4], scalars[:, 5]
+            reaction = scalars[:, 6:8]
+            stance_x, side_idx, step = (
+                np.concatenate([np.broadcast_to(seg[j], (count,)) for seg, count in zip(segments, counts, strict=True)])
+                for j in (3, 4, 5))
         else:
             x, tau, pose = np.empty((0, integrator.STATE_WIDTH)), np.empty((0, 6)), np.empty((0, 3))
-            t = zmp = l_d = r_x = r_z = stance_x = np.empty(0)
+            t = zmp = l_d = stance_x = np.empty(0)
+            reaction = np.empty((0, 2))
             side_idx = step = np.empty(0, dtype=int)
         q, dq = integrator.roles(x)
         pi = integrator.PITCH_INDEX
@@ -1029,7 +1046,7 @@ class LogRecorder:
                 q_f[j] = plant.toe_configuration(side, float(foot_pitch[j]), q[j], float(stance_x[j]))
         si = integrator.S_INDEX
         fields = dict(t=t, q=q, dq=dq, s=x[:, si], ds=x[:, si + 1], tau=integrator.roles_tau(tau), zmp=zmp,
-                      zmp_desired=l_d, reaction=np.column_stack((r_x, r_z)), swing_pose=pose,
+                      zmp_desired=l_d, reaction=reaction, swing_pose=pose,
                       stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f, foot_pitch=foot_pitch)
         for name, arr in fields.items():
             arr = np.asarray(arr)
@@ -1673,8 +1690,9 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
         on_step: called with each `StepRecord` as soon as its impact is computed (progress).
         settings: every run setting at once (then the keyword settings above must keep their defaults).
 
-    `route` (`ROUTES`): "native" integrates in the stance models' native coordinates, one C++ call
-    around Pinocchio per grid sample and RK4 step (`native`); "reference" in role order through
+    `route` (`ROUTES`): "native" integrates in the stance models' native coordinates, in C++ around
+    Pinocchio (`native`; the native loop runs the grid samples between events in one call); "reference"
+    in role order through
     `Controller.command` and `Biped.support` with numpy; None (default) the native route when the
     extension is built. Both integrate the same equations; tests check that they agree to round-off.
     """
