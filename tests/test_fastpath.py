@@ -492,3 +492,33 @@ def test_the_native_loop_walks_bit_for_bit_as_one_call_per_sample(biped, case):
     grid = len(fast.log) * kwargs.get("log_every", 1)
     share = 0.7 if "noise" in kwargs else 0.9
     assert runs[1].native_samples == 0 and runs[0].native_samples > share * grid, (runs[0].native_samples, grid)
+
+
+def test_the_native_loop_hands_a_grazing_candidate_to_python(monkeypatch):
+    """A heel 0.125 m behind the ankle dips to a local minimum within the scuff band in mid-swing: the
+    native loop stops there, the Python loop runs the grazing search at the same instants as with one
+    call per sample, and the walks are the same bit for bit."""
+    from zmp_pathfollow import analysis
+    from zmp_pathfollow.description import RobotDescription
+    from zmp_pathfollow.simulate import SimulationSettings
+    gait = load_gait(DEFAULT_GAIT)
+    init = initial_state_on_path(gait, sdot=analysis.analyse(Biped(), gait).sdot_after_impact)
+    plant, controller = Biped(description=RobotDescription(heel_x=-0.125)), Controller(Biped(), gait)
+    searched: list[float] = []
+    graze = Run.graze
+
+    def counted(self, side, pieces):
+        searched.append(self.t)
+        return graze(self, side, pieces)
+
+    monkeypatch.setattr(Run, "graze", counted)
+    results, times = [], []
+    for native_loop in (True, False):
+        searched.clear()
+        results.append(Run.create(plant, controller, SimulationSettings(native_loop=native_loop)).walk(init, 2))
+        times.append(list(searched))
+    assert len(times[0]) == 2 and times[0] == times[1]  # one search per step, at the same sample
+    fast, slow = results
+    assert fast.status == slow.status == "walking" and fast.rhs_evaluations == slow.rhs_evaluations
+    for name in fast.log.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(fast.log, name), getattr(slow.log, name), err_msg=name)
