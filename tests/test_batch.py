@@ -30,22 +30,28 @@ def _same(a, b) -> None:
 
 
 def test_a_batch_on_two_threads_is_the_walks_one_by_one(tmp_path):
-    """Starts, settings (sampled, pushed, failing) and plants (one heavier) differ walk by walk; one
-    controller and one plant object serve several walks at once."""
+    """Starts, settings (sampled, pushed, failing), plants (one heavier) and controllers (one of the
+    rotation gait) differ walk by walk; one controller and one plant object serve several walks at once."""
+    from zmp_pathfollow.analysis import analyse
     from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
     path = tmp_path / "heavy.urdf"
     path.write_text(DEFAULT_URDF.read_text().replace('<mass value="17.0"/>', '<mass value="19.0"/>'))
-    gait = ik_gait()
+    gait, rotation = ik_gait(), load_gait(DEFAULT_GAIT.parent / "rotation_gait.json")
     controller, plant, heavy = Controller(Biped(), gait), Biped(), Biped(path)
     starts = [initial_state_on_path(gait, sdot=v, joint_error=e) for v, e in ((1.5, 0.0), (1.4, 0.003), (1.6, -0.002),
                                                                                (0.3, 0.0), (1.5, 0.002))]
+    starts.append(initial_state_on_path(rotation, sdot=analyse(Biped(), rotation).sdot_after_impact, joint_error=0.002))
     settings = [SimulationSettings(), SimulationSettings(control_rate=500.0),
                 SimulationSettings(pushes=(Push(0, 0.5, (2.0, 0.0)),)), SimulationSettings(),
-                SimulationSettings(control_rate=1000.0)]
-    plants = [plant, heavy, plant, plant, heavy]
-    batch = simulate_many(plants, controller, starts, steps=2, settings=settings, threads=2)
-    alone = [simulate(p, controller, x, steps=2, settings=s) for p, x, s in zip(plants, starts, settings, strict=True)]
-    assert [r.status for r in batch] == ["walking", "walking", "walking", "fell", "walking"]
+                SimulationSettings(control_rate=1000.0), SimulationSettings()]
+    plants = [plant, heavy, plant, plant, heavy, plant]
+    controllers = [controller] * 5 + [Controller(Biped(), rotation)]
+    batch = simulate_many(plants, controllers, starts, steps=2, settings=settings, threads=2)
+    alone = [simulate(p, c, x, steps=2, settings=s)
+             for p, c, x, s in zip(plants, controllers, starts, settings, strict=True)]
+    assert [r.status for r in batch] == ["walking", "walking", "walking", "fell", "walking", "walking"]
+    assert batch[-1].steps[0].rotation_start_time > 0.0  # the rotation phase ran on its thread
     for a, b in zip(batch, alone, strict=True):
         _same(a, b)
 
