@@ -61,11 +61,12 @@ def test_the_fit_recovers_a_perturbed_plants_torso_from_the_rigid_walks_exact_wr
     est = estimate_torso(model, samples)
     truth = TorsoParameters.of(plant)
     assert est.model == TorsoParameters.of(model)
-    assert abs(est.estimate.mass / truth.mass - 1.0) < 1e-11
-    assert np.allclose(est.estimate.com, truth.com, rtol=0.0, atol=1e-12)
-    assert abs(est.estimate.inertia / truth.inertia - 1.0) < 1e-10
+    # measured: mass 2e-16, CoM 4e-16 m, inertia 5e-15 relative, residual 1e-15 of the forces' RMS
+    assert abs(est.estimate.mass / truth.mass - 1.0) < 1e-13
+    assert np.allclose(est.estimate.com, truth.com, rtol=0.0, atol=1e-13)
+    assert abs(est.estimate.inertia / truth.inertia - 1.0) < 1e-12
     # the residual is round-off of forces of hundreds of newtons
-    assert max(est.residual_rms) < 1e-9 * max(est.rhs_rms)
+    assert max(est.residual_rms) < 1e-13 * max(est.rhs_rms)
     assert est.condition < 10.0
 
 

@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 from zmp_pathfollow import Controller, poincare
 from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.description import SIDES
-from zmp_pathfollow.disturbance import Force, Push, toe_push_jump, torso_com_jacobian
+from zmp_pathfollow.disturbance import Delay, Force, Push, toe_push_jump, torso_com_jacobian
 from zmp_pathfollow.gait import DEFAULT_GAIT, FootRotation, load_gait
 from zmp_pathfollow.impact import toe_impact
 from zmp_pathfollow.model import Biped
@@ -275,7 +275,7 @@ def shipped_rotation(biped):
 def test_the_rotation_gait_walks_its_analytic_two_phase_orbit(biped, shipped_rotation):
     """On the orbit (ṡ⁺*, no error) each simulated step ends at ṡ⁻* and lasts the analytic period; off
     it by 2 %, w⁻ - w* contracts by λ = δ² Φ₁ Φ₂ (measured at dt = 1 ms: ṡ⁻ 2.7e-5, durations 4.7e-7,
-    λ 1.9e-4 and 4e-4 apart)."""
+    λ 4.0e-5 and 1.7e-4 apart; the bounds are the issue's)."""
     gait, orbit = shipped_rotation
     assert orbit.admissible and orbit.foot_rotation is not None
     on = simulate(biped, Controller(Biped(), gait), initial_state_on_path(gait, sdot=orbit.sdot_after_impact), steps=3)
@@ -293,12 +293,12 @@ def test_the_rotation_gait_walks_its_analytic_two_phase_orbit(biped, shipped_rot
 def test_the_full_order_poincare_map_of_the_rotation_gait_has_lambda_as_its_only_eigenvalue(shipped_rotation):
     """The simulated step map (13 states after the impact) across both phases and the toe impact: its
     fixed point by Newton, its leading eigenvalue λ's to the integrator's error (measured 3.0e-4 at
-    1 ms), the others below 1e-3."""
+    1 ms), the others an order below (measured 2.35e-4)."""
     gait, orbit = shipped_rotation
     result = poincare.analyse_poincare(Biped(), Controller(Biped(), gait), orbit, step_sizes=(1e-6,))
     assert result.fixed_point_residual <= poincare.FIXED_POINT_TOL
     mags = np.sort(np.abs(result.eigenvalues))[::-1]
-    assert mags[0] == pytest.approx(orbit.eigenvalue, abs=1e-3) and mags[1] < 1e-3
+    assert mags[0] == pytest.approx(orbit.eigenvalue, abs=1e-3) and mags[1] < 5e-4
 
 
 def test_the_zmp_path_family_refuses_a_rotation_gait_naming_it(biped, shipped_rotation):
@@ -307,3 +307,54 @@ def test_the_zmp_path_family_refuses_a_rotation_gait_naming_it(biped, shipped_ro
     from zmp_pathfollow.speed import zmp_family
     with pytest.raises(GaitError, match="which the ZMP-path family does not take"):
         zmp_family(biped, shipped_rotation[0])
+
+
+@pytest.mark.parametrize("route", [pytest.param("native", marks=needs_native), "reference"])
+def test_a_measurement_delay_runs_on_across_the_switch_to_the_rotation_phase(rotating, route):
+    """Delay(2) at 1 kHz: at every control instant, the switch at s_r among them, the law acts on the
+    joints measured two instants before, the delay line carried into the rotation phase's layout (the
+    joints are continuous there); the foot's pitch reaches the law exact."""
+    run = Run.create(Biped(), Controller(Biped(), rotating),
+                     SimulationSettings(control_rate=1000.0, delay=Delay(2), route=route))
+    true, acted, pitch = [], [], []
+    measure = run.measure
+
+    def recording(side, x, measurements):
+        out = measure(side, x, measurements)
+        integ = run.integrator
+        true.append(integ.roles(x)[0])
+        acted.append(integ.roles(out)[0])
+        pi = integ.PITCH_INDEX  # the reference route's flat state has no pitch slot
+        pitch.append(tuple(float(v[pi]) if len(v) > pi else 0.0 for v in (x, out)))
+        return out
+
+    run.measure = recording
+    result = run.walk(initial_state_on_path(rotating, sdot=1.5), 1)
+    assert result.failure.reason == "scuffing" and (result.log.foot_pitch > 0).sum() > 100  # the fixture's end
+    switch = next(i for i, (theta, _) in enumerate(pitch) if theta != 0.0) - 1  # the last flat-foot measurement
+    assert switch > 100 and len(true) - switch > 100
+    for i in range(2, len(true)):
+        np.testing.assert_array_equal(acted[i], true[i - 2])
+    assert all(theta == measured for theta, measured in pitch)
+
+
+@pytest.mark.parametrize("route", [pytest.param("native", marks=needs_native), "reference"])
+def test_the_grazing_search_takes_each_piece_of_the_switch_step_on_its_own_phase(rotating, route):
+    """The grid step of the switch is made of flat pieces up to s_r and rotation pieces after it; the
+    grazing search over it (and the step before) integrates each on its own phase's integrator and
+    finds the swing foot above the ground, as the samples say."""
+    run = Run.create(Biped(), Controller(Biped(), rotating), SimulationSettings(route=route))
+    rotate, searched = run.rotate, []
+
+    def switching(side, pieces, x_end, s_r, measurements):
+        out = rotate(side, pieces, x_end, s_r, measurements)
+        kept = out[1]
+        phases = [run.integrator_at(p[2]) for p in kept]
+        assert phases[0] is run.flat and phases[-1] is run.integrator is not run.flat
+        assert float(kept[-1][0][run.flat.S_INDEX]) >= s_r > float(kept[0][0][run.flat.S_INDEX])
+        searched.append(run.graze(side, kept))
+        return out
+
+    run.rotate = switching
+    run.walk(initial_state_on_path(rotating, sdot=1.5), 1)
+    assert searched == [None]

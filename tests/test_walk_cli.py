@@ -532,3 +532,21 @@ def test_the_controllers_model_adapted_in_mujoco_is_reported_with_its_torso(tmp_
     np.testing.assert_allclose(ad["com"], ad["model_com"], atol=1e-8)
     assert_bad_input(run_cli("--adapt-after", "1"), "--adapt-after", "give --engine mujoco")
     assert_bad_input(run_cli("--engine", "mujoco", "--steps", "2", "--adapt-after", "2"), "--adapt-after", "beyond")
+
+
+def test_the_settling_step_on_an_adapted_model_reports_the_path_it_walked(tmp_path):
+    """Regulated in MuJoCo with the torso 20 % heavier, `--adapt-after 2`: step 2 settles on the adapted
+    model's own path (no regulator decision); its JSON row gives that path and the target, not the gait
+    file's path, and no prediction."""
+    pytest.importorskip("mujoco", exc_type=ImportError)
+    from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+    plant = perturbed_urdf(DEFAULT_URDF, [LinkChange("torso", 1.2)], tmp_path / "heavy.urdf")
+    out = tmp_path / "settle.json"
+    proc = run_cli("--engine", "mujoco", "--plant-urdf", str(plant), "--steps", "3", "--target-speed", "0.42",
+                   "--sdot-estimate", "impact_factor", "--adapt-after", "2", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "settling on the adapted model" in proc.stderr
+    settle = json.loads(out.read_text())["steps"][2]
+    assert settle["target_speed"] == 0.42 and settle["predicted_sdot_before_impact"] is None
+    assert settle["zmp_end"] != pytest.approx(0.08, abs=1e-3)  # the gait file's l_d(1)

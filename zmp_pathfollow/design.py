@@ -281,13 +281,13 @@ class DesignSettings:
         if self.objective not in OBJECTIVES:
             raise DesignError(f"objective = {self.objective!r} must be one of {', '.join(OBJECTIVES)}",
                               setting="objective", value=self.objective)
+        self._check_rotation()  # first: a rotation design refuses every objective but torque, budget or not
         if self.objective == "basin" and self.torque_budget is None:
             # measured at 0.4 m: the unbudgeted basin runs to the torque limit (J = 18024, 1.39 m/s) and its
             # gait fails the friction bound between the samples (docs/design.md, "Other objectives")
             raise DesignError("the basin objective needs a torque budget: without one the widest basin runs to "
                               "the torque limit and fails its friction bound between the samples",
                               setting="torque_budget", value=None)
-        self._check_rotation()
         if self.objective == "speed-range" and (self.zmp_start is not None or self.zmp_end is not None):
             raise DesignError("the speed-range objective chooses both ZMP paths: it takes a ZMP travel, not "
                               "fixed ZMP end points", setting="zmp_start" if self.zmp_start is not None

@@ -1172,6 +1172,16 @@ class Run:
             run.rotation_integrator()
         return run
 
+    def integrator_at(self, t: float) -> Integrator:
+        """The integrator of the phase that a piece starting at time t of this step belongs to: the flat
+        phase's before the switch to the rotation phase, the current one otherwise."""
+        return self.flat if t < self.rotation_time else self.integrator
+
+    def phase_start(self, pieces: list[Piece]) -> int:
+        """The index of the first of `pieces` in the current phase (0 but in the grid step of the switch
+        to the rotation phase, whose flat pieces come first; len(pieces) if the switch ends it)."""
+        return next((j for j, p in enumerate(pieces) if self.integrator_at(p[2]) is self.integrator), len(pieces))
+
     def rotation_integrator(self) -> Integrator:
         """The rotation phase's integrator on the run's route, built when first asked."""
         if self._rotation is None:
@@ -1337,7 +1347,9 @@ class Run:
         `s_below` (s_r while the rotation phase is still ahead: the later ones are the rotation's),
         applied in order (`push`); the state at the step's end and its pieces."""
         si = self.integrator.S_INDEX
-        while pending and pending[0].s < s_below and float(x_end[si]) >= pending[0].s:
+        # a push at s_r of a step that the switch ends is the next grid step's, at its first instant
+        while (pending and pending[0].s < s_below and float(x_end[si]) >= pending[0].s
+               and self.phase_start(pieces) < len(pieces)):
             pushed = self.push(side, pending[0], pieces, x_end)
             if pushed is None:  # the touchdown comes first: the push is not this step's
                 break
@@ -1352,7 +1364,8 @@ class Run:
         state (θ_f = θ̇_f = 0) and integrator, the toe's contact checked, and the rest of the step in the
         rotation phase. In the sampled-data mode the switch is a control instant (with `measurements`,
         on what the controller measures), whose command the rest holds. Returns the state at the step's
-        end, its pieces (the rotation phase's) and the command held (None for the continuous law); None,
+        end, its pieces (the flat phase's up to s_r, then the rotation phase's) and the command held (None
+        for the continuous law); None,
         with nothing changed, when the swing foot lands before s reaches s_r."""
         flat, si = self.integrator, self.integrator.S_INDEX
         ends = [p[0] for p in pieces[1:]] + [x_end]
@@ -1388,13 +1401,13 @@ class Run:
             if hold is None:
                 hold_r = None
             else:
-                if measurements is not None:
-                    measurements.clear()  # the rotation phase's own measurements from here
+                if measurements is not None:  # q, q̇ are continuous: the delay line goes on, in this layout
+                    measurements[:] = [rot.enter_rotation(m) for m in measurements]
                 hold_r = rot.command(side, x_rot if measurements is None else self.measure(side, x_rot, measurements))
         except ControlError as exc:
             raise self.fail("control_singular", str(exc), t_r) from None
         self.check_contact_at(side, x_rot, hold_r, t_r)
-        kept: list[Piece] = []
+        kept = pieces[:i] + ([(x0, hold, t0, h)] if h > 0.0 else [])  # the flat part, for the grazing search
         x_end = self.integrate(side, x_rot, hold_r, t_r, (length - h) + rest, kept)
         return x_end, kept, hold_r
 
@@ -1463,10 +1476,11 @@ class Run:
     def graze(self, side: str, pieces: list[Piece]) -> Failure | None:
         """The swing foot's lowest point over `pieces` (the last two grid steps) by bounded Brent
         minimisation of the heel's and toe's heights along each piece's RK4 map; a `Failure` if it
-        dips below the ground by more than the scuff tolerance."""
-        integ, monitor = self.integrator, self.monitor
+        dips below the ground by more than the scuff tolerance. Each piece on its own phase's
+        integrator (`integrator_at`: the two grid steps may span the switch to the rotation phase)."""
+        monitor = self.monitor
 
-        def lowest(h: float, x0: np.ndarray, hold) -> float:
+        def lowest(h: float, integ: Integrator, x0: np.ndarray, hold) -> float:
             x = integ.step(side, x0, h, hold).x if h > 0.0 else x0
             _, z, pitch = integ.swing_pose(side, x)
             return min(heel_toe_heights(z, pitch, monitor.heel_x, monitor.toe_x))
@@ -1475,7 +1489,8 @@ class Run:
         try:
             for x0, hold, t0, length in pieces:
                 self.set_force_at(t0)
-                best = minimize_scalar(lowest, bounds=(0.0, length), args=(x0, hold), method="bounded",
+                integ = self.integrator_at(t0)
+                best = minimize_scalar(lowest, bounds=(0.0, length), args=(integ, x0, hold), method="bounded",
                                        options={"xatol": GRAZE_XTOL})
                 if best.fun < -monitor.scuff:
                     x = integ.step(side, x0, float(best.x), hold).x
@@ -1520,7 +1535,7 @@ class Run:
         lands before s reaches push.s."""
         integ, si = self.integrator, self.integrator.S_INDEX
         ends = [p[0] for p in pieces[1:]] + [x_end]
-        i = next(j for j, xe in enumerate(ends) if float(xe[si]) >= push.s)
+        i = next(j for j in range(self.phase_start(pieces), len(pieces)) if float(ends[j][si]) >= push.s)
         x0, hold, t0, length = pieces[i]
         rest = sum(p[3] for p in pieces[i + 1:])  # what the later pieces integrate, after this one's
 
@@ -1576,8 +1591,8 @@ class Run:
         the ground: its state, last checks and impact."""
         integ, monitor = self.integrator, self.monitor
         try:
-            i = next((j for j in range(len(pieces) - 1) if integ.swing_height(side, pieces[j + 1][0]) <= 0.0),
-                     len(pieces) - 1)
+            i = next((j for j in range(self.phase_start(pieces), len(pieces) - 1)
+                      if integ.swing_height(side, pieces[j + 1][0]) <= 0.0), len(pieces) - 1)
             x_prev, hold_prev, t_prev, length = pieces[i]
             self.set_force_at(t_prev)
             h = self.locate_touchdown(side, x_prev, hold_prev, length)

@@ -217,14 +217,14 @@ class WalkOptions:
         if not (isinstance(self.adapt_after, int) and self.adapt_after >= 0):
             raise OptionError(f"must be a number of steps >= 0, got {self.adapt_after}", option="--adapt-after",
                               value=self.adapt_after)
-        if self.adapt_after >= self.steps:
-            raise OptionError(f"step {self.adapt_after} is beyond the walk's {self.steps} steps",
-                              option="--adapt-after", value=self.adapt_after)
         for option, value in (("--row-correction", self.row_correction), ("--observer-time", self.observer_time),
                               ("--adapt-after", self.adapt_after)):
             if value not in ("none", 0, 0.0) and self.engine != "mujoco":
                 raise OptionError("corrects the law from MuJoCo's measurements: give --engine mujoco", option=option,
                                   value=value)
+        if self.adapt_after >= self.steps:
+            raise OptionError(f"step {self.adapt_after} is beyond the walk's {self.steps} steps",
+                              option="--adapt-after", value=self.adapt_after)
         if self.engine == "mujoco":
             taken = [name for name, given in (("--push", self.pushes), ("--force", self.forces),
                                               ("--noise-q", self.noise_q), ("--noise-dq", self.noise_dq),
@@ -536,6 +536,9 @@ def step_reports(steps: tuple[sim.StepRecord, ...], orbit: OrbitAnalysis, gait: 
         d = chosen.get(int(st.index))
         if d is not None:
             zmp, target, predicted = (d.zmp_start, d.zmp_end), d.target_speed, d.predicted_sdot_before_impact
+        elif decisions and getattr(st, "zmp_start", None) is not None:
+            # a regulated MuJoCo walk's settling step on its adapted model: the path it walked, no prediction
+            zmp, target, predicted = (st.zmp_start, st.zmp_end), st.target_speed, None
         else:
             zmp = (gait.zmp_start, gait.zmp_end) if gait is not None else (None, None)
             target, predicted = None, None if pred is None else _finite(pred[k])
