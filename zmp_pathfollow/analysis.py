@@ -1017,6 +1017,14 @@ def analyse(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT_MU
         _condition("zmp_behind_toe", float(max(gait.zmp_start, gait.zmp_end)), "<=", d.toe_x),
         _condition("zmp_tracks_path", zmp_err, "<=", 1e-9),
     ) + _clearance_conditions(orbit, inner) + _limit_conditions(biped, side, orbit) + imp.conditions
+    return _orbit_analysis(side, rmap, w_star, sdm, w_min, duration, step_length, orbit, inner, conds, imp)
+
+
+def _orbit_analysis(side: str, rmap, w_star: float, sdm: float, w_min: float, duration: float, step_length: float,
+                    orbit: OrbitSamples, inner: np.ndarray, conds: tuple[Condition, ...], imp: ImpactAtOrbit,
+                    foot: RotationOrbit | None = None) -> OrbitAnalysis:
+    """The `OrbitAnalysis` of a return map (flat-foot or two-phase) and its orbit's samples, with the
+    margins read from the samples (`inner`: the clearances' interior)."""
     return OrbitAnalysis(
         side=side, Phi=rmap.Phi, Psi=rmap.Psi, delta=rmap.delta, impact_residual=rmap.impact_residual,
         eigenvalue=rmap.eigenvalue, w_star=w_star, sdot_before_impact=sdm,
@@ -1026,7 +1034,7 @@ def analyse(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT_MU
         min_heel_clearance=float(np.min(orbit.heel_clearance[inner])),
         min_toe_clearance=float(np.min(orbit.toe_clearance[inner])),
         max_torque=float(np.max(np.abs(orbit.torques))), conditions=conds, orbit=orbit, impact=imp,
-        return_map=rmap)
+        return_map=rmap, foot_rotation=foot)
 
 
 def _real_roots_inside(coefficients: np.ndarray, end: float) -> np.ndarray:
@@ -1127,13 +1135,4 @@ def analyse_rotation(biped: Biped, gait: Gait, side: str = "left", mu: float = D
         max_pitch=max_foot_pitch(rotation), heel_lift_margin=heel_margin,
         min_toe_normal_force=float(np.min(orbit.R_z[turn])),
         max_toe_friction_ratio=float(np.max(orbit.friction_ratio[turn])), landing_pose=land)
-    return OrbitAnalysis(
-        side=side, Phi=rmap.Phi, Psi=rmap.Psi, delta=rmap.delta, impact_residual=rmap.impact_residual,
-        eigenvalue=rmap.eigenvalue, w_star=w_star, sdot_before_impact=sdm,
-        sdot_after_impact=rmap.delta * sdm, w_min=w_min, step_duration=duration, step_length=step_length,
-        speed=step_length / duration, min_normal_force=float(np.min(orbit.R_z)),
-        max_friction_ratio=float(np.max(orbit.friction_ratio)),
-        min_heel_clearance=float(np.min(orbit.heel_clearance[inner])),
-        min_toe_clearance=float(np.min(orbit.toe_clearance[inner])),
-        max_torque=float(np.max(np.abs(orbit.torques))), conditions=conds, orbit=orbit, impact=imp,
-        return_map=rmap, foot_rotation=foot)
+    return _orbit_analysis(side, rmap, w_star, sdm, w_min, duration, step_length, orbit, inner, conds, imp, foot)
