@@ -826,17 +826,8 @@ def landing_posture(chain: PlanarChain, knees: tuple[float, float], torso: float
     y3 = _wrap(_angle(v2) - _angle(w) - torso - ch.pitch(3))
     y5 = _wrap(-(torso + ch.pitch(3) + y3 + ch.pitch(4) + y4 + ch.pitch(5) + ch.pitch(6)))
     q = np.array([-y2, knees[0], -y0, y3, knees[1], y5])
-    target = np.array([step_length, 0.0, 0.0, torso])
-    unknown, known = [0, 2, 3, 5], [1, 4]
-    t_row = ch.torso_row()
-    for _ in range(max_newton):
-        cp = ch.poses(q)
-        r = np.append(cp.pose[0], t_row @ q + ch.torso_offset) - target
-        if np.max(np.abs(r)) < tol:
-            break
-        G = np.vstack([cp.jacobian[0], t_row])
-        q[unknown] -= np.linalg.solve(G[:, unknown], r)
-    G = np.vstack([ch.poses(q).jacobian[0], t_row])
+    unknown, known = list(_POSTURE_UNKNOWN), list(_POSTURE_KNOWN)
+    G = _polish_posture(ch, q, np.array([step_length, 0.0, 0.0, torso]), tol, max_newton)
     rhs = np.zeros((4, 4))
     rhs[:, :2] = -G[:, known]
     rhs[0, 3] = 1.0  # ∂L
@@ -854,6 +845,26 @@ def landing_posture(chain: PlanarChain, knees: tuple[float, float], torso: float
     dr2s = np.array([0.0, 2.0 * float(v2 @ dv2), 0.0, 0.0])
     da = (dr1s - dr2s + dD2) / (2.0 * D) - a * dD2 / (2.0 * D2)
     return LandingPosture(q=q, jacobian=J, height2=h2, height2_gradient=dr1s - 2.0 * a * da)
+
+
+#: The joints the landing posture solves for (stance ankle and hip, swing hip and ankle) and those it
+#: is given (the knees), in role order.
+_POSTURE_UNKNOWN, _POSTURE_KNOWN = (0, 2, 3, 5), (1, 4)
+
+
+def _polish_posture(ch: PlanarChain, q: np.ndarray, goal: np.ndarray, tol: float, max_newton: int) -> np.ndarray:
+    """Newton on the unknown joints of q (in place) until the swing sole's pose and the torso's pitch
+    reach `goal` = (x, z, pitch, torso) to `tol`; the Jacobian G of those four at the result (4 x 6)."""
+    unknown = list(_POSTURE_UNKNOWN)
+    t_row = ch.torso_row()
+    for _ in range(max_newton):
+        cp = ch.poses(q)
+        r = np.append(cp.pose[0], t_row @ q + ch.torso_offset) - goal
+        if np.max(np.abs(r)) < tol:
+            break
+        G = np.vstack([cp.jacobian[0], t_row])
+        q[unknown] -= np.linalg.solve(G[:, unknown], r)
+    return np.vstack([ch.poses(q).jacobian[0], t_row])
 
 
 def landing_posture_at(chain: PlanarChain, knees: tuple[float, float], torso: float,
@@ -887,17 +898,8 @@ def landing_posture_at(chain: PlanarChain, knees: tuple[float, float], torso: fl
     y3 = _wrap(_angle(v2) - _angle(e - u) - torso - ch.pitch(3))
     y5 = _wrap(tp - (torso + ch.pitch(3) + y3 + ch.pitch(4) + y4 + ch.pitch(5) + ch.pitch(6)))
     q = np.array([-y2, knees[0], -y0, y3, knees[1], y5])
-    goal = np.array([tx, tz, tp, torso])
-    unknown, known = [0, 2, 3, 5], [1, 4]
-    t_row = ch.torso_row()
-    for _ in range(max_newton):
-        cp = ch.poses(q)
-        r = np.append(cp.pose[0], t_row @ q + ch.torso_offset) - goal
-        if np.max(np.abs(r)) < tol:
-            break
-        G = np.vstack([cp.jacobian[0], t_row])
-        q[unknown] -= np.linalg.solve(G[:, unknown], r)
-    G = np.vstack([ch.poses(q).jacobian[0], t_row])
+    unknown, known = list(_POSTURE_UNKNOWN), list(_POSTURE_KNOWN)
+    G = _polish_posture(ch, q, np.array([tx, tz, tp, torso]), tol, max_newton)
     rhs = np.zeros((4, 6))
     rhs[:, :2] = -G[:, known]
     rhs[3, 2] = 1.0  # ∂torso
