@@ -445,16 +445,13 @@ Vec6 held(int mode, const std::optional<Arr> & hold_tau) {
   return Eigen::Map<const Vec6>(hold_tau->data());
 }
 
-class Stepper {
+// What the flat phase's and the rotation phase's closed loops share (`Stepper`, `RotationStepper`):
+// torque limits, the torso force, the Python entry points and the RK4 step around the derived class's
+// `grid_sample` and `derivative`.
+template <typename Derived>
+class StepperBase {
  public:
-  Stepper(std::shared_ptr<Law> left, std::shared_ptr<Law> right, const Model & left_floating,
-          const Model & left_welded, int left_sole_f, int left_sole_w, int left_torso_f,
-          const Model & right_floating, const Model & right_welded, int right_sole_f, int right_sole_w,
-          int right_torso_f, bool shared)
-      : laws_{std::move(left), std::move(right)},
-        plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w, left_torso_f),
-                Plant(right_floating, right_welded, right_sole_f, right_sole_w, right_torso_f)},
-        shared_(shared) {
+  explicit StepperBase(bool shared) : shared_(shared) {
     for (auto & limit : limits_) limit.setConstant(std::numeric_limits<double>::infinity());
   }
 
@@ -467,7 +464,7 @@ class Stepper {
     }
   }
 
-  // The grid sample at x (controller or held command, the plant's yddot, wrench and swing sole),
+  // The grid sample at x (controller or held command, the plant's acceleration, wrench and swing sole),
   // then one RK4 step of length h from x.
   py::object advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
                      double hold_sddot) {
@@ -490,7 +487,7 @@ class Stepper {
     Sample s;
     State k1;
     const Vec6 hold = held(mode, hold_tau);
-    grid_sample(side, x, mode, &hold, hold_sddot, s, k1);
+    self().grid_sample(check_side(side), x, mode, &hold, hold_sddot, s, k1);
     return sample_result(s);
   }
 
@@ -499,6 +496,96 @@ class Stepper {
                   double hold_sddot) {
     return advance(side, x_in, h, mode, hold_tau, hold_sddot);
   }
+
+  bool shared() const { return shared_; }
+
+  // A constant force F = (F_x, F_z) [N] on the torso CoM in the plant's dynamics from now on (both
+  // sides; (0, 0) removes it): it adds J_t^T F to the plant's generalized forces and the ground's
+  // reaction loses its root rows.
+  void set_force(double fx, double fz) {
+    if (!std::isfinite(fx) || !std::isfinite(fz)) throw std::invalid_argument("a force must be finite");
+    force_[0] = fx;
+    force_[1] = fz;
+    forced_ = fx != 0.0 || fz != 0.0;
+  }
+
+  py::tuple force() const { return py::make_tuple(force_[0], force_[1]); }
+
+  // The grid sample at x, then the RK4 step of length h from it into `out`; whether it is finite.
+  bool sample_and_step(int side, const State & x, double h, int mode, const Vec6 * hold_tau, double hold_sddot,
+                       Sample & sample, double * out) {
+    side = check_side(side);
+    State k1;
+    self().grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
+    return rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot, out);
+  }
+
+  // x_new = x + h/6 (k1 + 2 (k2 + k3) + k4); the law at every stage (CONTINUOUS) or (tau, sddot) held.
+  bool rk4(int side, const State & x, double h, const State & k1, int mode, const Vec6 & tau_hold,
+           double sddot_hold, double * out) {
+    const bool control = mode == CONTINUOUS;
+    State xs, k2, k3, k4;
+    Vec6 tau = tau_hold;
+    double sddot = sddot_hold;
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k1[i];
+    self().derivative(side, xs, control, tau, sddot, k2);
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k2[i];
+    if (!control) tau = tau_hold;
+    self().derivative(side, xs, control, tau, sddot, k3);
+    for (int i = 0; i < NX; ++i) xs[i] = x[i] + h * k3[i];
+    if (!control) tau = tau_hold;
+    self().derivative(side, xs, control, tau, sddot, k4);
+    bool finite = true;
+    const double c = h / 6.0;
+    for (int i = 0; i < NX; ++i) {
+      out[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+      if (!std::isfinite(out[i])) finite = false;
+    }
+    return finite;
+  }
+
+ protected:
+  bool shared_;
+  std::array<Vec6, 2> limits_;
+  double force_[2] = {0.0, 0.0};
+  bool forced_ = false;
+
+  Derived & self() { return static_cast<Derived &>(*this); }
+
+  // tau clipped to the side's limit, in place; whether anything was clipped.
+  bool clip(int side, Vec6 & tau) const {
+    const Vec6 & lim = limits_[side];
+    const Vec6 clipped = tau.cwiseMin(lim).cwiseMax(-lim);
+    const bool saturated = (clipped.array() != tau.array()).any();
+    tau = clipped;
+    return saturated;
+  }
+
+  static int check_side(int side) {
+    if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
+    return side;
+  }
+
+  static State load(const Arr & x_in) {
+    if (x_in.ndim() != 1 || x_in.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
+    State x;
+    std::copy(x_in.data(), x_in.data() + NX, x.begin());
+    return x;
+  }
+};
+
+class Stepper : public StepperBase<Stepper> {
+  friend class StepperBase<Stepper>;
+
+ public:
+  Stepper(std::shared_ptr<Law> left, std::shared_ptr<Law> right, const Model & left_floating,
+          const Model & left_welded, int left_sole_f, int left_sole_w, int left_torso_f,
+          const Model & right_floating, const Model & right_welded, int right_sole_f, int right_sole_w,
+          int right_torso_f, bool shared)
+      : StepperBase(shared),
+        laws_{std::move(left), std::move(right)},
+        plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w, left_torso_f),
+                Plant(right_floating, right_welded, right_sole_f, right_sole_w, right_torso_f)} {}
 
   // Height of the swing sole origin above the stance sole [m] (plant kinematics on the welded model).
   double swing_height(int side, const Arr & x_in) {
@@ -513,19 +600,6 @@ class Stepper {
     welded_swing_pose(side, load(x_in), pose);
     return py::make_tuple(pose[0], pose[1], pose[2]);
   }
-
-  bool shared() const { return shared_; }
-
-  // A constant force F = (F_x, F_z) [N] on the torso CoM in the plant's dynamics from now on (both
-  // sides; (0, 0) removes it): M_y yddot + h_y = tau_y + g_y and the ground wrench loses g[:3].
-  void set_force(double fx, double fz) {
-    if (!std::isfinite(fx) || !std::isfinite(fz)) throw std::invalid_argument("a force must be finite");
-    force_[0] = fx;
-    force_[1] = fz;
-    forced_ = fx != 0.0 || fz != 0.0;
-  }
-
-  py::tuple force() const { return py::make_tuple(force_[0], force_[1]); }
 
   // g = J_t,f^T F (9 values, root rows first) of the force now set, at x with `side` standing.
   Eigen::VectorXd generalized_force(int side, const Arr & x_in) {
@@ -571,19 +645,6 @@ class Stepper {
  private:
   std::array<std::shared_ptr<Law>, 2> laws_;
   std::array<Plant, 2> plants_;
-  bool shared_;
-  std::array<Vec6, 2> limits_;
-  double force_[2] = {0.0, 0.0};
-  bool forced_ = false;
-
-  // tau clipped to the side's limit, in place; whether anything was clipped.
-  bool clip(int side, Vec6 & tau) const {
-    const Vec6 & lim = limits_[side];
-    const Vec6 clipped = tau.cwiseMin(lim).cwiseMax(-lim);
-    const bool saturated = (clipped.array() != tau.array()).any();
-    tau = clipped;
-    return saturated;
-  }
 
   void welded_swing_pose(int side, const State & x, double * pose) {
     Plant & p = plant(side);
@@ -592,19 +653,7 @@ class Stepper {
     swing_pose(p.welded, p.wdata, p.sole_welded, pose);
   }
 
-  static int check_side(int side) {
-    if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
-    return side;
-  }
   Plant & plant(int side) { return plants_[check_side(side)]; }
-
-  static State load(const Arr & x_in) {
-    if (x_in.ndim() != 1 || x_in.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
-    State x;
-    std::copy(x_in.data(), x_in.data() + NX, x.begin());
-    return x;
-  }
-
 
   // xdot at x with (tau, sddot) from the law (`control`) or as given; the plant's yddot by a Cholesky
   // solve on the law's M_f, h_f when plant and controller share one model and the law was just
@@ -676,38 +725,6 @@ class Stepper {
     fill(x, ddy, out.sddot, k1);
   }
 
-  // The grid sample at x, then the RK4 step of length h from it into `out`; whether it is finite.
- public:
-  bool sample_and_step(int side, const State & x, double h, int mode, const Vec6 * hold_tau, double hold_sddot,
-                       Sample & sample, double * out) {
-    State k1;
-    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
-    return rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot, out);
-  }
-
-  // x_new = x + h/6 (k1 + 2 (k2 + k3) + k4); the law at every stage (CONTINUOUS) or (tau, sddot) held.
-  bool rk4(int side, const State & x, double h, const State & k1, int mode, const Vec6 & tau_hold,
-           double sddot_hold, double * out) {
-    const bool control = mode == CONTINUOUS;
-    State xs, k2, k3, k4;
-    Vec6 tau = tau_hold;
-    double sddot = sddot_hold;
-    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k1[i];
-    derivative(side, xs, control, tau, sddot, k2);
-    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k2[i];
-    if (!control) tau = tau_hold;
-    derivative(side, xs, control, tau, sddot, k3);
-    for (int i = 0; i < NX; ++i) xs[i] = x[i] + h * k3[i];
-    if (!control) tau = tau_hold;
-    derivative(side, xs, control, tau, sddot, k4);
-    bool finite = true;
-    const double c = h / 6.0;
-    for (int i = 0; i < NX; ++i) {
-      out[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-      if (!std::isfinite(out[i])) finite = false;
-    }
-    return finite;
-  }
 };
 
 // The plant of one stance side in the rotation phase: the floating model rooted at the stance toe
@@ -750,56 +767,17 @@ struct ToePlant {
 // The plant's dynamics are M_f[2:, 2:] Qddot + h_f[2:] = (0, tau_y) + g[2:] (Cholesky), the toe
 // reaction (R_x, R_z) = M_f[:2, 2:] Qddot + h_f[:2] - g[:2], reported as a wrench at the flat stance
 // sole's origin with M_y = -toe_x R_z (the ZMP at the toe); the swing sole relative to that origin.
-class RotationStepper {
+class RotationStepper : public StepperBase<RotationStepper> {
+  friend class StepperBase<RotationStepper>;
+
  public:
   RotationStepper(std::shared_ptr<RotationLaw> left, std::shared_ptr<RotationLaw> right, const Model & left_floating,
                   int left_sole, int left_torso, const Model & right_floating, int right_sole, int right_torso,
                   bool shared, double toe_x)
-      : laws_{std::move(left), std::move(right)},
+      : StepperBase(shared),
+        laws_{std::move(left), std::move(right)},
         plants_{ToePlant(left_floating, left_sole, left_torso), ToePlant(right_floating, right_sole, right_torso)},
-        shared_(shared), toe_x_(toe_x) {
-    for (auto & limit : limits_) limit.setConstant(std::numeric_limits<double>::infinity());
-  }
-
-  void set_torque_limit(int side, const Arr & limit) {
-    if (limit.ndim() != 1 || limit.shape(0) != NJ) throw std::invalid_argument("a torque limit has 6 values");
-    for (int i = 0; i < NJ; ++i) {
-      if (!(limit.data()[i] > 0.0)) throw std::invalid_argument("a torque limit must be positive");
-      limits_[check_side(side)][i] = limit.data()[i];
-    }
-  }
-
-  py::object advance(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
-                     double hold_sddot) {
-    Sample sample;
-    Arr out(NX);
-    const Vec6 hold = held(mode, hold_tau);
-    const State x = load(x_in);
-    double * x_new = out.mutable_data();
-    bool finite;
-    {
-      py::gil_scoped_release release;  // other walks' threads run meanwhile (`simulate.simulate_many`)
-      finite = sample_and_step(side, x, h, mode, &hold, hold_sddot, sample, x_new);
-    }
-    return step_result(sample, out, finite);
-  }
-
-  py::object sample(int side, const Arr & x_in, int mode, const std::optional<Arr> & hold_tau, double hold_sddot) {
-    const State x = load(x_in);
-    Sample s;
-    State k1;
-    const Vec6 hold = held(mode, hold_tau);
-    grid_sample(side, x, mode, &hold, hold_sddot, s, k1);
-    return sample_result(s);
-  }
-
-  // The grid sample at x, then the RK4 step of length h from it into `out`; whether it is finite.
-  bool sample_and_step(int side, const State & x, double h, int mode, const Vec6 * hold_tau, double hold_sddot,
-                       Sample & sample, double * out) {
-    State k1;
-    grid_sample(side, x, mode, hold_tau, hold_sddot, sample, k1);
-    return rk4(side, x, h, k1, mode == CONTINUOUS ? CONTINUOUS : HOLD, sample.tau, sample.sddot, out);
-  }
+        toe_x_(toe_x) {}
 
   py::tuple swing_pose_at(int side, const Arr & x_in) {
     double pose[3];
@@ -813,52 +791,17 @@ class RotationStepper {
     return pose[1];
   }
 
-  void set_force(double fx, double fz) {
-    if (!std::isfinite(fx) || !std::isfinite(fz)) throw std::invalid_argument("a force must be finite");
-    force_[0] = fx;
-    force_[1] = fz;
-    forced_ = fx != 0.0 || fz != 0.0;
-  }
-
-  py::tuple force() const { return py::make_tuple(force_[0], force_[1]); }
-
   Eigen::VectorXd generalized_force(int side, const Arr & x_in) {
     const State x = load(x_in);
     return plants_[check_side(side)].torso_force(x.data(), force_);
   }
-
-  bool shared() const { return shared_; }
 
  private:
   using Mat7 = Eigen::Matrix<double, 7, 7>;
   using Vec7 = Eigen::Matrix<double, 7, 1>;
   std::array<std::shared_ptr<RotationLaw>, 2> laws_;
   std::array<ToePlant, 2> plants_;
-  bool shared_;
   double toe_x_;
-  std::array<Vec6, 2> limits_;
-  double force_[2] = {0.0, 0.0};
-  bool forced_ = false;
-
-  static int check_side(int side) {
-    if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
-    return side;
-  }
-
-  static State load(const Arr & x_in) {
-    if (x_in.ndim() != 1 || x_in.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
-    State x;
-    std::copy(x_in.data(), x_in.data() + NX, x.begin());
-    return x;
-  }
-
-  bool clip(int side, Vec6 & tau) const {
-    const Vec6 & lim = limits_[side];
-    const Vec6 clipped = tau.cwiseMin(lim).cwiseMax(-lim);
-    const bool saturated = (clipped.array() != tau.array()).any();
-    tau = clipped;
-    return saturated;
-  }
 
   void plant_swing_pose(int side, const State & x, double * pose) {
     ToePlant & p = plants_[check_side(side)];
@@ -938,29 +881,6 @@ class RotationStepper {
     solve(*Mf, *hf, out.tau, g, ddQ, out.wrench);
     fill(x, ddQ, out.sddot, k1);
     plant_swing_pose(side, x, out.pose);
-  }
-
-  bool rk4(int side, const State & x, double h, const State & k1, int mode, const Vec6 & tau_hold,
-           double sddot_hold, double * out) {
-    const bool control = mode == CONTINUOUS;
-    State xs, k2, k3, k4;
-    Vec6 tau = tau_hold;
-    double sddot = sddot_hold;
-    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k1[i];
-    derivative(side, xs, control, tau, sddot, k2);
-    for (int i = 0; i < NX; ++i) xs[i] = x[i] + 0.5 * h * k2[i];
-    if (!control) tau = tau_hold;
-    derivative(side, xs, control, tau, sddot, k3);
-    for (int i = 0; i < NX; ++i) xs[i] = x[i] + h * k3[i];
-    if (!control) tau = tau_hold;
-    derivative(side, xs, control, tau, sddot, k4);
-    bool finite = true;
-    const double c = h / 6.0;
-    for (int i = 0; i < NX; ++i) {
-      out[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-      if (!std::isfinite(out[i])) finite = false;
-    }
-    return finite;
   }
 };
 
