@@ -20,6 +20,7 @@ from zmp_pathfollow.gait import DEFAULT_GAIT, FootRotation, load_gait
 from zmp_pathfollow.impact import toe_impact
 from zmp_pathfollow.model import Biped
 from zmp_pathfollow.simulate import (
+    InitialState,
     ReferenceRotationIntegrator,
     Run,
     SimulationSettings,
@@ -358,3 +359,115 @@ def test_the_grazing_search_takes_each_piece_of_the_switch_step_on_its_own_phase
     run.rotate = switching
     run.walk(initial_state_on_path(rotating, sdot=1.5), 1)
     assert searched == [None]
+
+
+@pytest.fixture(scope="module")
+def lighter(tmp_path_factory):
+    """A plant whose torso is 10 % lighter than the controller's model: on the shipped rotation gait its
+    ZMP runs ahead of l_d and reaches the toe before s_r (at s = 0.72 from the orbit)."""
+    from zmp_pathfollow.description import DEFAULT_URDF
+    from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+    return Biped(perturbed_urdf(DEFAULT_URDF, [LinkChange("torso", 0.9)], tmp_path_factory.mktemp("rot") / "p.urdf"))
+
+
+def test_a_plant_whose_zmp_reaches_the_toe_early_turns_its_foot_there_and_walks(lighter, shipped_rotation):
+    """Where the plant's ZMP passes the toe before s_r, its foot turns about the toe under the flat
+    phase's law (which wanted the ZMP on l_d, behind the toe) and the rotation law takes over at s_r:
+    the torso 10 % lighter walks the shipped rotation gait (it failed "zmp_off_sole" at s = 0.723 when
+    the foot could turn only at s_r), the same on both routes."""
+    gait, orbit = shipped_rotation
+    start = initial_state_on_path(gait, sdot=orbit.sdot_after_impact)
+    runs = {route: Run.create(lighter, Controller(Biped(), gait), SimulationSettings(route=route))
+            for route in ("native", "reference")}
+    results = {route: run.walk(start, 2) for route, run in runs.items()}
+    for result in results.values():
+        assert result.status == "walking", result.failure
+        log, s_r = result.log, gait.foot_rotation.start
+        for st in result.steps:
+            turned = (log.step == st.index) & (log.foot_pitch != 0.0)
+            first = np.flatnonzero(turned)[0]
+            assert log.s[first] < s_r and log.t[first] >= st.rotation_start_time  # before s_r
+            assert np.all(log.zmp[turned] == lighter.description.toe_x)
+            early = turned & (log.s < s_r)
+            assert np.all(log.zmp_desired[early] < lighter.description.toe_x)  # the flat law's l_d, behind it
+    fast, ref = results["native"].log, results["reference"].log
+    assert len(fast) == len(ref)
+    for name, atol in (("q", 1e-11), ("foot_pitch", 1e-11), ("s", 1e-11), ("zmp", 1e-12), ("reaction", 1e-6)):
+        np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=0, atol=atol, err_msg=name)
+
+
+def test_the_early_turn_is_the_closed_loop_integrated_independently(lighter, shipped_rotation):
+    """From the lighter plant's own state at s = 0.6: DOP853 (1e-9) of the closed loop with independent
+    plants, the flat foot until its ZMP (from the projected floating model's wrench) reaches the toe,
+    the toe-point KKT under the flat law until s = s_r, then under the rotation law; the simulated tip
+    time within 1e-7 s and θ_f, q, ṡ within RK4's error (measured 9.0e-8 rad and 1.1e-5 1/s at dt = 1 ms,
+    1.5e-8 and 4.8e-7 at 0.5 ms)."""
+    gait, orbit = shipped_rotation
+    controller = Controller(Biped(), gait)
+    toe_x = lighter.description.toe_x
+    lead = simulate(lighter, controller, initial_state_on_path(gait, sdot=orbit.sdot_after_impact), steps=1).log
+    k = int(np.searchsorted(lead.s, 0.6))
+    start = InitialState("left", lead.q[k], lead.dq[k], float(lead.s[k]), float(lead.ds[k]))
+    flat, rotation, at_s_r = _closed_loop(lighter, controller, "left")
+
+    def early(t, x):
+        theta, q, dtheta, dq, s, ds = x[0], x[1:7], x[7], x[8:14], x[14], x[15]
+        tau, sddot = controller.command("left", q, dq, s, ds)
+        ddtheta, ddq, _ = _toe_kkt(lighter, "left", theta, q, dtheta, dq, tau)
+        return np.r_[dtheta, dq, ddtheta, ddq, ds, sddot]
+
+    def at_toe(t, x):
+        q, dq, s, ds = x[1:7], x[8:14], x[14], x[15]
+        tau, _ = controller.command("left", q, dq, s, ds)
+        support = lighter.support_floating("left", q, dq)
+        _, f_z, m_y = support.wrench(np.linalg.solve(support.M, tau - support.h))
+        return -m_y / f_z - toe_x
+    at_toe.terminal = True
+
+    x0 = np.r_[0.0, start.q, 0.0, start.dq, start.s, start.ds]
+    tol = dict(method="DOP853", rtol=1e-9, atol=1e-9, dense_output=True)
+    one = solve_ivp(flat, (0.0, 1.0), x0, events=at_toe, **tol)
+    t_c = float(one.t_events[0][0])
+    two = solve_ivp(early, (t_c, 1.0), one.y_events[0][0], events=at_s_r, **tol)
+    t_r = float(two.t_events[0][0])
+    three = solve_ivp(rotation, (t_r, t_r + 0.03), two.y_events[0][0], **tol)
+    errors = {}
+    for dt in (1e-3, 5e-4):
+        run = Run.create(lighter, controller, SimulationSettings(dt=dt))
+        log = run.walk(start, 1).log
+        assert run.rotation_time == pytest.approx(t_c, abs=1e-7)
+        keep = log.t <= t_r + 0.03
+        ref = np.array([(one.sol if t < t_c else two.sol if t < t_r else three.sol)(t) for t in log.t[keep]])
+        errors[dt] = np.array((max(np.max(np.abs(log.q[keep] - ref[:, 1:7])),
+                                   np.max(np.abs(log.foot_pitch[keep] - ref[:, 0]))),
+                               np.max(np.abs(log.ds[keep] - ref[:, 15]))))
+    assert np.all(errors[1e-3] < (2e-7, 3e-5)) and np.all(errors[5e-4] < errors[1e-3] / 3.0), errors
+
+
+def test_a_delayed_controller_turns_the_foot_early_the_same_on_both_routes(shipped_rotation):
+    """A one-period measurement delay at 1 kHz from the walk's start (0.03 rad errors, ṡ off the orbit)
+    brings the ZMP to the toe just before s_r in six of eight steps: the foot turns there, inside a grid step or
+    (steps 4, 6, 7) at the control instant whose new command moved the ZMP, the instant that saw it redone
+    on the turned foot with its measurement (no second draw), and the walk goes on, equal on both routes
+    (it failed `zmp_off_sole` at s = 0.7483 when the foot could turn only at s_r)."""
+    from zmp_pathfollow import walk
+    gait, orbit = shipped_rotation
+    controller = Controller(Biped(), gait)
+    sdot0 = walk.default_sdot0(Biped(), gait, orbit, 0.7)
+    start = initial_state_on_path(gait, sdot=sdot0, joint_error=walk.initial_joint_error(controller, "left", 0.03,
+                                                                                         sdot0))
+    logs = []
+    for route in ("native", "reference"):
+        result = Run.create(Biped(), controller, SimulationSettings(control_rate=1000.0, delay=Delay(1),
+                                                                    route=route)).walk(start, 8)
+        assert result.status == "walking", result.failure
+        log = result.log
+        early = [st.index for st in result.steps  # s where the foot began to turn, below s_r
+                 if np.interp(st.rotation_start_time, log.t[log.step == st.index], log.s[log.step == st.index])
+                 < gait.foot_rotation.start]
+        assert early == [0, 1, 2, 4, 6, 7]  # steps 3 and 5 reach s_r first
+        at_sample = [st.index for st in result.steps if st.rotation_start_time in set(log.t.tolist())]
+        assert at_sample == [4, 6, 7]
+        logs.append(log)
+    for name in ("q", "foot_pitch", "s"):
+        np.testing.assert_allclose(getattr(logs[0], name), getattr(logs[1], name), rtol=0, atol=1e-11, err_msg=name)

@@ -28,6 +28,7 @@
 #include <stdexcept>
 #include <string>
 #include <tuple>
+#include <type_traits>
 #include <vector>
 
 namespace py = pybind11;
@@ -767,17 +768,30 @@ struct ToePlant {
 // The plant's dynamics are M_f[2:, 2:] Qddot + h_f[2:] = (0, tau_y) + g[2:] (Cholesky), the toe
 // reaction (R_x, R_z) = M_f[:2, 2:] Qddot + h_f[:2] - g[:2], reported as a wrench at the flat stance
 // sole's origin with M_y = -toe_x R_z (the ZMP at the toe); the swing sole relative to that origin.
-class RotationStepper : public StepperBase<RotationStepper> {
-  friend class StepperBase<RotationStepper>;
+//
+// With L = Law (`EarlyRotationStepper`) the flat phase's law drives the plant on its toe: the foot turned
+// before s_r, where the plant's ZMP reached the toe under the flat-foot law; the law's terms are then its
+// flat-foot model's, never the plant's (`shared` must be false).
+template <typename L>
+class ToeStepper : public StepperBase<ToeStepper<L>> {
+  friend class StepperBase<ToeStepper<L>>;
+  using Base = StepperBase<ToeStepper<L>>;
+  using Base::check_side;
+  using Base::clip;
+  using Base::force_;
+  using Base::forced_;
+  using Base::load;
+  using Base::shared_;
 
  public:
-  RotationStepper(std::shared_ptr<RotationLaw> left, std::shared_ptr<RotationLaw> right, const Model & left_floating,
-                  int left_sole, int left_torso, const Model & right_floating, int right_sole, int right_torso,
-                  bool shared, double toe_x)
-      : StepperBase(shared),
+  ToeStepper(std::shared_ptr<L> left, std::shared_ptr<L> right, const Model & left_floating, int left_sole,
+             int left_torso, const Model & right_floating, int right_sole, int right_torso, bool shared, double toe_x)
+      : Base(shared),
         laws_{std::move(left), std::move(right)},
         plants_{ToePlant(left_floating, left_sole, left_torso), ToePlant(right_floating, right_sole, right_torso)},
-        toe_x_(toe_x) {}
+        toe_x_(toe_x) {
+    if (std::is_same_v<L, Law> && shared) throw ModelError("the flat-foot law's terms are not the toe model's");
+  }
 
   py::tuple swing_pose_at(int side, const Arr & x_in) {
     double pose[3];
@@ -799,7 +813,7 @@ class RotationStepper : public StepperBase<RotationStepper> {
  private:
   using Mat7 = Eigen::Matrix<double, 7, 7>;
   using Vec7 = Eigen::Matrix<double, 7, 1>;
-  std::array<std::shared_ptr<RotationLaw>, 2> laws_;
+  std::array<std::shared_ptr<L>, 2> laws_;
   std::array<ToePlant, 2> plants_;
   double toe_x_;
 
@@ -842,7 +856,7 @@ class RotationStepper : public StepperBase<RotationStepper> {
   // the plant's own crba and nonLinearEffects otherwise.
   std::pair<const Eigen::MatrixXd *, const Eigen::VectorXd *> terms(int side, const State & x, bool control) {
     if (control && shared_) {
-      const RotationLaw & law = *laws_[side];
+      const L & law = *laws_[side];
       return {&law.data.M, &law.data.nle};
     }
     ToePlant & p = plants_[side];
@@ -884,6 +898,9 @@ class RotationStepper : public StepperBase<RotationStepper> {
   }
 };
 
+using RotationStepper = ToeStepper<RotationLaw>;
+using EarlyRotationStepper = ToeStepper<Law>;
+
 // The single-support loop of `simulate.Run` over grid samples, natively (`Loop.run`): each grid sample
 // and its RK4 step, then what the Python loop does with a sample that needs nothing of Python (the ZMP
 // and friction ratio, the step's statistics, `sample_passes`, the heel check of the rotation phase, the
@@ -919,7 +936,8 @@ struct Loop {
   double t_start = 0.0, stance_x = 0.0;
   double next_edge = std::numeric_limits<double>::infinity();
   double push_s = std::numeric_limits<double>::infinity(), s_r = std::numeric_limits<double>::infinity();
-  bool rotating = false;
+  bool rotating = false;  // the rotation phase's law (s_r is behind)
+  bool pivot = false;     // the plant on its toe (the rotation phase, or the foot turned before s_r)
   // the Python loop's state, carried in and out
   long k = 0;
   bool armed = false;
@@ -968,7 +986,7 @@ struct Loop {
       // `zmp_and_friction`; the rotation phase's ZMP is the toe (`ContactMonitor.observe`)
       double zmp = r_z != 0.0 ? -m_y / r_z : nan;
       const double ratio = r_z > 0.0 ? std::fabs(r_x) / r_z : inf;
-      if (rotating) zmp = toe_x;
+      if (pivot) zmp = toe_x;
       // `heel_toe_heights` and the lower of the two (Python's min keeps the first of equals)
       const double sn = std::sin(pitch);
       const double heel_z = z - sn * heel_x, toe_z = z - sn * toe_x;
@@ -978,7 +996,7 @@ struct Loop {
                           && t - t_start <= max_step_time && s <= s_high;
       if (!passes) return STOP_AT;
       double theta = 0.0;
-      if (rotating) {  // `ContactMonitor.check_heel`
+      if (pivot) {  // `ContactMonitor.check_heel`
         theta = x[2];
         if ((toe_x - heel_x) * std::sin(theta) < -scuff) return STOP_AT;
       }
@@ -999,7 +1017,7 @@ struct Loop {
       if (err > max_zmp_error) max_zmp_error = err;
       if (r_z < min_normal_force) min_normal_force = r_z;
       if (ratio > max_friction_ratio) max_friction_ratio = ratio;
-      if (rotating && theta > max_foot_pitch) max_foot_pitch = theta;
+      if (pivot && theta > max_foot_pitch) max_foot_pitch = theta;
       low_2 = low_1;
       low_1 = low;
       if (k % log_every == 0) {
@@ -1067,6 +1085,29 @@ py::tuple law_command(L & law, const Arr & x) {
   Arr tau(NJ);
   const double sddot = law.command(x.data(), tau.mutable_data());
   return py::make_tuple(tau, sddot);
+}
+
+// The Python class of a `ToeStepper` of law L.
+template <typename L>
+void bind_toe_stepper(py::module_ & m, const char * name, const char * doc) {
+  using T = ToeStepper<L>;
+  py::class_<T>(m, name, doc)
+      .def(py::init<std::shared_ptr<L>, std::shared_ptr<L>, const Model &, int, int, const Model &, int, int, bool,
+                    double>(),
+           py::arg("left").none(false), py::arg("right").none(false), py::arg("left_floating"), py::arg("left_sole"),
+           py::arg("left_torso"), py::arg("right_floating"), py::arg("right_sole"), py::arg("right_torso"),
+           py::arg("shared"), py::arg("toe_x"))
+      .def("advance", &T::advance, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
+           py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
+      .def("sample", &T::sample, py::arg("side"), py::arg("x"), py::arg("mode"), py::arg("hold_tau") = py::none(),
+           py::arg("hold_sddot") = 0.0)
+      .def("swing_height", &T::swing_height, py::arg("side"), py::arg("x"))
+      .def("swing_pose", &T::swing_pose_at, py::arg("side"), py::arg("x"))
+      .def("set_torque_limit", &T::set_torque_limit, py::arg("side"), py::arg("limit"))
+      .def("set_force", &T::set_force, py::arg("fx"), py::arg("fz"))
+      .def_property_readonly("force", &T::force, "The force (F_x, F_z) [N] on the torso CoM now set.")
+      .def("generalized_force", &T::generalized_force, py::arg("side"), py::arg("x"))
+      .def_property_readonly("shared", &T::shared, "Whether the plant takes the controller's terms.");
 }
 
 }  // namespace
@@ -1183,6 +1224,7 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readwrite("push_s", &Loop::push_s)
       .def_readwrite("s_r", &Loop::s_r)
       .def_readwrite("rotating", &Loop::rotating)
+      .def_readwrite("pivot", &Loop::pivot)
       .def_readwrite("k", &Loop::k)
       .def_readwrite("armed", &Loop::armed)
       .def_readwrite("low_1", &Loop::low_1)
@@ -1213,24 +1255,12 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readwrite("saturated", &Loop::saturated)
       .def_readonly("processed", &Loop::processed, "Samples the last `run` kept.")
       .def("run", &run_loop<Stepper>, py::arg("stepper"), py::arg("side"), py::arg("x"))
-      .def("run", &run_loop<RotationStepper>, py::arg("stepper"), py::arg("side"), py::arg("x"));
+      .def("run", &run_loop<RotationStepper>, py::arg("stepper"), py::arg("side"), py::arg("x"))
+      .def("run", &run_loop<EarlyRotationStepper>, py::arg("stepper"), py::arg("side"), py::arg("x"));
 
-  py::class_<RotationStepper>(m, "RotationStepper",
-                              "Grid samples and RK4 steps of the rotation phase's closed loop, both stance sides.")
-      .def(py::init<std::shared_ptr<RotationLaw>, std::shared_ptr<RotationLaw>, const Model &, int, int,
-                    const Model &, int, int, bool, double>(),
-           py::arg("left").none(false), py::arg("right").none(false), py::arg("left_floating"), py::arg("left_sole"),
-           py::arg("left_torso"), py::arg("right_floating"), py::arg("right_sole"), py::arg("right_torso"),
-           py::arg("shared"), py::arg("toe_x"))
-      .def("advance", &RotationStepper::advance, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
-           py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
-      .def("sample", &RotationStepper::sample, py::arg("side"), py::arg("x"), py::arg("mode"),
-           py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
-      .def("swing_height", &RotationStepper::swing_height, py::arg("side"), py::arg("x"))
-      .def("swing_pose", &RotationStepper::swing_pose_at, py::arg("side"), py::arg("x"))
-      .def("set_torque_limit", &RotationStepper::set_torque_limit, py::arg("side"), py::arg("limit"))
-      .def("set_force", &RotationStepper::set_force, py::arg("fx"), py::arg("fz"))
-      .def_property_readonly("force", &RotationStepper::force, "The force (F_x, F_z) [N] on the torso CoM now set.")
-      .def("generalized_force", &RotationStepper::generalized_force, py::arg("side"), py::arg("x"))
-      .def_property_readonly("shared", &RotationStepper::shared, "Whether the plant takes the controller's terms.");
+  bind_toe_stepper<RotationLaw>(m, "RotationStepper",
+                                 "Grid samples and RK4 steps of the rotation phase's closed loop, both stance sides.");
+  bind_toe_stepper<Law>(m, "EarlyRotationStepper",
+                        "Grid samples and RK4 steps of the flat-foot law on the plant turned about its toe before "
+                        "s_r, both stance sides.");
 }

@@ -185,19 +185,23 @@ def rotation_state(theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray, s
     return x
 
 
-def rotation_stepper(laws: Sequence["_stepper.RotationLaw"], plant: Biped, law_models: Sequence[pin.Model],
-                     share: bool = True) -> "_stepper.RotationStepper":
-    """The extension's closed loop of the rotation phase's `laws` (one per stance side, `SIDES` order) on
-    the plant's toe models (`Biped.toe_model`), which take the laws' terms when each is identical to the
-    model its law was built on (`law_models`) and `share`, as `stepper`."""
+def rotation_stepper(laws: Sequence["_stepper.RotationLaw | _stepper.Law"], plant: Biped,
+                     law_models: Sequence[pin.Model], share: bool = True
+                     ) -> "_stepper.RotationStepper | _stepper.EarlyRotationStepper":
+    """The extension's closed loop of the plant on its toe models (`Biped.toe_model`) under `laws` (one
+    per stance side, `SIDES` order): the rotation phase's `RotationLaw`s, whose terms an identical plant
+    takes (`law_models`, `share`, as `stepper`), or the flat phase's `Law`s (`EarlyRotationStepper`: the
+    foot turned before s_r), whose flat-foot terms it never takes."""
     require()
+    early = isinstance(laws[0], _stepper.Law)
     plants = []
-    shared = share
+    shared = share and not early
     for side, law_model in zip(SIDES, law_models, strict=True):
         toe = plant.toe_model(side)
         shared = shared and same_dynamics(toe.model, law_model)
         plants += [native_model(toe.model), toe.swing_sole_id, toe.torso_com_id]
-    return _stepper.RotationStepper(*laws, *plants, shared, plant.description.toe_x)
+    kind = _stepper.EarlyRotationStepper if early else _stepper.RotationStepper
+    return kind(*laws, *plants, shared, plant.description.toe_x)
 
 
 def new_loop() -> "_stepper.Loop":

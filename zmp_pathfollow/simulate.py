@@ -69,8 +69,11 @@ integrator (`ReferenceRotationIntegrator`, `NativeRotationIntegrator`): the plan
 toe edge (`model.ToeModel`, 7 DOF) and the law on the pivot row (`Controller.compute_rotation`); the
 state is continuous there (θ_f = θ̇_f = 0), the switch is a control instant of the sampled-data mode.
 The stance checks become the toe's (R_z > 0, friction, the heel up); the ZMP is at the toe by
-construction. The touchdown's impact is `impact.toe_impact`. A plant whose ZMP reaches the toe before
-s_r fails "zmp_off_sole" there: the simulator does not model a rotation that the law has not scheduled.
+construction. The touchdown's impact is `impact.toe_impact`. Where a rotation gait's plant has its ZMP
+pass the toe before s_r (a plant off the controller's model, noise, a delay), its foot turns there
+(`Run.tip`: the crossing located by Brent's method on the re-integrated ZMP, the grid step integrated
+again from it) on the plant on its toe under the flat phase's law, which does not see the foot's pitch;
+the rotation law takes over at s_r as scheduled. A flat-foot gait's ZMP off the sole is a failure.
 """
 from __future__ import annotations
 
@@ -615,13 +618,16 @@ class NativeIntegrator:
     def _build(self) -> None:
         force = (0.0, 0.0) if self.stepper is None else self.stepper.force  # a rebuild keeps the force on
         self._laws = self.laws()
-        self.stepper = native.stepper([law.law for law in self._laws], self.plant,
-                                      [law.model for law in self._laws], self.share)
+        self.stepper = self.make_stepper([law.law for law in self._laws], [law.model for law in self._laws])
         self.stepper.set_force(*force)
         self._advance = self.stepper.advance  # bound once: the loop calls it at every grid sample
         for i, side in enumerate(SIDES):
             if self.limits is not None:  # a signed permutation: the limits' magnitudes in native order
                 self.stepper.set_torque_limit(i, np.abs(StanceModel.to_native(self.limits[side])))
+
+    def make_stepper(self, laws: list, models: list):
+        """The extension's closed loop of `laws` on the plant (`native.stepper`)."""
+        return native.stepper(laws, self.plant, models, self.share)
 
     def begin_step(self) -> None:
         """Rebuild the extension's loop if the controller was given another gait, gains or model (in
@@ -716,8 +722,9 @@ class ReferenceRotationIntegrator(ReferenceIntegrator):
     PITCH_INDEX = 14
 
     def enter_rotation(self, x: np.ndarray) -> np.ndarray:
-        """The rotation phase's state at the switch from the flat phase's x: θ_f = θ̇_f = 0 (continuous)."""
-        return np.concatenate((x, (0.0, 0.0)))
+        """The state on the toe from the flat phase's x (θ_f = θ̇_f = 0: continuous), or a copy of one on
+        the toe already (the foot turned before s_r)."""
+        return x.copy() if len(x) == self.STATE_WIDTH else np.concatenate((x, (0.0, 0.0)))
 
     def enter(self, q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:
         """The state at (q, q̇, s, ṡ) (role order) with the foot flat (θ_f = θ̇_f = 0)."""
@@ -794,19 +801,12 @@ class NativeRotationIntegrator(NativeIntegrator):
         """The controller's own rotation-phase law of `side` (`Controller.native_rotation`)."""
         return self.controller.native_rotation(side)
 
-    def _build(self) -> None:
-        force = (0.0, 0.0) if self.stepper is None else self.stepper.force
-        self._laws = self.laws()
-        self.stepper = native.rotation_stepper([law.law for law in self._laws], self.plant,
-                                               [law.model for law in self._laws], self.share)
-        self.stepper.set_force(*force)
-        self._advance = self.stepper.advance
-        for i, side in enumerate(SIDES):
-            if self.limits is not None:
-                self.stepper.set_torque_limit(i, np.abs(StanceModel.to_native(self.limits[side])))
+    def make_stepper(self, laws: list, models: list):
+        """The extension's closed loop of `laws` on the plant's toe models (`native.rotation_stepper`)."""
+        return native.rotation_stepper(laws, self.plant, models, self.share)
 
     def enter_rotation(self, x: np.ndarray) -> np.ndarray:
-        """The rotation phase's state at the switch: the flat phase's native x, whose pitch slots hold 0."""
+        """The state on the toe from a native x: the same layout (a flat-foot x's pitch slots hold 0)."""
         return x.copy()
 
     def foot(self, x: np.ndarray) -> tuple[float, float]:
@@ -826,6 +826,27 @@ class NativeRotationIntegrator(NativeIntegrator):
         return toe_push_jump(self.plant, side, float(x[2]), q, impulse)
 
     PITCH_RATE_INDEX = 11
+
+
+class ReferenceEarlyRotationIntegrator(ReferenceRotationIntegrator):
+    """The plant on its toe under the flat phase's law, on the reference route: the foot turned before
+    s_r, where the plant's ZMP reached the toe (`Run.tip`); the law (`Controller.command`) sees the
+    joints and the path, as it does with the foot flat, and not the foot's pitch."""
+
+    def command(self, side: str, x: np.ndarray) -> tuple[np.ndarray, float]:
+        return self.controller.command(side, x[:6], x[6:12], x[12], x[13])
+
+
+class NativeEarlyRotationIntegrator(NativeRotationIntegrator):
+    """The plant on its toe under the flat phase's law, on the native route (the extension's
+    `EarlyRotationStepper`: the controller's `NativeLaw`s on the plant's toe models, never sharing their
+    flat-foot terms)."""
+
+    LAW = NativeLaw
+
+    def cached_law(self, side: str) -> NativeLaw:
+        """The controller's own flat-foot law of `side` (`Controller.native`)."""
+        return self.controller.native(side)
 
 
 Integrator = ReferenceIntegrator | NativeIntegrator
@@ -1120,10 +1141,13 @@ class Run:
         self.plant = plant
         self.controller = controller
         self.settings = settings
-        #: the integrator of the phase now integrated: `flat`, or the rotation phase's (`rotation_integrator`)
+        #: the integrator of the phase now integrated: `flat`, or the plant on its toe's (`toe_integrator`)
         self.integrator = integrator
         self.flat = integrator
-        self._rotation: Integrator | None = None
+        #: the plant on its toe: under the rotation law (False) and under the flat law (True, `tip`)
+        self._toe: dict[bool, Integrator] = {}
+        #: the step's phases as (start time [s], integrator), in time order (`integrator_at`)
+        self.phases: list[tuple[float, Integrator]] = [(-math.inf, integrator)]
         self.monitor = ContactMonitor(plant, settings)
         self.log = LogRecorder()
         self.disturbances: list[PushRecord | ForceRecord] = []
@@ -1168,34 +1192,38 @@ class Run:
         integrator = (NativeIntegrator(plant, controller, limits=limits, private=private) if route == "native"
                       else ReferenceIntegrator(plant, controller, limits))
         run = cls(plant, controller, settings, integrator)
-        if private and controller.gait.foot_rotation is not None:
-            run.rotation_integrator()
+        if private and controller.gait.foot_rotation is not None:  # built now, under simulate_many's lock
+            run.toe_integrator()
+            run.toe_integrator(early=True)
         return run
 
     def integrator_at(self, t: float) -> Integrator:
-        """The integrator of the phase that a piece starting at time t of this step belongs to: the flat
-        phase's before the switch to the rotation phase, the current one otherwise."""
-        return self.flat if t < self.rotation_time else self.integrator
+        """The integrator of the phase that a piece starting at time t of this step belongs to (`phases`:
+        flat, the foot turned before s_r, the rotation phase)."""
+        return next(integ for start, integ in reversed(self.phases) if start <= t)
 
     def phase_start(self, pieces: list[Piece]) -> int:
         """The index of the first of `pieces` in the current phase (0 but in the grid step of the switch
         to the rotation phase, whose flat pieces come first; len(pieces) if the switch ends it)."""
         return next((j for j, p in enumerate(pieces) if self.integrator_at(p[2]) is self.integrator), len(pieces))
 
-    def rotation_integrator(self) -> Integrator:
-        """The rotation phase's integrator on the run's route, built when first asked."""
-        if self._rotation is None:
+    def toe_integrator(self, early: bool = False) -> Integrator:
+        """The plant on its toe on the run's route, built when first asked: under the rotation phase's
+        law, or (`early`) under the flat phase's, the foot having turned before s_r (`tip`)."""
+        if early not in self._toe:
             flat = self.flat
-            self._rotation = (NativeRotationIntegrator(self.plant, self.controller, limits=flat.limits,
-                                                       private=flat.private)
-                              if isinstance(flat, NativeIntegrator)
-                              else ReferenceRotationIntegrator(self.plant, self.controller, flat.limits))
-        return self._rotation
+            if isinstance(flat, NativeIntegrator):
+                kind = NativeEarlyRotationIntegrator if early else NativeRotationIntegrator
+                self._toe[early] = kind(self.plant, self.controller, limits=flat.limits, private=flat.private)
+            else:
+                kind = ReferenceEarlyRotationIntegrator if early else ReferenceRotationIntegrator
+                self._toe[early] = kind(self.plant, self.controller, flat.limits)
+        return self._toe[early]
 
     @property
     def evaluations(self) -> int:
-        """Right-hand sides evaluated by both phases' integrators."""
-        return self.flat.evaluations + (self._rotation.evaluations if self._rotation is not None else 0)
+        """Right-hand sides evaluated by every phase's integrator."""
+        return self.flat.evaluations + sum(integ.evaluations for integ in self._toe.values())
 
     def fail(self, reason: str, message: str, t: float | None = None) -> _Failed:
         """The exception that ends the run with a `Failure` at time t (default: now) of this step."""
@@ -1213,6 +1241,10 @@ class Run:
         s_r = gait.foot_rotation.start if gait.foot_rotation is not None else math.inf
         rotating = False
         self.rotation_time = math.nan
+        self.phases = [(-math.inf, integ)]
+        # before s_r the plant's foot turns where its ZMP passes the toe (`tip`): a rotation gait only
+        tippable = s_r < math.inf
+        snapshot = None
         dt, n_hold, log_every = settings.dt, settings.n_hold, settings.log_every
         limits = monitor.limits
         si = integ.S_INDEX
@@ -1249,6 +1281,8 @@ class Run:
             control_now = n_hold is not None and k % n_hold == 0
             try:
                 if control_now and measures:  # the law at what the controller measures, then held
+                    if tippable:  # `tip` may redo this instant from the turned foot's state: its draw too
+                        snapshot = (list(measurements), None if self.rng is None else self.rng.bit_generator.state)
                     hold = integ.command(side, self.measure(side, x, measurements))
                     out = integ.advance(side, x, h, hold)
                 else:
@@ -1257,6 +1291,19 @@ class Run:
                 raise self.fail("control_singular", str(exc)) from None
             if control_now and not measures:
                 hold = (out.tau, out.sddot)
+            if tippable and out.f_z > 0.0 and -out.m_y / out.f_z > toe_x:  # the ZMP past the toe before s_r
+                if control_now and measures:
+                    measurements[:] = snapshot[0]
+                    if self.rng is not None:
+                        self.rng.bit_generator.state = snapshot[1]
+                tipped = self.tip(side, pieces, x, measurements if measures else None)
+                if tipped is not None:  # this sample again, from the foot turned where the ZMP reached the toe
+                    x, pieces = tipped
+                    integ, tippable = self.integrator, False
+                    continue
+                tippable = False  # it could not turn: the sample fails as it is ("zmp_off_sole")
+                if control_now and measures:
+                    hold = integ.command(side, self.measure(side, x, measurements))
             z = out.sole_z
             if armed and z <= 0.0:
                 return self.touchdown(side, pieces, stance_x, t_start)
@@ -1268,7 +1315,7 @@ class Run:
             low = min(heel_toe_heights(z, pitch, heel_x, toe_x))
             if not sample_passes(r_z, zmp, ratio, ds, low, t - t_start, s, limits):
                 failure = monitor.check(t, self.step, t - t_start, s, ds, r_x, r_z, zmp, ratio, z, pitch)
-            if rotating and failure is None:
+            if monitor.pivot and failure is None:
                 failure = monitor.check_heel(t, self.step, s, float(x[integ.PITCH_INDEX]))
             if failure is None and low_1 < low_2 and low_1 <= low and 2.0 * low_1 - max(low_2, low) < graze_band:
                 failure = self.graze(side, last + pieces)  # a local minimum near the ground: between the samples?
@@ -1292,7 +1339,7 @@ class Run:
                 switched = self.rotate(side, pieces, x_next, s_r, measurements if measures else None)
                 if switched is not None:
                     x_next, pieces, hold = switched
-                    integ, rotating = self.integrator, True
+                    integ, rotating, tippable = self.integrator, True, False
                     if loop is not None and "advance" in vars(integ):
                         loop = None
                     x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf)
@@ -1323,6 +1370,7 @@ class Run:
         monitor, integ = self.monitor, self.integrator
         loop.k, loop.armed, loop.low_1, loop.low_2, loop.hold = k, armed, low_1, low_2, hold
         loop.next_edge, loop.push_s, loop.rotating, loop.s_r = self.next_edge, next_push, rotating, s_r
+        loop.pivot = monitor.pivot
         loop.max_zmp_error, loop.min_normal_force = monitor.max_zmp_error, monitor.min_normal_force
         loop.max_friction_ratio, loop.max_abs_torque = monitor.max_friction_ratio, monitor.max_abs_torque
         loop.saturated, loop.max_foot_pitch = monitor.saturated_samples, monitor.max_foot_pitch
@@ -1357,6 +1405,57 @@ class Run:
             x_end, pieces = pushed
         return x_end, pieces
 
+    def tip(self, side: str, pieces: list[Piece], x_end: np.ndarray, measurements: list[np.ndarray] | None
+            ) -> tuple[np.ndarray, list[Piece]] | None:
+        """The stance foot starts to turn about its toe before s_r: the grid step made of `pieces` (ending at
+        `x_end`, whose sample has the plant's ZMP past the toe under the flat-foot law) again, from where
+        the ZMP reached the toe (Brent's method on the re-integrated ZMP, in the piece that passes it; at
+        the sample itself where its new command moved the ZMP there) on the plant on its toe under the flat
+        phase's law (`toe_integrator(early=True)`), θ_f = θ̇_f = 0 there (forces act again as the schedule
+        says). Returns the state at the step's end and its
+        pieces; None, with nothing changed, where the step cannot be integrated again as it was: its swing
+        foot landed, or an impulsive push jumped its velocities after the crossing."""
+        flat, toe_x = self.integrator, self.monitor.toe_x
+
+        def zmp_past_toe(x: np.ndarray, hold) -> float:
+            out = flat.sample(side, x, hold)
+            return -out.m_y / out.f_z - toe_x if out.f_z > 0.0 else math.inf
+
+        ends = [p[0] for p in pieces[1:]] + [x_end]
+        try:
+            i = next((j for j, (p, xe) in enumerate(zip(pieces, ends, strict=True)) if zmp_past_toe(xe, p[1]) > 0.0),
+                     None)
+            if i is None:  # under the step's own command the ZMP stays on the sole: this sample's command moved it
+                i, (x0, hold, t0, length) = len(pieces) - 1, pieces[-1]
+                h, x_c = length, x_end
+            else:
+                x0, hold, t0, length = pieces[i]
+                self.set_force_at(t0)
+                h = 0.0 if zmp_past_toe(x0, hold) >= 0.0 else brentq(
+                    lambda h: zmp_past_toe(flat.step(side, x0, h, hold).x, hold), 0.0, length, xtol=TOUCHDOWN_XTOL,
+                    rtol=4 * np.finfo(float).eps, maxiter=200)
+                x_c = flat.step(side, x0, h, hold).x if h > 0.0 else x0
+        except ControlError as exc:
+            raise self.fail("control_singular", str(exc)) from None
+        t_c = t0 + h
+        if self.landed_before(side, x_c) or any(r.impulsive and r.step == self.step and r.time > t_c
+                                                for r in self.disturbances):
+            self.set_force_at(pieces[-1][2] + pieces[-1][3])
+            return None
+        early = self.toe_integrator(early=True)
+        early.begin_step()
+        early.set_force(self.force_now)
+        self.integrator = early
+        self.phases.append((t_c, early))
+        self.rotation_time = t_c
+        self.monitor.start_rotation()
+        if measurements is not None:  # q, q̇ are continuous: the delay line goes on, in this layout
+            measurements[:] = [early.enter_rotation(m) for m in measurements]
+        kept = pieces[:i] + ([(x0, hold, t0, h)] if h > 0.0 else [])
+        rest = (length - h) + sum(p[3] for p in pieces[i + 1:])
+        self.set_force_at(t_c)
+        return self.integrate(side, early.enter_rotation(x_c), hold, t_c, rest, kept), kept
+
     def rotate(self, side: str, pieces: list[Piece], x_end: np.ndarray, s_r: float,
                measurements: list[np.ndarray] | None) -> tuple[np.ndarray, list[Piece], tuple | None] | None:
         """Switch to the rotation phase where s crosses s_r inside the grid step made of `pieces` (ending at
@@ -1387,12 +1486,14 @@ class Run:
         if self.landed_before(side, x_r):
             self.set_force_at(pieces[-1][2])
             return None
-        rot = self.rotation_integrator()
+        rot = self.toe_integrator()
         rot.begin_step()
         rot.set_force(self.force_now)
         self.integrator = rot
-        self.rotation_time = t_r
-        self.monitor.start_rotation()
+        self.phases.append((t_r, rot))
+        if not self.monitor.pivot:  # the foot turns here, not earlier (`tip`)
+            self.rotation_time = t_r
+            self.monitor.start_rotation()
         x_rot = rot.enter_rotation(x_r)
         # s on s_r itself (the root's tolerance moves it by ~1e-14 ṡ): θ_d'' jumps there, and a stage a
         # round-off below s_r would take the flat side's θ_d'' = 0
