@@ -718,8 +718,8 @@ class ReferenceRotationIntegrator(ReferenceIntegrator):
     sole's origin (the ZMP at the toe); the swing sole is relative to that origin."""
 
     STATE_WIDTH = 16
-    #: index of θ_f in the state (θ̇_f follows)
-    PITCH_INDEX = 14
+    #: indices of θ_f and θ̇_f in the state
+    PITCH_INDEX, PITCH_RATE_INDEX = 14, 15
 
     def enter_rotation(self, x: np.ndarray) -> np.ndarray:
         """The state on the toe from the flat phase's x (θ_f = θ̇_f = 0: continuous), or a copy of one on
@@ -786,15 +786,13 @@ class ReferenceRotationIntegrator(ReferenceIntegrator):
         """(ΔQ̇, Λ) of an impulse on the torso CoM at x (`disturbance.toe_push_jump`)."""
         return toe_push_jump(self.plant, side, float(x[14]), x[:6], impulse)
 
-    PITCH_RATE_INDEX = 15
-
 
 class NativeRotationIntegrator(NativeIntegrator):
     """The rotation phase on the native route: the native layout with θ_f at x[2] and θ̇_f at x[11]
     (`native.rotation_state`), each grid sample and its RK4 step one call of the extension's
     `RotationStepper` (the controller's `NativeRotationLaw`s on the plant's toe models)."""
 
-    PITCH_INDEX = 2
+    PITCH_INDEX, PITCH_RATE_INDEX = 2, 11
     LAW = NativeRotationLaw
 
     def cached_law(self, side: str) -> NativeRotationLaw:
@@ -824,8 +822,6 @@ class NativeRotationIntegrator(NativeIntegrator):
         """(ΔQ̇, Λ) of an impulse on the torso CoM at x (`disturbance.toe_push_jump`)."""
         q, _ = self.roles(x)
         return toe_push_jump(self.plant, side, float(x[2]), q, impulse)
-
-    PITCH_RATE_INDEX = 11
 
 
 class ReferenceEarlyRotationIntegrator(ReferenceRotationIntegrator):
