@@ -19,6 +19,7 @@ import pytest
 
 from zmp_pathfollow import robustness as rb
 from zmp_pathfollow.cli import robustness as cli
+from zmp_pathfollow.gait import DEFAULT_GAIT
 from zmp_pathfollow.simulate import SimulationSettings, initial_state_on_path, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -276,6 +277,7 @@ def _bad(argv: list[str], capsys) -> str:
     (["push", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler"),
     (["push", "--scheduler", "localhost:1", "--controller", "zmp"], "--scheduler"),
     (["push", "--gait", "/nonexistent/gait.json", "--controller", "zmp"], "/nonexistent/gait.json"),
+    (["push", "--gait", str(DEFAULT_GAIT.parent / "rotation_gait.json")], "give --controller zmp"),
     (["walk"], "STUDY"),
 ])
 def test_bad_input_is_one_line_and_exit_status_2(args, word, tmp_path, capsys):

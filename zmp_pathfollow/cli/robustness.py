@@ -17,6 +17,7 @@ from pathlib import Path
 from zmp_pathfollow import robustness as rb
 from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.errors import OptionError, ZmpPathfollowError
+from zmp_pathfollow.gait import load_gait
 from zmp_pathfollow.simulate import DEFAULT_DT
 from zmp_pathfollow.walk import check_output_dir, check_output_file, initial_joint_error
 
@@ -126,6 +127,13 @@ def build_study(args: argparse.Namespace) -> rb.Study:
     _check_options(args)
     model = rb.ModelSource.from_files(args.urdf, args.gait)
     controllers = {"both": rb.CONTROLLERS[:2], "all": rb.CONTROLLERS}.get(args.controller, (args.controller,))
+    rotation = load_gait(args.gait).foot_rotation
+    flat_only = [c for c in controllers if c != "zmp"]  # the baseline's clock and the regulator's family
+    if rotation is not None and flat_only:
+        verb = "takes" if len(flat_only) == 1 else "take"
+        raise OptionError(f"{' and '.join(flat_only)} {verb} flat-foot gaits only; {args.gait} has a foot rotation "
+                          f"from s = {rotation.start:g}: give --controller zmp", option="--controller",
+                          value=args.controller)
     common = dict(model=model, controllers=controllers, dt=args.dt)
     if args.study == "push":
         return rb.PushStudy(**common, **_given(args, phases="phases", push_step="push_step", steps_after="steps_after",
