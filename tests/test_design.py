@@ -502,6 +502,25 @@ def _central4(f, h: float):
 #: The partials' largest error against `_central4` at h = 1e-3, relative to the partial's largest entry
 #: (measured: 4e-10 on the path terms, 5e-10 on the impact terms).
 DERIVATIVE_RTOL = 1e-8
+#: The path terms whose partials in the path's position, velocity and acceleration the designer uses.
+PATH_TERM_NAMES = ("denominator", "alpha", "beta", "f_w", "f_0")
+
+
+def assert_path_partials(terms_of, args: tuple[np.ndarray, np.ndarray, np.ndarray], terms) -> None:
+    """Each of `terms`' partials in (path, path', path'') (`d_q`, `d_dq`, `d_ddq`, one column per
+    coordinate) against `_central4` of `terms_of(*args)` moved in that coordinate, to DERIVATIVE_RTOL of
+    its largest sibling (a partial that vanishes identically, such as ∂(a·q_d')/∂q'', is held to that
+    scale)."""
+    scales = {n: max(np.abs(p[n]).max() for p in (terms.d_q, terms.d_dq, terms.d_ddq)) for n in PATH_TERM_NAMES}
+    for which, partials in enumerate((terms.d_q, terms.d_dq, terms.d_ddq)):
+        for k in range(args[0].shape[1]):
+            def moved(e, name, which=which, k=k):
+                moved_args = [a.copy() for a in args]
+                moved_args[which][:, k] += e
+                return getattr(terms_of(*moved_args), name)
+            for name in PATH_TERM_NAMES:
+                err = np.abs(_central4(lambda e, name=name: moved(e, name), 1e-3) - partials[name][..., k]).max()
+                assert err <= DERIVATIVE_RTOL * scales[name], (which, k, name, err / scales[name])
 
 
 def offset_urdf(tmp_dir: Path) -> Path:
@@ -540,20 +559,8 @@ def test_path_terms_equal_the_path_dynamics_and_their_partials_central_differenc
                          (terms.f_w[:, 3:], ref.tau_w), (terms.f_0[:, 3:], ref.tau_0),
                          (terms.f_w[:, :3], ref.wrench_w), (terms.f_0[:, :3], ref.wrench_0)):
         np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-12 * max(1.0, np.abs(theirs).max()))
-    names = ("denominator", "alpha", "beta", "f_w", "f_0")
-    # a partial that vanishes identically (∂(a·q_d')/∂q'') is held to the scale of its siblings
-    scales = {n: max(np.abs(p[n]).max() for p in (terms.d_q, terms.d_dq, terms.d_ddq)) for n in names}
-    for which, partials in enumerate((terms.d_q, terms.d_dq, terms.d_ddq)):
-        for k in range(6):
-            def moved(e, name, which=which, k=k):
-                args = [q.copy(), dq.copy(), ddq.copy()]
-                args[which][:, k] += e
-                return getattr(derivatives.path_terms(biped, "left", *args, l), name)
-            for name in names:
-                scale = scales[name]
-                err = np.abs(_central4(lambda e, name=name: moved(e, name), 1e-3) - partials[name][..., k]).max()
-                assert err <= DERIVATIVE_RTOL * scale, (which, k, name, err / scale)
-    for name in names:
+    assert_path_partials(lambda *args: derivatives.path_terms(biped, "left", *args, l), (q, dq, ddq), terms)
+    for name in PATH_TERM_NAMES:
         num = _central4(lambda e, name=name: getattr(derivatives.path_terms(biped, "left", q, dq, ddq, l + e), name),
                         1e-3)
         assert np.abs(num - terms.d_l[name]).max() <= DERIVATIVE_RTOL * np.abs(terms.d_l[name]).max(), name

@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
-from test_design import DERIVATIVE_RTOL, _central4, offset_urdf
+from test_design import DERIVATIVE_RTOL, _central4, assert_path_partials, offset_urdf
 
 from zmp_pathfollow import analysis, derivatives, design
 from zmp_pathfollow.cli import design as design_cli
@@ -63,17 +63,7 @@ def test_toe_path_terms_equal_the_toe_models_dynamics_and_their_partials_central
                              (terms.f_w[i, :2], W @ acc_w + w - wg), (terms.f_0[i, :2], W @ acc_0 + wg),
                              (terms.f_w[i, 2], 0.0), (terms.f_0[i, 2], 0.0)):
             np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-11 * max(1.0, np.abs(theirs).max()))
-    names = ("denominator", "alpha", "beta", "f_w", "f_0")
-    scales = {n: max(np.abs(p[n]).max() for p in (terms.d_q, terms.d_dq, terms.d_ddq)) for n in names}
-    for which, partials in enumerate((terms.d_q, terms.d_dq, terms.d_ddq)):
-        for k in range(7):
-            def moved(e, name, which=which, k=k):
-                args = [Q.copy(), dQ.copy(), ddQ.copy()]
-                args[which][:, k] += e
-                return getattr(derivatives.toe_path_terms(biped, "left", *args), name)
-            for name in names:
-                err = np.abs(_central4(lambda e, name=name: moved(e, name), 1e-3) - partials[name][..., k]).max()
-                assert err <= DERIVATIVE_RTOL * scales[name], (which, k, name, err / scales[name])
+    assert_path_partials(lambda *args: derivatives.toe_path_terms(biped, "left", *args), (Q, dQ, ddQ), terms)
 
 
 @pytest.mark.parametrize("legs", ["in-line", "offset"])

@@ -992,32 +992,44 @@ def analyse(biped: Biped, gait: Gait, side: str = "left", mu: float = DEFAULT_MU
     w_star = rmap.w_star
     sdm = math.sqrt(w_star) if w_star > 0 else math.nan
     imp = impact_at_orbit(biped, rmap.impact, rmap.dynamics.dq[-1], sdm, mu)
-    d = biped.description
     w_nodes = rmap.orbit_w()
     w_min = float(min(np.min(w_nodes), np.min(orbit.w)))
     duration = float(orbit.t[-1])
     land = rmap.dynamics.swing_pose[-1]
     step_length = float(land[0])
     inner = (orbit.s >= CLEARANCE_INTERIOR[0]) & (orbit.s <= CLEARANCE_INTERIOR[1])
-    zmp_err = float(np.max(np.abs(orbit.zmp_check - orbit.zmp)))
-    conds = (
+    conds = _orbit_conditions(biped, gait, side, mu, rmap, orbit, imp, w_min, land, inner, slice(None),
+                              (("zmp_denominator_keeps_sign", orbit.denominator),))
+    return _orbit_analysis(side, rmap, w_star, sdm, w_min, duration, step_length, orbit, inner, conds, imp)
+
+
+def _orbit_conditions(biped: Biped, gait: Gait, side: str, mu: float, rmap, orbit: OrbitSamples,
+                      imp: ImpactAtOrbit, w_min: float, land: np.ndarray, inner: np.ndarray, contact,
+                      denominators: tuple[tuple[str, np.ndarray], ...], extra: tuple[Condition, ...] = ()
+                      ) -> tuple[Condition, ...]:
+    """Every condition of an orbit, in the report's order: existence, uniqueness and stability (with
+    eq. 28's `denominators` one-signed, each phase's), the landing, the stance foot's contact on its
+    `contact` samples (the flat sole's: all of a flat-foot step, the flat phase of a rotation), the ZMP
+    path's ends on the sole and the ZMP on it, the `extra` conditions (the rotation phase's), the
+    clearances inside the step, the joint and torque limits and the impact's."""
+    d = biped.description
+    return (
         _condition("position_periodic", _periodicity(gait), "<=", POSITION_PERIODICITY_TOL),
         _condition("impact_compatible", rmap.impact_residual, "<=", IMPACT_RESIDUAL_TOL),
         _condition("impact_factor_positive", rmap.delta, ">", 0.0),
-        _condition("zmp_denominator_keeps_sign", _denominator_sign(orbit.denominator), ">", 0.0),
-        _condition("fixed_point_positive", w_star, ">", 0.0),
+        *(_condition(name, _denominator_sign(den), ">", 0.0) for name, den in denominators),
+        _condition("fixed_point_positive", rmap.w_star, ">", 0.0),
         _condition("w_positive_along_step", w_min, ">", 0.0),
         _condition("eigenvalue_in_unit_interval", rmap.eigenvalue, "<", 1.0),
         _condition("eigenvalue_nonnegative", rmap.eigenvalue, ">=", 0.0),
         _condition("landing_height", abs(land[1]), "<=", LANDING_TOL),
         _condition("landing_pitch", abs(land[2]), "<=", LANDING_TOL),
-        _condition("normal_force_positive", float(np.min(orbit.R_z)), ">", 0.0),
-        _condition("friction", float(np.max(orbit.friction_ratio)), "<=", mu),
+        _condition("normal_force_positive", float(np.min(orbit.R_z[contact])), ">", 0.0),
+        _condition("friction", float(np.max(orbit.friction_ratio[contact])), "<=", mu),
         _condition("zmp_ahead_of_heel", float(min(gait.zmp_start, gait.zmp_end)), ">=", d.heel_x),
         _condition("zmp_behind_toe", float(max(gait.zmp_start, gait.zmp_end)), "<=", d.toe_x),
-        _condition("zmp_tracks_path", zmp_err, "<=", 1e-9),
-    ) + _clearance_conditions(orbit, inner) + _limit_conditions(biped, side, orbit) + imp.conditions
-    return _orbit_analysis(side, rmap, w_star, sdm, w_min, duration, step_length, orbit, inner, conds, imp)
+        _condition("zmp_tracks_path", float(np.max(np.abs(orbit.zmp_check - orbit.zmp))), "<=", 1e-9),
+    ) + extra + _clearance_conditions(orbit, inner) + _limit_conditions(biped, side, orbit) + imp.conditions
 
 
 def _orbit_analysis(side: str, rmap, w_star: float, sdm: float, w_min: float, duration: float, step_length: float,
@@ -1099,36 +1111,20 @@ def analyse_rotation(biped: Biped, gait: Gait, side: str = "left", mu: float = D
     w_star = rmap.w_star
     sdm = math.sqrt(w_star) if w_star > 0 else math.nan
     imp = impact_at_orbit(biped, rmap.impact, rmap.end_rate, sdm, mu)
-    d = biped.description
     w_min = float(min(np.min(rmap.orbit_w()), np.min(orbit.w)))
     flat, turn = ~orbit.rotating, orbit.rotating
     land = rmap.rotation.dynamics.swing_pose[-1]
     step_length = float(land[0])
     duration = float(orbit.t[-1])
     inner = (orbit.s >= CLEARANCE_INTERIOR[0]) & (orbit.s <= CLEARANCE_INTERIOR[1])
-    zmp_ends = (float(gait.zmp_start), float(gait.zmp_end))  # l_d(0) and l_d(s_r), the toe
     heel_margin = heel_lift_margin(rotation)
-    conds = (
-        _condition("position_periodic", _periodicity(gait), "<=", POSITION_PERIODICITY_TOL),
-        _condition("impact_compatible", rmap.impact_residual, "<=", IMPACT_RESIDUAL_TOL),
-        _condition("impact_factor_positive", rmap.delta, ">", 0.0),
-        _condition("zmp_denominator_keeps_sign", _denominator_sign(orbit.denominator[flat]), ">", 0.0),
-        _condition("pivot_denominator_keeps_sign", _denominator_sign(orbit.denominator[turn]), ">", 0.0),
-        _condition("fixed_point_positive", w_star, ">", 0.0),
-        _condition("w_positive_along_step", w_min, ">", 0.0),
-        _condition("eigenvalue_in_unit_interval", rmap.eigenvalue, "<", 1.0),
-        _condition("eigenvalue_nonnegative", rmap.eigenvalue, ">=", 0.0),
-        _condition("landing_height", abs(land[1]), "<=", LANDING_TOL),
-        _condition("landing_pitch", abs(land[2]), "<=", LANDING_TOL),
-        _condition("normal_force_positive", float(np.min(orbit.R_z[flat])), ">", 0.0),
-        _condition("friction", float(np.max(orbit.friction_ratio[flat])), "<=", mu),
-        _condition("zmp_ahead_of_heel", min(zmp_ends), ">=", d.heel_x),
-        _condition("zmp_behind_toe", max(zmp_ends), "<=", d.toe_x),
-        _condition("zmp_tracks_path", float(np.max(np.abs(orbit.zmp_check - orbit.zmp))), "<=", 1e-9),
-        _condition("toe_normal_force_positive", float(np.min(orbit.R_z[turn])), ">", 0.0),
-        _condition("toe_friction", float(np.max(orbit.friction_ratio[turn])), "<=", mu),
-        _condition("heel_up", heel_margin, ">", 0.0),
-    ) + _clearance_conditions(orbit, inner) + _limit_conditions(biped, side, orbit) + imp.conditions
+    conds = _orbit_conditions(
+        biped, gait, side, mu, rmap, orbit, imp, w_min, land, inner, flat,
+        (("zmp_denominator_keeps_sign", orbit.denominator[flat]), ("pivot_denominator_keeps_sign",
+                                                                   orbit.denominator[turn])),
+        (_condition("toe_normal_force_positive", float(np.min(orbit.R_z[turn])), ">", 0.0),
+         _condition("toe_friction", float(np.max(orbit.friction_ratio[turn])), "<=", mu),
+         _condition("heel_up", heel_margin, ">", 0.0)))
     foot = RotationOrbit(
         start=rotation.start, Phi1=rmap.Phi1, I1=rmap.I1, Phi2=rmap.Phi2, I2=rmap.I2,
         start_time=float(orbit.t[flat][-1]), final_pitch=float(rotation.pitch(1.0)[0]),

@@ -431,11 +431,14 @@ def toe_path_terms(biped: Biped, side: str, Q: np.ndarray, dQ: np.ndarray, ddQ: 
 # -- the impact map with derivatives ---------------------------------------------------------------
 @dataclass(frozen=True)
 class ImpactTerms:
-    """The flat-foot impact at posture q (old roles), per unit q̇⁻ (old roles), and ∂/∂q of each.
+    """The impact at posture q (old roles), per unit of the pre-impact velocity, and the derivative of
+    each in the posture: n = 6 columns (q̇⁻) with the old stance foot flat (`impact_terms`), n = 7
+    ((θ̇_f, q̇)⁻) with it on its toe edge pitched by θ (`toe_impact_terms`).
 
-    `Delta` (6x6): joint velocity after impact in the new, swapped roles; `impulse` (3x6) on the landing
-    sole at its origin; `old_stance_rate` (3x6): the old stance sole's (ẋ, ż, ω) after impact;
-    `landing_rate` (3x6): the landing sole's before it. `d_*` carry a trailing axis of 6 (∂/∂q).
+    `Delta` (6xn): joint velocity after impact in the new, swapped roles; `impulse` (3xn) on the landing
+    sole at its origin; `old_stance_rate` (3xn): the old stance foot's (ẋ, ż, ω) after impact, at its
+    sole origin (flat) or its toe edge (on the toe), world axes; `landing_rate` (3xn): the landing sole's
+    before it. `d_*` carry a trailing axis of n (∂/∂q, or ∂/∂(θ, q)).
     """
 
     Delta: np.ndarray
@@ -490,27 +493,8 @@ def impact_terms(biped: Biped, side: str, q: np.ndarray, chain: PlanarChain | No
                        d_old_stance_rate=dV[:3], d_landing_rate=d_landing)
 
 
-@dataclass(frozen=True)
-class ToeImpactTerms:
-    """The impact of a flat landing while the old stance foot stands on its toe edge pitched by θ, per
-    unit (θ̇_f, q̇)⁻ (old roles; 7 columns), and ∂/∂(θ, q) of each (a trailing axis of 7).
-
-    `Delta` (6x7): joint velocity after impact in the new, swapped roles; `impulse` (3x7) on the landing
-    sole at its origin; `old_stance_rate` (3x7): the old stance toe edge's (ẋ, ż) and the foot's ω after
-    impact (world axes); `landing_rate` (3x7): the landing sole's (ẋ, ż, ω) before it."""
-
-    Delta: np.ndarray
-    impulse: np.ndarray
-    old_stance_rate: np.ndarray
-    landing_rate: np.ndarray
-    d_Delta: np.ndarray
-    d_impulse: np.ndarray
-    d_old_stance_rate: np.ndarray
-    d_landing_rate: np.ndarray
-
-
 def toe_impact_terms(biped: Biped, side: str, theta: float, q: np.ndarray,
-                     chain: PlanarChain | None = None) -> ToeImpactTerms:
+                     chain: PlanarChain | None = None) -> ImpactTerms:
     """The impact on the toe with its derivatives, on the toe model (`model.ToeModel`, floating): its root
     is the old stance toe edge, so the pre-impact map is T₇ = [0; 0; e_θ; S] (the toe at rest, the foot
     turning) and K [V; Λ] = [M_f T₇; 0], K = [[M_f, -J₂ᵀ], [J₂, 0]], as `impact_terms`, with
@@ -554,7 +538,7 @@ def toe_impact_terms(biped: Biped, side: str, theta: float, q: np.ndarray,
     dV, dLam = dsol[:9], dsol[9:]
     joints = _S @ V[3:]
     d_joints = np.einsum("ab,bik->aik", _S, dV[3:])
-    return ToeImpactTerms(Delta=SWAP @ joints, impulse=Lam, old_stance_rate=V[:3], landing_rate=J2 @ T,
+    return ImpactTerms(Delta=SWAP @ joints, impulse=Lam, old_stance_rate=V[:3], landing_rate=J2 @ T,
                           d_Delta=np.einsum("ab,bik->aik", SWAP, d_joints), d_impulse=dLam,
                           d_old_stance_rate=dV[:3], d_landing_rate=np.einsum("rjk,ji->rik", dJ2, T))
 

@@ -800,51 +800,11 @@ def landing_posture(chain: PlanarChain, knees: tuple[float, float], torso: float
     intersection (height h above the line between the centres) fixes the stance ankle angle, then the
     swing hip and ankle angles follow; Newton steps on the chain polish it to round-off. The Jacobian
     is the implicit function theorem's on F(q) = (pose(q) - (L, 0, 0), torso(q) - θ) = 0 in the four
-    unknown angles.
+    unknown angles: `landing_posture_at` with the target (L, 0, 0), its derivatives in x as those in L.
     """
-    ch = chain
-    y1, y4 = -knees[0], knees[1]  # native coordinates (the stance leg's are reversed)
-    base0 = ch.pitch(0)
-    o0 = ch.vector(0)
-    v1, dv1 = _virtual_link(ch.vector(1), ch.pitch(1), ch.vector(2), y1)
-    v2, dv2 = _virtual_link(ch.vector(4), ch.pitch(4), ch.vector(5), y4)
-    ankle = np.array([step_length, 0.0]) - _rot(-ch.pitch(6), ch.vector(6))
-    c = o0 + _rot(torso, ch.vector(3))
-    e = ankle - c
-    D2 = float(e @ e)
-    D = math.sqrt(D2)
-    r1s, r2s = float(v1 @ v1), float(v2 @ v2)
-    a = (r1s - r2s + D2) / (2.0 * D)
-    h2 = r1s - a * a
-    h = math.sqrt(max(h2, 0.0))
-    eh = e / D
-    perp = np.array([-eh[1], eh[0]])  # e turned towards +z for a forward step
-    u = a * eh + h * perp
-    y0 = _wrap(_angle(v1) - _angle(u) - base0)
-    y2 = _wrap(torso - (base0 + y0 + ch.pitch(1) + y1 + ch.pitch(2)))
-    w = e - u
-    y3 = _wrap(_angle(v2) - _angle(w) - torso - ch.pitch(3))
-    y5 = _wrap(-(torso + ch.pitch(3) + y3 + ch.pitch(4) + y4 + ch.pitch(5) + ch.pitch(6)))
-    q = np.array([-y2, knees[0], -y0, y3, knees[1], y5])
-    unknown, known = list(_POSTURE_UNKNOWN), list(_POSTURE_KNOWN)
-    G = _polish_posture(ch, q, np.array([step_length, 0.0, 0.0, torso]), tol, max_newton)
-    rhs = np.zeros((4, 4))
-    rhs[:, :2] = -G[:, known]
-    rhs[0, 3] = 1.0  # ∂L
-    rhs[3, 2] = 1.0  # ∂θ
-    J = np.zeros((6, 4))
-    J[unknown] = np.linalg.solve(G[:, unknown], rhs)
-    J[1, 0] = J[4, 1] = 1.0
-    # h² = r1² - a², a = (r1² - r2² + D²) / (2D): gradients through r1(knee_st), r2(knee_sw), D(θ, L)
-    dD2 = np.zeros(4)
-    rot3 = _rot(torso, ch.vector(3))
-    de_dtheta = -np.array([rot3[1], -rot3[0]])
-    dD2[2] = 2.0 * float(e @ de_dtheta)
-    dD2[3] = 2.0 * e[0]
-    dr1s = np.array([2.0 * float(v1 @ dv1) * -1.0, 0.0, 0.0, 0.0])  # y1 = -knee_st
-    dr2s = np.array([0.0, 2.0 * float(v2 @ dv2), 0.0, 0.0])
-    da = (dr1s - dr2s + dD2) / (2.0 * D) - a * dD2 / (2.0 * D2)
-    return LandingPosture(q=q, jacobian=J, height2=h2, height2_gradient=dr1s - 2.0 * a * da)
+    at = landing_posture_at(chain, knees, torso, (step_length, 0.0, 0.0), tol, max_newton)
+    return LandingPosture(q=at.q, jacobian=at.jacobian[:, :4], height2=at.height2,
+                          height2_gradient=at.height2_gradient[:4])
 
 
 #: The joints the landing posture solves for (stance ankle and hip, swing hip and ankle) and those it

@@ -1193,6 +1193,11 @@ class Run:
             run.toe_integrator(early=True)
         return run
 
+    @property
+    def rotation_time(self) -> float:
+        """When the stance foot of this step began to turn [s] (at s_r, or earlier: `tip`); nan while flat."""
+        return self.phases[1][0] if len(self.phases) > 1 else math.nan
+
     def integrator_at(self, t: float) -> Integrator:
         """The integrator of the phase that a piece starting at time t of this step belongs to (`phases`:
         flat, the foot turned before s_r, the rotation phase)."""
@@ -1236,10 +1241,10 @@ class Run:
         # a rotation gait's switch to the rotation phase at s_r (never for a flat-foot gait)
         s_r = gait.foot_rotation.start if gait.foot_rotation is not None else math.inf
         rotating = False
-        self.rotation_time = math.nan
         self.phases = [(-math.inf, integ)]
         # before s_r the plant's foot turns where its ZMP passes the toe (`tip`): a rotation gait only
         tippable = s_r < math.inf
+        pivot = False  # the plant on its toe (`monitor.pivot`, a local in the loop)
         snapshot = None
         dt, n_hold, log_every = settings.dt, settings.n_hold, settings.log_every
         limits = monitor.limits
@@ -1295,7 +1300,7 @@ class Run:
                 tipped = self.tip(side, pieces, x, measurements if measures else None)
                 if tipped is not None:  # this sample again, from the foot turned where the ZMP reached the toe
                     x, pieces = tipped
-                    integ, tippable = self.integrator, False
+                    integ, tippable, pivot = self.integrator, False, True
                     continue
                 tippable = False  # it could not turn: the sample fails as it is ("zmp_off_sole")
                 if control_now and measures:
@@ -1311,7 +1316,7 @@ class Run:
             low = min(heel_toe_heights(z, pitch, heel_x, toe_x))
             if not sample_passes(r_z, zmp, ratio, ds, low, t - t_start, s, limits):
                 failure = monitor.check(t, self.step, t - t_start, s, ds, r_x, r_z, zmp, ratio, z, pitch)
-            if monitor.pivot and failure is None:
+            if pivot and failure is None:
                 failure = monitor.check_heel(t, self.step, s, float(x[integ.PITCH_INDEX]))
             if failure is None and low_1 < low_2 and low_1 <= low and 2.0 * low_1 - max(low_2, low) < graze_band:
                 failure = self.graze(side, last + pieces)  # a local minimum near the ground: between the samples?
@@ -1330,15 +1335,17 @@ class Run:
             x_next = out.x
             if h < dt:
                 x_next = self.integrate(side, x_next, hold, t + h, dt - h, pieces)
-            x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf if rotating else s_r)
+            if pending:
+                x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf if rotating else s_r)
             if not rotating and float(x_next[si]) >= s_r:  # s crosses s_r in this grid step: the foot turns
                 switched = self.rotate(side, pieces, x_next, s_r, measurements if measures else None)
                 if switched is not None:
                     x_next, pieces, hold = switched
-                    integ, rotating, tippable = self.integrator, True, False
+                    integ, rotating, tippable, pivot = self.integrator, True, False, True
                     if loop is not None and "advance" in vars(integ):
                         loop = None
-                    x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf)
+                    if pending:
+                        x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf)
             x = x_next
             k += 1
 
@@ -1443,7 +1450,6 @@ class Run:
         early.set_force(self.force_now)
         self.integrator = early
         self.phases.append((t_c, early))
-        self.rotation_time = t_c
         self.monitor.start_rotation()
         if measurements is not None:  # q, q̇ are continuous: the delay line goes on, in this layout
             measurements[:] = [early.enter_rotation(m) for m in measurements]
@@ -1488,7 +1494,6 @@ class Run:
         self.integrator = rot
         self.phases.append((t_r, rot))
         if not self.monitor.pivot:  # the foot turns here, not earlier (`tip`)
-            self.rotation_time = t_r
             self.monitor.start_rotation()
         x_rot = rot.enter_rotation(x_r)
         # s on s_r itself (the root's tolerance moves it by ~1e-14 ṡ): θ_d'' jumps there, and a stage a

@@ -14,7 +14,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Callable
 
@@ -387,6 +387,19 @@ class RunSettings:
     row_correction: str = "none"
     observer_time: float = 0.0
     adapt_after: int = 0
+
+    @classmethod
+    def of(cls, options: WalkOptions, result: sim.SimulationResult, error: np.ndarray, sdot0: float) -> RunSettings:
+        """The settings of a walk run with `options`: each option of the same name as given, and what the
+        run resolved (its engine's step and control rate, the joint errors and ṡ it started from, the
+        disturbances and the regulator's schedule in the report's plain form)."""
+        given = {f.name: getattr(options, f.name) for f in fields(cls) if hasattr(options, f.name)}
+        return cls(**{**given, "dt": float(result.dt), "control_rate": result.control_rate,
+                      "initial_joint_error": tuple(float(v) for v in error), "sdot0": float(sdot0),
+                      "plant_urdf": None if options.plant_urdf is None else str(options.plant_urdf),
+                      "pushes": tuple((p.step, p.s, *p.impulse, p.duration) for p in options.pushes),
+                      "forces": tuple((f.t0, f.duration, *f.force) for f in options.forces),
+                      "speed_schedule": options.schedule})
 
 
 @dataclass(frozen=True)
@@ -838,18 +851,7 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
         status=str(result.status), failure=failure, steps=steps, orbit=orbit_report(orbit),
         gait=str(options.gait), urdf=str(options.urdf),
         summary=walk_summary(steps, result.log, orbit, result.saturated_samples),
-        settings=RunSettings(steps=options.steps, dt=float(result.dt), control_rate=result.control_rate,
-                             initial_error=options.initial_error,
-                             initial_joint_error=tuple(float(v) for v in error), sdot0=float(sdot0),
-                             mu=options.mu, side=options.side,
-                             plant_urdf=None if options.plant_urdf is None else str(options.plant_urdf),
-                             noise_q=options.noise_q, noise_dq=options.noise_dq, seed=options.seed,
-                             delay=options.delay, torque_limit=options.torque_limit,
-                             pushes=tuple((p.step, p.s, *p.impulse, p.duration) for p in options.pushes),
-                             forces=tuple((f.t0, f.duration, *f.force) for f in options.forces),
-                             speed_schedule=options.schedule, engine=options.engine,
-                             sdot_estimate=options.sdot_estimate, row_correction=options.row_correction,
-                             observer_time=options.observer_time, adapt_after=options.adapt_after),
+        settings=RunSettings.of(options, result, error, sdot0),
         disturbances=tuple(disturbance_report(r) for r in result.disturbances),
         adaptation=None if adaptation is None else adaptation_report(adaptation))
     return WalkOutcome(report=report, result=result, gait=gait, orbit=orbit, biped=biped, initial=initial,
