@@ -125,16 +125,25 @@ Model build_model(const std::vector<JointSpec> & joints, const std::vector<Frame
   return model;
 }
 
-inline double sign(double v) { return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0); }
 
-// psi(e, edot) of the finite-time feedback (controller.finite_time_feedback), one joint:
+// psi(e, edot) of the finite-time feedback (controller.finite_time_feedback), for N joints at once:
 //   phi = e + sign(eps edot) |eps edot|^(2-nu) / (2-nu),
 //   psi = (sign(eps edot) |eps edot|^nu + sign(phi) |phi|^(nu/(2-nu))) / eps^2.
-inline double feedback(double e, double de, double nu, double epsilon) {
+// The powers are exp(p log a) on Eigen's vectorised log and exp, and |eps edot|^(2-nu) is
+// |eps edot|^2 / |eps edot|^nu: a third of the cost of six scalar pows (pow was the law's largest cost
+// after Pinocchio's), equal to round-off (a few ulp); a = 0 gives 0 exactly.
+template <int N>
+void feedback(const double * e_in, const double * de_in, double nu, double epsilon, double * psi_out) {
+  using A = Eigen::Array<double, N, 1>;
+  const Eigen::Map<const A> e(e_in), de(de_in);
   const double e2 = 2.0 - nu;
-  const double yv = epsilon * de, ay = std::fabs(yv), sy = sign(yv);
-  const double phi = e + sy * std::pow(ay, e2) / e2;
-  return (sy * std::pow(ay, nu) + sign(phi) * std::pow(std::fabs(phi), nu / e2)) * (1.0 / (epsilon * epsilon));
+  const A yv = epsilon * de, ay = yv.abs(), sy = yv.sign();
+  const A ay_nu = (ay == 0.0).select(0.0, (nu * ay.log()).exp());
+  const A ay_e2 = (ay == 0.0).select(0.0, ay * ay / ay_nu);
+  const A phi = e + sy * ay_e2 / e2, aphi = phi.abs();
+  const A phi_pow = (aphi == 0.0).select(0.0, ((nu / e2) * aphi.log()).exp());
+  Eigen::Map<A> psi(psi_out);
+  psi = (sy * ay_nu + phi.sign() * phi_pow) * (1.0 / (epsilon * epsilon));
 }
 
 // The sddot that zeroes a row a.qddot + b on the commanded qddot = q_d' sddot + v (eq. 28), over n coordinates:
@@ -155,14 +164,12 @@ inline double row_acceleration(const double * a, double b, const double * dqd, c
   return -num / den;
 }
 
-// The 18 rows of a path stack (y_d, y_d', y_d'', highest power first) at s, by Horner.
+// The 18 rows of a path stack (y_d, y_d', y_d'', highest power first) at s, by Horner: all rows at
+// once, column by column (the rows' chains are independent, so they vectorise).
 inline void path_rows(const Eigen::MatrixXd & stack, double s, double * p) {
-  const int ncol = static_cast<int>(stack.cols());
-  for (int r = 0; r < 18; ++r) {
-    double acc = 0.0;
-    for (int c = 0; c < ncol; ++c) acc = acc * s + stack(r, c);
-    p[r] = acc;
-  }
+  Eigen::Map<Eigen::Matrix<double, 18, 1>> acc(p);
+  acc.setZero();
+  for (Eigen::Index c = 0; c < stack.cols(); ++c) acc = acc * s + stack.col(c);
 }
 
 // The controller of one stance side on its re-rooted floating model (`controller.NativeLaw`): the ZMP
@@ -176,6 +183,7 @@ struct Law {
   bool clock;
   double zmp_s_max;  // l_d stops at s = zmp_s_max (a rotation gait's s_r: the toe), +inf otherwise
   double last_den = 0.0, last_scale = 0.0, last_s = 0.0;  // of the last evaluation
+  Vec6 ddy = Vec6::Zero();  // the last evaluation's commanded yddot = y_d' sddot + v (eq. 28)
   Eigen::VectorXd q9, v9;
 
   Law(const Model & m, const Eigen::MatrixXd & stack_, double zmp_start_, double zmp_slope_, double nu_,
@@ -230,14 +238,19 @@ struct Law {
       sddot = path_acceleration(p + 6, ff, l_d);
     }
     terms(x + Y0, x + DY0);
-    double v[NJ];
-    for (int j = 0; j < NJ; ++j)
-      v[j] = p[12 + j] * (ds * ds) + feedback(p[j] - x[Y0 + j], p[6 + j] * ds - x[DY0 + j], nu, epsilon);
+    double v[NJ], e[NJ], de[NJ];
+    for (int j = 0; j < NJ; ++j) {
+      e[j] = p[j] - x[Y0 + j];
+      de[j] = p[6 + j] * ds - x[DY0 + j];
+    }
+    feedback<NJ>(e, de, nu, epsilon, v);
+    for (int j = 0; j < NJ; ++j) v[j] += p[12 + j] * (ds * ds);
     if (!clock) sddot = path_acceleration(p + 6, v, l_d);
+    for (int j = 0; j < NJ; ++j) ddy[j] = p[6 + j] * sddot + v[j];
     const Eigen::VectorXd & hf = data.nle;
     for (int i = 0; i < NJ; ++i) {
       double acc = hf[3 + i];
-      for (int j = 0; j < NJ; ++j) acc += M(3 + i, 3 + j) * (p[6 + j] * sddot + v[j]);
+      for (int j = 0; j < NJ; ++j) acc += M(3 + i, 3 + j) * ddy[j];
       tau[i] = acc;
     }
     return sddot;
@@ -296,11 +309,14 @@ struct RotationLaw {
     zmp_stepper::crba(model, data, q9);
     zmp_stepper::nonlinear_effects(model, data, q9, v9);
     const Eigen::VectorXd & hf = data.nle;
-    double v[7], m0[7];
+    double v[7], m0[7], e[7], de[7];
     for (int j = 0; j < 7; ++j) {
-      v[j] = ddQd[j] * (ds * ds) + feedback(Qd[j] - Q[j], dQd[j] * ds - dQ[j], nu, epsilon);
+      e[j] = Qd[j] - Q[j];
+      de[j] = dQd[j] * ds - dQ[j];
       m0[j] = M(2, 2 + j);
     }
+    feedback<7>(e, de, nu, epsilon, v);
+    for (int j = 0; j < 7; ++j) v[j] += ddQd[j] * (ds * ds);
     const double sddot = row_acceleration(m0, hf[2], dQd, v, 7, singular_tol, last_den, last_scale,
                                           "eq. 28 denominator (pivot row) vanishes");
     for (int i = 0; i < NJ; ++i) {
@@ -417,15 +433,19 @@ py::object step_result(const Sample & s, Arr x_new, bool finite) {
   return py::reinterpret_steal<py::object>(r);
 }
 
+// The ground wrench (F_x, F_z, M_y) = M_f[:3, 3:] yddot + h_f[:3] (the root rows of M_f, h_f).
+void ground_wrench(const Eigen::MatrixXd & Mf, const Eigen::VectorXd & hf, const Vec6 & ddy, double * wrench) {
+  for (int r = 0; r < 3; ++r) wrench[r] = Mf.block<1, NJ>(r, 3).dot(ddy) + hf[r];
+}
+
 // yddot = M_y^-1 (tau - h_y) from M_f (upper triangle) and h_f of a floating-model evaluation at this
-// state, and the ground wrench (F_x, F_z, M_y) = M_f[:3, 3:] yddot + h_f[:3] if `wrench` is given.
+// state, and the ground wrench if `wrench` is given.
 void solve_from_terms(const Eigen::MatrixXd & Mf, const Eigen::VectorXd & hf, const Vec6 & tau, Vec6 & ddy,
                       double * wrench) {
   const Mat6 My = Mf.bottomRightCorner<NJ, NJ>().selfadjointView<Eigen::Upper>();
   Eigen::LLT<Mat6> llt(My);
   ddy = llt.solve(tau - hf.tail<NJ>());
-  if (wrench != nullptr)
-    for (int r = 0; r < 3; ++r) wrench[r] = Mf.block<1, NJ>(r, 3).dot(ddy) + hf[r];
+  if (wrench != nullptr) ground_wrench(Mf, hf, ddy, wrench);
 }
 
 void swing_pose(const Model & model, Data & data, pin::FrameIndex frame, double * pose) {
@@ -445,6 +465,77 @@ Vec6 held(int mode, const std::optional<Arr> & hold_tau) {
     throw std::invalid_argument("a held command needs tau with 6 values");
   return Eigen::Map<const Vec6>(hold_tau->data());
 }
+
+// A root of f on [a, b], f(a) and f(b) of opposite signs or one of them zero, by Brent's method (R. P.
+// Brent, Algorithms for Minimization without Derivatives, 1973, ch. 4): inverse quadratic interpolation
+// (the secant while only two points are known) inside the bracket [b, c] that holds the root, bisection
+// whenever that step would not shrink the bracket fast enough; done once |c - b| / 2 <= tol = (xtol +
+// rtol |b|) / 2, the stopping rule of scipy's brentq, which the reference route calls. Counts the
+// evaluations of f into `evaluations`.
+template <typename F>
+double brent_root(F && f, double a, double b, double xtol, double rtol, int max_iter, int & evaluations) {
+  double fa = f(a), fb = f(b);
+  evaluations += 2;
+  if (fa == 0.0) return a;
+  if (fb == 0.0) return b;
+  if ((fa > 0.0) == (fb > 0.0)) throw std::invalid_argument("Brent's method needs f(a) and f(b) of opposite signs");
+  double c = a, fc = fa, d = b - a, e = d;
+  for (int i = 0; i < max_iter; ++i) {
+    if ((fb > 0.0) == (fc > 0.0)) {  // the root left [b, c]: the bracket is [a, b] again
+      c = a;
+      fc = fa;
+      d = e = b - a;
+    }
+    if (std::fabs(fc) < std::fabs(fb)) {  // b the best estimate
+      a = b;
+      b = c;
+      c = a;
+      fa = fb;
+      fb = fc;
+      fc = fa;
+    }
+    const double tol = 0.5 * (xtol + rtol * std::fabs(b));
+    const double m = 0.5 * (c - b);
+    if (fb == 0.0 || std::fabs(m) <= tol) return b;
+    if (std::fabs(e) < tol || std::fabs(fa) <= std::fabs(fb)) {
+      d = e = m;  // the last steps did not shrink |f|: bisect
+    } else {
+      const double sr = fb / fa;
+      double p, q;
+      if (a == c) {  // secant through a and b
+        p = 2.0 * m * sr;
+        q = 1.0 - sr;
+      } else {  // inverse quadratic through a, b and c
+        const double qa = fa / fc, rb = fb / fc;
+        p = sr * (2.0 * m * qa * (qa - rb) - (b - a) * (rb - 1.0));
+        q = (qa - 1.0) * (rb - 1.0) * (sr - 1.0);
+      }
+      if (p > 0.0)
+        q = -q;
+      else
+        p = -p;
+      // accept the step if it lands inside the bracket's inner three quarters and shrinks faster than
+      // the step before last
+      if (2.0 * p < std::min(3.0 * m * q - std::fabs(tol * q), std::fabs(e * q))) {
+        e = d;
+        d = p / q;
+      } else {
+        d = e = m;
+      }
+    }
+    a = b;
+    fa = fb;
+    b += std::fabs(d) > tol ? d : (m > 0.0 ? tol : -tol);
+    fb = f(b);
+    ++evaluations;
+  }
+  throw std::runtime_error("Brent's method did not converge in " + std::to_string(max_iter) + " iterations");
+}
+
+// `simulate.TOUCHDOWN_XTOL` and the relative tolerance and iteration cap of `Run.locate_touchdown`.
+constexpr double TOUCHDOWN_XTOL = 1e-14;
+constexpr double TOUCHDOWN_RTOL = 4.0 * std::numeric_limits<double>::epsilon();
+constexpr int TOUCHDOWN_MAX_ITER = 200;
 
 // What the flat phase's and the rotation phase's closed loops share (`Stepper`, `RotationStepper`):
 // torque limits, the torso force, the Python entry points and the RK4 step around the derived class's
@@ -486,10 +577,14 @@ class StepperBase {
   py::object sample(int side, const Arr & x_in, int mode, const std::optional<Arr> & hold_tau, double hold_sddot) {
     const State x = load(x_in);
     Sample s;
-    State k1;
     const Vec6 hold = held(mode, hold_tau);
-    self().grid_sample(check_side(side), x, mode, &hold, hold_sddot, s, k1);
+    sample_at(check_side(side), x, mode, &hold, hold_sddot, s);
     return sample_result(s);
+  }
+
+  void sample_at(int side, const State & x, int mode, const Vec6 * hold_tau, double hold_sddot, Sample & out) {
+    State k1;
+    self().grid_sample(side, x, mode, hold_tau, hold_sddot, out, k1);
   }
 
   // One RK4 step of length h from x, its first stage recomputed as `advance` computes it.
@@ -499,6 +594,39 @@ class StepperBase {
   }
 
   bool shared() const { return shared_; }
+
+  // h in [0, h_max] where the RK4 step of length h from x (the law at every stage, or (tau, sddot) held)
+  // puts the swing sole at z = 0 (`simulate.Run.locate_touchdown`): 0 if it is there already, h_max if
+  // the step's end is still above it (the grid's z <= 0 and this re-integration differ in round-off),
+  // Brent's root in between otherwise. Counts the RK4 steps it takes into `steps`.
+  double locate_touchdown(int side, const State & x, double h_max, int mode, const Vec6 & tau, double sddot,
+                          int & steps) {
+    if (self().height(side, x) <= 0.0) return 0.0;
+    auto height = [&](double h) {
+      Sample sample;
+      State end;
+      sample_and_step(side, x, h, mode, &tau, sddot, sample, end.data());
+      return self().height(side, end);
+    };
+    ++steps;
+    if (height(h_max) > 0.0) return h_max;
+    return brent_root(height, 0.0, h_max, TOUCHDOWN_XTOL, TOUCHDOWN_RTOL, TOUCHDOWN_MAX_ITER, steps);
+  }
+
+  // `locate_touchdown` for Python: (h, the RK4 steps it took).
+  py::tuple locate_touchdown_py(int side, const Arr & x_in, double h_max, int mode, const std::optional<Arr> & hold_tau,
+                                double hold_sddot) {
+    const Vec6 hold = held(mode, hold_tau);
+    const State x = load(x_in);
+    if (mode == CONTROL_AND_HOLD) throw std::invalid_argument("the touchdown search holds the step's command or runs the law");
+    int steps = 0;
+    double h;
+    {
+      py::gil_scoped_release release;
+      h = locate_touchdown(check_side(side), x, h_max, mode, hold, hold_sddot, steps);
+    }
+    return py::make_tuple(h, steps);
+  }
 
   // A constant force F = (F_x, F_z) [N] on the torso CoM in the plant's dynamics from now on (both
   // sides; (0, 0) removes it): it adds J_t^T F to the plant's generalized forces and the ground's
@@ -589,9 +717,11 @@ class Stepper : public StepperBase<Stepper> {
                 Plant(right_floating, right_welded, right_sole_f, right_sole_w, right_torso_f)} {}
 
   // Height of the swing sole origin above the stance sole [m] (plant kinematics on the welded model).
-  double swing_height(int side, const Arr & x_in) {
+  double swing_height(int side, const Arr & x_in) { return height(side, load(x_in)); }
+
+  double height(int side, const State & x) {
     double pose[3];
-    welded_swing_pose(side, load(x_in), pose);
+    welded_swing_pose(side, x, pose);
     return pose[1];
   }
 
@@ -643,9 +773,17 @@ class Stepper : public StepperBase<Stepper> {
     return out;
   }
 
+  // Whether the plant takes the law's commanded yddot as its own where that is exact (`cancels`).
+  bool exact_cancellation = true;
+
  private:
   std::array<std::shared_ptr<Law>, 2> laws_;
   std::array<Plant, 2> plants_;
+
+  // The plant's yddot is the law's commanded one, to round-off, when it shares the law's M_f, h_f at
+  // this state and receives tau_y = M_y yddot_c + h_y as the law computed it (no torque clipped, no
+  // force on the torso): M_y^-1 (tau_y - h_y) = yddot_c, so the Cholesky solve is skipped there.
+  bool cancels(bool saturated) const { return exact_cancellation && !forced_ && !saturated; }
 
   void welded_swing_pose(int side, const State & x, double * pose) {
     Plant & p = plant(side);
@@ -666,10 +804,13 @@ class Stepper : public StepperBase<Stepper> {
     if (control) {
       Law & law = *laws_[check_side(side)];
       sddot = law.command(x.data(), tau.data());
-      clip(side, tau);
+      const bool saturated = clip(side, tau);
       if (shared_) {
-        solve_from_terms(law.data.M, law.data.nle, forced_ ? Vec6(tau + p.torso_force(x.data(), force_).tail<NJ>()) : tau,
-                         ddy, nullptr);
+        if (cancels(saturated))
+          ddy = law.ddy;
+        else
+          solve_from_terms(law.data.M, law.data.nle,
+                           forced_ ? Vec6(tau + p.torso_force(x.data(), force_).tail<NJ>()) : tau, ddy, nullptr);
         fill(x, ddy, sddot, k);
         return;
       }
@@ -709,7 +850,14 @@ class Stepper : public StepperBase<Stepper> {
     Vec6 ddy, applied = out.tau;  // what moves the joints: the actuators' tau, and a force's g_y
     if (forced_) applied += p.torso_force(x.data(), force_).tail<NJ>();
     if (control && shared_) {
-      solve_from_terms(law.data.M, law.data.nle, applied, ddy, out.wrench);
+      // only under the continuous law: a control instant's sample stays the plant's solve, bit for bit
+      // what the same command gives when measured and held (`Run.measure`)
+      if (mode == CONTINUOUS && cancels(out.saturated)) {
+        ddy = law.ddy;
+        ground_wrench(law.data.M, law.data.nle, ddy, out.wrench);
+      } else {
+        solve_from_terms(law.data.M, law.data.nle, applied, ddy, out.wrench);
+      }
       swing_pose(law.model, law.data, p.sole_floating, out.pose);
     } else {
       for (int i = 0; i < NJ; ++i) {
@@ -799,9 +947,11 @@ class ToeStepper : public StepperBase<ToeStepper<L>> {
     return py::make_tuple(pose[0], pose[1], pose[2]);
   }
 
-  double swing_height(int side, const Arr & x_in) {
+  double swing_height(int side, const Arr & x_in) { return height(side, load(x_in)); }
+
+  double height(int side, const State & x) {
     double pose[3];
-    plant_swing_pose(side, load(x_in), pose);
+    plant_swing_pose(side, x, pose);
     return pose[1];
   }
 
@@ -909,8 +1059,11 @@ using EarlyRotationStepper = ToeStepper<Law>;
 // inside its grid step, a control instant on measurements) or AT one, with nothing of that sample
 // kept (the swing sole at the ground once armed, a failing check, a grazing candidate, eq. 28 singular,
 // a non-finite step, s crossing the next push's s or s_r): Python then runs that sample as it runs every
-// sample, re-computing it, so that every walk is the per-sample loop's to the bit.
-enum Stop : int { STOP_BEFORE = 1, STOP_AT = 2 };
+// sample, re-computing it, so that every walk is the per-sample loop's to the bit. At the touchdown
+// (the swing sole at the ground once armed, the foot unable to start turning) the loop also locates it
+// in the grid step before, as `Run.touchdown` does (`locate_touchdown`, the step to it, the sample
+// there), and stops there (STOP_TOUCHDOWN): Python keeps the checks of that sample and the impact.
+enum Stop : int { STOP_BEFORE = 1, STOP_AT = 2, STOP_TOUCHDOWN = 3 };
 
 // A force's start or end this close to a grid sample acts at the sample [s] (`simulate.EDGE_TOL`).
 constexpr double EDGE_TOL = 1e-12;
@@ -938,6 +1091,7 @@ struct Loop {
   double push_s = std::numeric_limits<double>::infinity(), s_r = std::numeric_limits<double>::infinity();
   bool rotating = false;  // the rotation phase's law (s_r is behind)
   bool pivot = false;     // the plant on its toe (the rotation phase, or the foot turned before s_r)
+  bool tippable = false;  // the foot may still start turning where the ZMP passes the toe (`Run.tip`)
   // the Python loop's state, carried in and out
   long k = 0;
   bool armed = false;
@@ -953,6 +1107,12 @@ struct Loop {
   long processed = 0;
   std::array<Piece, 2> last;
   std::vector<double> log_x, log_tau, log_scalars;
+  // at STOP_TOUCHDOWN: the step's length to the touchdown in the last grid step, the state and sample
+  // there, and the RK4 steps the search took
+  double touchdown_h = 0.0;
+  State touchdown_x{};
+  Sample touchdown_sample;
+  int touchdown_steps = 0;
 
   // Samples from x at sample k until one that Python handles; x is left at that sample.
   template <typename S>
@@ -979,7 +1139,11 @@ struct Loop {
         return STOP_AT;  // Python's own call raises it again, with the law's diagnostics
       }
       const double z = out.pose[1], pitch = out.pose[2];
-      if (armed && z <= 0.0) return STOP_AT;  // the touchdown
+      if (armed && z <= 0.0) {  // the touchdown, in the grid step before this sample
+        // Python's: a grid step it ran (the pieces are its), or a foot that may turn first (`Run.tip`)
+        if (processed == 0 || tippable) return STOP_AT;
+        return locate(stepper, side);
+      }
       const double s = x[S_IDX], ds = x[DS_IDX];
       const double l_d = zmp_start + zmp_slope * std::min(s, zmp_s_max);
       const double r_x = out.wrench[0], r_z = out.wrench[1], m_y = out.wrench[2];
@@ -1035,6 +1199,30 @@ struct Loop {
       ++processed;
     }
   }
+
+  // `Run.touchdown`'s search in the last grid step (`last[0]`, under its command) and the sample at
+  // the touchdown.
+  template <typename S>
+  int locate(S & stepper, int side) {
+    const Piece & before = last[0];
+    const int mode = before.has_hold ? HOLD : CONTINUOUS;
+    touchdown_steps = 0;
+    try {
+      touchdown_h = stepper.locate_touchdown(side, before.x, dt, mode, before.hold_tau, before.hold_sddot,
+                                             touchdown_steps);
+      touchdown_x = before.x;
+      if (touchdown_h > 0.0) {
+        Sample sample;
+        stepper.sample_and_step(side, before.x, touchdown_h, mode, &before.hold_tau, before.hold_sddot, sample,
+                                touchdown_x.data());
+        ++touchdown_steps;
+      }
+      stepper.sample_at(side, touchdown_x, mode, &before.hold_tau, before.hold_sddot, touchdown_sample);
+    } catch (const Singular &) {
+      return STOP_AT;  // Python's search raises it again, with the law's diagnostics
+    }
+    return STOP_TOUCHDOWN;
+  }
 };
 
 Arr state_array(const State & x) {
@@ -1075,7 +1263,11 @@ py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in) {
     if (p.has_hold) hold = py::make_tuple(tau_array(p.hold_tau), p.hold_sddot);
     pieces.append(py::make_tuple(state_array(p.x), hold, p.t, loop.dt));
   }
-  return py::make_tuple(stop, state_array(x), log, pieces);
+  py::object located = py::none();
+  if (stop == STOP_TOUCHDOWN)
+    located = py::make_tuple(loop.touchdown_h, state_array(loop.touchdown_x), sample_result(loop.touchdown_sample),
+                             loop.touchdown_steps);
+  return py::make_tuple(stop, state_array(x), log, pieces, located);
 }
 
 // (tau_y, sddot) of a law at the native state x, for Python.
@@ -1102,6 +1294,9 @@ void bind_toe_stepper(py::module_ & m, const char * name, const char * doc) {
       .def("sample", &T::sample, py::arg("side"), py::arg("x"), py::arg("mode"), py::arg("hold_tau") = py::none(),
            py::arg("hold_sddot") = 0.0)
       .def("swing_height", &T::swing_height, py::arg("side"), py::arg("x"))
+      .def("locate_touchdown", &T::locate_touchdown_py, py::arg("side"), py::arg("x"), py::arg("h_max"),
+           py::arg("mode"), py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0,
+           "Where the RK4 step of length h <= h_max from x under the mode's command puts the swing sole at z = 0 (`simulate.Run.locate_touchdown`, Brent's method): (h, RK4 steps taken).")
       .def("swing_pose", &T::swing_pose_at, py::arg("side"), py::arg("x"))
       .def("set_torque_limit", &T::set_torque_limit, py::arg("side"), py::arg("limit"))
       .def("set_force", &T::set_force, py::arg("fx"), py::arg("fz"))
@@ -1192,13 +1387,19 @@ PYBIND11_MODULE(_stepper, m) {
       .def("step", &Stepper::step, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
            py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
       .def("swing_height", &Stepper::swing_height, py::arg("side"), py::arg("x"))
+      .def("locate_touchdown", &Stepper::locate_touchdown_py, py::arg("side"), py::arg("x"), py::arg("h_max"),
+           py::arg("mode"), py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0,
+           "Where the RK4 step of length h <= h_max from x under the mode's command puts the swing sole at z = 0 (`simulate.Run.locate_touchdown`, Brent's method): (h, RK4 steps taken).")
       .def("swing_pose", &Stepper::swing_pose_at, py::arg("side"), py::arg("x"))
       .def("set_torque_limit", &Stepper::set_torque_limit, py::arg("side"), py::arg("limit"))
       .def("set_force", &Stepper::set_force, py::arg("fx"), py::arg("fz"))
       .def_property_readonly("force", &Stepper::force, "The force (F_x, F_z) [N] on the torso CoM now set.")
       .def("generalized_force", &Stepper::generalized_force, py::arg("side"), py::arg("x"))
       .def_property_readonly("shared", &Stepper::shared, "Whether the plant takes the controller's terms.")
-      .def("time_calls", &Stepper::time_calls, py::arg("side"), py::arg("x"), py::arg("n") = 20000);
+      .def("time_calls", &Stepper::time_calls, py::arg("side"), py::arg("x"), py::arg("n") = 20000)
+      .def_readwrite("exact_cancellation", &Stepper::exact_cancellation,
+                     "Whether a plant sharing the law's terms takes its commanded yddot (unclipped, unforced) "
+                     "instead of solving M_y yddot = tau - h_y: the same to round-off, without a Cholesky solve.");
 
   py::class_<Loop>(m, "Loop",
                    "The single-support loop over grid samples until one that Python handles (`simulate.Run`).")
@@ -1225,6 +1426,7 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readwrite("s_r", &Loop::s_r)
       .def_readwrite("rotating", &Loop::rotating)
       .def_readwrite("pivot", &Loop::pivot)
+      .def_readwrite("tippable", &Loop::tippable)
       .def_readwrite("k", &Loop::k)
       .def_readwrite("armed", &Loop::armed)
       .def_readwrite("low_1", &Loop::low_1)

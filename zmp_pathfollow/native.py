@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import math
 import os
+import pickle
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -109,27 +111,38 @@ def model_spec(model: pin.Model) -> tuple[list, list, np.ndarray, np.ndarray]:
     return joints, frames, np.array(model.armature, dtype=float), np.array(model.gravity.vector)
 
 
+#: per Pinocchio model, read once (a run builds its extension objects from the same models every
+#: time): its `model_spec` as bytes, and its extension copy. A model is not changed in place after it
+#: is built (`model.Biped` builds new models for new parameters).
+_SPEC_BYTES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_NATIVE_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def native_model(model: pin.Model) -> "_stepper.Model":
-    """The extension's copy of `model` (same joints, placements, inertias, frames, armature, gravity)."""
+    """The extension's copy of `model` (same joints, placements, inertias, frames, armature, gravity),
+    made once per model; the extension's objects copy it in, so one serves every run."""
     require()
-    try:
-        return _stepper.Model(*model_spec(model))
-    except _stepper.ModelError as exc:
-        raise ModelError(f"model '{model.name}': {exc}", element=model.name) from None
+    copy = _NATIVE_MODELS.get(model)
+    if copy is None:
+        try:
+            copy = _NATIVE_MODELS[model] = _stepper.Model(*model_spec(model))
+        except _stepper.ModelError as exc:
+            raise ModelError(f"model '{model.name}': {exc}", element=model.name) from None
+    return copy
+
+
+def _spec_bytes(model: pin.Model) -> bytes:
+    key = _SPEC_BYTES.get(model)
+    if key is None:
+        key = _SPEC_BYTES[model] = pickle.dumps(model_spec(model), protocol=pickle.HIGHEST_PROTOCOL)
+    return key
 
 
 def same_dynamics(a: pin.Model, b: pin.Model) -> bool:
-    """Whether two models have identical joints, placements, inertias, frames and gravity, bit for bit:
-    then every Pinocchio algorithm returns the same numbers on both, so one evaluation serves both."""
-    (ja, fa, arm_a, ga), (jb, fb, arm_b, gb) = model_spec(a), model_spec(b)
-
-    def equal(u, v) -> bool:
-        if isinstance(u, tuple):
-            return len(u) == len(v) and all(equal(p, r) for p, r in zip(u, v, strict=True))
-        return bool(np.array_equal(u, v))
-
-    return (len(ja) == len(jb) and len(fa) == len(fb) and all(map(equal, ja, jb)) and all(map(equal, fa, fb))
-            and equal(arm_a, arm_b) and equal(ga, gb))
+    """Whether two models have identical joints, placements, inertias, frames and gravity, bit for bit
+    (their `model_spec`s' bytes): then every Pinocchio algorithm returns the same numbers on both, so
+    one evaluation serves both."""
+    return a is b or _spec_bytes(a) == _spec_bytes(b)
 
 
 def native_state(q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:

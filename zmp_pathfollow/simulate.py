@@ -701,6 +701,16 @@ class NativeIntegrator:
         """Height of the swing sole origin [m] (plant kinematics)."""
         return self.stepper.swing_height(_SIDE_INDEX[side], x)
 
+    def locate_touchdown(self, side: str, x: np.ndarray, hold, h_max: float) -> float:
+        """h in [0, h_max] where the RK4 step of length h from x puts the swing sole at z = 0
+        (`Run.locate_touchdown`), in the extension."""
+        try:
+            h, steps = self.stepper.locate_touchdown(_SIDE_INDEX[side], x, h_max, *self._mode(hold))
+        except native.Singular:
+            raise self._singular(side) from None
+        self.evaluations += 4 * steps
+        return h
+
     def swing_pose(self, side: str, x: np.ndarray) -> tuple[float, float, float]:
         """Swing sole (x, z, pitch) relative to the stance sole [m, m, rad] (plant kinematics)."""
         return self.stepper.swing_pose(_SIDE_INDEX[side], x)
@@ -1030,6 +1040,9 @@ class LogRecorder:
         n, segments = self._count, self.segments
         if n:
             counts = [len(seg[0]) for seg in segments]
+            # a block's stance x, side and step are one value for all its rows, a flushed segment's per row
+            reps = np.concatenate([np.full(np.size(seg[3]), count // np.size(seg[3])) for seg, count
+                                   in zip(segments, counts, strict=True)])
             widths = [seg[0].shape[1] for seg in segments]
             if len(set(widths)) == 1:
                 x = np.concatenate([seg[0] for seg in segments])
@@ -1043,9 +1056,8 @@ class LogRecorder:
             scalars = np.concatenate([seg[2] for seg in segments])
             pose, t, zmp, l_d = scalars[:, :3], scalars[:, 3], scalars[:, 4], scalars[:, 5]
             reaction = scalars[:, 6:8]
-            stance_x, side_idx, step = (
-                np.concatenate([np.broadcast_to(seg[j], (count,)) for seg, count in zip(segments, counts, strict=True)])
-                for j in (3, 4, 5))
+            stance_x, side_idx, step = (np.repeat(np.concatenate([np.ravel(seg[j]) for seg in segments]), reps)
+                                        for j in (3, 4, 5))
         else:
             x, tau, pose = np.empty((0, integrator.STATE_WIDTH)), np.empty((0, 6)), np.empty((0, 3))
             t = zmp = l_d = stance_x = np.empty(0)
@@ -1270,10 +1282,12 @@ class Run:
         while True:
             if loop is not None and not (measures and k % n_hold == 0):
                 # the samples up to the next one that needs Python, natively; then that one here
-                x, k, hold, armed, low_1, low_2, pieces, last = self.run_native(
+                x, k, hold, armed, low_1, low_2, pieces, last, located = self.run_native(
                     loop, side, x, k, hold, armed, low_1, low_2, pieces, last,
                     next_push=pending[0].s if pending and (rotating or pending[0].s < s_r) else math.inf,
-                    rotating=rotating, s_r=s_r)
+                    rotating=rotating, s_r=s_r, tippable=tippable)
+                if located is not None:
+                    return self.touchdown(side, pieces, stance_x, t_start, located)
             self.t = t = t_start + k * dt
             if self.next_edge <= t + EDGE_TOL:
                 self.apply_force(side, x, t)
@@ -1342,7 +1356,7 @@ class Run:
                 if switched is not None:
                     x_next, pieces, hold = switched
                     integ, rotating, tippable, pivot = self.integrator, True, False, True
-                    if loop is not None and "advance" in vars(integ):
+                    if loop is not None and _instrumented(integ):
                         loop = None
                     if pending:
                         x_next, pieces = self.apply_pushes(side, pending, pieces, x_next, math.inf)
@@ -1354,7 +1368,7 @@ class Run:
         = start + slope min(s, s_r) (`Gait.zmp`); None where the samples are the Python loop's: the
         reference route, `native_loop` False, or an integrator whose `advance` was replaced on the
         instance (a test's or a tool's instrumentation sees every sample)."""
-        if self.loop is None or "advance" in vars(self.integrator):
+        if self.loop is None or _instrumented(self.integrator):
             return None
         gait, loop = self.controller.gait, self.loop
         loop.t_start, loop.stance_x = t_start, stance_x
@@ -1364,24 +1378,28 @@ class Run:
 
     def run_native(self, loop: "native.Loop", side: str, x: np.ndarray, k: int, hold, armed: bool, low_1: float,
                    low_2: float, pieces: list[Piece], last: list[Piece], *, next_push: float, rotating: bool,
-                   s_r: float) -> tuple:
+                   s_r: float, tippable: bool) -> tuple:
         """The grid samples from sample k at x in one extension call (`_stepper.Loop.run`), up to the
-        first one that needs Python (a force's edge, a control instant on measurements, the touchdown,
-        a failing or grazing sample, a non-finite step, s crossing `next_push` or, in the flat phase,
-        `s_r`); each sample it runs is `single_support`'s (statistics, log row, arming) to the bit.
-        Returns the loop's variables at that sample (x, k, hold, armed, low_1, low_2, pieces, last)."""
+        first one that needs Python (a force's edge, a control instant on measurements, a failing or
+        grazing sample, a non-finite step, s crossing `next_push` or, in the flat phase, `s_r`, a
+        touchdown where the foot may still turn first (`tippable`)) or to the touchdown, which it also
+        locates as `touchdown` does; each sample it runs is `single_support`'s (statistics, log row,
+        arming) to the bit. Returns the loop's variables at that sample (x, k, hold, armed, low_1, low_2,
+        pieces, last) and the located touchdown (h, its state, its sample) or None."""
         monitor, integ = self.monitor, self.integrator
         loop.k, loop.armed, loop.low_1, loop.low_2, loop.hold = k, armed, low_1, low_2, hold
         loop.next_edge, loop.push_s, loop.rotating, loop.s_r = self.next_edge, next_push, rotating, s_r
-        loop.pivot = monitor.pivot
+        loop.pivot, loop.tippable = monitor.pivot, tippable
         loop.max_zmp_error, loop.min_normal_force = monitor.max_zmp_error, monitor.min_normal_force
         loop.max_friction_ratio, loop.max_abs_torque = monitor.max_friction_ratio, monitor.max_abs_torque
         loop.saturated, loop.max_foot_pitch = monitor.saturated_samples, monitor.max_foot_pitch
-        _, x, block, kept = loop.run(integ.stepper, _SIDE_INDEX[side], x)
+        _, x, block, kept, located = loop.run(integ.stepper, _SIDE_INDEX[side], x)
         n = loop.processed
         if n == 0:
-            return x, k, hold, armed, low_1, low_2, pieces, last
+            return x, k, hold, armed, low_1, low_2, pieces, last, None
         integ.evaluations += 4 * n
+        if located is not None:  # the touchdown's sample that stopped it, the search, its step and sample
+            integ.evaluations += 4 + 4 * located[3] + 1
         self.native_samples += n
         monitor.max_zmp_error, monitor.min_normal_force = loop.max_zmp_error, loop.min_normal_force
         monitor.max_friction_ratio, monitor.max_abs_torque = loop.max_friction_ratio, loop.max_abs_torque
@@ -1390,7 +1408,7 @@ class Run:
             self.log.record_block(block, side, self.stance_x, self.step)
         self.armed = loop.armed
         last, pieces = ([kept[0]], [kept[1]]) if n >= 2 else (pieces, [kept[0]])
-        return x, loop.k, loop.hold, loop.armed, loop.low_1, loop.low_2, pieces, last
+        return x, loop.k, loop.hold, loop.armed, loop.low_1, loop.low_2, pieces, last, located[:3] if located else None
 
     def apply_pushes(self, side: str, pending: list[Push], pieces: list[Piece], x_end: np.ndarray, s_below: float
                      ) -> tuple[np.ndarray, list[Piece]]:
@@ -1675,8 +1693,12 @@ class Run:
 
     def locate_touchdown(self, side: str, x_prev: np.ndarray, hold, dt: float) -> float:
         """h in [0, dt] where the RK4 step of length h from x_prev puts the swing sole at z = 0 (dt the
-        length of the step from x_prev: the grid's, or a piece of it)."""
+        length of the step from x_prev: the grid's, or a piece of it): Brent's method, in the extension
+        on the native route (`_stepper.Stepper.locate_touchdown`, the loop's own) unless a tool replaced
+        the integrator's calls on the instance."""
         integ = self.integrator
+        if isinstance(integ, NativeIntegrator) and not _instrumented(integ):
+            return integ.locate_touchdown(side, x_prev, hold, dt)
 
         def height(h: float) -> float:
             return integ.swing_height(side, integ.step(side, x_prev, h, hold).x)
@@ -1687,20 +1709,24 @@ class Run:
             return dt
         return brentq(height, 0.0, dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
 
-    def touchdown(self, side: str, pieces: list[Piece], stance_x: float, t_start: float
-                  ) -> tuple[StepRecord, np.ndarray]:
+    def touchdown(self, side: str, pieces: list[Piece], stance_x: float, t_start: float,
+                  located: tuple | None = None) -> tuple[StepRecord, np.ndarray]:
         """The touchdown inside the grid step made of `pieces`, in the first piece that ends at or below
-        the ground: its state, last checks and impact."""
+        the ground: its state, last checks and impact. `located`: (h, state, sample) of the touchdown
+        in the single piece, as the native loop found them (`run_native`)."""
         integ, monitor = self.integrator, self.monitor
         try:
             i = next((j for j in range(self.phase_start(pieces), len(pieces) - 1)
                       if integ.swing_height(side, pieces[j + 1][0]) <= 0.0), len(pieces) - 1)
             x_prev, hold_prev, t_prev, length = pieces[i]
             self.set_force_at(t_prev)
-            h = self.locate_touchdown(side, x_prev, hold_prev, length)
-            x = integ.step(side, x_prev, h, hold_prev).x if h > 0.0 else x_prev
+            if located is None:
+                h = self.locate_touchdown(side, x_prev, hold_prev, length)
+                x = integ.step(side, x_prev, h, hold_prev).x if h > 0.0 else x_prev
+                out = integ.sample(side, x, hold_prev)
+            else:
+                h, x, out = located
             self.t = t_prev + h
-            out = integ.sample(side, x, hold_prev)
         except ControlError as exc:
             raise self.fail("control_singular", str(exc)) from None
         si = integ.S_INDEX
@@ -1828,6 +1854,12 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
             raise OptionError(f"given both in settings and as keywords ({', '.join(both)}): pass one of them",
                               option="settings", value=both)
     return Run.create(plant, controller, settings).walk(initial, steps, on_step)
+
+
+def _instrumented(integrator) -> bool:
+    """Whether a test or a tool replaced the integrator's sample, step or swing height calls on the
+    instance: then every one of them goes through Python, none through the native loop or search."""
+    return not {"advance", "step", "swing_height"}.isdisjoint(vars(integrator))
 
 
 def _per_walk(value, kind: type, name: str, n: int) -> list:

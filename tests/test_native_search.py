@@ -1,0 +1,127 @@
+"""The extension's own pieces of a step that the Python loop used to do: the touchdown search (Brent's
+method on the RK4 map, `_stepper.Stepper.locate_touchdown`) against scipy's brentq on the same map,
+and the plant taking the law's commanded ÿ where that is exact (`exact_cancellation`) against its
+Cholesky solve."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers_gait import ik_gait
+from helpers_native import needs_native
+from scipy.optimize import brentq
+
+from zmp_pathfollow import native
+from zmp_pathfollow.controller import Controller
+from zmp_pathfollow.model import Biped
+from zmp_pathfollow.simulate import TOUCHDOWN_XTOL, NativeIntegrator, initial_state_on_path, simulate
+
+pytestmark = needs_native
+
+DT = 1e-3
+RTOL = 4 * np.finfo(float).eps
+
+
+def _before_touchdown(biped: Biped, control_rate: float | None):
+    """The native state at the last grid sample before the first touchdown of a walk of the IK gait,
+    the command held over that grid step (None: the continuous law), and the integrator."""
+    gait = ik_gait()
+    ctrl = Controller(Biped(), gait)
+    result = simulate(biped, ctrl, initial_state_on_path(gait, sdot=1.5), steps=1, control_rate=control_rate)
+    assert result.status == "walking"
+    log, integ = result.log, NativeIntegrator(biped, ctrl)
+    k = np.flatnonzero(log.step == 0)[-2]  # the sample before the touchdown row
+    x = integ.enter(log.q[k], log.dq[k], log.s[k], log.ds[k])
+    hold = None
+    if control_rate is not None:
+        tau, sddot = integ.command("left", x)
+        hold = (tau, sddot)
+    return integ, x, hold
+
+
+@pytest.mark.parametrize("control_rate", [None, 1000.0])
+def test_the_extensions_touchdown_root_is_brentq_on_the_same_rk4_map(biped, control_rate):
+    """Brent's method in C++ and scipy's brentq stop within 2 tol = xtol + rtol h of the same root of
+    h -> z(RK4(x, h)): the two agree to 2e-14 s, and the sole is at the ground there to |ż| 2e-14."""
+    integ, x, hold = _before_touchdown(biped, control_rate)
+
+    def height(h: float) -> float:
+        return integ.swing_height("left", integ.step("left", x, h, hold).x)
+
+    assert height(0.0) > 0.0 > height(DT)  # the touchdown is inside this grid step
+    h_native = integ.locate_touchdown("left", x, hold, DT)
+    h_scipy = brentq(height, 0.0, DT, xtol=TOUCHDOWN_XTOL, rtol=RTOL, maxiter=200)
+    assert 0.0 < h_native < DT
+    assert abs(h_native - h_scipy) <= 2 * (TOUCHDOWN_XTOL + RTOL * DT)
+    sole_speed = abs(height(h_native + 1e-6) - height(h_native - 1e-6)) / 2e-6
+    assert abs(height(h_native)) <= sole_speed * 2 * (TOUCHDOWN_XTOL + RTOL * DT)
+
+
+def test_the_touchdown_search_returns_the_ends_of_the_step_as_the_python_search_does(biped):
+    """At the ground already: h = 0; still above it at the step's end: h = h_max (the grid's z <= 0 and
+    the search's re-integration may differ in round-off); each counted in the integrator's evaluations."""
+    integ, x, _ = _before_touchdown(biped, None)
+    before = integ.evaluations
+    assert integ.locate_touchdown("left", x, None, 1e-5) == 1e-5  # 10 µs on: still in the air
+    assert integ.evaluations == before + 4
+    landed = integ.step("left", x, DT, None).x
+    assert integ.swing_height("left", landed) <= 0.0
+    assert integ.locate_touchdown("left", landed, None, DT) == 0.0
+
+
+def _advance_both_ways(stepper, x: np.ndarray, mode: int):
+    outs = []
+    for exact in (True, False):
+        stepper.exact_cancellation = exact
+        outs.append(stepper.advance(0, x, DT, mode))
+    stepper.exact_cancellation = True
+    return outs
+
+
+def test_exact_cancellation_is_the_cholesky_solve_to_round_off_and_only_where_it_is_exact(biped, rng):
+    """A plant that shares the law's terms takes ÿ = y_d' s̈ + v, the law's command (M_y⁻¹ (τ - h_y) with
+    τ = M_y ÿ_c + h_y): the RK4 step and the wrench equal the Cholesky route's to round-off under the
+    continuous law. A control instant (held command), a force on the torso and a clipped torque keep
+    the plant's own solve: there the two settings give the same bits."""
+    gait = ik_gait()
+    integ = NativeIntegrator(biped, Controller(biped, gait))
+    stepper = integ.stepper
+    assert stepper.shared and stepper.exact_cancellation
+    qd, dqd, _ = gait.path(0.4)
+    x = native.native_state(qd + rng.normal(size=6) * 0.03, dqd * 1.3 + rng.normal(size=6) * 0.3, 0.4, 1.3)
+    fast, solved = _advance_both_ways(stepper, x, native.CONTINUOUS)
+    np.testing.assert_allclose(fast.x, solved.x, rtol=0, atol=1e-15)
+    np.testing.assert_allclose((fast.f_x, fast.f_z, fast.m_y), (solved.f_x, solved.f_z, solved.m_y), rtol=1e-13)
+    held = _advance_both_ways(stepper, x, native.CONTROL_AND_HOLD)
+    np.testing.assert_array_equal(held[0].x, held[1].x)
+    stepper.set_force(30.0, -10.0)
+    forced = _advance_both_ways(stepper, x, native.CONTINUOUS)
+    stepper.set_force(0.0, 0.0)
+    np.testing.assert_array_equal(forced[0].x, forced[1].x)
+    assert not np.array_equal(forced[0].x, fast.x)
+    for i in range(2):
+        stepper.set_torque_limit(i, np.full(6, 5.0))
+    clipped = _advance_both_ways(stepper, x, native.CONTINUOUS)
+    assert clipped[0].saturated
+    np.testing.assert_array_equal(clipped[0].x, clipped[1].x)
+
+
+def test_a_walk_with_exact_cancellation_is_the_walk_with_the_cholesky_solve_to_round_off(biped):
+    """Two steps from 0.05 rad knee errors, the impact between: the state agrees to 1e-12 and the
+    finite-time feedback's amplified round-off in τ stays below 1e-6 N·m (as between the routes)."""
+    from zmp_pathfollow.simulate import Run, SimulationSettings
+    gait = ik_gait()
+    init = initial_state_on_path(gait, sdot=1.5, joint_error=np.array([0.0, 0.05, 0.0, 0.0, 0.05, 0.0]))
+    results = []
+    for exact in (True, False):
+        run = Run.create(biped, Controller(Biped(), gait), SimulationSettings())
+        run.integrator.stepper.exact_cancellation = exact
+        results.append(run.walk(init, 2))
+    fast, solved = results
+    assert fast.status == solved.status == "walking" and len(fast.log) == len(solved.log)
+    for name, atol in (("q", 1e-12), ("s", 1e-12), ("dq", 1e-9), ("ds", 1e-9), ("tau", 1e-6), ("reaction", 1e-6)):
+        np.testing.assert_allclose(getattr(fast.log, name), getattr(solved.log, name), rtol=0, atol=atol,
+                                   err_msg=name)
+    assert not np.array_equal(fast.log.q, solved.log.q)  # the setting took effect
+    for a, b in zip(fast.steps, solved.steps, strict=True):
+        assert a.duration == pytest.approx(b.duration, abs=1e-13)
+        assert a.max_zmp_error < 1e-12 and b.max_zmp_error < 1e-12
