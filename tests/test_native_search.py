@@ -125,3 +125,35 @@ def test_a_walk_with_exact_cancellation_is_the_walk_with_the_cholesky_solve_to_r
     for a, b in zip(fast.steps, solved.steps, strict=True):
         assert a.duration == pytest.approx(b.duration, abs=1e-13)
         assert a.max_zmp_error < 1e-12 and b.max_zmp_error < 1e-12
+
+
+def test_the_regulated_walk_learns_from_every_sample_of_the_native_loop():
+    """The speed regulator corrects its predictions from each step's logged (s, ṡ) (`LogRecorder.
+    step_path`): with the native loop's samples in blocks and with one extension call per sample, the
+    walk regulated to 0.42 then 0.5 m/s chooses the same ZMP paths and walks the same steps, bit for
+    bit, and learns the same correction, which on the controller's own model is the integrator's
+    error (below 1e-4 s⁻²; from the touchdown sample alone it was 1.9 s⁻²)."""
+    from zmp_pathfollow.analysis import analyse
+    from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+    from zmp_pathfollow.simulate import SimulationSettings
+    from zmp_pathfollow.speed import SpeedRegulator, simulate_regulated, zmp_family, zmp_line
+    gait = load_gait(DEFAULT_GAIT)
+    family = zmp_family(Biped(), gait)
+    line = zmp_line(family)
+    start = initial_state_on_path(gait, sdot=analyse(Biped(), gait).sdot_after_impact)
+    runs = []
+    for loop in (True, False):
+        regulator = SpeedRegulator(family, line, ((0, 0.42), (2, 0.5)))
+        result = simulate_regulated(Biped(), Controller(Biped(), gait), start, 6, regulator,
+                                    SimulationSettings(native_loop=loop))
+        runs.append((result, regulator))
+    (fast, reg_fast), (slow, reg_slow) = runs
+    assert fast.status == slow.status == "walking"
+    assert [(d.zmp_start, d.zmp_end) for d in reg_fast.decisions] == [(d.zmp_start, d.zmp_end)
+                                                                      for d in reg_slow.decisions]
+    assert [r.sdot_before_impact for r in fast.steps] == [r.sdot_before_impact for r in slow.steps]
+    np.testing.assert_array_equal(fast.log.q, slow.log.q)
+    np.testing.assert_array_equal(reg_fast.correction, reg_slow.correction)
+    assert np.max(np.abs(reg_fast.correction)) < 1e-4  # the model is the plant's: the integrator's error
+    for st, d in zip(fast.steps, reg_fast.decisions, strict=True):
+        assert st.sdot_before_impact == pytest.approx(d.predicted_sdot_before_impact, abs=1e-5)

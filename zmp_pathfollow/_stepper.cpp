@@ -333,21 +333,21 @@ struct RotationLaw {
 struct Plant {
   Model floating, welded;
   Data fdata, jdata, wdata;
-  pin::FrameIndex sole_floating, sole_welded, torso_floating;
+  pin::FrameIndex sole_floating, sole_welded, torso_floating, base_floating;
   Eigen::VectorXd q9, v9, qj, y, dy, tau;
   Eigen::Matrix<double, 6, Eigen::Dynamic> J;
   Eigen::Matrix<double, 9, 1> g;  // J_t^T F on the floating model: root rows, then y's
 
-  Plant(const Model & f, const Model & w, int sole_f, int sole_w, int torso_f)
+  Plant(const Model & f, const Model & w, int sole_f, int sole_w, int torso_f, int base_f)
       : floating(f), welded(w), fdata(f), jdata(f), wdata(w), sole_floating(static_cast<pin::FrameIndex>(sole_f)),
         sole_welded(static_cast<pin::FrameIndex>(sole_w)), torso_floating(static_cast<pin::FrameIndex>(torso_f)),
-        q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)), qj(Eigen::VectorXd::Zero(9)), y(NJ), dy(NJ),
+        base_floating(static_cast<pin::FrameIndex>(base_f)), q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)), qj(Eigen::VectorXd::Zero(9)), y(NJ), dy(NJ),
         tau(NJ), J(6, 9),
         g(Eigen::Matrix<double, 9, 1>::Zero()) {
     if (floating.nv != 9 || welded.nv != NJ) throw ModelError("the plant models must have nv = 9 and 6");
     if (sole_floating >= floating.frames.size() || sole_welded >= welded.frames.size()
-        || torso_floating >= floating.frames.size())
-      throw ModelError("swing sole or torso frame index out of range");
+        || torso_floating >= floating.frames.size() || base_floating >= floating.frames.size())
+      throw ModelError("swing sole, torso or base frame index out of range");
   }
 
   // g = J_t,f^T F at x: the x and z rows of the torso CoM frame's Jacobian (LOCAL_WORLD_ALIGNED, on
@@ -373,6 +373,7 @@ struct Sample {
   double sddot;
   double wrench[3];  // F_x, F_z, M_y at the stance sole
   double pose[3];    // swing sole x, z, pitch relative to the stance sole
+  double base[3];    // the floating base (the torso link) x, z, pitch relative to the stance sole
   bool saturated;    // whether the limit clipped the command
 };
 
@@ -397,7 +398,8 @@ Arr tau_array(const Vec6 & tau) {
   {"sole_z", "swing sole height [m]"},                                  \
   {"pitch", "swing sole pitch [rad]"},                                  \
   {"saturated", "whether the torque limit clipped the command"},        \
-  {"tau_max", "max |tau| the plant receives [N m]"}
+  {"tau_max", "max |tau| the plant receives [N m]"},                    \
+  {"base", "(x, z, pitch) of the floating base relative to the stance sole [m, m, rad]"}
 PyStructSequence_Field sample_fields[] = {ZMP_SAMPLE_FIELDS, {nullptr, nullptr}};
 PyStructSequence_Field step_fields[] = {ZMP_SAMPLE_FIELDS,
                                         {"x", "the native state after the RK4 step"},
@@ -406,9 +408,9 @@ PyStructSequence_Field step_fields[] = {ZMP_SAMPLE_FIELDS,
 #undef ZMP_SAMPLE_FIELDS
 PyStructSequence_Desc sample_desc = {"zmp_pathfollow._stepper.SampleResult",
                                      "A grid sample: command, plant wrench at the stance sole, swing sole.",
-                                     sample_fields, 10};
+                                     sample_fields, 11};
 PyStructSequence_Desc step_desc = {"zmp_pathfollow._stepper.StepResult",
-                                   "A grid sample and the RK4 step from it.", step_fields, 12};
+                                   "A grid sample and the RK4 step from it.", step_fields, 13};
 PyTypeObject * sample_type = nullptr;
 PyTypeObject * step_type = nullptr;
 
@@ -421,6 +423,12 @@ PyObject * new_result(PyTypeObject * type, const Sample & s) {
   for (int i = 0; i < 7; ++i) PyStructSequence_SetItem(r, 1 + i, PyFloat_FromDouble(values[i]));
   PyStructSequence_SetItem(r, 8, PyBool_FromLong(s.saturated));
   PyStructSequence_SetItem(r, 9, PyFloat_FromDouble(s.tau.cwiseAbs().maxCoeff()));
+  PyObject * base = Py_BuildValue("(ddd)", s.base[0], s.base[1], s.base[2]);
+  if (base == nullptr) {
+    Py_DECREF(r);
+    throw py::error_already_set();
+  }
+  PyStructSequence_SetItem(r, 10, base);
   return r;
 }
 
@@ -428,8 +436,8 @@ py::object sample_result(const Sample & s) { return py::reinterpret_steal<py::ob
 
 py::object step_result(const Sample & s, Arr x_new, bool finite) {
   PyObject * r = new_result(step_type, s);
-  PyStructSequence_SetItem(r, 10, x_new.release().ptr());
-  PyStructSequence_SetItem(r, 11, PyBool_FromLong(finite));
+  PyStructSequence_SetItem(r, 11, x_new.release().ptr());
+  PyStructSequence_SetItem(r, 12, PyBool_FromLong(finite));
   return py::reinterpret_steal<py::object>(r);
 }
 
@@ -471,7 +479,8 @@ Vec6 held(int mode, const std::optional<Arr> & hold_tau) {
 // (the secant while only two points are known) inside the bracket [b, c] that holds the root, bisection
 // whenever that step would not shrink the bracket fast enough; done once |c - b| / 2 <= tol = (xtol +
 // rtol |b|) / 2, the stopping rule of scipy's brentq, which the reference route calls. Counts the
-// evaluations of f into `evaluations`.
+// evaluations of f into `evaluations` (as brentq, it evaluates both ends: the work is the reference
+// route's, evaluation for evaluation).
 template <typename F>
 double brent_root(F && f, double a, double b, double xtol, double rtol, int max_iter, int & evaluations) {
   double fa = f(a), fb = f(b);
@@ -708,13 +717,13 @@ class Stepper : public StepperBase<Stepper> {
 
  public:
   Stepper(std::shared_ptr<Law> left, std::shared_ptr<Law> right, const Model & left_floating,
-          const Model & left_welded, int left_sole_f, int left_sole_w, int left_torso_f,
+          const Model & left_welded, int left_sole_f, int left_sole_w, int left_torso_f, int left_base_f,
           const Model & right_floating, const Model & right_welded, int right_sole_f, int right_sole_w,
-          int right_torso_f, bool shared)
+          int right_torso_f, int right_base_f, bool shared)
       : StepperBase(shared),
         laws_{std::move(left), std::move(right)},
-        plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w, left_torso_f),
-                Plant(right_floating, right_welded, right_sole_f, right_sole_w, right_torso_f)} {}
+        plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w, left_torso_f, left_base_f),
+                Plant(right_floating, right_welded, right_sole_f, right_sole_w, right_torso_f, right_base_f)} {}
 
   // Height of the swing sole origin above the stance sole [m] (plant kinematics on the welded model).
   double swing_height(int side, const Arr & x_in) { return height(side, load(x_in)); }
@@ -859,6 +868,7 @@ class Stepper : public StepperBase<Stepper> {
         solve_from_terms(law.data.M, law.data.nle, applied, ddy, out.wrench);
       }
       swing_pose(law.model, law.data, p.sole_floating, out.pose);
+      swing_pose(law.model, law.data, p.base_floating, out.base);
     } else {
       for (int i = 0; i < NJ; ++i) {
         p.q9[3 + i] = x[Y0 + i];
@@ -868,6 +878,7 @@ class Stepper : public StepperBase<Stepper> {
       zmp_stepper::nonlinear_effects(p.floating, p.fdata, p.q9, p.v9);
       solve_from_terms(p.fdata.M, p.fdata.nle, applied, ddy, out.wrench);
       swing_pose(p.floating, p.fdata, p.sole_floating, out.pose);
+      swing_pose(p.floating, p.fdata, p.base_floating, out.base);
     }
     if (forced_)  // the root rows: M_f[:3] a + h_f[:3] = lambda + g[:3]
       for (int r = 0; r < 3; ++r) out.wrench[r] -= p.g[r];
@@ -881,18 +892,18 @@ class Stepper : public StepperBase<Stepper> {
 struct ToePlant {
   Model floating;
   Data fdata, jdata;
-  pin::FrameIndex sole, torso;
+  pin::FrameIndex sole, torso, base;
   Eigen::VectorXd q9, v9;
   Eigen::Matrix<double, 6, Eigen::Dynamic> J;
   Eigen::Matrix<double, 9, 1> g;  // J_t^T F on the toe model: root rows (x, z, pitch), then y's
 
-  ToePlant(const Model & f, int sole_, int torso_)
+  ToePlant(const Model & f, int sole_, int torso_, int base_)
       : floating(f), fdata(f), jdata(f), sole(static_cast<pin::FrameIndex>(sole_)),
-        torso(static_cast<pin::FrameIndex>(torso_)), q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)),
+        torso(static_cast<pin::FrameIndex>(torso_)), base(static_cast<pin::FrameIndex>(base_)), q9(Eigen::VectorXd::Zero(9)), v9(Eigen::VectorXd::Zero(9)),
         J(6, 9), g(Eigen::Matrix<double, 9, 1>::Zero()) {
     if (floating.nv != 9) throw ModelError("the toe model must have nv = 9");
-    if (sole >= floating.frames.size() || torso >= floating.frames.size())
-      throw ModelError("swing sole or torso frame index out of range");
+    if (sole >= floating.frames.size() || torso >= floating.frames.size() || base >= floating.frames.size())
+      throw ModelError("swing sole, torso or base frame index out of range");
   }
 
   // q9 = (0, 0, theta, y), v9 = (0, 0, thetadot, ydot) from the native state.
@@ -933,10 +944,12 @@ class ToeStepper : public StepperBase<ToeStepper<L>> {
 
  public:
   ToeStepper(std::shared_ptr<L> left, std::shared_ptr<L> right, const Model & left_floating, int left_sole,
-             int left_torso, const Model & right_floating, int right_sole, int right_torso, bool shared, double toe_x)
+             int left_torso, int left_base, const Model & right_floating, int right_sole, int right_torso,
+             int right_base, bool shared, double toe_x)
       : Base(shared),
         laws_{std::move(left), std::move(right)},
-        plants_{ToePlant(left_floating, left_sole, left_torso), ToePlant(right_floating, right_sole, right_torso)},
+        plants_{ToePlant(left_floating, left_sole, left_torso, left_base),
+                ToePlant(right_floating, right_sole, right_torso, right_base)},
         toe_x_(toe_x) {
     if (std::is_same_v<L, Law> && shared) throw ModelError("the flat-foot law's terms are not the toe model's");
   }
@@ -967,12 +980,17 @@ class ToeStepper : public StepperBase<ToeStepper<L>> {
   std::array<ToePlant, 2> plants_;
   double toe_x_;
 
-  void plant_swing_pose(int side, const State & x, double * pose) {
+  // The swing sole's pose, and the base's if `base` is given, relative to the flat sole's origin.
+  void plant_swing_pose(int side, const State & x, double * pose, double * base = nullptr) {
     ToePlant & p = plants_[check_side(side)];
     p.load(x.data());
     zmp_stepper::forward_kinematics(p.floating, p.fdata, p.q9);
     swing_pose(p.floating, p.fdata, p.sole, pose);
     pose[0] += toe_x_;
+    if (base != nullptr) {
+      swing_pose(p.floating, p.fdata, p.base, base);
+      base[0] += toe_x_;
+    }
   }
 
   // Qddot (and the toe reaction into `reaction` if given) from M_f (upper triangle) and h_f at a state:
@@ -1044,7 +1062,7 @@ class ToeStepper : public StepperBase<ToeStepper<L>> {
     Vec7 ddQ;
     solve(*Mf, *hf, out.tau, g, ddQ, out.wrench);
     fill(x, ddQ, out.sddot, k1);
-    plant_swing_pose(side, x, out.pose);
+    plant_swing_pose(side, x, out.pose, out.base);
   }
 };
 
@@ -1067,7 +1085,10 @@ enum Stop : int { STOP_BEFORE = 1, STOP_AT = 2, STOP_TOUCHDOWN = 3 };
 
 // A force's start or end this close to a grid sample acts at the sample [s] (`simulate.EDGE_TOL`).
 constexpr double EDGE_TOL = 1e-12;
-constexpr int LOG_SCALARS = 8;  // sole x in the world, sole z, pitch, t, ZMP, l_d, F_x, F_z
+// A log row (`simulate.LogRecorder`): q, qdot (role order), s, sdot, tau (role order), the swing sole's
+// world x, z and pitch, t, the ZMP, l_d, F_x, F_z, the stance foot's pitch, the floating base's world x,
+// z and pitch.
+constexpr int LOG_WIDTH = 32;
 
 // A grid step of the loop as `simulate.Piece` keeps it: its start state, the command it held, its time.
 struct Piece {
@@ -1106,7 +1127,10 @@ struct Loop {
   // what the last call ran: its samples, its last two grid steps (newest first), its log rows
   long processed = 0;
   std::array<Piece, 2> last;
-  std::vector<double> log_x, log_tau, log_scalars;
+  std::vector<double> log_rows;
+  // role order from native order (`model.StanceModel.from_native`): q[i] = sign[i] y[order[i]]
+  std::array<int, NJ> order{-1, -1, -1, -1, -1, -1};
+  std::array<double, NJ> sign{};
   // at STOP_TOUCHDOWN: the step's length to the touchdown in the last grid step, the state and sample
   // there, and the RK4 steps the search took
   double touchdown_h = 0.0;
@@ -1120,9 +1144,7 @@ struct Loop {
     constexpr double nan = std::numeric_limits<double>::quiet_NaN();
     constexpr double inf = std::numeric_limits<double>::infinity();
     processed = 0;
-    log_x.clear();
-    log_tau.clear();
-    log_scalars.clear();
+    log_rows.clear();
     for (;;) {
       const double t = t_start + static_cast<double>(k) * dt;
       // `Run.single_support`: a force's edge at or inside this grid step is Python's (apply_force, pieces)
@@ -1184,12 +1206,7 @@ struct Loop {
       if (pivot && theta > max_foot_pitch) max_foot_pitch = theta;
       low_2 = low_1;
       low_1 = low;
-      if (k % log_every == 0) {
-        log_x.insert(log_x.end(), x.begin(), x.end());
-        log_tau.insert(log_tau.end(), out.tau.data(), out.tau.data() + NJ);
-        const double row[LOG_SCALARS] = {out.pose[0] + stance_x, z, pitch, t, zmp, l_d, r_x, r_z};
-        log_scalars.insert(log_scalars.end(), row, row + LOG_SCALARS);
-      }
+      if (k % log_every == 0) log_row(x, out, t, zmp, l_d);
       // right after an impact (s = 0) the swing foot must first lift; a start mid-step in the air at once
       if (!armed && (z > lift_height || (k == 0 && s > 0.0 && z > 0.0))) armed = true;
       last[1] = last[0];
@@ -1197,6 +1214,35 @@ struct Loop {
       x = x_next;
       ++k;
       ++processed;
+    }
+  }
+
+  void log_row(const State & x, const Sample & out, double t, double zmp, double l_d) {
+    const std::size_t at = log_rows.size();
+    log_rows.resize(at + LOG_WIDTH);
+    double * r = log_rows.data() + at;
+    for (int i = 0; i < NJ; ++i) {
+      r[i] = sign[i] * x[Y0 + order[i]];
+      r[6 + i] = sign[i] * x[DY0 + order[i]];
+      r[14 + i] = sign[i] * out.tau[order[i]];
+    }
+    r[12] = x[S_IDX];
+    r[13] = x[DS_IDX];
+    const double rest[] = {out.pose[0] + stance_x, out.pose[1], out.pose[2], t, zmp, l_d, out.wrench[0], out.wrench[1],
+                           x[2], out.base[0] + stance_x, out.base[1], out.base[2]};
+    std::copy(std::begin(rest), std::end(rest), r + 20);
+  }
+
+  // Role order from native order (`model.StanceModel.ORDER`, `SIGN`), for the log rows.
+  void set_roles(const std::vector<int> & order_in, const std::vector<double> & sign_in) {
+    if (order_in.size() != NJ || sign_in.size() != NJ) throw std::invalid_argument("the role map has 6 entries");
+    std::array<bool, NJ> seen{};
+    for (int i = 0; i < NJ; ++i) {
+      if (order_in[i] < 0 || order_in[i] >= NJ || seen[order_in[i]]) throw std::invalid_argument("order is not a permutation of 0..5");
+      if (sign_in[i] != 1.0 && sign_in[i] != -1.0) throw std::invalid_argument("a sign is 1 or -1");
+      seen[order_in[i]] = true;
+      order[i] = order_in[i];
+      sign[i] = sign_in[i];
     }
   }
 
@@ -1245,6 +1291,7 @@ py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in) {
   if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
   if (!(loop.dt > 0.0) || loop.log_every < 1 || loop.n_hold < 0)
     throw std::invalid_argument("the loop needs dt > 0, log_every >= 1 and n_hold >= 0");
+  if (loop.order[0] < 0) throw std::invalid_argument("the loop's role map is not set (set_roles)");
   State x;
   std::copy(x_in.data(), x_in.data() + NX, x.begin());
   int stop;
@@ -1253,9 +1300,7 @@ py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in) {
     stop = loop.run(stepper, side, x);
   }
   py::object log = py::none();
-  if (!loop.log_scalars.empty())
-    log = py::make_tuple(rows_array(loop.log_x, NX), rows_array(loop.log_tau, NJ),
-                         rows_array(loop.log_scalars, LOG_SCALARS));
+  if (!loop.log_rows.empty()) log = rows_array(loop.log_rows, LOG_WIDTH);
   py::list pieces;
   for (long i = std::min<long>(loop.processed, 2) - 1; i >= 0; --i) {
     const Piece & p = loop.last[i];
@@ -1284,11 +1329,11 @@ template <typename L>
 void bind_toe_stepper(py::module_ & m, const char * name, const char * doc) {
   using T = ToeStepper<L>;
   py::class_<T>(m, name, doc)
-      .def(py::init<std::shared_ptr<L>, std::shared_ptr<L>, const Model &, int, int, const Model &, int, int, bool,
-                    double>(),
+      .def(py::init<std::shared_ptr<L>, std::shared_ptr<L>, const Model &, int, int, int, const Model &, int, int,
+                    int, bool, double>(),
            py::arg("left").none(false), py::arg("right").none(false), py::arg("left_floating"), py::arg("left_sole"),
-           py::arg("left_torso"), py::arg("right_floating"), py::arg("right_sole"), py::arg("right_torso"),
-           py::arg("shared"), py::arg("toe_x"))
+           py::arg("left_torso"), py::arg("left_base"), py::arg("right_floating"), py::arg("right_sole"),
+           py::arg("right_torso"), py::arg("right_base"), py::arg("shared"), py::arg("toe_x"))
       .def("advance", &T::advance, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
            py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
       .def("sample", &T::sample, py::arg("side"), py::arg("x"), py::arg("mode"), py::arg("hold_tau") = py::none(),
@@ -1310,6 +1355,7 @@ void bind_toe_stepper(py::module_ & m, const char * name, const char * doc) {
 PYBIND11_MODULE(_stepper, m) {
   m.doc() = "The native route's hot loop around Pinocchio (see zmp_pathfollow.native).";
   m.attr("STATE_SIZE") = NX;
+  m.attr("LOG_WIDTH") = LOG_WIDTH;
   m.attr("CONTINUOUS") = static_cast<int>(CONTINUOUS);
   m.attr("HOLD") = static_cast<int>(HOLD);
   m.attr("CONTROL_AND_HOLD") = static_cast<int>(CONTROL_AND_HOLD);
@@ -1374,12 +1420,13 @@ PYBIND11_MODULE(_stepper, m) {
   m.attr("StepResult") = py::reinterpret_borrow<py::object>(reinterpret_cast<PyObject *>(step_type));
 
   py::class_<Stepper>(m, "Stepper", "Grid samples and RK4 steps of the closed loop, both stance sides.")
-      .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const Model &, const Model &, int, int, int,
-                    const Model &, const Model &, int, int, int, bool>(),
+      .def(py::init<std::shared_ptr<Law>, std::shared_ptr<Law>, const Model &, const Model &, int, int, int, int,
+                    const Model &, const Model &, int, int, int, int, bool>(),
            py::arg("left").none(false), py::arg("right").none(false), py::arg("left_floating"), py::arg("left_welded"),
            py::arg("left_sole_floating"), py::arg("left_sole_welded"), py::arg("left_torso_floating"),
-           py::arg("right_floating"), py::arg("right_welded"), py::arg("right_sole_floating"),
-           py::arg("right_sole_welded"), py::arg("right_torso_floating"), py::arg("shared"))
+           py::arg("left_base_floating"), py::arg("right_floating"), py::arg("right_welded"),
+           py::arg("right_sole_floating"), py::arg("right_sole_welded"), py::arg("right_torso_floating"),
+           py::arg("right_base_floating"), py::arg("shared"))
       .def("advance", &Stepper::advance, py::arg("side"), py::arg("x"), py::arg("h"), py::arg("mode"),
            py::arg("hold_tau") = py::none(), py::arg("hold_sddot") = 0.0)
       .def("sample", &Stepper::sample, py::arg("side"), py::arg("x"), py::arg("mode"),
@@ -1427,6 +1474,8 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readwrite("rotating", &Loop::rotating)
       .def_readwrite("pivot", &Loop::pivot)
       .def_readwrite("tippable", &Loop::tippable)
+      .def("set_roles", &Loop::set_roles, py::arg("order"), py::arg("sign"),
+           "Role order from native order for the log rows: q[i] = sign[i] y[order[i]] (`StanceModel`).")
       .def_readwrite("k", &Loop::k)
       .def_readwrite("armed", &Loop::armed)
       .def_readwrite("low_1", &Loop::low_1)

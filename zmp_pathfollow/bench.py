@@ -5,13 +5,15 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
 
 - walk: wall time of `simulate` (continuous controller, and sampled-data at 1 kHz), µs per control
   step = wall / (simulated time / dt), real-time factor = simulated time / wall;
-- breakdown: the controller (crba + nonLinearEffects + eqs. 17-29) and the plant dynamics (the
-  Cholesky solve on shared terms, or ABA), each timed alone inside the extension at a mid-step state
+- breakdown: the controller (crba + nonLinearEffects + eqs. 17-29) and the plant dynamics (none
+  under the continuous law, whose commanded ÿ the plant sharing its terms takes; at a sample-and-hold
+  instant the Cholesky solve on shared terms, ABA at the inner stages), each timed alone inside the
+  extension at a mid-step state
   and multiplied by its count per step; the extension's single-support loop per grid sample
-  (`_stepper.Loop.run` over a whole step from the orbit's start), whose rest beyond those two is the
-  RK4 combinations, the swing sole, the checks, statistics and log rows; the rest of the measured
-  step is Python's (the touchdown search, the impacts, the run's set-up and the log's conversion,
-  spread over the step's grid samples);
+  (`_stepper.Loop.run` over a whole step from the orbit's start to its located touchdown), whose rest
+  beyond those two is the RK4 combinations, the swing sole, the checks, statistics, log rows and the
+  touchdown search; the rest of the measured step is Python's (the touchdown's checks, the impacts,
+  the run's set-up and the log's conversion, spread over the step's grid samples);
 - one call per sample: the same walk with one extension call per grid sample (`native_loop=False`);
 - batch: `simulate_many` of `BATCH_WALKS` walks from the orbit (starts 1 % apart in ṡ) on 1 and on 2
   threads, median walls, `batch_speedup_2` their ratio;
@@ -123,12 +125,14 @@ class Breakdown:
 
     @property
     def loop_rest(self) -> float:
-        """The native loop's own per sample: RK4 combinations, swing sole, checks, statistics, log rows."""
+        """The native loop's own per sample: RK4 combinations, swing sole, checks, statistics, log rows
+        and the touchdown search."""
         return self.native_loop - self.controller - self.dynamics
 
     @property
     def python(self) -> float:
-        """The measured step's rest, Python's: touchdown search, impacts, set-up and log, per grid sample."""
+        """The measured step's rest, Python's: the touchdown's checks, impacts, set-up and log, per grid
+        sample."""
         return self.measured - self.native_loop
 
 
@@ -308,8 +312,8 @@ class BenchResult:
             f"{'  native loop per grid sample':34s}{bc.native_loop:14.1f}{bs.native_loop:16.1f}",
             f"{'    controller':34s}{bc.controller:14.1f}{bs.controller:16.1f}",
             f"{'    plant dynamics (Cholesky, ABA)':34s}{bc.dynamics:14.1f}{bs.dynamics:16.1f}",
-            f"{'    RK4, sole, checks, log rows':34s}{bc.loop_rest:14.1f}{bs.loop_rest:16.1f}",
-            f"{'  Python (touchdown, impact, log)':34s}{bc.python:14.1f}{bs.python:16.1f}",
+            f"{'    RK4, sole, checks, log, search':34s}{bc.loop_rest:14.1f}{bs.loop_rest:16.1f}",
+            f"{'  Python (impact, log, set-up)':34s}{bc.python:14.1f}{bs.python:16.1f}",
             f"{'one extension call per sample':34s}{bc.per_sample:14.1f}{bs.per_sample:16.1f}",
             *([] if self.reference is None else [
                 f"{'reference route [us/step]':34s}{self.reference[0].us_per_step:14.1f}"
@@ -456,7 +460,7 @@ def native_loop_us(plant: Biped, controller: Controller, gait: Gait, sdot: float
         x = run.integrator.enter(init.q, init.dq, init.s, init.ds)
         t0 = time.perf_counter()
         run.run_native(loop, init.side, x, 0, None, False, -math.inf, -math.inf, [], [], next_push=math.inf,
-                       rotating=False, s_r=s_r)
+                       rotating=False, s_r=s_r, tippable=False)
         return (time.perf_counter() - t0) / run.native_samples * 1e6
 
     one()
@@ -467,11 +471,10 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, sdot: float, mea
               repeats: int, steps: int, side: str = "left") -> Breakdown:
     """Parts of one native-route step (module docstring)."""
     inside = _native_calls(plant, controller, _mid_step(gait), repeats, side)
-    # continuous: the law and the plant's Cholesky solve at all 4 stages; sampled: the law and the
-    # solve at the sample, ABA at the 3 inner stages
-    n_ctrl = 1 if sampled else 4
-    ctrl = n_ctrl * inside["control_law"]
-    dyn = n_ctrl * inside["cholesky_solve"] + (3 * inside["aba"] if sampled else 0.0)
+    # continuous: the law at all 4 stages, whose commanded ÿ the plant takes (`exact_cancellation`: no
+    # solve); sampled: the law and the plant's Cholesky solve at the sample, ABA at the 3 inner stages
+    ctrl = (1 if sampled else 4) * inside["control_law"]
+    dyn = inside["cholesky_solve"] + 3 * inside["aba"] if sampled else 0.0
     per_sample = walk_timing(plant, controller, gait, sdot, CONTROL_RATE if sampled else None, repeats, steps,
                              native_loop=False)
     return Breakdown(controller=ctrl, dynamics=dyn, native_loop=native_loop_us(plant, controller, gait, sdot, sampled,

@@ -337,12 +337,15 @@ class SingleSupport:
 
 #: Name of the stance models' frame at the torso's centre of mass (where pushes and forces act).
 TORSO_COM_FRAME = "torso_com"
+#: the floating base's frame (the torso link's origin) on the re-rooted models
+BASE_FRAME = "floating_base"
 
 
 def _reversed_tree(fixed: pin.Model, description: RobotDescription, side: str,
-                   floating: bool, pivot_x: float = 0.0) -> tuple[pin.Model, int, int]:
-    """The URDF tree re-rooted at the `side` sole, and the frame ids of the other (swing) sole and of
-    the torso's centre of mass (`TORSO_COM_FRAME`, axes parallel to the torso's).
+                   floating: bool, pivot_x: float = 0.0) -> tuple[pin.Model, int, int, int]:
+    """The URDF tree re-rooted at the `side` sole, and the frame ids of the other (swing) sole, of
+    the torso's centre of mass (`TORSO_COM_FRAME`, axes parallel to the torso's) and of the torso link's
+    origin (`BASE_FRAME`: the floating model's base, whose pose is q_f[:3]).
 
     `pivot_x` [m]: the root sits at that point of the sole's x axis (the toe edge for the rotation
     phase, `ToeModel`) instead of the sole origin.
@@ -387,7 +390,8 @@ def _reversed_tree(fixed: pin.Model, description: RobotDescription, side: str,
     frame = model.addFrame(pin.Frame(swing_sole.name, parent, swing_sole.placement, pin.FrameType.OP_FRAME))
     com = model.addFrame(pin.Frame(TORSO_COM_FRAME, j_hip, pin.SE3(place[hip].rotation.T, torso.lever),
                                    pin.FrameType.OP_FRAME))
-    return model, frame, com
+    base = model.addFrame(pin.Frame(BASE_FRAME, j_hip, place[hip].inverse(), pin.FrameType.OP_FRAME))
+    return model, frame, com, base
 
 
 class StanceModel:
@@ -419,9 +423,10 @@ class StanceModel:
 
     def __init__(self, fixed: pin.Model, description: RobotDescription, side: str):
         self.side = side
-        self.model, self.swing_sole_id, self.torso_com_id = _reversed_tree(fixed, description, side, floating=True)
+        self.model, self.swing_sole_id, self.torso_com_id, self.base_frame_id = _reversed_tree(
+            fixed, description, side, floating=True)
         self.data = self.model.createData()
-        self.welded, self.welded_swing_sole_id, _ = _reversed_tree(fixed, description, side, floating=False)
+        self.welded, self.welded_swing_sole_id, _, _ = _reversed_tree(fixed, description, side, floating=False)
         self.welded_data = self.welded.createData()
         self._q = np.zeros(self.model.nq)
         self._v = np.zeros(self.model.nv)
@@ -524,7 +529,7 @@ class ToeModel:
         self.side = side
         #: the toe edge's x on the stance sole [m], where the root sits
         self.toe_x = float(description.toe_x)
-        self.model, self.swing_sole_id, self.torso_com_id = _reversed_tree(
+        self.model, self.swing_sole_id, self.torso_com_id, self.base_frame_id = _reversed_tree(
             fixed, description, side, floating=True, pivot_x=description.toe_x)
         self.data = self.model.createData()
         self._q = np.zeros(self.model.nq)
@@ -736,16 +741,19 @@ class Biped:
         if chain is None:  # a sole frame rotated off the sagittal plane: no planar chain, row by row
             rows = [self.configuration(side, row, sx) for row, sx in zip(q, stance_x, strict=True)]
             return np.array(rows).reshape(n, -1)
-        x, z, th = np.zeros(n), np.zeros(n), np.zeros(n)
-        for k, (px, pz, p_th) in enumerate(chain):
+        (px, pz, p_th), links = chain[0], chain[1:]
+        # the hip's placement on the unturned torso (θ = 0), then each link turned by the angles before it
+        x, z, th = np.full(n, px), np.full(n, pz), p_th + q[:, 0]
+        for k, (px, pz, p_th) in enumerate(links, start=1):
             c, s = np.cos(th), np.sin(th)
             x, z = x + c * px + s * pz, z - s * px + c * pz
             th = th + p_th
             if k < 3:
                 th = th + q[:, k]
-        rel_th = np.arctan2(np.sin(th), np.cos(th))
-        base_th = -rel_th
-        c, s = np.cos(base_th), np.sin(base_th)
+        # the base's pitch -rel_th, rel_th the chain's wrapped to (-π, π]: its cosine and sine are th's
+        c, s = np.cos(th), np.sin(th)
+        base_th = -np.arctan2(s, c)
+        s = -s
         q_f = np.empty((n, self.model.nq))
         q_f[:, 0] = stance_x - (c * x + s * z)
         q_f[:, 1] = -(-s * x + c * z)

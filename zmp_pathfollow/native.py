@@ -58,6 +58,8 @@ except ImportError as exc:  # not built (no C++ compiler, or its compile failed)
 AVAILABLE = _stepper is not None
 #: Size of the native state (q9, v9, s, ṡ).
 STATE_SIZE = 20
+#: columns of a native log row (`_stepper.Loop`; `simulate.LogRecorder`)
+LOG_WIDTH = 32
 #: Offsets of y, ẏ, s, ṡ in the native state.
 Y0, DY0, S_IDX, DS_IDX = 3, 12, 18, 19
 #: `Stepper` modes: the law at every RK4 stage; (τ, s̈) held; the law at the sample, then held.
@@ -212,7 +214,7 @@ def rotation_stepper(laws: Sequence["_stepper.RotationLaw | _stepper.Law"], plan
     for side, law_model in zip(SIDES, law_models, strict=True):
         toe = plant.toe_model(side)
         shared = shared and same_dynamics(toe.model, law_model)
-        plants += [native_model(toe.model), toe.swing_sole_id, toe.torso_com_id]
+        plants += [native_model(toe.model), toe.swing_sole_id, toe.torso_com_id, toe.base_frame_id]
     kind = _stepper.EarlyRotationStepper if early else _stepper.RotationStepper
     return kind(*laws, *plants, shared, plant.description.toe_x)
 
@@ -222,7 +224,9 @@ def new_loop() -> "_stepper.Loop":
     grid samples and RK4 steps with `simulate.Run.single_support`'s statistics, checks, log rows and
     arming, in C++ without the GIL, until a sample that the Python loop must handle."""
     require()
-    return _stepper.Loop()
+    loop = _stepper.Loop()
+    loop.set_roles([int(i) for i in StanceModel.ORDER], [float(v) for v in StanceModel.SIGN])
+    return loop
 
 
 def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[pin.Model],
@@ -241,5 +245,5 @@ def stepper(laws: Sequence["_stepper.Law"], plant: Biped, law_models: Sequence[p
         st = plant.stance_model(side)
         shared = shared and same_dynamics(st.model, law_model)
         plants += [native_model(st.model), native_model(st.welded), st.swing_sole_id, st.welded_swing_sole_id,
-                   st.torso_com_id]
+                   st.torso_com_id, st.base_frame_id]
     return _stepper.Stepper(*laws, *plants, shared)

@@ -434,6 +434,9 @@ class GridStep:
     tau_max: float = 0.0
     x: np.ndarray | None = None
     finite: bool = True
+    #: the floating base's pose relative to the stance sole (the extension's results carry it; here the
+    #: log computes it from the configuration)
+    base: tuple[float, float, float] | None = None
 
 
 class ReferenceIntegrator:
@@ -985,18 +988,27 @@ class ContactMonitor:
         return None
 
 
+#: columns of a log row (`native.LOG_WIDTH`, the extension's `Loop` writes them): q, q̇ (role order),
+#: s, ṡ, τ (role order), the swing sole's world x, z, pitch, t, ZMP, l_d, R_x, R_z, the stance foot's
+#: pitch θ_f and the floating base's world x, z, pitch (q_f[:3])
+_Q, _DQ, _S, _DS, _TAU = slice(0, 6), slice(6, 12), 12, 13, slice(14, 20)
+_SOLE, _T, _ZMP, _LD, _REACTION, _FOOT_PITCH, _BASE = slice(20, 23), 23, 24, 25, slice(26, 28), 28, slice(29, 32)
+
+
 class LogRecorder:
     """The logged samples as they come: one tuple per sample the Python loop logs (the integrated state x
     in the run's own layout, τ as the integrator has it, the swing sole's world x, z, pitch, t, ZMP, l_d,
-    R_x, R_z, the stance x, side and step), and the native loop's rows in blocks of arrays
-    (`record_block`), in the order they came. Every x and τ the run logs is a fresh object it never
-    writes again, so a sample costs one list append; `freeze` converts them to the `SimulationLog`
-    arrays at once (role order, floating configurations)."""
+    R_x, R_z, the floating base's pose where the extension gave it, the stance x, side and step), and the
+    native loop's rows in blocks (`record_block`, already in the log's columns), in the order they came.
+    Every x and τ the run logs is a fresh object it never writes again, so a sample costs one list
+    append; `freeze` converts them to the `SimulationLog` arrays at once (role order, floating
+    configurations)."""
 
     def __init__(self) -> None:
         self.rows: list[tuple] = []
-        #: what came before `rows`: (x, τ, the 9 floats of a row, side, step) arrays per stretch
-        self.segments: list[tuple[np.ndarray, ...]] = []
+        #: what came before `rows`: per stretch, a (n, LOG_WIDTH) table or the Python rows' arrays, with
+        #: the stance x, side and step
+        self.segments: list[tuple] = []
         self._count = 0
 
     def __len__(self) -> int:
@@ -1006,83 +1018,103 @@ class LogRecorder:
                step: int) -> None:
         """Log the grid sample `out` (`GridStep` or the extension's result) taken at state x."""
         self.rows.append((x, out.tau, out.sole_x + stance_x, out.sole_z, out.pitch, t, zmp, l_d, out.f_x, out.f_z,
-                          stance_x, _SIDE_INDEX[side], step))
+                          out.base, stance_x, _SIDE_INDEX[side], step))
 
-    def record_block(self, block: tuple[np.ndarray, np.ndarray, np.ndarray], side: str, stance_x: float,
-                     step: int) -> None:
-        """Log the native loop's rows (`_stepper.Loop.run`): states (n, 20), τ_y (n, 6) and per row the
-        swing sole's world x, z, pitch, t, ZMP, l_d, R_x, R_z (n, 8), all of one step."""
+    def record_block(self, block: np.ndarray, side: str, stance_x: float, step: int) -> None:
+        """Log the native loop's rows (`_stepper.Loop.run`), (n, LOG_WIDTH) in the log's columns, all of
+        one step."""
         self._flush()
-        xs, taus, scalars = block
-        self.segments.append((xs, taus, scalars, stance_x, _SIDE_INDEX[side], step))
-        self._count += len(xs)
+        self.segments.append((block, stance_x, _SIDE_INDEX[side], step))
+        self._count += len(block)
 
     def _flush(self) -> None:
-        """The pending rows into a segment."""
+        """The pending rows into a segment of arrays."""
         if not self.rows:
             return
         rows, self.rows = self.rows, []
-        xs, taus, *scalars = zip(*rows, strict=True)
+        xs, taus, *scalars, bases, stance_x, side, step = zip(*rows, strict=True)
         if len(set(map(len, xs))) == 1:
             x = np.array(xs, dtype=float)
         else:  # the reference route's rotation phase appends (θ_f, θ̇_f) to the flat layout
             x = np.zeros((len(rows), max(map(len, xs))))
             for i, row in enumerate(xs):
                 x[i, :len(row)] = row
-        self.segments.append((x, np.array(taus, dtype=float), np.array(scalars[:8], dtype=float).T,
-                              np.array(scalars[8], dtype=float), np.array(scalars[9], dtype=int),
-                              np.array(scalars[10], dtype=int)))
+        stance_x = np.array(stance_x, dtype=float)
+        base = None
+        if not any(b is None for b in bases):  # the extension's, relative to the stance sole: into the world
+            base = np.array(bases, dtype=float)
+            base[:, 0] += stance_x
+        self.segments.append((x, np.array(taus, dtype=float), np.array(scalars, dtype=float).T, base, stance_x,
+                              np.array(side, dtype=int), np.array(step, dtype=int)))
         self._count += len(rows)
+
+    def step_path(self, step: int, s_index: int) -> tuple[np.ndarray, np.ndarray]:
+        """(s, ṡ) of every sample logged so far for `step`, in order (its touchdown last once it landed),
+        from the native loop's blocks and the Python loop's rows alike; `s_index` is s's index in the
+        run's integrated state."""
+        self._flush()
+        s, ds = [np.empty(0)], [np.empty(0)]
+        for seg in self.segments:
+            if len(seg) == 4:
+                if seg[3] == step:
+                    s.append(seg[0][:, _S])
+                    ds.append(seg[0][:, _DS])
+            else:
+                rows = seg[0][seg[6] == step]
+                s.append(rows[:, s_index])
+                ds.append(rows[:, s_index + 1])
+        return np.concatenate(s), np.concatenate(ds)
+
+    @staticmethod
+    def _table(segment: tuple, integrator: Integrator, plant: Biped) -> np.ndarray:
+        """The Python rows' arrays in the log's columns; the floating base's pose from the configurations
+        (`Biped.configurations`, turned about the toe where θ_f ≠ 0) where the integrator gave none."""
+        x, tau, scalars, base, stance_x, side_idx, _ = segment
+        n = len(x)
+        q, dq = integrator.roles(x)
+        pi, si = integrator.PITCH_INDEX, integrator.S_INDEX
+        foot_pitch = x[:, pi] if x.shape[1] > pi else np.zeros(n)
+        if base is None:
+            base = np.empty((n, 3))
+            for i, side in enumerate(SIDES):
+                rows = side_idx == i
+                if rows.any():
+                    base[rows] = plant.configurations(side, q[rows], stance_x[rows])[:, :3]
+                for j in np.flatnonzero(rows & (foot_pitch != 0.0)):  # on its toe: turned about it
+                    base[j] = plant.toe_configuration(side, float(foot_pitch[j]), q[j], float(stance_x[j]))[:3]
+        return np.column_stack((q, dq, x[:, si], x[:, si + 1], integrator.roles_tau(tau), scalars, foot_pitch, base))
 
     def freeze(self, integrator: Integrator, plant: Biped) -> SimulationLog:
         """The log as read-only arrays in role order."""
         self._flush()
-        n, segments = self._count, self.segments
-        if n:
-            counts = [len(seg[0]) for seg in segments]
-            # a block's stance x, side and step are one value for all its rows, a flushed segment's per row
-            reps = np.concatenate([np.full(np.size(seg[3]), count // np.size(seg[3])) for seg, count
-                                   in zip(segments, counts, strict=True)])
-            widths = [seg[0].shape[1] for seg in segments]
-            if len(set(widths)) == 1:
-                x = np.concatenate([seg[0] for seg in segments])
-            else:  # the reference route's two phases' layouts
-                x = np.zeros((n, max(widths)))
-                row = 0
-                for seg, count, width in zip(segments, counts, widths, strict=True):
-                    x[row:row + count, :width] = seg[0]
-                    row += count
-            tau = np.concatenate([seg[1] for seg in segments])
-            scalars = np.concatenate([seg[2] for seg in segments])
-            pose, t, zmp, l_d = scalars[:, :3], scalars[:, 3], scalars[:, 4], scalars[:, 5]
-            reaction = scalars[:, 6:8]
-            stance_x, side_idx, step = (np.repeat(np.concatenate([np.ravel(seg[j]) for seg in segments]), reps)
-                                        for j in (3, 4, 5))
-        else:
-            x, tau, pose = np.empty((0, integrator.STATE_WIDTH)), np.empty((0, 6)), np.empty((0, 3))
-            t = zmp = l_d = stance_x = np.empty(0)
-            reaction = np.empty((0, 2))
-            side_idx = step = np.empty(0, dtype=int)
-        q, dq = integrator.roles(x)
-        pi = integrator.PITCH_INDEX
-        foot_pitch = x[:, pi].copy() if x.shape[1] > pi else np.zeros(n)
-        q_f = np.empty((n, plant.model.nq))
+        tables, per_row = [], []
+        for seg in self.segments:
+            if len(seg) == 4:  # a native block: one stance x, side and step for its rows
+                table, stance_x, side, step = seg
+                n = len(table)
+                per_row.append((np.full(n, stance_x), np.full(n, side), np.full(n, step)))
+            else:
+                table = self._table(seg, integrator, plant)
+                per_row.append(seg[4:])
+            tables.append(table)
+        table = np.concatenate(tables) if tables else np.empty((0, native.LOG_WIDTH))
+        # the log's columns are views of its own table, read-only (before any view is taken: a view keeps
+        # the flag its base had then) like every array of the log
+        table.setflags(write=False)
+        stance_x, side_idx, step = (np.concatenate([rows[j] for rows in per_row]) if per_row else
+                                    np.empty(0, dtype=float if j == 0 else int) for j in range(3))
+        q = table[:, _Q]
+        q_f = np.empty((len(table), plant.model.nq))
+        q_f[:, :3] = table[:, _BASE]
         for i, side in enumerate(SIDES):
-            rows = side_idx == i
-            if rows.any():
-                q_f[rows] = plant.configurations(side, q[rows], stance_x[rows])
-            for j in np.flatnonzero(rows & (foot_pitch != 0.0)):  # on its toe: the configuration turned about it
-                q_f[j] = plant.toe_configuration(side, float(foot_pitch[j]), q[j], float(stance_x[j]))
-        si = integrator.S_INDEX
-        fields = dict(t=t, q=q, dq=dq, s=x[:, si], ds=x[:, si + 1], tau=integrator.roles_tau(tau), zmp=zmp,
-                      zmp_desired=l_d, reaction=reaction, swing_pose=pose,
-                      stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f, foot_pitch=foot_pitch)
-        for name, arr in fields.items():
-            arr = np.asarray(arr)
-            if arr.base is not None or not arr.flags.c_contiguous:  # a view: the log owns its arrays
-                arr = arr.copy()
+            rows = np.flatnonzero(side_idx == i)
+            q_f[np.ix_(rows, plant.joint_indices(side))] = q[rows]
+        fields = dict(t=table[:, _T], q=q, dq=table[:, _DQ], s=table[:, _S], ds=table[:, _DS], tau=table[:, _TAU],
+                      zmp=table[:, _ZMP], zmp_desired=table[:, _LD], reaction=table[:, _REACTION],
+                      swing_pose=table[:, _SOLE], stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f,
+                      foot_pitch=table[:, _FOOT_PITCH])
+        for arr in (stance_x, side_idx, step, q_f):
             arr.setflags(write=False)
-            fields[name] = arr
         return SimulationLog(**fields)
 
 

@@ -620,9 +620,8 @@ def simulate_regulated(plant: Biped, controller: Controller, initial: InitialSta
     si = run.integrator.S_INDEX
 
     def landed(record: StepRecord) -> None:
-        rows = [r[0] for r in run.log.rows if r[-1] == record.index]  # the step's logged states, touchdown last
-        regulator.learn(record.index, np.array([x[si] for x in rows]), np.array([x[si + 1] for x in rows]),
-                        record.length, record.duration)
+        s, ds = run.log.step_path(record.index, si)  # the step's logged samples, touchdown last
+        regulator.learn(record.index, s, ds, record.length, record.duration)
         if record.index + 1 < steps:
             apply(record.index + 1, record.impact.q, record.impact.dq, record.sdot_after_impact)
         if on_step is not None:
