@@ -12,7 +12,8 @@ linear ZMP paths, their mean being the gait's own; the slow and fast orbits meet
 Parametrisation: each joint's polynomial of degree d >= 3 is fixed by its posture at s = 1, its
 posture at d - 3 interior points s_j = j / (d - 2), its velocity at s = 1 and the two conditions at
 s = 0 that make the path impact-compatible by construction: q_d(0) = swap(q_d(1)) and
-q_d'(0) = κ Δ(q_d(1)) q_d'(1), κ > 0 (Δ the impact map, so δ = 1/κ). The posture at s = 1 is its
+q_d'(0) = κ Δ(q_d(1)) q_d'(1), κ > 0 (Δ the impact map, so δ = 1/κ; κ within KAPPA_BOUNDS and at most
+1/`impact_min`, a request's least δ). The posture at s = 1 is its
 landing posture (stance knee, swing knee, torso pitch), completed by inverse kinematics on the URDF's
 own chain (`landing_posture`, `derivatives.PlanarChain`: hip, knee and ankle offsets of any kind), so
 that both soles are flat on the ground, the swing sole at the step length, exactly.
@@ -99,6 +100,14 @@ LIFTOFF_SPEED_MIN_MPS = 0.002
 LANDING_HEIGHT_MIN_M = 0.1
 #: Bounds of κ = 1/δ [-] and of the end velocities q_d'(1) [rad per unit s].
 KAPPA_BOUNDS = (0.25, 4.0)
+#: The impact factor δ = ṡ⁺/ṡ⁻ = 1/κ at least this by default [-]: KAPPA_BOUNDS' own bound, so that the
+#: default adds nothing. A request's `impact_min` lies in IMPACT_MIN_RANGE = [lo, hi) [-], the range of
+#: δ that KAPPA_BOUNDS leaves: below lo the κ bound would override it unsaid, at hi it would fix κ. δ is a
+#: ratio of path speeds, not of energies, and may exceed 1 (measured: the torque optimum at 0.4 m with the
+#: ZMP free lands at δ = 1.74, 40 % of the kinetic energy lost; with the ZMP travelling 0.12 m at the
+#: bound δ = 0.25, 43 % lost, where the default gait asks δ >= 0.56, 31 % lost).
+IMPACT_MIN = 1.0 / KAPPA_BOUNDS[1]
+IMPACT_MIN_RANGE = (IMPACT_MIN, 1.0 / KAPPA_BOUNDS[0])
 VELOCITY_BOUND = 12.0
 #: Largest speed a request may ask for [m/s].
 SPEED_MAX_MPS = 1.5
@@ -198,12 +207,14 @@ class DesignSettings:
     `objective` (`OBJECTIVES`) with an optional `torque_budget` J <= it [N²·m²·s/m], and the gait
     file's `description`. Bounds (defaults: the module constants of the same meaning, units there):
     `zmp_start`, `zmp_end` fix l_d(0), l_d(1) [m] when given, `zmp_travel_min` asks
-    l_d(1) - l_d(0) >= it [m]. Optimiser: `starts` starts drawn from `seed`, run on `workers`
-    processes (the result does not depend on their number); `nodes` Chebyshev nodes of the cost and
-    dynamic constraints, `max_iterations` SLSQP iterations per solve, its ftol `tolerance` (starts,
-    on ln J) and `polish_tolerance` (the best start), `fine_samples` uniform samples of the final
-    check, up to `refinements` warm re-solves on denser grids, up to `restarts` restarts of the
-    polish from its best iterate when it stalls (a start is not restarted: the other starts are);
+    l_d(1) - l_d(0) >= it [m], `impact_min` asks the impact factor δ = 1/κ >= it [-] (in
+    IMPACT_MIN_RANGE; the default IMPACT_MIN is the parametrisation's own bound). Optimiser: `starts`
+    starts drawn from `seed`, run on `workers` processes (the result does not depend on their number);
+    `nodes` Chebyshev nodes of the cost and dynamic constraints, `max_iterations` SLSQP iterations per
+    solve, its ftol `tolerance` (starts, on ln J) and `polish_tolerance` (the best start),
+    `fine_samples` uniform samples of the final check, up to `refinements` warm re-solves on denser
+    grids, up to `restarts` restarts of the polish from its best iterate when it stalls (a start is
+    not restarted: the other starts are);
     `continuation`: each start of a ZMP-constrained request is solved first with the ZMP free.
     """
 
@@ -228,6 +239,7 @@ class DesignSettings:
     landing_descent_min: float = LANDING_DESCENT_MIN_MPS
     liftoff_speed_min: float = LIFTOFF_SPEED_MIN_MPS
     zmp_travel_min: float = 0.0
+    impact_min: float = IMPACT_MIN
     joint_range: tuple[tuple[float, float], ...] = JOINT_RANGE_RAD
     zmp_start: float | None = None
     zmp_end: float | None = None
@@ -252,7 +264,7 @@ class DesignSettings:
                     "landing_speed_max", "tolerance", "polish_tolerance")
         non_negative = ("normal_force_min", "zmp_margin", "clearance", "landing_descent_min",
                         "liftoff_speed_min", "zmp_travel_min")
-        for name in positive + non_negative + ("knee_min", "zmp_start", "zmp_end", "torque_budget"):
+        for name in positive + non_negative + ("knee_min", "zmp_start", "zmp_end", "torque_budget", "impact_min"):
             value = getattr(self, name)
             if value is not None and not math.isfinite(value):
                 raise DesignError(f"{name} = {value} is not a finite number", setting=name, value=value)
@@ -264,6 +276,11 @@ class DesignSettings:
             if getattr(self, name) < 0.0:
                 raise DesignError(f"{name} = {getattr(self, name)} must be >= 0", setting=name,
                                   value=getattr(self, name))
+        lo, hi = IMPACT_MIN_RANGE
+        if not lo <= self.impact_min < hi:
+            raise DesignError(f"impact_min = {self.impact_min} must lie in [{lo}, {hi}): the impact factor "
+                              f"delta = 1/kappa lies in [{lo}, {hi}] by the bounds on kappa", setting="impact_min",
+                              value=self.impact_min)
         if self.torque_budget is not None and not self.torque_budget > 0.0:
             raise DesignError(f"torque_budget = {self.torque_budget} must be positive", setting="torque_budget",
                               value=self.torque_budget)
@@ -316,6 +333,11 @@ class DesignSettings:
         if not (math.isfinite(self.rotation_pitch_min) and lo <= self.rotation_pitch_min < hi):
             raise DesignError(f"rotation_pitch_min = {self.rotation_pitch_min} rad must lie in [{lo}, {hi})",
                               setting="rotation_pitch_min", value=self.rotation_pitch_min)
+
+    @property
+    def kappa_bounds(self) -> tuple[float, float]:
+        """Bounds of κ = 1/δ [-]: KAPPA_BOUNDS, the upper one lowered to 1/`impact_min` (δ >= impact_min)."""
+        return KAPPA_BOUNDS[0], min(KAPPA_BOUNDS[1], 1.0 / self.impact_min)
 
     @property
     def zmp_constrained(self) -> bool:
@@ -1252,6 +1274,7 @@ def _path_margins(biped: Biped, st: DesignSettings, p: PathData) -> dict[str, Ta
         _, toe_m = _clearances(biped, st, p.minima_s[1:], p.minima_pose[1:])
         heel, toe = concatenate([heel, heel_m]), concatenate([toe, toe_m])
     lo, hi = _design_limits(biped, st)
+    kappa_lo, kappa_hi = st.kappa_bounds
     q, torso = p.extrema[:6], p.extrema[6]
     knees = concatenate([q[1], q[4]])
     n = q.shape[1]
@@ -1260,8 +1283,8 @@ def _path_margins(biped: Biped, st: DesignSettings, p: PathData) -> dict[str, Ta
     return {
         "landing_pose": concatenate([p.land_pose[0] - p.length, p.land_pose[1], p.land_pose[2]]),
         "landing_reach": concatenate([p.landing_height2 - LANDING_HEIGHT_MIN_M ** 2]),
-        # κ = 1/δ and q_d'(1) within their bounds (KAPPA_BOUNDS, VELOCITY_BOUND)
-        "impact_factor": concatenate([p.kappa - KAPPA_BOUNDS[0], KAPPA_BOUNDS[1] - p.kappa]),
+        # κ = 1/δ and q_d'(1) within their bounds (`DesignSettings.kappa_bounds`, VELOCITY_BOUND)
+        "impact_factor": concatenate([p.kappa - kappa_lo, kappa_hi - p.kappa]),
         "end_velocity": concatenate([VELOCITY_BOUND - p.end_velocity, VELOCITY_BOUND + p.end_velocity]),
         "heel_clearance": heel,
         "toe_clearance": toe,
@@ -1790,7 +1813,7 @@ def _bounds(biped: Biped, param: Parametrisation, st: DesignSettings) -> list[tu
     b = [(max(float(lo[k]), st.knee_min), float(hi[k])) for k in (1, 4)]
     b.append((-st.torso_pitch_max, st.torso_pitch_max))
     b += [(float(a), float(c)) for a, c in zip(lo, hi, strict=True)] * param.n_interior
-    b += [(-VELOCITY_BOUND, VELOCITY_BOUND)] * 6 + [KAPPA_BOUNDS]
+    b += [(-VELOCITY_BOUND, VELOCITY_BOUND)] * 6 + [st.kappa_bounds]
     u = ZMP_UNIT_M
     b += [(st.zmp_start / u, st.zmp_start / u) if st.zmp_start is not None else (zmp_lo / u, zmp_hi / u)]
     b += [(st.zmp_end / u, st.zmp_end / u) if st.zmp_end is not None else (zmp_lo / u, zmp_hi / u)]
@@ -2843,7 +2866,7 @@ def _rotation_path_margins(biped: Biped, st: DesignSettings, chain: PlanarChain,
     return {
         "landing_pose": concatenate([lx - pv.length.value, lz, lpitch]),
         "landing_reach": concatenate([reach - LANDING_HEIGHT_MIN_M ** 2]),
-        "impact_factor": concatenate([pv.kappa - KAPPA_BOUNDS[0], KAPPA_BOUNDS[1] - pv.kappa]),
+        "impact_factor": concatenate([pv.kappa - st.kappa_bounds[0], st.kappa_bounds[1] - pv.kappa]),
         "end_velocity": concatenate([VELOCITY_BOUND - pv.dq1, VELOCITY_BOUND + pv.dq1]),
         "heel_clearance": z[heel_at] - sin[heel_at] * d.heel_x - shape[heel_at],
         "toe_clearance": z[toe_at] - sin[toe_at] * d.toe_x - shape[toe_at],

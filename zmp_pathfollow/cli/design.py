@@ -1,6 +1,7 @@
 """`zmp-design`: design a gait (minimal torque effort, widest basin or widest speed range) and write it.
 
     zmp-design --step-length M | --speed MPS [--objective torque|basin|speed-range] [--torque-budget J]
+               [--zmp-travel M] [--impact-min DELTA]
                [--foot-rotation [--rotation-start S] [--rotation-pitch-min RAD]]
                [--seed N] [--starts N] [--workers N] [--out FILE] [--json REPORT] [--urdf FILE] [--quiet]
     zmp-design --sweep 0.3 0.4 0.5 [--out-dir DIR] [--json REPORT]
@@ -34,7 +35,7 @@ OPTION_OF_SETTING = {
     "step_length": "--step-length", "speed": "--speed", "degree": "--degree", "mu": "--mu",
     "clearance": "--clearance", "torque_limit": "--torque-limit", "landing_speed_max": "--landing-speed",
     "eigenvalue_max": "--eigenvalue-max", "zmp_travel_min": "--zmp-travel", "zmp_start": "--zmp-start",
-    "zmp_end": "--zmp-end", "max_iterations": "--max-iter", "objective": "--objective",
+    "zmp_end": "--zmp-end", "impact_min": "--impact-min", "max_iterations": "--max-iter", "objective": "--objective",
     "torque_budget": "--torque-budget", "seed": "--seed", "starts": "--starts", "workers": "--workers",
     "foot_rotation": "--foot-rotation", "rotation_start": "--rotation-start",
     "rotation_pitch_min": "--rotation-pitch-min",
@@ -106,6 +107,11 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="the ZMP moves forward along the sole by at least this over the step [m] (default 0)")
     p.add_argument("--zmp-start", type=float, default=None, metavar="M", help="fix l_d(0) [m]")
     p.add_argument("--zmp-end", type=float, default=None, metavar="M", help="fix l_d(1) [m]")
+    lo, hi = design.IMPACT_MIN_RANGE
+    p.add_argument("--impact-min", type=float, default=design.IMPACT_MIN, metavar="DELTA",
+                   help=f"the impact factor delta = sdot+/sdot- = 1/kappa at least this [-], in [{lo}, {hi}) "
+                        f"(default {design.IMPACT_MIN}: the parametrisation's own bound); a torque optimum may "
+                        "drive delta to 0.25, a hard landing")
     p.add_argument("--mu", type=float, default=design.MU, metavar="MU",
                    help=f"friction coefficient mu [-] of the ground reaction and the impact impulse "
                         f"(default {design.MU})")
@@ -138,7 +144,8 @@ def _settings(args: argparse.Namespace, step_length: float | None, speed: float 
                                  objective=args.objective, torque_budget=args.torque_budget, mu=args.mu,
                                  clearance=args.clearance, torque_limit=args.torque_limit,
                                  landing_speed_max=args.landing_speed, eigenvalue_max=args.eigenvalue_max,
-                                 zmp_travel_min=args.zmp_travel, zmp_start=args.zmp_start, zmp_end=args.zmp_end,
+                                 zmp_travel_min=args.zmp_travel, impact_min=args.impact_min,
+                                 zmp_start=args.zmp_start, zmp_end=args.zmp_end,
                                  max_iterations=args.max_iter, seed=args.seed, starts=args.starts, workers=workers,
                                  foot_rotation=args.foot_rotation, rotation_start=args.rotation_start,
                                  rotation_pitch_min=args.rotation_pitch_min)
