@@ -1,5 +1,6 @@
 """The extension's own pieces of a step that the Python loop used to do: the touchdown search (Brent's
-method on the RK4 map, `_stepper.Stepper.locate_touchdown`) against scipy's brentq on the same map,
+method on the RK4 map, `_stepper.Stepper.locate_touchdown`) against scipy's brentq on the same map and
+against the reference route's `brent_root`,
 and the plant taking the law's commanded ÿ where that is exact (`exact_cancellation`) against its
 Cholesky solve."""
 from __future__ import annotations
@@ -13,7 +14,7 @@ from scipy.optimize import brentq
 from zmp_pathfollow import native
 from zmp_pathfollow.controller import Controller
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.simulate import TOUCHDOWN_XTOL, NativeIntegrator, initial_state_on_path, simulate
+from zmp_pathfollow.simulate import TOUCHDOWN_XTOL, NativeIntegrator, brent_root, initial_state_on_path, simulate
 
 pytestmark = needs_native
 
@@ -50,6 +51,8 @@ def test_the_extensions_touchdown_root_is_brentq_on_the_same_rk4_map(biped, cont
     assert height(0.0) > 0.0 > height(DT)  # the touchdown is inside this grid step
     h_native = integ.locate_touchdown("left", x, hold, DT)
     h_scipy = brentq(height, 0.0, DT, xtol=TOUCHDOWN_XTOL, rtol=RTOL, maxiter=200)
+    # the reference route's Brent is the extension's statement for statement: the same root, to the bit
+    assert brent_root(height, 0.0, DT)[0] == h_native
     assert 0.0 < h_native < DT
     assert abs(h_native - h_scipy) <= 2 * (TOUCHDOWN_XTOL + RTOL * DT)
     sole_speed = abs(height(h_native + 1e-6) - height(h_native - 1e-6)) / 2e-6
@@ -157,3 +160,16 @@ def test_the_regulated_walk_learns_from_every_sample_of_the_native_loop():
     assert np.max(np.abs(reg_fast.correction)) < 1e-4  # the model is the plant's: the integrator's error
     for st, d in zip(fast.steps, reg_fast.decisions, strict=True):
         assert st.sdot_before_impact == pytest.approx(d.predicted_sdot_before_impact, abs=1e-5)
+
+
+@pytest.mark.parametrize("f, root", [(lambda h: np.cos(h) - h, 0.7390851332151607),
+                                     (lambda h: h ** 3 - 2.0, 2.0 ** (1 / 3)),
+                                     (lambda h: np.exp(h) - 10.0, np.log(10.0))])
+def test_brent_root_finds_roots_to_its_tolerance_in_fewer_evaluations_than_bisection(f, root):
+    """Brent's method brackets the root to (xtol + rtol |b|) / 2 as brentq does, superlinearly: far fewer
+    evaluations than the 60 bisections of [0, 3] to 1e-14."""
+    h, evaluations = brent_root(f, 0.0, 3.0)
+    assert abs(h - root) <= TOUCHDOWN_XTOL + RTOL * abs(root)
+    assert evaluations < 20
+    with pytest.raises(ValueError, match="opposite signs"):
+        brent_root(f, root + 1.0, root + 2.0)

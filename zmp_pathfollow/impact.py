@@ -111,7 +111,9 @@ def impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance_x: flo
     """
     q = np.asarray(q, dtype=float)
     q_f = biped.configuration(side, q, stance_x)
-    return floating_impact(biped, side, q_f, biped.velocity_map(side, q_f) @ np.asarray(dq, dtype=float), mu, gait)
+    soles = biped.soles(q_f)
+    v_before = biped.velocity_map(side, q_f, soles[side][1]) @ np.asarray(dq, dtype=float)
+    return floating_impact(biped, side, q_f, v_before, mu, gait, soles)
 
 
 def toe_impact(biped: Biped, side: str, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray,
@@ -126,14 +128,15 @@ def toe_impact(biped: Biped, side: str, theta: float, q: np.ndarray, dtheta: flo
 
 
 def floating_impact(biped: Biped, side: str, q_f: np.ndarray, v_before: np.ndarray, mu: float = DEFAULT_MU,
-                    gait: Gait | None = None) -> ImpactResult:
+                    gait: Gait | None = None, soles: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+                    ) -> ImpactResult:
     """The impact of the swing sole of stance `side` at the floating state (q_f, q̇_f⁻) (module docstring):
     Pinocchio's `impulseDynamics` on the landing sole's three constraints, the admissibility values, and
-    the leg swap."""
+    the leg swap. `soles`: `Biped.soles` at q_f, if known."""
     model, data = biped.model, biped.data
     landing = other_side(side)
-    J2 = biped.sole_jacobian(landing, q_f)
-    landing_pose = biped.sole_pose(landing, q_f)
+    soles = biped.soles(q_f) if soles is None else soles
+    (landing_pose, J2), (old_pose, J1) = soles[landing], soles[side]
     landing_velocity = J2 @ v_before
     Mf = pin.crba(model, data, q_f).copy()
     v_after = pin.impulseDynamics(model, data, q_f, v_before, J2, 0.0, 0.0).copy()
@@ -142,8 +145,6 @@ def floating_impact(biped: Biped, side: str, q_f: np.ndarray, v_before: np.ndarr
     ke_after = 0.5 * float(v_after @ Mf @ v_after)
 
     # Old stance foot after the impact: it is released, so its heel and toe must move up.
-    J1 = biped.sole_jacobian(side, q_f)
-    old_pose = biped.sole_pose(side, q_f)
     feet = biped.foot_points(old_pose, J1 @ v_after)
     lift = np.array([feet.heel_velocity[1], feet.toe_velocity[1]])
 

@@ -766,6 +766,15 @@ class Biped:
         pin.computeJointJacobians(self.model, self.data, q_f)
         return pin.getFrameJacobian(self.model, self.data, self._sole_id[side], _LWA)[PLANAR_ROWS, :]
 
+    def soles(self, q_f: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Per side, the sole's (x, z, pitch) in the world and its 3x9 Jacobian (`sole_pose`,
+        `sole_jacobian`) at q_f, from one kinematics pass (`computeJointJacobians` places the joints)."""
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q_f)
+        return {side: (planar_pose(pin.updateFramePlacement(model, data, self._sole_id[side])),
+                       pin.getFrameJacobian(model, data, self._sole_id[side], _LWA)[PLANAR_ROWS, :])
+                for side in SIDES}
+
     def toe_configuration(self, side: str, theta: float, q: np.ndarray, stance_x: float = 0.0) -> np.ndarray:
         """Floating configuration with the `side` sole pitched by θ [rad] (heel up) about its toe edge,
         which rests at (stance_x + toe_x, 0): the flat configuration turned about that edge."""
@@ -786,9 +795,10 @@ class Biped:
         T[:, 1:] = self.velocity_map(side, q_f)
         return T
 
-    def velocity_map(self, side: str, q_f: np.ndarray) -> np.ndarray:
-        """T (9x6) with q̇_f = T q̇ for the `side` sole held still: base rows -J_b⁻¹ J_q."""
-        J = self.sole_jacobian(side, q_f)
+    def velocity_map(self, side: str, q_f: np.ndarray, J: np.ndarray | None = None) -> np.ndarray:
+        """T (9x6) with q̇_f = T q̇ for the `side` sole held still: base rows -J_b⁻¹ J_q (J: that sole's
+        Jacobian at q_f, if known)."""
+        J = self.sole_jacobian(side, q_f) if J is None else J
         idx = self._v_idx[side]
         T = np.zeros((self.model.nv, N_JOINTS))
         T[:3] = -np.linalg.solve(J[:, :3], J[:, idx])

@@ -1739,7 +1739,7 @@ class Run:
             return 0.0
         if height(dt) > 0.0:  # the grid sample's z <= 0 and this re-integration differ in round-off
             return dt
-        return brentq(height, 0.0, dt, xtol=TOUCHDOWN_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
+        return brent_root(height, 0.0, dt)[0]
 
     def touchdown(self, side: str, pieces: list[Piece], stance_x: float, t_start: float,
                   located: tuple | None = None) -> tuple[StepRecord, np.ndarray]:
@@ -1888,6 +1888,61 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
     return Run.create(plant, controller, settings).walk(initial, steps, on_step)
 
 
+def brent_root(f: Callable[[float], float], a: float, b: float, xtol: float = TOUCHDOWN_XTOL,
+               rtol: float = 4 * np.finfo(float).eps, max_iter: int = 200) -> tuple[float, int]:
+    """A root of f on [a, b] (f(a), f(b) of opposite signs or one zero) by Brent's method (R. P. Brent,
+    Algorithms for Minimization without Derivatives, 1973, ch. 4), and the evaluations of f it took:
+    the extension's `brent_root` statement for statement, so that both routes' touchdown searches take
+    the same steps (scipy's brentq, a variant, stops within the same tolerance (xtol + rtol |b|) / 2
+    after other iterations)."""
+    fa, fb = f(a), f(b)
+    evaluations = 2
+    if fa == 0.0:
+        return a, evaluations
+    if fb == 0.0:
+        return b, evaluations
+    if (fa > 0.0) == (fb > 0.0):
+        raise ValueError("Brent's method needs f(a) and f(b) of opposite signs")
+    c, fc = a, fa
+    d = e = b - a
+    for _ in range(max_iter):
+        if (fb > 0.0) == (fc > 0.0):  # the root left [b, c]: the bracket is [a, b] again
+            c, fc = a, fa
+            d = e = b - a
+        if abs(fc) < abs(fb):  # b the best estimate
+            a, b, c = b, c, b
+            fa, fb, fc = fb, fc, fb
+        tol = 0.5 * (xtol + rtol * abs(b))
+        m = 0.5 * (c - b)
+        if fb == 0.0 or abs(m) <= tol:
+            return b, evaluations
+        if abs(e) < tol or abs(fa) <= abs(fb):
+            d = e = m  # the last steps did not shrink |f|: bisect
+        else:
+            sr = fb / fa
+            if a == c:  # secant through a and b
+                p, q = 2.0 * m * sr, 1.0 - sr
+            else:  # inverse quadratic through a, b and c
+                qa, rb = fa / fc, fb / fc
+                p = sr * (2.0 * m * qa * (qa - rb) - (b - a) * (rb - 1.0))
+                q = (qa - 1.0) * (rb - 1.0) * (sr - 1.0)
+            if p > 0.0:
+                q = -q
+            else:
+                p = -p
+            # accept the step if it lands inside the bracket's inner three quarters and shrinks faster
+            # than the step before last
+            if 2.0 * p < min(3.0 * m * q - abs(tol * q), abs(e * q)):
+                e, d = d, p / q
+            else:
+                d = e = m
+        a, fa = b, fb
+        b += d if abs(d) > tol else (tol if m > 0.0 else -tol)
+        fb = f(b)
+        evaluations += 1
+    raise RuntimeError(f"Brent's method did not converge in {max_iter} iterations")
+
+
 def _instrumented(integrator) -> bool:
     """Whether a test or a tool replaced the integrator's sample, step or swing height calls on the
     instance: then every one of them goes through Python, none through the native loop or search."""
@@ -1933,16 +1988,18 @@ def simulate_many(plant: Biped | Sequence[Biped], controller: Controller | Seque
         raise OptionError(f"must be an integer >= 1, got {threads!r}", option="threads", value=threads)
     serial = threading.Lock()  # building a run, and a reference-route walk, hold it
     local = threading.local()
+    errors = np.geterr()  # numpy's error handling is per thread: the walks take the caller's
 
     def walk(i: int) -> SimulationResult:
-        with serial:
-            copies = local.__dict__.setdefault("plants", {})
-            if id(plants[i]) not in copies:
-                copies[id(plants[i])] = copy.deepcopy(plants[i])
-            run = Run.create(copies[id(plants[i])], controllers[i], configs[i], private=True)
-            if not isinstance(run.flat, NativeIntegrator):
-                return run.walk(starts[i], steps)
-        return run.walk(starts[i], steps)
+        with np.errstate(**errors):
+            with serial:
+                copies = local.__dict__.setdefault("plants", {})
+                if id(plants[i]) not in copies:
+                    copies[id(plants[i])] = copy.deepcopy(plants[i])
+                run = Run.create(copies[id(plants[i])], controllers[i], configs[i], private=True)
+                if not isinstance(run.flat, NativeIntegrator):
+                    return run.walk(starts[i], steps)
+            return run.walk(starts[i], steps)
 
     if threads == 1 or n == 1:
         return [walk(i) for i in range(n)]
