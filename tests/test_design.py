@@ -27,6 +27,10 @@ from zmp_pathfollow.model import Biped, swap_roles
 REPO = Path(__file__).resolve().parents[1]
 #: Settings the shipped gait was designed with (zmp_pathfollow/data/default_gait.md).
 SHIPPED_SETTINGS = design.DesignSettings(zmp_travel_min=0.12)
+#: The default request's cost [N²·m²·s/m] before the impact bound was an option (195.988, measured), and
+#: the issue's reproducibility (0.1 %).
+DEFAULT_REQUEST_COST = 195.988
+REPRODUCIBLE_RTOL = 1e-3
 #: The designs below run their starts on two processes (the CI machine's cores).
 WORKERS = 2
 
@@ -134,11 +138,44 @@ def test_bad_requests_are_refused_before_optimising(biped, step_length, speed):
                                           ("refinements", -1), ("restarts", 1.5), ("tolerance", 0.0),
                                           ("side", "middle"), ("objective", "beauty"), ("torque_budget", -1.0),
                                           ("starts", 0), ("workers", 0), ("seed", -1), ("seed", True),
-                                          ("polish_tolerance", 0.0)])
+                                          ("polish_tolerance", 0.0), ("impact_min", 0.2), ("impact_min", 4.0),
+                                          ("impact_min", float("nan")), ("impact_min", float("inf"))])
 def test_settings_refuse_a_budget_the_designer_cannot_use_and_name_it(field, value):
     with pytest.raises(DesignError) as info:
         design.DesignSettings(step_length=0.4, **{field: value})
     assert info.value.setting == field and info.value.value is value
+
+
+def test_the_default_impact_bound_is_the_parametrisations_own_and_leaves_the_default_request_unchanged(
+        biped, default_design):
+    """`impact_min` by default is 1/κ_max: κ's bounds, SLSQP's box and the impact_factor margins are those
+    of KAPPA_BOUNDS to the bit, and the default request designs the gait it designed before the option
+    (cost within the issue's 0.1 %); the report's request carries the bound."""
+    st = design.DesignSettings(step_length=0.4)
+    assert st.impact_min == design.IMPACT_MIN == 0.25 and st.kappa_bounds == design.KAPPA_BOUNDS
+    param = design.Parametrisation.create(4, 0.4)
+    assert design._bounds(biped, param, st)[param.kappa_index] == design.KAPPA_BOUNDS
+    assert default_design.cost == pytest.approx(DEFAULT_REQUEST_COST, rel=REPRODUCIBLE_RTOL)
+    assert default_design.report()["request"]["impact_min"] == 0.25
+
+
+def test_an_impact_bound_that_binds_holds_on_the_designed_gait_and_is_reported_active(biped, default_design,
+                                                                                     tmp_path):
+    """The default request lands at δ = 1.737 (measured); `--impact-min 1.9` binds: the gait's δ (by
+    `analyse` on the fine grid, eq. 32 on Pinocchio's impact) is at least 1.9, the impact_factor family is
+    active, the cost is above the unbounded optimum's, and the JSON report's request holds the bound."""
+    assert default_design.analysis.delta < 1.9
+    out, rep = tmp_path / "g.json", tmp_path / "r.json"
+    p = _cli("--step-length", "0.4", "--impact-min", "1.9", "--workers", "2", "--quiet", "--out", str(out),
+             "--json", str(rep))
+    assert p.returncode == 0, p.stdout + p.stderr
+    r = json.loads(rep.read_text())
+    fine = analysis.analyse(biped, load_gait(out), samples=801)
+    assert fine.admissible and fine.delta >= 1.9 - 1e-9 and r["orbit"]["delta"] == pytest.approx(fine.delta)
+    assert "impact_factor" in [a["name"] for a in r["active"]] and r["feasible"]
+    assert r["cost"] > default_design.cost and r["request"]["impact_min"] == 1.9
+    report = design.constraint_report(biped, design.DesignSettings(impact_min=1.9), load_gait(out), fine, 0.4)
+    assert all(c.holds for c in report), [str(c) for c in report if not c.holds]
 
 
 def test_the_basin_objective_without_a_torque_budget_is_refused_in_one_line_naming_the_budget(capsys):
@@ -402,6 +439,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     ("--step-length", "0.4", "--out", "/nonexistent-folder/gait.json"),
     ("--step-length", "0.4", "--json", "/nonexistent-folder/report.json"),
     ("--step-length", "0.4", "--objective", "beauty"), ("--step-length", "0.4", "--urdf", "/nonexistent.urdf"),
+    ("--step-length", "0.4", "--impact-min", "1.0e9"), ("--step-length", "0.4", "--impact-min", "x"),
 ])
 def test_cli_bad_input_is_one_line_with_exit_status_2(args):
     p = _cli(*args)
@@ -463,6 +501,11 @@ def test_cli_designs_a_feasible_gait_writes_it_and_its_json_report(biped, tmp_pa
     (["--step-length", "0.4", "--starts", "0"], "error: --starts: starts = 0 must be an integer >= 1"),
     (["--step-length", "0.4", "--workers", "0"], "error: --workers: workers = 0 must be an integer >= 1"),
     (["--step-length", "0.4", "--seed", "-3"], "error: --seed: seed = -3 must be an integer >= 0"),
+    (["--step-length", "0.4", "--impact-min", "0.2"], "error: --impact-min: impact_min = 0.2 must lie in "
+     "[0.25, 4.0): the impact factor delta = 1/kappa lies in [0.25, 4.0] by the bounds on kappa"),
+    (["--step-length", "0.4", "--impact-min", "4"], "error: --impact-min: impact_min = 4.0 must lie in "
+     "[0.25, 4.0): the impact factor delta = 1/kappa lies in [0.25, 4.0] by the bounds on kappa"),
+    (["--step-length", "0.4", "--impact-min", "nan"], "error: --impact-min: impact_min = nan is not a finite number"),
     (["--step-length", "0.4", "--objective", "speed-range", "--zmp-start", "0.0"],
      "error: --zmp-start: the speed-range objective chooses both ZMP paths: it takes a ZMP travel, not fixed "
      "ZMP end points"),
