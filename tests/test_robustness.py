@@ -19,6 +19,7 @@ import pytest
 
 from zmp_pathfollow import robustness as rb
 from zmp_pathfollow.cli import robustness as cli
+from zmp_pathfollow.errors import OptionError
 from zmp_pathfollow.gait import DEFAULT_GAIT
 from zmp_pathfollow.simulate import SimulationSettings, initial_state_on_path, simulate
 
@@ -175,6 +176,24 @@ def test_a_local_pool_gives_the_rows_of_a_serial_run_bit_for_bit(grid, grid_seri
     with rb.open_runner(workers=2) as runner:
         assert isinstance(runner, rb.PoolRunner)
         assert rows_of(grid.run(runner)) == rows_of(grid_serial)
+
+
+def test_threads_give_the_rows_of_a_serial_run_bit_for_bit_for_every_controller(model, grid, grid_serial):
+    """`--threads`: the grid's walks in `simulate_many` batches (two steps' lengths in one batch: the
+    pushed step's and the rest), and the regulated controller's walks after them, each row as the
+    serial run's."""
+    with rb.open_runner(threads=2) as runner:
+        assert isinstance(runner, rb.ThreadRunner)
+        assert rows_of(grid.run(runner)) == rows_of(grid_serial)
+    regulated = rb.InitialStudy(model, controllers=("zmp_regulated", "zmp"), sdot_fractions=(1.0,),
+                                joint_errors=(0.0, 0.01), steps=3)
+    with rb.Runner() as serial, rb.open_runner(threads=2) as threaded:
+        assert rows_of(regulated.run(threaded)) == rows_of(regulated.run(serial))
+
+
+def test_one_place_to_run_is_asked_for():
+    with pytest.raises(OptionError, match="give one of --workers, --threads"):
+        rb.open_runner(workers=2, threads=2)
 
 
 @needs_dask

@@ -225,6 +225,8 @@ class BenchResult:
     #: robustness cases (10-step walks from the orbit) per second on 1 and 2 worker processes
     cases_per_s_1: float | None = None
     cases_per_s_2: float | None = None
+    #: the same on 2 threads of one process (`robustness.ThreadRunner`, `simulate_many`)
+    cases_per_s_threads_2: float | None = None
     #: the package's controller walking in MuJoCo (unilateral contact, 0.5 ms, control at 1 kHz)
     mujoco_walk: mujoco_engine.MujocoWalkTiming | None = None
     #: `simulate_many` on 1 and 2 threads
@@ -272,6 +274,7 @@ class BenchResult:
             "mujoco_walk_rtf": None if self.mujoco_walk is None else self.mujoco_walk.rtf,
             "cases_per_s_1": self.cases_per_s_1,
             "cases_per_s_2": self.cases_per_s_2,
+            "cases_per_s_threads_2": self.cases_per_s_threads_2,
             "machine": asdict(self.machine),
             "versions": self.versions,
             "repeats": self.repeats,
@@ -351,7 +354,8 @@ class BenchResult:
             "robustness cases (10-step walks) per second: " + (
                 "skipped" if self.cases_per_s_1 is None else
                 f"{self.cases_per_s_1:.2f} on 1 worker, {self.cases_per_s_2:.2f} on 2 "
-                f"({self.cases_per_s_2 / self.cases_per_s_1:.2f}x)"),
+                f"({self.cases_per_s_2 / self.cases_per_s_1:.2f}x), {self.cases_per_s_threads_2:.2f} on 2 threads "
+                f"(--threads)"),
         ]
         return "\n".join(rows)
 
@@ -531,7 +535,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
                   progress: Callable[[str], None] | None = None, with_throughput: bool = True) -> BenchResult:
     """Measure every timing of the module docstring in one process; `with_reference` also times the
     role-ordered numpy route (`simulate(..., route="reference")`), about 10 times slower;
-    `with_throughput` the robustness studies' cases per second on 1 and 2 worker processes
+    `with_throughput` the robustness studies' cases per second on 1 and 2 worker processes and 2 threads
     (`robustness.throughput`: pools of spawned processes, a few seconds)."""
     if repeats < 1:
         raise OptionError(f"must be >= 1, got {repeats}", option="repeats", value=repeats)
@@ -581,15 +585,16 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     if with_design:
         say("gait design")
         design_s, speed_design_s, design_status = design_seconds(plant, design_repeats)
-    cases = (None, None)
+    cases = (None, None, None)
     if with_throughput:
-        say("robustness cases on 1 and 2 workers")
-        cases = (robustness.throughput(1), robustness.throughput(2))
+        say("robustness cases on 1 and 2 workers, and on 2 threads")
+        cases = (robustness.throughput(1), robustness.throughput(2), robustness.throughput(2, threads=True))
     return BenchResult(machine=machine(), versions=versions(), repeats=repeats, continuous=cont, sampled=samp,
                        breakdown_continuous=bc, breakdown_sampled=bs, floor=floor, mujoco_rk4=m4,
                        mujoco_euler=me, return_map_ms=rmap, design_s=design_s, design_status=design_status,
                        speed_design_s=speed_design_s,
                        poincare_step_ms=pstep, reference=reference, cases_per_s_1=cases[0], cases_per_s_2=cases[1],
+                       cases_per_s_threads_2=cases[2],
                        mujoco_walk=mj_walk, batch=batch)
 
 

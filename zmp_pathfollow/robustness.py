@@ -68,6 +68,7 @@ from .simulate import (
     SimulationSettings,
     initial_state_on_path,
     simulate,
+    simulate_many,
 )
 from .speed import SpeedRegulator, ZmpFamily, ZmpLine, simulate_regulated, zmp_family, zmp_line
 
@@ -345,13 +346,17 @@ def initial_state(case: Case, ctx: Context, law: Any) -> InitialState:
                                  joint_rate_error=dqd * (clock - sdot0))
 
 
+def case_inputs(case: Case) -> tuple[Context, Biped, Any, InitialState, SimulationSettings]:
+    """What `case` walks: its context, plant, fresh controller, start and settings."""
+    ctx = context(case.model)
+    law = make_controller(case.controller, ctx)
+    settings = SimulationSettings(dt=case.dt, control_rate=case.control_rate, pushes=case.pushes, noise=case.noise)
+    return ctx, ctx.plant_for(case.plant_changes), law, initial_state(case, ctx, law), settings
+
+
 def run_case(case: Case) -> Outcome:
     """Simulate `case` (a pure function of it: every input is in the case, the controller is fresh)."""
-    ctx = context(case.model)
-    plant = ctx.plant_for(case.plant_changes)
-    law = make_controller(case.controller, ctx)
-    initial = initial_state(case, ctx, law)
-    settings = SimulationSettings(dt=case.dt, control_rate=case.control_rate, pushes=case.pushes, noise=case.noise)
+    ctx, plant, law, initial, settings = case_inputs(case)
     # a falling robot's last samples can overflow; the simulator reports that as a failure reason
     with np.errstate(all="ignore"):
         if case.controller == "zmp_regulated":
@@ -498,6 +503,47 @@ def _noop(x: int) -> int:
     return x
 
 
+class ThreadRunner(Runner):
+    """Cases on `threads` threads of this process, in batches through `simulate.simulate_many`: each
+    walk's single-support phases run in the extension without the GIL, on its own copies of the plant
+    and the extension's objects, so walks on other threads run meanwhile (no processes to start, no
+    cases or models to send). What Python does in a walk (impacts, a push's or a force's edges, every
+    control instant under sensor noise) holds the GIL: a study of such walks gains less than on a
+    `PoolRunner`. The regulated controller's walks (`speed.simulate_regulated`, a regulator choosing
+    every step in Python) run here in turn after the batches. Outcomes are `run_case`'s, bit for bit."""
+
+    name = "threads"
+    #: cases per thread in one `simulate_many` batch (the progress bar moves by batches)
+    CASES_PER_THREAD = 4
+
+    def __init__(self, threads: int, progress: Progress | None = None):
+        super().__init__(progress)
+        if not (isinstance(threads, int) and threads >= 1):
+            raise OptionError(f"must be a positive number of threads, got {threads!r}", option="--threads",
+                              value=threads)
+        self.threads = threads
+
+    def completed(self, cases: Sequence[Case]) -> Iterator[tuple[int, Outcome]]:
+        """Each batch of walks on the threads, then the regulated cases; (index, outcome) as they end."""
+        plain = [i for i, case in enumerate(cases) if case.controller != "zmp_regulated"]
+        size = self.CASES_PER_THREAD * self.threads
+        for start in range(0, len(plain), size):
+            by_steps: dict[int, list[int]] = {}
+            for i in plain[start:start + size]:
+                by_steps.setdefault(cases[i].steps, []).append(i)
+            for steps, batch in by_steps.items():
+                inputs = [case_inputs(cases[i]) for i in batch]
+                ctxs, plants, laws, starts, settings = zip(*inputs, strict=True)
+                with np.errstate(all="ignore"):  # as `run_case`: the walks' threads take it
+                    results = simulate_many(list(plants), list(laws), list(starts), steps, settings=list(settings),
+                                            threads=self.threads)
+                for i, ctx, result in zip(batch, ctxs, results, strict=True):
+                    yield i, outcome(result, ctx.orbit)
+        for i, case in enumerate(cases):
+            if case.controller == "zmp_regulated":
+                yield i, run_case(case)
+
+
 class DaskRunner(Runner):
     """Cases on a Dask cluster through `dask.distributed`: `Client.map` sends a batch, `as_completed`
     collects it. `address` is the scheduler's (tcp://HOST:PORT; connecting may take `timeout` [s] and
@@ -557,14 +603,20 @@ class DaskRunner(Runner):
             self.client.close()
 
 
-def open_runner(workers: int | None = None, scheduler: str | None = None, progress: Progress | None = None
-                ) -> Runner:
-    """The runner for `--workers N` (a local pool; None or 1 runs in this process) or `--scheduler ADDRESS`
-    (a Dask cluster); `OptionError` if both are given."""
-    if workers is not None and scheduler is not None:
-        raise OptionError("give --workers or --scheduler, not both", option="--scheduler", value=scheduler)
+def open_runner(workers: int | None = None, scheduler: str | None = None, progress: Progress | None = None,
+                threads: int | None = None) -> Runner:
+    """The runner for `--workers N` (a local pool of processes; None or 1 runs in this process),
+    `--threads N` (this process's threads, `ThreadRunner`) or `--scheduler ADDRESS` (a Dask cluster);
+    `OptionError` if more than one is given."""
+    given = [name for name, value in (("--workers", workers), ("--threads", threads), ("--scheduler", scheduler))
+             if value is not None]
+    if len(given) > 1:
+        raise OptionError(f"give one of {', '.join(given)}", option=given[-1],
+                          value={"--workers": workers, "--threads": threads, "--scheduler": scheduler}[given[-1]])
     if scheduler is not None:
         return DaskRunner(scheduler, progress=progress)
+    if threads is not None:
+        return ThreadRunner(threads, progress)
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise OptionError(f"must be a positive number of processes, got {workers!r}", option="--workers",
                           value=workers)
@@ -1176,8 +1228,9 @@ def throughput_case(model: ModelSource | None = None, steps: int = THROUGHPUT_ST
 
 
 def throughput(workers: int, cases: int | None = None, model: ModelSource | None = None,
-               steps: int = THROUGHPUT_STEPS, repeats: int = THROUGHPUT_REPEATS) -> float:
-    """Cases per second [1/s] of a pool of `workers` processes on `throughput_case`.
+               steps: int = THROUGHPUT_STEPS, repeats: int = THROUGHPUT_REPEATS, threads: bool = False) -> float:
+    """Cases per second [1/s] of a pool of `workers` processes (or with `threads`, a `ThreadRunner` of
+    `workers` threads) on `throughput_case`.
 
     The pool is started and warmed first (each process builds its model and runs cases: a first
     batch of as many cases as are timed, untimed); then, `repeats` times, `cases` cases (default
@@ -1191,7 +1244,7 @@ def throughput(workers: int, cases: int | None = None, model: ModelSource | None
     n = THROUGHPUT_CASES_PER_WORKER * workers if cases is None else _check_positive_int(cases, "cases")
     case = throughput_case(model, steps)
     best = 0.0
-    with PoolRunner(workers) as runner:
+    with (ThreadRunner(workers) if threads else PoolRunner(workers)) as runner:
         runner.run([case] * n)
         for _ in range(repeats):
             start = time.perf_counter()

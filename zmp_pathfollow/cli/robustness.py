@@ -2,7 +2,7 @@
 
     zmp-robustness STUDY [--gait FILE] [--urdf FILE] --json OUT [--csv OUT] [--plots DIR]
                    [--controller zmp|time_tracking|zmp_regulated|both|all]
-                   [--workers N | --scheduler tcp://HOST:PORT] ...
+                   [--workers N | --threads N | --scheduler tcp://HOST:PORT] ...
 
 STUDY is push, grid, mismatch, noise or initial (`zmp_pathfollow.robustness`). (`python -m
 scripts.robustness` from the repository runs the same command.) Exit status: 0 the study ran (a case
@@ -56,6 +56,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None, metavar="N",
                        help="run the cases on a local pool of N processes (default: in this process)")
+    where.add_argument("--threads", type=int, default=None, metavar="N",
+                       help="run the cases on N threads of this process (simulate_many: each walk's single "
+                            "support in C++ without the GIL; best for walks without sensor noise)")
     where.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                        help="run the cases on the Dask cluster of this scheduler (needs the dask extra)")
     p.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="SECONDS",
@@ -166,7 +169,7 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
         chosen = build_study(args)
         rb.context(chosen.model)  # the model, the gait and the orbit, checked before any worker starts
         progress = rb.Progress(not args.quiet, description=args.study)
-        with rb.open_runner(args.workers, args.scheduler, progress) as runner:
+        with rb.open_runner(args.workers, args.scheduler, progress, threads=args.threads) as runner:
             result = chosen.run(runner)
         option = "--json"
         try:
