@@ -449,8 +449,12 @@ _LOOP_CASES = {
         forces=(Force(0.3505, 0.03, (30.0, -10.0)),))),
     "noise and delay at 250 Hz": ("ik", 1.5, 0.003, 2, dict(
         control_rate=250.0, noise=SensorNoise(q_std=1e-4, dq_std=1e-3, seed=3), delay=Delay(1))),
+    "noise and delay at 1 kHz, measured at every sample": ("ik", 1.5, 0.003, 2, dict(
+        control_rate=1000.0, noise=SensorNoise(q_std=1e-4, dq_std=1e-3, seed=4), delay=Delay(2))),
     "rotation gait, sampled, pushed": ("rotation", None, 0.002, 2, dict(
         control_rate=500.0, pushes=(Push(0, 0.9, (1.5, 0.0)),))),
+    "rotation gait, noise and delay": ("rotation", None, 0.002, 2, dict(
+        control_rate=500.0, noise=SensorNoise(q_std=1e-4, dq_std=1e-3, seed=5), delay=Delay(2))),
     "falls back (fell_back)": ("ik", 0.3, 0.0, 1, {}),
     "slips (slip), sampled": ("ik", 1.5, 0.0, 1, dict(mu=0.2, control_rate=1000.0)),
 }
@@ -488,10 +492,9 @@ def test_the_native_loop_walks_bit_for_bit_as_one_call_per_sample(biped, case):
         np.testing.assert_array_equal(fast.final.dq, slow.final.dq)
     if "torque_limit" in kwargs:
         assert fast.saturated_samples > 0  # the limit clipped commands inside the loop's stretches
-    # every grid sample but the events' (and, with noise, the control instants': 1 in 4 here) is the loop's
+    # every grid sample but the events' is the loop's, the control instants under noise and delay too
     grid = len(fast.log) * kwargs.get("log_every", 1)
-    share = 0.7 if "noise" in kwargs else 0.9
-    assert runs[1].native_samples == 0 and runs[0].native_samples > share * grid, (runs[0].native_samples, grid)
+    assert runs[1].native_samples == 0 and runs[0].native_samples > 0.9 * grid, (runs[0].native_samples, grid)
 
 
 def test_the_native_loop_hands_a_grazing_candidate_to_python(monkeypatch):

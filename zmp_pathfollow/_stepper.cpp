@@ -598,6 +598,9 @@ class StepperBase {
     self().grid_sample(side, x, mode, hold_tau, hold_sddot, out, k1);
   }
 
+  // The law of stance `side` at the (measured) state x: (tau, sddot), unclipped (`Integrator.command`).
+  double command(int side, const State & x, Vec6 & tau) { return self().law(side).command(x.data(), tau.data()); }
+
   // One RK4 step of length h from x, its first stage recomputed as `advance` computes it.
   py::object step(int side, const Arr & x_in, double h, int mode, const std::optional<Arr> & hold_tau,
                   double hold_sddot) {
@@ -796,6 +799,8 @@ class Stepper : public StepperBase<Stepper> {
   // force on the torso): M_y^-1 (tau_y - h_y) = yddot_c, so the Cholesky solve is skipped there.
   bool cancels(bool saturated) const { return exact_cancellation && !forced_ && !saturated; }
 
+  Law & law(int side) { return *laws_[check_side(side)]; }
+
   void welded_swing_pose(int side, const State & x, double * pose) {
     Plant & p = plant(side);
     p.load(x.data());
@@ -982,6 +987,8 @@ class ToeStepper : public StepperBase<ToeStepper<L>> {
   std::array<ToePlant, 2> plants_;
   double toe_x_;
 
+  L & law(int side) { return *laws_[check_side(side)]; }
+
   // The swing sole's pose, and the base's if `base` is given, relative to the flat sole's origin.
   void plant_swing_pose(int side, const State & x, double * pose, double * base = nullptr) {
     ToePlant & p = plants_[check_side(side)];
@@ -1133,6 +1140,16 @@ struct Loop {
   // role order from native order (`model.StanceModel.from_native`): q[i] = sign[i] y[order[i]]
   std::array<int, NJ> order{-1, -1, -1, -1, -1, -1};
   std::array<double, NJ> sign{};
+  // `Run.measure` at control instants when `measures`: the noise's standard deviations and its draws
+  // for the next instants (12 per instant, q's 6 then qdot's, role order; `noisy` false: no noise),
+  // those used so far, the delay in periods and the step's last measurements (oldest first)
+  bool measures_here = true;  // false: every measured instant is Python's (a tool watches `Run.measure`)
+  bool noisy = false;
+  double q_std = 0.0, dq_std = 0.0;
+  std::vector<double> noise;
+  long noise_used = 0;
+  int delay_periods = 0;
+  std::vector<State> measured;
   // at STOP_TOUCHDOWN: the step's length to the touchdown in the last grid step, the state and sample
   // there, and the RK4 steps the search took
   double touchdown_h = 0.0;
@@ -1152,13 +1169,26 @@ struct Loop {
       // `Run.single_support`: a force's edge at or inside this grid step is Python's (apply_force, pieces)
       if (next_edge <= t + EDGE_TOL || !(next_edge >= t + dt - EDGE_TOL)) return STOP_BEFORE;
       const bool control_now = n_hold > 0 && k % n_hold == 0;
-      if (control_now && measures) return STOP_BEFORE;
-      const int mode = control_now ? CONTROL_AND_HOLD : (has_hold ? HOLD : CONTINUOUS);
+      const bool measuring = control_now && measures;
+      // a measured instant's command, kept with its measurement only if the sample is the loop's
+      Vec6 tau_now = hold_tau;
+      double sddot_now = hold_sddot;
+      if (measuring) {
+        if (!measures_here) return STOP_BEFORE;
+        if (noisy && 12 * (noise_used + 1) > static_cast<long>(noise.size())) return STOP_BEFORE;  // draw more
+        measure(x);
+        try {
+          sddot_now = stepper.command(side, candidate, tau_now);
+        } catch (const Singular &) {
+          return STOP_BEFORE;  // Python's own instant raises it again, with the law's diagnostics
+        }
+      }
+      const int mode = measuring ? HOLD : (control_now ? CONTROL_AND_HOLD : (has_hold ? HOLD : CONTINUOUS));
       Sample out;
       State x_next;
       bool finite;
       try {
-        finite = stepper.sample_and_step(side, x, dt, mode, &hold_tau, hold_sddot, out, x_next.data());
+        finite = stepper.sample_and_step(side, x, dt, mode, &tau_now, sddot_now, out, x_next.data());
       } catch (const Singular &) {
         return STOP_AT;  // Python's own call raises it again, with the law's diagnostics
       }
@@ -1166,6 +1196,10 @@ struct Loop {
       if (armed && z <= 0.0) {  // the touchdown, in the grid step before this sample
         // Python's: a grid step it ran (the pieces are its), or a foot that may turn first (`Run.tip`)
         if (processed == 0 || tippable) return STOP_AT;
+        if (measuring) {  // Python measures the touchdown's sample too, before it finds the sole landed
+          std::swap(measured, ring);
+          if (noisy) ++noise_used;
+        }
         return locate(stepper, side);
       }
       const double s = x[S_IDX], ds = x[DS_IDX];
@@ -1193,7 +1227,13 @@ struct Loop {
       if (x_next[S_IDX] >= push_s) return STOP_AT;
       if (!rotating && x_next[S_IDX] >= s_r) return STOP_AT;
       // the sample is the loop's: keep it as `Run.single_support` does
-      if (control_now) {
+      if (measuring) {
+        has_hold = true;
+        hold_tau = tau_now;
+        hold_sddot = sddot_now;
+        std::swap(measured, ring);
+        if (noisy) ++noise_used;
+      } else if (control_now) {
         has_hold = true;
         hold_tau = out.tau;
         hold_sddot = out.sddot;
@@ -1217,6 +1257,36 @@ struct Loop {
       ++k;
       ++processed;
     }
+  }
+
+  // `Run.measure` at x: the joints with this instant's noise (role order, q's draw first), appended to
+  // the step's measurements (`ring`, the last delay_periods + 1 of them); the controller's state
+  // (`candidate.front()`) is the oldest, with s, sdot (and on the toe the foot's pitch and rate) exact.
+  std::vector<State> ring;
+  State candidate{};
+  void measure(const State & x) {
+    State m{};
+    const double * n = noisy ? noise.data() + 12 * noise_used : nullptr;
+    for (int i = 0; i < NJ; ++i) {
+      double q = sign[i] * x[Y0 + order[i]], dq = sign[i] * x[DY0 + order[i]];
+      if (n != nullptr) {
+        q = q + q_std * n[i];
+        dq = dq + dq_std * n[6 + i];
+      }
+      m[Y0 + order[i]] = sign[i] * q;
+      m[DY0 + order[i]] = sign[i] * dq;
+    }
+    ring = measured;
+    ring.push_back(m);
+    if (static_cast<int>(ring.size()) > delay_periods + 1) ring.erase(ring.begin());
+    State used = ring.front();
+    used[S_IDX] = x[S_IDX];
+    used[DS_IDX] = x[DS_IDX];
+    if (pivot) {
+      used[2] = x[2];
+      used[11] = x[11];
+    }
+    candidate = used;
   }
 
   void log_row(const State & x, const Sample & out, double t, double zmp, double l_d) {
@@ -1476,6 +1546,38 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readwrite("rotating", &Loop::rotating)
       .def_readwrite("pivot", &Loop::pivot)
       .def_readwrite("tippable", &Loop::tippable)
+      .def_readwrite("measures_here", &Loop::measures_here)
+      .def_readwrite("noisy", &Loop::noisy)
+      .def_readwrite("q_std", &Loop::q_std)
+      .def_readwrite("dq_std", &Loop::dq_std)
+      .def_readwrite("delay_periods", &Loop::delay_periods)
+      .def_readwrite("noise_used", &Loop::noise_used)
+      .def(
+          "set_noise",
+          [](Loop & loop, const Arr & draws) {
+            if (draws.ndim() != 1 || draws.shape(0) % 12 != 0)
+              throw std::invalid_argument("the noise draws are 12 per control instant");
+            loop.noise.assign(draws.data(), draws.data() + draws.shape(0));
+            loop.noise_used = 0;
+          },
+          py::arg("draws"), "The noise's draws for the next control instants (12 each: q's 6, then qdot's).")
+      .def_property(
+          "measured",
+          [](const Loop & loop) {
+            py::list out;
+            for (const State & m : loop.measured) out.append(state_array(m));
+            return out;
+          },
+          [](Loop & loop, const std::vector<Arr> & states) {
+            loop.measured.clear();
+            for (const Arr & s : states) {
+              if (s.ndim() != 1 || s.shape(0) != NX) throw std::invalid_argument("a measurement has 20 values");
+              State m;
+              std::copy(s.data(), s.data() + NX, m.begin());
+              loop.measured.push_back(m);
+            }
+          },
+          "The step's last measurements, oldest first (`Run.measure`).")
       .def("set_roles", &Loop::set_roles, py::arg("order"), py::arg("sign"),
            "Role order from native order for the log rows: q[i] = sign[i] y[order[i]] (`StanceModel`).")
       .def_readwrite("k", &Loop::k)

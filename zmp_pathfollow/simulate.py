@@ -118,6 +118,8 @@ DEFAULT_TOUCHDOWN_WINDOW = 0.1
 ROUTES: tuple[str, ...] = ("native", "reference")
 #: Absolute tolerance of the touchdown time [s].
 TOUCHDOWN_XTOL = 1e-14
+#: control instants' noise drawn at once for the native loop (`Run.run_native`), 12 normals each
+NOISE_BLOCK = 512
 #: A force's start or end closer than this to a grid sample [s] acts at the sample (no sliver of a step).
 EDGE_TOL = 1e-12
 #: Absolute tolerance of the time of a swing foot's lowest point between two samples [s].
@@ -1216,6 +1218,9 @@ class Run:
         loop.heel_x, loop.toe_x, loop.mu, loop.scuff = monitor.heel_x, monitor.toe_x, monitor.mu, monitor.scuff
         loop.max_step_time, loop.s_high = monitor.max_step_time, monitor.s_high
         loop.lift_height, loop.graze_band = settings.lift_height, -0.5 * monitor.scuff
+        if settings.noise is not None:
+            loop.noisy, loop.q_std, loop.dq_std = True, settings.noise.q_std, settings.noise.dq_std
+        loop.delay_periods = settings.delay.periods if settings.delay is not None else 0
         return loop
 
     @classmethod
@@ -1312,12 +1317,13 @@ class Run:
         loop = self.prepare_loop(t_start, stance_x)
         k = 0
         while True:
-            if loop is not None and not (measures and k % n_hold == 0):
+            if loop is not None:
                 # the samples up to the next one that needs Python, natively; then that one here
                 x, k, hold, armed, low_1, low_2, pieces, last, located = self.run_native(
                     loop, side, x, k, hold, armed, low_1, low_2, pieces, last,
                     next_push=pending[0].s if pending and (rotating or pending[0].s < s_r) else math.inf,
-                    rotating=rotating, s_r=s_r, tippable=tippable)
+                    rotating=rotating, s_r=s_r, tippable=tippable,
+                    measurements=measurements if measures and "measure" not in vars(self) else None)
                 if located is not None:
                     return self.touchdown(side, pieces, stance_x, t_start, located)
             self.t = t = t_start + k * dt
@@ -1410,14 +1416,17 @@ class Run:
 
     def run_native(self, loop: "native.Loop", side: str, x: np.ndarray, k: int, hold, armed: bool, low_1: float,
                    low_2: float, pieces: list[Piece], last: list[Piece], *, next_push: float, rotating: bool,
-                   s_r: float, tippable: bool) -> tuple:
+                   s_r: float, tippable: bool, measurements: list[np.ndarray] | None = None) -> tuple:
         """The grid samples from sample k at x in one extension call (`_stepper.Loop.run`), up to the
         first one that needs Python (a force's edge, a control instant on measurements, a failing or
         grazing sample, a non-finite step, s crossing `next_push` or, in the flat phase, `s_r`, a
         touchdown where the foot may still turn first (`tippable`)) or to the touchdown, which it also
         locates as `touchdown` does; each sample it runs is `single_support`'s (statistics, log row,
-        arming) to the bit. Returns the loop's variables at that sample (x, k, hold, armed, low_1, low_2,
-        pieces, last) and the located touchdown (h, its state, its sample) or None."""
+        arming) to the bit. With `measurements` (noise or delay), the loop measures at the control
+        instants as `measure` does (the noise's next draws taken here in a block and the generator put
+        back where the instants it used leave it) and updates the step's measurements. Returns the
+        loop's variables at that sample (x, k, hold, armed, low_1, low_2, pieces, last) and the located
+        touchdown (h, its state, its sample) or None."""
         monitor, integ = self.monitor, self.integrator
         loop.k, loop.armed, loop.low_1, loop.low_2, loop.hold = k, armed, low_1, low_2, hold
         loop.next_edge, loop.push_s, loop.rotating, loop.s_r = self.next_edge, next_push, rotating, s_r
@@ -1425,7 +1434,19 @@ class Run:
         loop.max_zmp_error, loop.min_normal_force = monitor.max_zmp_error, monitor.min_normal_force
         loop.max_friction_ratio, loop.max_abs_torque = monitor.max_friction_ratio, monitor.max_abs_torque
         loop.saturated, loop.max_foot_pitch = monitor.saturated_samples, monitor.max_foot_pitch
+        rng = self.rng
+        loop.measures_here = measurements is not None  # else a measured instant stops the loop before it
+        if measurements is not None:
+            loop.measured = measurements
+            if rng is not None:
+                before = rng.bit_generator.state
+                loop.set_noise(rng.standard_normal(12 * NOISE_BLOCK))
         _, x, block, kept, located = loop.run(integ.stepper, _SIDE_INDEX[side], x)
+        if measurements is not None:
+            measurements[:] = loop.measured
+            if rng is not None:  # the draws of the instants the loop measured, and no more, are taken
+                rng.bit_generator.state = before
+                rng.standard_normal(12 * loop.noise_used)
         n = loop.processed
         if n == 0:
             return x, k, hold, armed, low_1, low_2, pieces, last, None
