@@ -18,19 +18,21 @@ equations in the native coordinates of the stance models re-rooted at the stance
 (`StanceModel`): x = (0, 0, 0, y, 0, 0, 0, ẏ, s, ṡ) with y = S q, each grid sample and its RK4 step
 in the C++ extension (`native`): one crba and one nonLinearEffects per controller evaluation feed
 the law, the ground wrench, the swing sole and, when the plant's model equals the controller's, the
-plant's ÿ (Cholesky); a plant with other dynamics gets its ÿ from its own welded stance model's ABA
-and its wrench from its own terms. Role order only in the log (converted once, at the end) and at
+plant's ÿ (the law's commanded ÿ under the continuous law unclipped and unforced, which is M_y⁻¹(τ -
+h_y) for that τ; a Cholesky solve otherwise); a plant with other dynamics gets its ÿ from its own
+welded stance model's ABA and its wrench from its own terms. Role order only in the log and at
 impacts. "reference" is the role-ordered numpy route (`Controller.command`, `Biped.support`,
 Cholesky). `tests/test_fastpath.py` shows the two agree to round-off, step by step.
 
 The native loop (`SimulationSettings.native_loop`, on by default): on the native route the stretches
 of grid samples that need nothing of Python run in one extension call each (`_stepper.Loop`, without
 the GIL), which keeps the step's statistics, runs `sample_passes`, the heel and grazing tests, logs
-the rows and arms the touchdown with the Python loop's arithmetic, comparison for comparison. It
-stops at the first sample that Python handles (a force's edge, a control instant on measurements,
-the touchdown, a sample that fails or may graze, a singular law, a non-finite step, s reaching a
-push's s or s_r), which the Python loop then runs as every sample, from its state: the walk is, bit
-for bit, the one of an extension call per grid sample (`native_loop=False`; tested).
+the rows, measures under noise and delay (`measure`'s arithmetic, on blocks of the run's generator)
+and arms and locates the touchdown with the Python loop's arithmetic, comparison for comparison. It
+stops at the first sample that Python handles (a force's edge, a sample that fails or may graze, a
+singular law, a non-finite step, s reaching a push's s or s_r, a touchdown where the foot may still
+turn), which the Python loop then runs as every sample, from its state: the walk is, bit for bit,
+the one of an extension call per grid sample (`native_loop=False`; tested).
 
 `simulate_many` runs independent walks on threads: while one walk is in the native loop, the others
 run.
