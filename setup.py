@@ -95,7 +95,9 @@ def stepper() -> list[Pybind11Extension]:
         define_macros=[("BOOST_MPL_LIMIT_LIST_SIZE", "30"), ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
                        ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None), ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
                        ("NDEBUG", None)],
-        extra_compile_args=["-O3", "-g0"],
+        # no fused multiply-add even where CFLAGS target a CPU that has it: the extension's arithmetic
+        # stays numpy's, operation for operation (the routes' bit-for-bit comparisons)
+        extra_compile_args=["-O3", "-g0", "-ffp-contract=off"],
         cxx_std=17,
         optional=True,
     )]

@@ -64,11 +64,11 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
                                                       f.native_crba, f.native_nonlinear_effects, f.native_aba,
                                                       f.native_frame_placement))
     for b in (quick.breakdown_continuous, quick.breakdown_sampled):
-        # the native loop's sample holds the controller and plant dynamics timed alone, and less than the walk's
-        assert 0.0 < b.controller and b.controller + b.dynamics < b.native_loop < b.measured
-        assert b.per_sample > 0.0
-    # the continuous law's plant takes its commanded ÿ (no solve); held, the plant is solved at every stage
-    assert quick.breakdown_continuous.dynamics == 0.0 < quick.breakdown_sampled.dynamics
+        # every part was measured; the walk costs more than its native loop (Python's impacts and log), and
+        # one extension call per sample more than both (the parts timed alone can exceed the loop's own
+        # per-sample cost by timing noise: docs/bench.txt)
+        assert 0.0 < b.controller and 0.0 < b.native_loop < b.measured < b.per_sample
+    assert quick.breakdown_sampled.dynamics > 0.0  # held, the plant is solved at every stage
     batch = quick.batch
     assert out["batch_speedup_2"] == batch.speedup == batch.wall_1 / batch.wall_n > 0.0
     assert (batch.walks, batch.steps, batch.threads) == (bench.BATCH_WALKS, 1, 2) and len(batch.samples_1) >= 3

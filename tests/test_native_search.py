@@ -173,3 +173,32 @@ def test_brent_root_finds_roots_to_its_tolerance_in_fewer_evaluations_than_bisec
     assert evaluations < 20
     with pytest.raises(ValueError, match="opposite signs"):
         brent_root(f, root + 1.0, root + 2.0)
+
+
+def test_a_tool_that_watches_measure_sees_every_measured_instant_with_the_loop_too(biped, monkeypatch):
+    """The loop measures natively unless `Run.measure` was replaced (on the class here, as a profiler
+    or a test would): then each measured control instant is Python's, the same instants as with one
+    extension call per sample, and the walk is the same."""
+    from zmp_pathfollow.disturbance import Delay, SensorNoise
+    from zmp_pathfollow.simulate import Run, SimulationSettings
+    gait = ik_gait()
+    calls: list[int] = []
+    measure = Run.measure
+
+    def counted(self, side, x, measurements):
+        calls.append(self.step)
+        return measure(self, side, x, measurements)
+
+    monkeypatch.setattr(Run, "measure", counted)
+    counts, logs = [], []
+    for loop in (True, False):
+        calls.clear()
+        settings = SimulationSettings(control_rate=250.0, noise=SensorNoise(1e-4, 1e-3, seed=2), delay=Delay(1),
+                                      native_loop=loop)
+        result = simulate(biped, Controller(Biped(), gait), initial_state_on_path(gait, sdot=1.5), steps=1,
+                          settings=settings)
+        assert result.status == "walking"
+        counts.append(len(calls))
+        logs.append(result.log.q)
+    assert counts[0] == counts[1] > 100
+    np.testing.assert_array_equal(logs[0], logs[1])

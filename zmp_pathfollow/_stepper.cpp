@@ -480,9 +480,9 @@ Vec6 held(int mode, const std::optional<Arr> & hold_tau) {
 // Brent, Algorithms for Minimization without Derivatives, 1973, ch. 4): inverse quadratic interpolation
 // (the secant while only two points are known) inside the bracket [b, c] that holds the root, bisection
 // whenever that step would not shrink the bracket fast enough; done once |c - b| / 2 <= tol = (xtol +
-// rtol |b|) / 2, the stopping rule of scipy's brentq, which the reference route calls. Counts the
-// evaluations of f into `evaluations` (as brentq, it evaluates both ends: the work is the reference
-// route's, evaluation for evaluation).
+// rtol |b|) / 2 (scipy's brentq stops at < the same tol). The reference route's `simulate.brent_root`
+// is this statement for statement, so both routes' searches take the same evaluations, counted into
+// `evaluations` (both ends included).
 template <typename F>
 double brent_root(F && f, double a, double b, double xtol, double rtol, int max_iter, int & evaluations) {
   double fa = f(a), fb = f(b);
@@ -810,9 +810,10 @@ class Stepper : public StepperBase<Stepper> {
 
   Plant & plant(int side) { return plants_[check_side(side)]; }
 
-  // xdot at x with (tau, sddot) from the law (`control`) or as given; the plant's yddot by a Cholesky
-  // solve on the law's M_f, h_f when plant and controller share one model and the law was just
-  // evaluated at x, by ABA on the welded model otherwise.
+  // xdot at x with (tau, sddot) from the law (`control`) or as given; the plant's yddot, when plant and
+  // controller share one model and the law was just evaluated at x, the law's command where that is
+  // exact (`cancels`) and a Cholesky solve on the law's M_f, h_f otherwise, by ABA on the welded model
+  // when the command is held or the models differ.
   // A force on the torso (`set_force`) adds g_y = (J_t^T F)_y to what the plant's joints receive.
   void derivative(int side, const State & x, bool control, Vec6 & tau, double & sddot, State & k) {
     Vec6 ddy;
@@ -1081,11 +1082,13 @@ using EarlyRotationStepper = ToeStepper<Law>;
 // The single-support loop of `simulate.Run` over grid samples, natively (`Loop.run`): each grid sample
 // and its RK4 step, then what the Python loop does with a sample that needs nothing of Python (the ZMP
 // and friction ratio, the step's statistics, `sample_passes`, the heel check of the rotation phase, the
-// grazing test, the log row, arming the touchdown), with the same arithmetic in the same order, until
-// a sample that Python must handle itself. The loop stops BEFORE a sample (a force's edge at it or
-// inside its grid step, a control instant on measurements) or AT one, with nothing of that sample
-// kept (the swing sole at the ground once armed, a failing check, a grazing candidate, eq. 28 singular,
-// a non-finite step, s crossing the next push's s or s_r): Python then runs that sample as it runs every
+// grazing test, the log row, arming the touchdown, the measurement under noise and delay), with the
+// same arithmetic in the same order, until a sample that Python must handle itself. The loop stops
+// BEFORE a sample (a force's edge at it or inside its grid step; a measured control instant whose
+// command is singular, or that Python measures itself, or whose noise draws ran out) or AT one, with
+// nothing of that sample kept (the swing sole at the ground once armed where the loop cannot locate
+// it, a failing check, a grazing candidate, eq. 28 singular, a non-finite step, s crossing the next
+// push's s or s_r): Python then runs that sample as it runs every
 // sample, re-computing it, so that every walk is the per-sample loop's to the bit. At the touchdown
 // (the swing sole at the ground once armed, the foot unable to start turning) the loop also locates it
 // in the grid step before, as `Run.touchdown` does (`locate_touchdown`, the step to it, the sample
@@ -1196,11 +1199,12 @@ struct Loop {
       if (armed && z <= 0.0) {  // the touchdown, in the grid step before this sample
         // Python's: a grid step it ran (the pieces are its), or a foot that may turn first (`Run.tip`)
         if (processed == 0 || tippable) return STOP_AT;
-        if (measuring) {  // Python measures the touchdown's sample too, before it finds the sole landed
+        const int stop = locate(stepper, side);
+        if (stop == STOP_TOUCHDOWN && measuring) {  // Python measures this sample too, then finds it landed
           std::swap(measured, ring);
           if (noisy) ++noise_used;
         }
-        return locate(stepper, side);
+        return stop;
       }
       const double s = x[S_IDX], ds = x[DS_IDX];
       const double l_d = zmp_start + zmp_slope * std::min(s, zmp_s_max);
@@ -1356,7 +1360,8 @@ Arr rows_array(const std::vector<double> & values, py::ssize_t width) {
 }
 
 // `Loop.run` for Python: the loop without the GIL, then (stop, x at the stopping sample, the log rows
-// (x, tau, scalars) or None, the last grid steps as `simulate.Piece`s, oldest first).
+// (n, LOG_WIDTH) or None, the last grid steps as `simulate.Piece`s, oldest first, and at STOP_TOUCHDOWN
+// (h, the state and the sample at the touchdown, the search's RK4 steps), None otherwise).
 template <typename S>
 py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in) {
   if (x_in.ndim() != 1 || x_in.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");

@@ -7,13 +7,16 @@ the stance sole (`model.StanceModel`):
 
 so that x[:9] and x[9:18] are Pinocchio configurations as they are. The extension runs, per grid
 sample, one Pinocchio `crba` and one `nonLinearEffects` on the stance sole's floating model, and from
-them the controller (eqs. 17-29), the plant's ÿ = M_y⁻¹ (τ_y - h_y) (Eigen's Cholesky), the ground
-wrench λ = M_f[:3, 3:] ÿ + h_f[:3] and the swing sole (`updateFramePlacement` on crba's kinematics);
-then the RK4 step, with the law at every stage (continuous) or held (sampled data), the plant by the
-same Cholesky solve when it shares the controller's model and by `aba` on its welded model otherwise.
+them the controller (eqs. 17-29), the plant's ÿ = M_y⁻¹ (τ_y - h_y), the ground wrench
+λ = M_f[:3, 3:] ÿ + h_f[:3] and the swing sole (`updateFramePlacement` on crba's kinematics); then
+the RK4 step, with the law at every stage (continuous) or held (sampled data). A plant that shares
+the controller's model takes, under the continuous law with τ neither clipped nor joined by a
+force, the law's commanded ÿ (M_y⁻¹ (τ_y - h_y) for τ_y = M_y ÿ + h_y, `Stepper.exact_cancellation`)
+and otherwise solves by Eigen's Cholesky; a plant of other dynamics runs `aba` on its welded model.
 `Stepper.advance` is one grid sample and its step; `Loop.run` (`new_loop`) runs them one after the
-other with the simulator's per-sample work (statistics, checks, log rows) until a sample that the
-Python loop must handle, without the GIL (`simulate.simulate_many` runs walks on threads).
+other with the simulator's per-sample work (statistics, checks, log rows, measurements, the
+touchdown's location) until a sample that the Python loop must handle, without the GIL
+(`simulate.simulate_many` runs walks on threads).
 
 Every dynamic quantity is Pinocchio's own: the extension compiles Pinocchio's algorithms from its
 headers and runs them on copies of the Python models (`model_spec` → `_stepper.Model`), so nothing

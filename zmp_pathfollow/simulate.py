@@ -1325,7 +1325,7 @@ class Run:
                     loop, side, x, k, hold, armed, low_1, low_2, pieces, last,
                     next_push=pending[0].s if pending and (rotating or pending[0].s < s_r) else math.inf,
                     rotating=rotating, s_r=s_r, tippable=tippable,
-                    measurements=measurements if measures and "measure" not in vars(self) else None)
+                    measurements=measurements if measures and not self.measures_replaced() else None)
                 if located is not None:
                     return self.touchdown(side, pieces, stance_x, t_start, located)
             self.t = t = t_start + k * dt
@@ -1355,6 +1355,8 @@ class Run:
                 if tipped is not None:  # this sample again, from the foot turned where the ZMP reached the toe
                     x, pieces = tipped
                     integ, tippable, pivot = self.integrator, False, True
+                    if loop is not None and _instrumented(integ):
+                        loop = None
                     continue
                 tippable = False  # it could not turn: the sample fails as it is ("zmp_off_sole")
                 if control_now and measures:
@@ -1406,8 +1408,8 @@ class Run:
     def prepare_loop(self, t_start: float, stance_x: float) -> "native.Loop | None":
         """The native loop for a step from t_start on the stance sole at stance_x, with the step's l_d(s)
         = start + slope min(s, s_r) (`Gait.zmp`); None where the samples are the Python loop's: the
-        reference route, `native_loop` False, or an integrator whose `advance` was replaced on the
-        instance (a test's or a tool's instrumentation sees every sample)."""
+        reference route, `native_loop` False, or an integrator whose calls were replaced on the instance
+        (`_instrumented`: a test's or a tool's instrumentation sees every sample)."""
         if self.loop is None or _instrumented(self.integrator):
             return None
         gait, loop = self.controller.gait, self.loop
@@ -1678,6 +1680,11 @@ class Run:
         self.set_force_at(pieces[-1][2])  # the force of the grid step that goes on
         return failure
 
+    def measures_replaced(self) -> bool:
+        """Whether a tool replaced `measure` (on this run or on the class): then every measured control
+        instant is Python's, none the native loop's."""
+        return "measure" in vars(self) or type(self).measure is not _RUN_MEASURE
+
     def measure(self, side: str, x: np.ndarray, measurements: list[np.ndarray]) -> np.ndarray:
         """The state the controller acts on at a control instant: x with noise on q and q̇ (role order,
         q's draw first) and, with a delay of N periods, the joints of the measurement N instants back
@@ -1911,6 +1918,10 @@ def simulate(plant: Biped, controller: Controller, initial: InitialState, steps:
     return Run.create(plant, controller, settings).walk(initial, steps, on_step)
 
 
+#: `Run.measure` as the package defines it (`Run.measures_replaced`)
+_RUN_MEASURE = Run.measure
+
+
 def brent_root(f: Callable[[float], float], a: float, b: float, xtol: float = TOUCHDOWN_XTOL,
                rtol: float = 4 * np.finfo(float).eps, max_iter: int = 200) -> tuple[float, int]:
     """A root of f on [a, b] (f(a), f(b) of opposite signs or one zero) by Brent's method (R. P. Brent,
@@ -1969,7 +1980,7 @@ def brent_root(f: Callable[[float], float], a: float, b: float, xtol: float = TO
 def _instrumented(integrator) -> bool:
     """Whether a test or a tool replaced the integrator's sample, step or swing height calls on the
     instance: then every one of them goes through Python, none through the native loop or search."""
-    return not {"advance", "step", "swing_height"}.isdisjoint(vars(integrator))
+    return not {"advance", "step", "sample", "swing_height"}.isdisjoint(vars(integrator))
 
 
 def _per_walk(value, kind: type, name: str, n: int) -> list:

@@ -58,7 +58,7 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                        help="run the cases on a local pool of N processes (default: in this process)")
     where.add_argument("--threads", type=int, default=None, metavar="N",
                        help="run the cases on N threads of this process (simulate_many: each walk's single "
-                            "support in C++ without the GIL; best for walks without sensor noise)")
+                            "support in C++ without the GIL, its impacts and events in Python)")
     where.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                        help="run the cases on the Dask cluster of this scheduler (needs the dask extra)")
     p.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="SECONDS",
