@@ -64,10 +64,10 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
                                                       f.native_crba, f.native_nonlinear_effects, f.native_aba,
                                                       f.native_frame_placement))
     for b in (quick.breakdown_continuous, quick.breakdown_sampled):
-        # every part was measured; the walk costs more than its native loop (Python's impacts and log), and
-        # one extension call per sample more than both (the parts timed alone can exceed the loop's own
-        # per-sample cost by timing noise: docs/bench.txt)
-        assert 0.0 < b.controller and 0.0 < b.native_loop < b.measured < b.per_sample
+        # every part was measured, and one extension call per sample costs more than the loop's walk (about
+        # twice); parts timed apart differ by less than timing noise on a busy machine, so no order of
+        # them is asserted (docs/bench.txt)
+        assert 0.0 < b.controller and 0.0 < b.native_loop and 0.0 < b.measured < b.per_sample
     assert quick.breakdown_sampled.dynamics > 0.0  # held, the plant is solved at every stage
     batch = quick.batch
     assert out["batch_speedup_2"] == batch.speedup == batch.wall_1 / batch.wall_n > 0.0

@@ -609,6 +609,28 @@ class StepperBase {
 
   bool shared() const { return shared_; }
 
+  // Height of the swing sole origin above the stance sole [m] (the plant's kinematics).
+  double swing_height(int side, const Arr & x_in) { return height(side, load(x_in)); }
+
+  double height(int side, const State & x) {
+    double pose[3];
+    self().plant_swing_pose(side, x, pose);
+    return pose[1];
+  }
+
+  // Swing sole (x, z, pitch) relative to the stance sole (the plant's kinematics).
+  py::tuple swing_pose_at(int side, const Arr & x_in) {
+    double pose[3];
+    self().plant_swing_pose(side, load(x_in), pose);
+    return py::make_tuple(pose[0], pose[1], pose[2]);
+  }
+
+  // g = J_t^T F (9 values, root rows first) of the force now set, at x with `side` standing.
+  Eigen::VectorXd generalized_force(int side, const Arr & x_in) {
+    const State x = load(x_in);
+    return self().plant(side).torso_force(x.data(), force_);
+  }
+
   // h in [0, h_max] where the RK4 step of length h from x (the law at every stage, or (tau, sddot) held)
   // puts the swing sole at z = 0 (`simulate.Run.locate_touchdown`): 0 if it is there already, h_max if
   // the step's end is still above it (the grid's z <= 0 and this re-integration differ in round-off),
@@ -730,28 +752,6 @@ class Stepper : public StepperBase<Stepper> {
         plants_{Plant(left_floating, left_welded, left_sole_f, left_sole_w, left_torso_f, left_base_f),
                 Plant(right_floating, right_welded, right_sole_f, right_sole_w, right_torso_f, right_base_f)} {}
 
-  // Height of the swing sole origin above the stance sole [m] (plant kinematics on the welded model).
-  double swing_height(int side, const Arr & x_in) { return height(side, load(x_in)); }
-
-  double height(int side, const State & x) {
-    double pose[3];
-    welded_swing_pose(side, x, pose);
-    return pose[1];
-  }
-
-  // Swing sole (x, z, pitch) relative to the stance sole (plant kinematics on the welded model).
-  py::tuple swing_pose_at(int side, const Arr & x_in) {
-    double pose[3];
-    welded_swing_pose(side, load(x_in), pose);
-    return py::make_tuple(pose[0], pose[1], pose[2]);
-  }
-
-  // g = J_t,f^T F (9 values, root rows first) of the force now set, at x with `side` standing.
-  Eigen::VectorXd generalized_force(int side, const Arr & x_in) {
-    const State x = load(x_in);
-    return plant(side).torso_force(x.data(), force_);
-  }
-
   // Mean cost [µs] of each Pinocchio call of a step made from C++ at x, over n calls: the floor of
   // this route (no Python between the calls).
   py::dict time_calls(int side, const Arr & x_in, int n) {
@@ -801,7 +801,8 @@ class Stepper : public StepperBase<Stepper> {
 
   Law & law(int side) { return *laws_[check_side(side)]; }
 
-  void welded_swing_pose(int side, const State & x, double * pose) {
+  // The swing sole's pose on the welded model's kinematics.
+  void plant_swing_pose(int side, const State & x, double * pose) {
     Plant & p = plant(side);
     p.load(x.data());
     zmp_stepper::forward_kinematics(p.welded, p.wdata, p.y);
@@ -947,7 +948,6 @@ class ToeStepper : public StepperBase<ToeStepper<L>> {
   using Base::clip;
   using Base::force_;
   using Base::forced_;
-  using Base::load;
   using Base::shared_;
 
  public:
@@ -962,25 +962,6 @@ class ToeStepper : public StepperBase<ToeStepper<L>> {
     if (std::is_same_v<L, Law> && shared) throw ModelError("the flat-foot law's terms are not the toe model's");
   }
 
-  py::tuple swing_pose_at(int side, const Arr & x_in) {
-    double pose[3];
-    plant_swing_pose(side, load(x_in), pose);
-    return py::make_tuple(pose[0], pose[1], pose[2]);
-  }
-
-  double swing_height(int side, const Arr & x_in) { return height(side, load(x_in)); }
-
-  double height(int side, const State & x) {
-    double pose[3];
-    plant_swing_pose(side, x, pose);
-    return pose[1];
-  }
-
-  Eigen::VectorXd generalized_force(int side, const Arr & x_in) {
-    const State x = load(x_in);
-    return plants_[check_side(side)].torso_force(x.data(), force_);
-  }
-
  private:
   using Mat7 = Eigen::Matrix<double, 7, 7>;
   using Vec7 = Eigen::Matrix<double, 7, 1>;
@@ -989,6 +970,7 @@ class ToeStepper : public StepperBase<ToeStepper<L>> {
   double toe_x_;
 
   L & law(int side) { return *laws_[check_side(side)]; }
+  ToePlant & plant(int side) { return plants_[check_side(side)]; }
 
   // The swing sole's pose, and the base's if `base` is given, relative to the flat sole's origin.
   void plant_swing_pose(int side, const State & x, double * pose, double * base = nullptr) {

@@ -1300,12 +1300,10 @@ def _orbit_margins(biped: Biped, st: DesignSettings, o: OrbitData, den_sign: flo
     gentle landing (speed and descent of the landing sole), the speed equality and the torque budget
     bind the `nominal` orbit only: the slow and fast orbits of speed-range meet every condition of
     `analysis.analyse` with the design's margins."""
-    muz = st.mu * st.friction_use * o.R_z
     sdm = o.w_star.maximum(st.w_min).sqrt()
     d = biped.description
     heel_x, toe_x = d.heel_x, d.toe_x
     cop_lo, cop_hi = _zmp_range(biped, st)
-    lam = o.impulse  # per unit ṡ⁻ (> 0): signs and ratios as on the orbit
     # old stance sole flat at the origin: heel and toe rise at ż - ω x
     lift = o.old_rate * sdm
     lift_z = concatenate([lift[1] - lift[2] * heel_x, lift[1] - lift[2] * toe_x])
@@ -1315,9 +1313,21 @@ def _orbit_margins(biped: Biped, st: DesignSettings, o: OrbitData, den_sign: flo
     s_th, c_th = th.sin(), th.cos()
     heel_v = (land[0] - land[2] * s_th * heel_x, land[1] - land[2] * c_th * heel_x)
     toe_v = (land[0] - land[2] * s_th * toe_x, land[1] - land[2] * c_th * toe_x)
+    zmp_on_sole = concatenate([o.zmp_start - cop_lo, cop_hi - o.zmp_start, o.zmp_end - cop_lo, cop_hi - o.zmp_end])
+    return _orbit_families(st, o, den_sign, zmp_on_sole, cop_lo, cop_hi, lift_z, heel_v, toe_v, nominal)
+
+
+def _orbit_families(st: DesignSettings, o: OrbitData, den_sign: float, zmp_on_sole: Tangent, cop_lo: float,
+                    cop_hi: float, lift_z: Tangent, heel_v: tuple[Tangent, Tangent], toe_v: tuple[Tangent, Tangent],
+                    nominal: bool) -> dict[str, Tangent]:
+    """The margin families of an orbit, flat or rotation gait alike, from its kind's ZMP range on the
+    sole, its old stance foot's rising speeds and its landing sole's heel and toe velocities: w, λ,
+    eq. 28's denominator, the ground reaction and torques, the ZMP, the impact impulse, the lift-off,
+    and on the `nominal` orbit the gentle landing, the speed and the torque budget."""
+    muz = st.mu * st.friction_use * o.R_z
+    lam = o.impulse  # per unit ṡ⁻ (> 0): signs and ratios as on the orbit
     amax = int(np.argmax(np.abs(o.den.value)))
     den_scale = o.den[amax] * float(np.sign(o.den.value[amax]))
-    slope = o.zmp_end - o.zmp_start
     m = {
         "w_min": o.w - st.w_min,
         "eigenvalue": concatenate([st.eigenvalue_max - o.eigenvalue]),
@@ -1325,9 +1335,8 @@ def _orbit_margins(biped: Biped, st: DesignSettings, o: OrbitData, den_sign: flo
         "normal_force": o.R_z - st.normal_force_min,
         "friction": concatenate([muz - o.R_x, muz + o.R_x]),
         "torque_limits": concatenate([(st.torque_limit - o.tau).ravel(), (st.torque_limit + o.tau).ravel()]),
-        "zmp_on_sole": concatenate([o.zmp_start - cop_lo, cop_hi - o.zmp_start, o.zmp_end - cop_lo,
-                                    cop_hi - o.zmp_end]),
-        "zmp_travel": concatenate([slope - st.zmp_travel_min]),
+        "zmp_on_sole": zmp_on_sole,
+        "zmp_travel": concatenate([o.zmp_end - o.zmp_start - st.zmp_travel_min]),
         "impact_normal": concatenate([lam[1]]),
         "impact_friction": concatenate([st.mu * st.friction_use * lam[1] - lam[0],
                                         st.mu * st.friction_use * lam[1] + lam[0]]),
@@ -2885,11 +2894,9 @@ def _rotation_orbit_margins(biped: Biped, st: DesignSettings, o: OrbitData, thet
     rows agree), λ, l_d(0) on the sole and the travel to the toe, the impact on the toe (impulse in the
     cone with its centre of pressure on the landing sole; the old stance toe edge and heel rising), the
     gentle landing of the flat swing sole, and the speed and budget of the request."""
-    muz = st.mu * st.friction_use * o.R_z
     sdm = o.w_star.maximum(st.w_min).sqrt()
     d = biped.description
     cop_lo, cop_hi = _zmp_range(biped, st)
-    lam = o.impulse
     # the old stance foot turns about its toe edge: its heel, R(θ₁)(heel_x - toe_x, 0) from it, rises at
     # ż_toe - ω (heel_x - toe_x) cos θ₁
     lift = o.old_rate * sdm
@@ -2897,33 +2904,8 @@ def _rotation_orbit_margins(biped: Biped, st: DesignSettings, o: OrbitData, thet
     land = o.land_rate * sdm  # the landing sole is flat (world pitch 0) at the impact
     heel_v = (land[0], land[1] - land[2] * d.heel_x)
     toe_v = (land[0], land[1] - land[2] * d.toe_x)
-    amax = int(np.argmax(np.abs(o.den.value)))
-    den_scale = o.den[amax] * float(np.sign(o.den.value[amax]))
-    m = {
-        "w_min": o.w - st.w_min,
-        "eigenvalue": concatenate([st.eigenvalue_max - o.eigenvalue]),
-        "zmp_denominator": den_sign * o.den / den_scale - 0.05,
-        "normal_force": o.R_z - st.normal_force_min,
-        "friction": concatenate([muz - o.R_x, muz + o.R_x]),
-        "torque_limits": concatenate([(st.torque_limit - o.tau).ravel(), (st.torque_limit + o.tau).ravel()]),
-        "zmp_on_sole": concatenate([o.zmp_start - cop_lo, cop_hi - o.zmp_start]),
-        "zmp_travel": concatenate([o.zmp_end - o.zmp_start - st.zmp_travel_min]),
-        "impact_normal": concatenate([lam[1]]),
-        "impact_friction": concatenate([st.mu * st.friction_use * lam[1] - lam[0],
-                                        st.mu * st.friction_use * lam[1] + lam[0]]),
-        "impact_cop": concatenate([-lam[2] - cop_lo * lam[1], cop_hi * lam[1] + lam[2]]),
-        "liftoff": lift_z - st.liftoff_speed_min,
-        "landing_descent": concatenate([-heel_v[1], -toe_v[1]]) - st.landing_descent_min,
-        "landing_speed": concatenate([st.landing_speed_max ** 2 - (heel_v[0] * heel_v[0] + heel_v[1] * heel_v[1]),
-                                      st.landing_speed_max ** 2 - (toe_v[0] * toe_v[0] + toe_v[1] * toe_v[1])]),
-    }
-    for name, more in o.extra.items():
-        m[name] = concatenate([m[name], more])
-    if st.speed is not None:
-        m["speed"] = concatenate([o.length - st.speed * o.duration])
-    if st.torque_budget is not None:
-        m["torque_budget"] = concatenate([st.torque_budget - o.cost])
-    return m
+    zmp_on_sole = concatenate([o.zmp_start - cop_lo, cop_hi - o.zmp_start])  # l_d(1) is the toe
+    return _orbit_families(st, o, den_sign, zmp_on_sole, cop_lo, cop_hi, lift_z, heel_v, toe_v, True)
 
 
 # -- foot rotation: the check by the analysis' own routes ------------------------------------------

@@ -469,12 +469,9 @@ class PoolRunner(Runner):
 
     def __init__(self, workers: int, progress: Progress | None = None):
         super().__init__(progress)
-        if not (isinstance(workers, int) and workers >= 1):
-            raise OptionError(f"must be a positive number of processes, got {workers!r}", option="--workers",
-                              value=workers)
         import multiprocessing
 
-        self.workers = workers
+        self.workers = _check_positive_int(workers, "--workers")
         before = os.environ.get("OMP_NUM_THREADS")
         os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the spawned children
         try:
@@ -518,10 +515,7 @@ class ThreadRunner(Runner):
 
     def __init__(self, threads: int, progress: Progress | None = None):
         super().__init__(progress)
-        if not (isinstance(threads, int) and threads >= 1):
-            raise OptionError(f"must be a positive number of threads, got {threads!r}", option="--threads",
-                              value=threads)
-        self.threads = threads
+        self.threads = _check_positive_int(threads, "--threads")
 
     def completed(self, cases: Sequence[Case]) -> Iterator[tuple[int, Outcome]]:
         """Each batch of walks on the threads, then the regulated cases; (index, outcome) as they end."""
@@ -617,10 +611,7 @@ def open_runner(workers: int | None = None, scheduler: str | None = None, progre
         return DaskRunner(scheduler, progress=progress)
     if threads is not None:
         return ThreadRunner(threads, progress)
-    if workers is not None and not (isinstance(workers, int) and workers >= 1):
-        raise OptionError(f"must be a positive number of processes, got {workers!r}", option="--workers",
-                          value=workers)
-    if workers is None or workers == 1:
+    if workers is None or _check_positive_int(workers, "--workers") == 1:
         return Runner(progress)
     return PoolRunner(workers, progress)
 

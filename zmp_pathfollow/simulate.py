@@ -88,6 +88,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
@@ -999,6 +1000,29 @@ _Q, _DQ, _S, _DS, _TAU = slice(0, 6), slice(6, 12), 12, 13, slice(14, 20)
 _SOLE, _T, _ZMP, _LD, _REACTION, _FOOT_PITCH, _BASE = slice(20, 23), 23, 24, 25, slice(26, 28), 28, slice(29, 32)
 
 
+class _NativeBlock(NamedTuple):
+    """Rows of the native loop, in the log's columns, all of one step and stance."""
+
+    table: np.ndarray
+    stance_x: float
+    side: int
+    step: int
+
+
+class _PythonRows(NamedTuple):
+    """Rows the Python loop logged, as arrays: x in the run's layout, τ as the integrator has it, the
+    sole, time, ZMP and reaction scalars, the base pose the extension gave (None on the reference
+    route), and per row the stance x, side and step."""
+
+    x: np.ndarray
+    tau: np.ndarray
+    scalars: np.ndarray
+    base: np.ndarray | None
+    stance_x: np.ndarray
+    side: np.ndarray
+    step: np.ndarray
+
+
 class LogRecorder:
     """The logged samples as they come: one tuple per sample the Python loop logs (the integrated state x
     in the run's own layout, τ as the integrator has it, the swing sole's world x, z, pitch, t, ZMP, l_d,
@@ -1010,9 +1034,8 @@ class LogRecorder:
 
     def __init__(self) -> None:
         self.rows: list[tuple] = []
-        #: what came before `rows`: per stretch, a (n, LOG_WIDTH) table or the Python rows' arrays, with
-        #: the stance x, side and step
-        self.segments: list[tuple] = []
+        #: what came before `rows`, stretch by stretch
+        self.segments: list[_NativeBlock | _PythonRows] = []
         self._count = 0
 
     def __len__(self) -> int:
@@ -1028,7 +1051,7 @@ class LogRecorder:
         """Log the native loop's rows (`_stepper.Loop.run`), (n, LOG_WIDTH) in the log's columns, all of
         one step."""
         self._flush()
-        self.segments.append((block, stance_x, _SIDE_INDEX[side], step))
+        self.segments.append(_NativeBlock(block, stance_x, _SIDE_INDEX[side], step))
         self._count += len(block)
 
     def _flush(self) -> None:
@@ -1048,8 +1071,8 @@ class LogRecorder:
         if not any(b is None for b in bases):  # the extension's, relative to the stance sole: into the world
             base = np.array(bases, dtype=float)
             base[:, 0] += stance_x
-        self.segments.append((x, np.array(taus, dtype=float), np.array(scalars, dtype=float).T, base, stance_x,
-                              np.array(side, dtype=int), np.array(step, dtype=int)))
+        self.segments.append(_PythonRows(x, np.array(taus, dtype=float), np.array(scalars, dtype=float).T, base,
+                                         stance_x, np.array(side, dtype=int), np.array(step, dtype=int)))
         self._count += len(rows)
 
     def step_path(self, step: int, s_index: int) -> tuple[np.ndarray, np.ndarray]:
@@ -1059,18 +1082,18 @@ class LogRecorder:
         self._flush()
         s, ds = [np.empty(0)], [np.empty(0)]
         for seg in self.segments:
-            if len(seg) == 4:
-                if seg[3] == step:
-                    s.append(seg[0][:, _S])
-                    ds.append(seg[0][:, _DS])
+            if isinstance(seg, _NativeBlock):
+                if seg.step == step:
+                    s.append(seg.table[:, _S])
+                    ds.append(seg.table[:, _DS])
             else:
-                rows = seg[0][seg[6] == step]
+                rows = seg.x[seg.step == step]
                 s.append(rows[:, s_index])
                 ds.append(rows[:, s_index + 1])
         return np.concatenate(s), np.concatenate(ds)
 
     @staticmethod
-    def _table(segment: tuple, integrator: Integrator, plant: Biped) -> np.ndarray:
+    def _table(segment: _PythonRows, integrator: Integrator, plant: Biped) -> np.ndarray:
         """The Python rows' arrays in the log's columns; the floating base's pose from the configurations
         (`Biped.configurations`, turned about the toe where θ_f ≠ 0) where the integrator gave none."""
         x, tau, scalars, base, stance_x, side_idx, _ = segment
@@ -1093,13 +1116,12 @@ class LogRecorder:
         self._flush()
         tables, per_row = [], []
         for seg in self.segments:
-            if len(seg) == 4:  # a native block: one stance x, side and step for its rows
-                table, stance_x, side, step = seg
-                n = len(table)
-                per_row.append((np.full(n, stance_x), np.full(n, side), np.full(n, step)))
+            if isinstance(seg, _NativeBlock):  # one stance x, side and step for its rows
+                table, n = seg.table, len(seg.table)
+                per_row.append((np.full(n, seg.stance_x), np.full(n, seg.side), np.full(n, seg.step)))
             else:
                 table = self._table(seg, integrator, plant)
-                per_row.append(seg[4:])
+                per_row.append((seg.stance_x, seg.side, seg.step))
             tables.append(table)
         table = np.concatenate(tables) if tables else np.empty((0, native.LOG_WIDTH))
         # the log's columns are views of its own table, read-only (before any view is taken: a view keeps

@@ -20,8 +20,6 @@ with the fit's samples, residual RMS and condition number.
 from __future__ import annotations
 
 import argparse
-import tempfile
-from pathlib import Path
 
 from zmp_pathfollow import Biped, load_gait
 from zmp_pathfollow.gait import DEFAULT_GAIT
@@ -29,7 +27,7 @@ from zmp_pathfollow.identification import TorsoParameters
 from zmp_pathfollow.mujoco_engine import EngineSettings
 
 from .mujoco_authority import line
-from .mujoco_speed import plant, run, walk_start
+from .mujoco_speed import plants, run, walk_start
 
 MODES = ("none", "both", "adapt", "adapt+both")
 DEFAULT_PLANTS = "shipped,torso_x1.2,torso_x1.3,com_-1cm,com_-2cm"
@@ -73,19 +71,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     gait = load_gait(DEFAULT_GAIT)
     start = walk_start(Biped(), gait)
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in args.plants.split(","):
-            biped = plant(name, Path(tmp))
-            truth = TorsoParameters.of(biped)
-            for mode in args.modes.split(","):
-                schedules = ((None,) if args.unregulated else ()) + (((0, args.target),),)
-                for schedule in schedules:
-                    result, _ = run(biped, gait, start, args.steps,
-                                    settings(mode, args.adapt_after, args.observer_time), schedule)
-                    what = "unregulated" if schedule is None else f"target {args.target:g}"
-                    print(f"{name:11s} {mode:10s} {what:12s} {line(result, args.target)}", flush=True)
-                    if mode.startswith("adapt"):
-                        print(f"{name:11s} {'':10s} {'':12s} estimate {estimate_line(result, truth)}", flush=True)
+    for name, biped in plants(args.plants):
+        truth = TorsoParameters.of(biped)
+        for mode in args.modes.split(","):
+            schedules = ((None,) if args.unregulated else ()) + (((0, args.target),),)
+            for schedule in schedules:
+                result, _ = run(biped, gait, start, args.steps,
+                                settings(mode, args.adapt_after, args.observer_time), schedule)
+                what = "unregulated" if schedule is None else f"target {args.target:g}"
+                print(f"{name:11s} {mode:10s} {what:12s} {line(result, args.target)}", flush=True)
+                if mode.startswith("adapt"):
+                    print(f"{name:11s} {'':10s} {'':12s} estimate {estimate_line(result, truth)}", flush=True)
     return 0
 
 

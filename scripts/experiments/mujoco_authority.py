@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
@@ -27,7 +25,7 @@ from zmp_pathfollow import Biped, load_gait
 from zmp_pathfollow.gait import DEFAULT_GAIT
 from zmp_pathfollow.mujoco_engine import EngineSettings
 
-from .mujoco_speed import plant, run, walk_start
+from .mujoco_speed import plants, run, walk_start
 
 CORRECTIONS = ("none", "wrench", "observer", "both")
 
@@ -63,14 +61,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     gait = load_gait(DEFAULT_GAIT)
     start = walk_start(Biped(), gait)
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in args.plants.split(","):
-            biped = plant(name, Path(tmp))
-            for correction in args.corrections.split(","):
-                for schedule in (None, ((0, args.target),)):
-                    result, _ = run(biped, gait, start, args.steps, settings(correction, args.observer_time), schedule)
-                    what = "unregulated" if schedule is None else f"target {args.target:g}"
-                    print(f"{name:11s} {correction:9s} {what:12s} {line(result, args.target)}", flush=True)
+    for name, biped in plants(args.plants):
+        for correction in args.corrections.split(","):
+            for schedule in (None, ((0, args.target),)):
+                result, _ = run(biped, gait, start, args.steps, settings(correction, args.observer_time), schedule)
+                what = "unregulated" if schedule is None else f"target {args.target:g}"
+                print(f"{name:11s} {correction:9s} {what:12s} {line(result, args.target)}", flush=True)
     return 0
 
 

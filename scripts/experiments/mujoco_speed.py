@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -41,10 +42,14 @@ def plant_changes() -> dict[str, list[LinkChange]]:
     return out
 
 
-def plant(name: str, folder: Path) -> Biped:
-    """The named plant's `Biped` (its URDF written into `folder`)."""
-    changes = plant_changes()[name]
-    return Biped(perturbed_urdf(DEFAULT_URDF, changes, folder / f"{name}.urdf")) if changes else Biped()
+def plants(names: str) -> Iterator[tuple[str, Biped]]:
+    """(name, `Biped`) of each plant of the comma-separated `names`, their URDFs in a temporary folder
+    that lasts while the plants are walked."""
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names.split(","):
+            changes = plant_changes()[name]
+            yield name, (Biped(perturbed_urdf(DEFAULT_URDF, changes, Path(tmp) / f"{name}.urdf")) if changes
+                         else Biped())
 
 
 def walk_start(biped: Biped, gait) -> sim.InitialState:
@@ -89,17 +94,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     gait = load_gait(DEFAULT_GAIT)
     start = walk_start(Biped(), gait)
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in args.plants.split(","):
-            biped = plant(name, Path(tmp))
-            for estimate in args.estimates.split(","):
-                settings = EngineSettings(sdot_estimate=estimate)
-                for schedule in ((None,) if args.unregulated else ()) + (((0, args.target),),):
-                    result, _ = run(biped, gait, start, args.steps, settings, schedule)
-                    what = "unregulated" if schedule is None else f"target {args.target:g}"
-                    print(f"{name:12s} {estimate:13s} {what:12s} {summary(result, args.target)}", flush=True)
-                    if args.per_step:
-                        print("   " + " ".join(f"{st.speed:.3f}@{st.zmp_end:+.3f}" for st in result.steps))
+    for name, biped in plants(args.plants):
+        for estimate in args.estimates.split(","):
+            settings = EngineSettings(sdot_estimate=estimate)
+            for schedule in ((None,) if args.unregulated else ()) + (((0, args.target),),):
+                result, _ = run(biped, gait, start, args.steps, settings, schedule)
+                what = "unregulated" if schedule is None else f"target {args.target:g}"
+                print(f"{name:12s} {estimate:13s} {what:12s} {summary(result, args.target)}", flush=True)
+                if args.per_step:
+                    print("   " + " ".join(f"{st.speed:.3f}@{st.zmp_end:+.3f}" for st in result.steps))
         if args.schedule:
             pairs = tuple((int(k), float(v)) for k, v in (p.split(":") for p in args.schedule.split(",")))
             for estimate in args.estimates.split(","):
