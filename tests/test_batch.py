@@ -81,11 +81,12 @@ def test_the_native_loop_lets_other_threads_run_while_it_integrates():
     loop.t_start, loop.zmp_start, loop.zmp_slope = 0.0, gait.zmp_start, gait.zmp_slope
     loop.k, loop.armed, loop.hold = 0, False, None
     x = integ.enter(init.q, init.dq, init.s, init.ds)
+    run.log.reserve(run.log_rows(1))
     span = {}
 
     def call() -> None:
         t0 = time.perf_counter()
-        loop.run(integ.stepper, 0, x)
+        loop.run(integ.stepper, 0, x, run.log.table)
         span["call"] = time.perf_counter() - t0
 
     worker = threading.Thread(target=call)

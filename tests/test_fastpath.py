@@ -460,6 +460,23 @@ _LOOP_CASES = {
 }
 
 
+def _assert_same_walk(fast, slow) -> None:
+    """Two walks are the same bit for bit: status, failure, counts, every logged array, step record (but
+    its `ImpactResult`, whose arrays the records' fields repeat), disturbance and the final state."""
+    assert (fast.status, fast.failure, fast.rhs_evaluations, fast.saturated_samples) == (
+        slow.status, slow.failure, slow.rhs_evaluations, slow.saturated_samples)
+    for name in fast.log.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(fast.log, name), getattr(slow.log, name), err_msg=name)
+    assert len(fast.steps) == len(slow.steps)
+    for a, b in zip(fast.steps, slow.steps, strict=True):
+        for name in a.__dataclass_fields__:
+            if name != "impact":
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert [(d.time, d.s) for d in fast.disturbances] == [(d.time, d.s) for d in slow.disturbances]
+    if fast.final is not None:
+        np.testing.assert_array_equal(fast.final.dq, slow.final.dq)
+
+
 @pytest.mark.parametrize("case", list(_LOOP_CASES))
 def test_the_native_loop_walks_bit_for_bit_as_one_call_per_sample(biped, case):
     """`SimulationSettings.native_loop`: the grid samples run in one extension call per stretch between
@@ -478,23 +495,32 @@ def test_the_native_loop_walks_bit_for_bit_as_one_call_per_sample(biped, case):
         runs.append(run)
         results.append(run.walk(init, steps))
     fast, slow = results
-    assert (fast.status, fast.failure, fast.rhs_evaluations, fast.saturated_samples) == (
-        slow.status, slow.failure, slow.rhs_evaluations, slow.saturated_samples)
-    for name in fast.log.__dataclass_fields__:
-        np.testing.assert_array_equal(getattr(fast.log, name), getattr(slow.log, name), err_msg=name)
-    assert len(fast.steps) == len(slow.steps)
-    for a, b in zip(fast.steps, slow.steps, strict=True):
-        for name in a.__dataclass_fields__:
-            if name != "impact":
-                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-    assert [(d.time, d.s) for d in fast.disturbances] == [(d.time, d.s) for d in slow.disturbances]
-    if fast.final is not None:
-        np.testing.assert_array_equal(fast.final.dq, slow.final.dq)
+    _assert_same_walk(fast, slow)
     if "torque_limit" in kwargs:
         assert fast.saturated_samples > 0  # the limit clipped commands inside the loop's stretches
     # every grid sample but the events' is the loop's, the control instants under noise and delay too
     grid = len(fast.log) * kwargs.get("log_every", 1)
     assert runs[1].native_samples == 0 and runs[0].native_samples > 0.9 * grid, (runs[0].native_samples, grid)
+
+
+def test_a_log_table_that_fills_mid_step_grows_and_the_walk_stays_the_same(biped, monkeypatch):
+    """A run that reserves 10 rows of the log's table and grows it by 64 (`LOG_MAX_ROWS`, `LOG_CHUNK`):
+    the native loop stops where the table is full (STOP_FULL), Python runs that sample and the next
+    call has room, so the walk is one call per sample's bit for bit, its log every row of it, and the
+    loop still ran most samples."""
+    from zmp_pathfollow import simulate as sim
+    monkeypatch.setattr(sim, "LOG_MAX_ROWS", 10)
+    monkeypatch.setattr(sim, "LOG_CHUNK", 64)
+    gait = ik_gait()
+    init = initial_state_on_path(gait, sdot=1.5, joint_error=KNEE_ERROR)
+    runs = [Run.create(biped, Controller(Biped(), gait), sim.SimulationSettings(native_loop=flag, control_rate=500.0))
+            for flag in (True, False)]
+    fast, slow = (run.walk(init, 2) for run in runs)
+    _assert_same_walk(fast, slow)
+    grown = runs[0].log
+    assert grown.used > 8 * 64 and len(grown.table) <= 2 * grown.used + 64  # grown often, to twice at most
+    assert any(not isinstance(seg, sim._NativeBlock) for seg in grown.segments)  # the samples Python ran
+    assert runs[0].native_samples > 0.9 * len(fast.log)
 
 
 def test_the_native_loop_hands_a_grazing_candidate_to_python(monkeypatch):

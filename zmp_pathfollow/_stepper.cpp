@@ -1074,15 +1074,19 @@ using EarlyRotationStepper = ToeStepper<Law>;
 // sample, re-computing it, so that every walk is the per-sample loop's to the bit. At the touchdown
 // (the swing sole at the ground once armed, the foot unable to start turning) the loop also locates it
 // in the grid step before, as `Run.touchdown` does (`locate_touchdown`, the step to it, the sample
-// there), and stops there (STOP_TOUCHDOWN): Python keeps the checks of that sample and the impact.
-enum Stop : int { STOP_BEFORE = 1, STOP_AT = 2, STOP_TOUCHDOWN = 3 };
+// there), logs that sample and stops there (STOP_TOUCHDOWN): Python keeps its checks and the impact.
+// The rows go into the run's own table (`simulate.LogRecorder`); where it has no room for the next
+// sample's row and a touchdown's, the loop stops before that sample (STOP_FULL) for Python to grow it.
+enum Stop : int { STOP_BEFORE = 1, STOP_AT = 2, STOP_TOUCHDOWN = 3, STOP_FULL = 4 };
 
 // A force's start or end this close to a grid sample acts at the sample [s] (`simulate.EDGE_TOL`).
 constexpr double EDGE_TOL = 1e-12;
 // A log row (`simulate.LogRecorder`): q, qdot (role order), s, sdot, tau (role order), the swing sole's
-// world x, z and pitch, t, the ZMP, l_d, F_x, F_z, the stance foot's pitch, the floating base's world x,
-// z and pitch.
-constexpr int LOG_WIDTH = 32;
+// world x, z and pitch, t, the ZMP, l_d, F_x, F_z, the stance foot's pitch, then the floating
+// configuration q_f: the base's world x, z and pitch and the joints in the floating model's order.
+constexpr int LOG_WIDTH = 38;
+// the first column of q_f in a log row
+constexpr int LOG_QF = 29;
 
 // A grid step of the loop as `simulate.Piece` keeps it: its start state, the command it held, its time.
 struct Piece {
@@ -1118,13 +1122,18 @@ struct Loop {
   double max_zmp_error = 0.0, min_normal_force = std::numeric_limits<double>::infinity();
   double max_friction_ratio = 0.0, max_abs_torque = 0.0, max_foot_pitch = 0.0;
   long saturated = 0;
-  // what the last call ran: its samples, its last two grid steps (newest first), its log rows
+  // what the last call ran: its samples, its last two grid steps (newest first)
   long processed = 0;
   std::array<Piece, 2> last;
-  std::vector<double> log_rows;
+  // the log's table (`run_loop` sets it for the call): `capacity` rows of LOG_WIDTH, `rows` of them used
+  double * table = nullptr;
+  long capacity = 0, rows = 0;
   // role order from native order (`model.StanceModel.from_native`): q[i] = sign[i] y[order[i]]
   std::array<int, NJ> order{-1, -1, -1, -1, -1, -1};
   std::array<double, NJ> sign{};
+  // per stance side, the index in q_f of each role-ordered joint (`model.Biped.joint_indices`)
+  std::array<std::array<int, NJ>, 2> floating{};
+  bool has_floating = false;
   // `Run.measure` at control instants when `measures`: the noise's standard deviations and its draws
   // for the next instants (12 per instant, q's 6 then qdot's, role order; `noisy` false: no noise),
   // those used so far, the delay in periods and the step's last measurements (oldest first)
@@ -1148,8 +1157,8 @@ struct Loop {
     constexpr double nan = std::numeric_limits<double>::quiet_NaN();
     constexpr double inf = std::numeric_limits<double>::infinity();
     processed = 0;
-    log_rows.clear();
     for (;;) {
+      if (rows + 2 > capacity) return STOP_FULL;  // this sample's row and a touchdown's
       const double t = t_start + static_cast<double>(k) * dt;
       // `Run.single_support`: a force's edge at or inside this grid step is Python's (apply_force, pieces)
       if (next_edge <= t + EDGE_TOL || !(next_edge >= t + dt - EDGE_TOL)) return STOP_BEFORE;
@@ -1234,7 +1243,7 @@ struct Loop {
       if (pivot && theta > max_foot_pitch) max_foot_pitch = theta;
       low_2 = low_1;
       low_1 = low;
-      if (k % log_every == 0) log_row(x, out, t, zmp, l_d);
+      if (k % log_every == 0) log_row(side, x, out, t, zmp, l_d);
       // right after an impact (s = 0) the swing foot must first lift; a start mid-step in the air at once
       if (!armed && (z > lift_height || (k == 0 && s > 0.0 && z > 0.0))) armed = true;
       last[1] = last[0];
@@ -1275,20 +1284,37 @@ struct Loop {
     candidate = used;
   }
 
-  void log_row(const State & x, const Sample & out, double t, double zmp, double l_d) {
-    const std::size_t at = log_rows.size();
-    log_rows.resize(at + LOG_WIDTH);
-    double * r = log_rows.data() + at;
+  void log_row(int side, const State & x, const Sample & out, double t, double zmp, double l_d) {
+    double * r = table + rows * LOG_WIDTH;
+    ++rows;
     for (int i = 0; i < NJ; ++i) {
       r[i] = sign[i] * x[Y0 + order[i]];
       r[6 + i] = sign[i] * x[DY0 + order[i]];
       r[14 + i] = sign[i] * out.tau[order[i]];
+      r[LOG_QF + floating[side][i]] = r[i];
     }
     r[12] = x[S_IDX];
     r[13] = x[DS_IDX];
     const double rest[] = {out.pose[0] + stance_x, out.pose[1], out.pose[2], t, zmp, l_d, out.wrench[0], out.wrench[1],
                            x[2], out.base[0] + stance_x, out.base[1], out.base[2]};
     std::copy(std::begin(rest), std::end(rest), r + 20);
+  }
+
+  // Per stance side (left, right), the q_f index of each role-ordered joint, for the log rows' q_f.
+  void set_floating(const std::vector<int> & left, const std::vector<int> & right) {
+    const std::vector<int> * sides[] = {&left, &right};
+    for (int side = 0; side < 2; ++side) {
+      const std::vector<int> & idx = *sides[side];
+      if (idx.size() != NJ) throw std::invalid_argument("a side's joint indices have 6 entries");
+      std::array<bool, NJ> seen{};
+      for (int i = 0; i < NJ; ++i) {
+        const int col = idx[i] - 3;
+        if (col < 0 || col >= NJ || seen[col]) throw std::invalid_argument("joint indices are a permutation of 3..8");
+        seen[col] = true;
+        floating[side][i] = idx[i];
+      }
+    }
+    has_floating = true;
   }
 
   // Role order from native order (`model.StanceModel.ORDER`, `SIGN`), for the log rows.
@@ -1304,8 +1330,8 @@ struct Loop {
     }
   }
 
-  // `Run.touchdown`'s search in the last grid step (`last[0]`, under its command) and the sample at
-  // the touchdown.
+  // `Run.touchdown`'s search in the last grid step (`last[0]`, under its command), the sample at the
+  // touchdown and its log row (`Run.touchdown` logs it whatever `log_every`).
   template <typename S>
   int locate(S & stepper, int side) {
     const Piece & before = last[0];
@@ -1325,6 +1351,11 @@ struct Loop {
     } catch (const Singular &) {
       return STOP_AT;  // Python's search raises it again, with the law's diagnostics
     }
+    const Sample & out = touchdown_sample;
+    const double r_z = out.wrench[1];
+    const double zmp = pivot ? toe_x : (r_z != 0.0 ? -out.wrench[2] / r_z : std::numeric_limits<double>::quiet_NaN());
+    const double l_d = zmp_start + zmp_slope * std::min(touchdown_x[S_IDX], zmp_s_max);
+    log_row(side, touchdown_x, out, before.t + touchdown_h, zmp, l_d);
     return STOP_TOUCHDOWN;
   }
 };
@@ -1335,22 +1366,26 @@ Arr state_array(const State & x) {
   return out;
 }
 
-Arr rows_array(const std::vector<double> & values, py::ssize_t width) {
-  Arr out({static_cast<py::ssize_t>(values.size()) / width, width});
-  std::copy(values.begin(), values.end(), out.mutable_data());
-  return out;
-}
-
-// `Loop.run` for Python: the loop without the GIL, then (stop, x at the stopping sample, the log rows
-// (n, LOG_WIDTH) or None, the last grid steps as `simulate.Piece`s, oldest first, and at STOP_TOUCHDOWN
-// (h, the state and the sample at the touchdown, the search's RK4 steps), None otherwise).
+// `Loop.run` for Python: the loop without the GIL, its log rows written into `table` from row
+// `loop.rows` on (a C-contiguous float64 array of LOG_WIDTH columns, which the caller keeps), then
+// (stop, x at the stopping sample, the last grid steps as `simulate.Piece`s, oldest first, and at
+// STOP_TOUCHDOWN (h, the state and the sample at the touchdown, the search's RK4 steps), None otherwise).
 template <typename S>
-py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in) {
+py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in, py::array & table) {
   if (x_in.ndim() != 1 || x_in.shape(0) != NX) throw std::invalid_argument("the native state must have 20 values");
   if (side != 0 && side != 1) throw std::out_of_range("side must be 0 (left) or 1 (right)");
   if (!(loop.dt > 0.0) || loop.log_every < 1 || loop.n_hold < 0)
     throw std::invalid_argument("the loop needs dt > 0, log_every >= 1 and n_hold >= 0");
-  if (loop.order[0] < 0) throw std::invalid_argument("the loop's role map is not set (set_roles)");
+  if (loop.order[0] < 0 || !loop.has_floating)
+    throw std::invalid_argument("the loop's role maps are not set (set_roles, set_floating)");
+  if (!table.dtype().is(py::dtype::of<double>()) || table.ndim() != 2 || table.shape(1) != LOG_WIDTH
+      || !(table.flags() & py::array::c_style) || !table.writeable())
+    throw std::invalid_argument("the log table must be a writeable C-contiguous float64 array of "
+                                + std::to_string(LOG_WIDTH) + " columns");
+  if (loop.rows < 0 || loop.rows > table.shape(0))
+    throw std::out_of_range("the loop's row " + std::to_string(loop.rows) + " lies outside the log table");
+  loop.table = static_cast<double *>(table.mutable_data());
+  loop.capacity = static_cast<long>(table.shape(0));
   State x;
   std::copy(x_in.data(), x_in.data() + NX, x.begin());
   int stop;
@@ -1358,8 +1393,8 @@ py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in) {
     py::gil_scoped_release release;
     stop = loop.run(stepper, side, x);
   }
-  py::object log = py::none();
-  if (!loop.log_rows.empty()) log = rows_array(loop.log_rows, LOG_WIDTH);
+  loop.table = nullptr;
+  loop.capacity = 0;
   py::list pieces;
   for (long i = std::min<long>(loop.processed, 2) - 1; i >= 0; --i) {
     const Piece & p = loop.last[i];
@@ -1371,7 +1406,7 @@ py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in) {
   if (stop == STOP_TOUCHDOWN)
     located = py::make_tuple(loop.touchdown_h, state_array(loop.touchdown_x), sample_result(loop.touchdown_sample),
                              loop.touchdown_steps);
-  return py::make_tuple(stop, state_array(x), log, pieces, located);
+  return py::make_tuple(stop, state_array(x), pieces, located);
 }
 
 // (tau_y, sddot) of a law at the native state x, for Python.
@@ -1415,6 +1450,7 @@ PYBIND11_MODULE(_stepper, m) {
   m.doc() = "The native route's hot loop around Pinocchio (see zmp_pathfollow.native).";
   m.attr("STATE_SIZE") = NX;
   m.attr("LOG_WIDTH") = LOG_WIDTH;
+  m.attr("STOP_FULL") = static_cast<int>(STOP_FULL);
   m.attr("CONTINUOUS") = static_cast<int>(CONTINUOUS);
   m.attr("HOLD") = static_cast<int>(HOLD);
   m.attr("CONTROL_AND_HOLD") = static_cast<int>(CONTROL_AND_HOLD);
@@ -1565,6 +1601,9 @@ PYBIND11_MODULE(_stepper, m) {
             }
           },
           "The step's last measurements, oldest first (`Run.measure`).")
+      .def("set_floating", &Loop::set_floating, py::arg("left"), py::arg("right"),
+           "Per stance side, the q_f index of each role-ordered joint, for the log rows' q_f (`Biped.joint_indices`).")
+      .def_readwrite("rows", &Loop::rows, "Rows of the log table used: the next row goes there.")
       .def("set_roles", &Loop::set_roles, py::arg("order"), py::arg("sign"),
            "Role order from native order for the log rows: q[i] = sign[i] y[order[i]] (`StanceModel`).")
       .def_readwrite("k", &Loop::k)
@@ -1596,9 +1635,9 @@ PYBIND11_MODULE(_stepper, m) {
       .def_readwrite("max_foot_pitch", &Loop::max_foot_pitch)
       .def_readwrite("saturated", &Loop::saturated)
       .def_readonly("processed", &Loop::processed, "Samples the last `run` kept.")
-      .def("run", &run_loop<Stepper>, py::arg("stepper"), py::arg("side"), py::arg("x"))
-      .def("run", &run_loop<RotationStepper>, py::arg("stepper"), py::arg("side"), py::arg("x"))
-      .def("run", &run_loop<EarlyRotationStepper>, py::arg("stepper"), py::arg("side"), py::arg("x"));
+      .def("run", &run_loop<Stepper>, py::arg("stepper"), py::arg("side"), py::arg("x"), py::arg("table"))
+      .def("run", &run_loop<RotationStepper>, py::arg("stepper"), py::arg("side"), py::arg("x"), py::arg("table"))
+      .def("run", &run_loop<EarlyRotationStepper>, py::arg("stepper"), py::arg("side"), py::arg("x"), py::arg("table"));
 
   bind_toe_stepper<RotationLaw>(m, "RotationStepper",
                                  "Grid samples and RK4 steps of the rotation phase's closed loop, both stance sides.");

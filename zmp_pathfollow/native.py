@@ -62,7 +62,7 @@ AVAILABLE = _stepper is not None
 #: Size of the native state (q9, v9, s, ṡ).
 STATE_SIZE = 20
 #: columns of a native log row (`_stepper.Loop`; `simulate.LogRecorder`)
-LOG_WIDTH = 32
+LOG_WIDTH = 38
 #: Offsets of y, ẏ, s, ṡ in the native state.
 Y0, DY0, S_IDX, DS_IDX = 3, 12, 18, 19
 #: `Stepper` modes: the law at every RK4 stage; (τ, s̈) held; the law at the sample, then held.

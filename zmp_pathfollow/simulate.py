@@ -995,15 +995,21 @@ class ContactMonitor:
 
 #: columns of a log row (`native.LOG_WIDTH`, the extension's `Loop` writes them): q, q̇ (role order),
 #: s, ṡ, τ (role order), the swing sole's world x, z, pitch, t, ZMP, l_d, R_x, R_z, the stance foot's
-#: pitch θ_f and the floating base's world x, z, pitch (q_f[:3])
+#: pitch θ_f and the floating configuration q_f (the base's world x, z, pitch, then the joints in the
+#: floating model's order)
 _Q, _DQ, _S, _DS, _TAU = slice(0, 6), slice(6, 12), 12, 13, slice(14, 20)
-_SOLE, _T, _ZMP, _LD, _REACTION, _FOOT_PITCH, _BASE = slice(20, 23), 23, 24, 25, slice(26, 28), 28, slice(29, 32)
+_SOLE, _T, _ZMP, _LD, _REACTION, _FOOT_PITCH, _QF = slice(20, 23), 23, 24, 25, slice(26, 28), 28, slice(29, 38)
+#: rows the log's table grows by at least where a run did not reserve enough (`LogRecorder.reserve`)
+LOG_CHUNK = 4096
+#: rows a walk reserves in the log's table at most, before its first step (`Run.log_rows`; 38 MB)
+LOG_MAX_ROWS = 1 << 17
 
 
 class _NativeBlock(NamedTuple):
-    """Rows of the native loop, in the log's columns, all of one step and stance."""
+    """Rows start:stop of the log's table, which the native loop wrote, all of one step and stance."""
 
-    table: np.ndarray
+    start: int
+    stop: int
     stance_x: float
     side: int
     step: int
@@ -1027,19 +1033,30 @@ class LogRecorder:
     """The logged samples as they come: one tuple per sample the Python loop logs (the integrated state x
     in the run's own layout, τ as the integrator has it, the swing sole's world x, z, pitch, t, ZMP, l_d,
     R_x, R_z, the floating base's pose where the extension gave it, the stance x, side and step), and the
-    native loop's rows in blocks (`record_block`, already in the log's columns), in the order they came.
-    Every x and τ the run logs is a fresh object it never writes again, so a sample costs one list
-    append; `freeze` converts them to the `SimulationLog` arrays at once (role order, floating
-    configurations)."""
+    native loop's rows, which it writes in the log's columns into `table` (`record_block`), in the order
+    they came. Every x and τ the run logs is a fresh object it never writes again, so a sample costs one
+    list append; `freeze` converts them to the `SimulationLog` arrays at once (role order, floating
+    configurations), and where every row is the native loop's the log is `table`'s rows as they are."""
 
     def __init__(self) -> None:
         self.rows: list[tuple] = []
         #: what came before `rows`, stretch by stretch
         self.segments: list[_NativeBlock | _PythonRows] = []
         self._count = 0
+        #: the native loop's rows (the first `used`), in the log's columns
+        self.table = np.empty((0, native.LOG_WIDTH))
+        self.used = 0
 
     def __len__(self) -> int:
         return self._count + len(self.rows)
+
+    def reserve(self, rows: int) -> None:
+        """Room in `table` for `rows` more rows of the native loop (at least doubling it when it grows)."""
+        need = self.used + rows
+        if need > len(self.table):
+            table = np.empty((max(need, 2 * len(self.table)), native.LOG_WIDTH))
+            table[:self.used] = self.table[:self.used]
+            self.table = table
 
     def record(self, side: str, x: np.ndarray, out, stance_x: float, t: float, zmp: float, l_d: float,
                step: int) -> None:
@@ -1047,12 +1064,15 @@ class LogRecorder:
         self.rows.append((x, out.tau, out.sole_x + stance_x, out.sole_z, out.pitch, t, zmp, l_d, out.f_x, out.f_z,
                           out.base, stance_x, _SIDE_INDEX[side], step))
 
-    def record_block(self, block: np.ndarray, side: str, stance_x: float, step: int) -> None:
-        """Log the native loop's rows (`_stepper.Loop.run`), (n, LOG_WIDTH) in the log's columns, all of
+    def record_block(self, stop: int, side: str, stance_x: float, step: int) -> None:
+        """Log the rows the native loop wrote into `table` (`_stepper.Loop.run`) up to row `stop`, all of
         one step."""
+        if stop == self.used:
+            return
         self._flush()
-        self.segments.append(_NativeBlock(block, stance_x, _SIDE_INDEX[side], step))
-        self._count += len(block)
+        self.segments.append(_NativeBlock(self.used, stop, stance_x, _SIDE_INDEX[side], step))
+        self._count += stop - self.used
+        self.used = stop
 
     def _flush(self) -> None:
         """The pending rows into a segment of arrays."""
@@ -1084,8 +1104,8 @@ class LogRecorder:
         for seg in self.segments:
             if isinstance(seg, _NativeBlock):
                 if seg.step == step:
-                    s.append(seg.table[:, _S])
-                    ds.append(seg.table[:, _DS])
+                    s.append(self.table[seg.start:seg.stop, _S])
+                    ds.append(self.table[seg.start:seg.stop, _DS])
             else:
                 rows = seg.x[seg.step == step]
                 s.append(rows[:, s_index])
@@ -1101,15 +1121,17 @@ class LogRecorder:
         q, dq = integrator.roles(x)
         pi, si = integrator.PITCH_INDEX, integrator.S_INDEX
         foot_pitch = x[:, pi] if x.shape[1] > pi else np.zeros(n)
-        if base is None:
-            base = np.empty((n, 3))
-            for i, side in enumerate(SIDES):
-                rows = side_idx == i
-                if rows.any():
-                    base[rows] = plant.configurations(side, q[rows], stance_x[rows])[:, :3]
-                for j in np.flatnonzero(rows & (foot_pitch != 0.0)):  # on its toe: turned about it
-                    base[j] = plant.toe_configuration(side, float(foot_pitch[j]), q[j], float(stance_x[j]))[:3]
-        return np.column_stack((q, dq, x[:, si], x[:, si + 1], integrator.roles_tau(tau), scalars, foot_pitch, base))
+        q_f = np.empty((n, plant.model.nq))
+        for i, side in enumerate(SIDES):
+            rows = np.flatnonzero(side_idx == i)
+            if base is None and len(rows):
+                q_f[rows, :3] = plant.configurations(side, q[rows], stance_x[rows])[:, :3]
+                for j in rows[foot_pitch[rows] != 0.0]:  # on its toe: turned about it
+                    q_f[j, :3] = plant.toe_configuration(side, float(foot_pitch[j]), q[j], float(stance_x[j]))[:3]
+            q_f[np.ix_(rows, plant.joint_indices(side))] = q[rows]
+        if base is not None:
+            q_f[:, :3] = base
+        return np.column_stack((q, dq, x[:, si], x[:, si + 1], integrator.roles_tau(tau), scalars, foot_pitch, q_f))
 
     def freeze(self, integrator: Integrator, plant: Biped) -> SimulationLog:
         """The log as read-only arrays in role order."""
@@ -1117,29 +1139,26 @@ class LogRecorder:
         tables, per_row = [], []
         for seg in self.segments:
             if isinstance(seg, _NativeBlock):  # one stance x, side and step for its rows
-                table, n = seg.table, len(seg.table)
+                n = seg.stop - seg.start
+                tables.append(self.table[seg.start:seg.stop])
                 per_row.append((np.full(n, seg.stance_x), np.full(n, seg.side), np.full(n, seg.step)))
             else:
-                table = self._table(seg, integrator, plant)
+                tables.append(self._table(seg, integrator, plant))
                 per_row.append((seg.stance_x, seg.side, seg.step))
-            tables.append(table)
-        table = np.concatenate(tables) if tables else np.empty((0, native.LOG_WIDTH))
+        if all(isinstance(seg, _NativeBlock) for seg in self.segments):  # the native loop's rows in order
+            table = self.table[:self.used]
+        else:
+            table = np.concatenate(tables) if tables else np.empty((0, native.LOG_WIDTH))
         # the log's columns are views of its own table, read-only (before any view is taken: a view keeps
         # the flag its base had then) like every array of the log
         table.setflags(write=False)
         stance_x, side_idx, step = (np.concatenate([rows[j] for rows in per_row]) if per_row else
                                     np.empty(0, dtype=float if j == 0 else int) for j in range(3))
-        q = table[:, _Q]
-        q_f = np.empty((len(table), plant.model.nq))
-        q_f[:, :3] = table[:, _BASE]
-        for i, side in enumerate(SIDES):
-            rows = np.flatnonzero(side_idx == i)
-            q_f[np.ix_(rows, plant.joint_indices(side))] = q[rows]
-        fields = dict(t=table[:, _T], q=q, dq=table[:, _DQ], s=table[:, _S], ds=table[:, _DS], tau=table[:, _TAU],
-                      zmp=table[:, _ZMP], zmp_desired=table[:, _LD], reaction=table[:, _REACTION],
-                      swing_pose=table[:, _SOLE], stance_side=side_idx, stance_x=stance_x, step=step, q_f=q_f,
-                      foot_pitch=table[:, _FOOT_PITCH])
-        for arr in (stance_x, side_idx, step, q_f):
+        fields = dict(t=table[:, _T], q=table[:, _Q], dq=table[:, _DQ], s=table[:, _S], ds=table[:, _DS],
+                      tau=table[:, _TAU], zmp=table[:, _ZMP], zmp_desired=table[:, _LD], reaction=table[:, _REACTION],
+                      swing_pose=table[:, _SOLE], stance_side=side_idx, stance_x=stance_x, step=step,
+                      q_f=table[:, _QF], foot_pitch=table[:, _FOOT_PITCH])
+        for arr in (stance_x, side_idx, step):
             arr.setflags(write=False)
         return SimulationLog(**fields)
 
@@ -1245,6 +1264,7 @@ class Run:
         if settings.noise is not None:
             loop.noisy, loop.q_std, loop.dq_std = True, settings.noise.q_std, settings.noise.dq_std
         loop.delay_periods = settings.delay.periods if settings.delay is not None else 0
+        loop.set_floating(*(self.plant.joint_indices(side).tolist() for side in SIDES))
         return loop
 
     @classmethod
@@ -1265,6 +1285,13 @@ class Run:
             run.toe_integrator()
             run.toe_integrator(early=True)
         return run
+
+    def log_rows(self, steps: int) -> int:
+        """The native loop's log rows that `steps` steps can take: a step ends by `max_step_time` (then
+        every sample of it logged one in `log_every`, and its touchdown); at most `LOG_MAX_ROWS`."""
+        settings = self.settings
+        per_step = settings.max_step_time / settings.dt / settings.log_every + 3
+        return int(min(steps * per_step, LOG_MAX_ROWS))
 
     @property
     def rotation_time(self) -> float:
@@ -1467,12 +1494,17 @@ class Run:
             if rng is not None:
                 before = rng.bit_generator.state
                 loop.set_noise(rng.standard_normal(12 * NOISE_BLOCK))
-        _, x, block, kept, located = loop.run(integ.stepper, _SIDE_INDEX[side], x)
+        log = self.log
+        if len(log.table) - log.used < 2:  # a run that reserved too little (`walk`): room for more rows
+            log.reserve(LOG_CHUNK)
+        loop.rows = log.used
+        _, x, kept, located = loop.run(integ.stepper, _SIDE_INDEX[side], x, log.table)
         if measurements is not None:
             measurements[:] = loop.measured
             if rng is not None:  # the draws of the instants the loop measured, and no more, are taken
                 rng.bit_generator.state = before
                 rng.standard_normal(12 * loop.noise_used)
+        log.record_block(loop.rows, side, self.stance_x, self.step)  # with the located touchdown's row
         n = loop.processed
         if n == 0:
             return x, k, hold, armed, low_1, low_2, pieces, last, None
@@ -1483,8 +1515,6 @@ class Run:
         monitor.max_zmp_error, monitor.min_normal_force = loop.max_zmp_error, loop.min_normal_force
         monitor.max_friction_ratio, monitor.max_abs_torque = loop.max_friction_ratio, loop.max_abs_torque
         monitor.saturated_samples, monitor.max_foot_pitch = loop.saturated, loop.max_foot_pitch
-        if block is not None:
-            self.log.record_block(block, side, self.stance_x, self.step)
         self.armed = loop.armed
         last, pieces = ([kept[0]], [kept[1]]) if n >= 2 else (pieces, [kept[0]])
         return x, loop.k, loop.hold, loop.armed, loop.low_1, loop.low_2, pieces, last, located[:3] if located else None
@@ -1817,7 +1847,8 @@ class Run:
         s, ds = float(x[si]), float(x[si + 1])
         l_d = self.controller.gait.zmp(s)
         zmp, ratio = monitor.observe(out.f_x, out.f_z, out.m_y, l_d, out.tau_max, out.saturated)
-        self.log.record(side, x, out, stance_x, self.t, zmp, l_d, self.step)
+        if located is None:  # the native loop logged the touchdown it located
+            self.log.record(side, x, out, stance_x, self.t, zmp, l_d, self.step)
         rotating = integ is not self.flat
         # the touchdown instant is the step's last single-support sample: the contact must hold there too
         failure = (monitor.check_contact(self.t, self.step, s, ds, out.f_x, out.f_z, zmp, ratio)
@@ -1857,6 +1888,8 @@ class Run:
                               f"got s = {initial.s}", option="initial", value=initial.s)
         x = integ.enter(initial.q, initial.dq, initial.s, initial.ds)
         side, stance_x, t = initial.side, float(initial.stance_x), 0.0
+        if self.loop is not None:
+            self.log.reserve(self.log_rows(steps))
         records: list[StepRecord] = []
         failure = None
         final = None
