@@ -15,6 +15,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include "_stepper_impact.hpp"
 #include "_stepper_pin.hpp"
 
 #include <Eigen/Cholesky>
@@ -1448,6 +1449,7 @@ PYBIND11_MODULE(_stepper, m) {
             return Eigen::Matrix4d(zmp_stepper::frame_placement(model, data, static_cast<pin::FrameIndex>(frame))
                                        .toHomogeneousMatrix());
           });
+  zmp_stepper::bind_impact(m);
 
   py::class_<Law, std::shared_ptr<Law>>(m, "Law", "Eqs. 17-29 for one stance side (`controller.NativeLaw`).")
       .def(py::init<const Model &, const Eigen::MatrixXd &, double, double, double, double, double, bool, double>(),

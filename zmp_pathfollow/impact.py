@@ -10,6 +10,10 @@ of the ground on the robot [N·s, N·s, N·m·s]. Solved by Pinocchio's `impulse
 Λ_z > 0, |Λ_x| <= μ Λ_z, the impulse's centre of pressure -M_y/F_z lies on the landing sole and the old
 stance foot's heel and toe move up afterwards. Then the roles swap, s <- 0 and
 ṡ⁺ = q_d'(0)ᵀ q̇⁺ / |q_d'(0)|² (eq. 32).
+
+`native_impact` is `impact` in one call of the C++ extension (`native.flat_impact`): the same
+statements on the extension's copies of the models, every field equal to round-off, in 6 instead of
+about 60 us.
 """
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from . import native
 from .description import other_side
 from .gait import Gait
 from .model import Biped
@@ -114,6 +119,28 @@ def impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance_x: flo
     soles = biped.soles(q_f)
     v_before = biped.velocity_map(side, q_f, soles[side][1]) @ np.asarray(dq, dtype=float)
     return floating_impact(biped, side, q_f, v_before, mu, gait, soles)
+
+
+def native_impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance_x: float = 0.0,
+                  mu: float = DEFAULT_MU, gait: Gait | None = None) -> ImpactResult:
+    """`impact` in one call of the C++ extension (`native.flat_impact`): the same statements on the
+    extension's copies of the biped's models, every field equal to `impact`'s to round-off
+    (tests/test_impact_native.py). Needs the extension (`native.require`).
+    """
+    (q_f, v_before, v_after, landing_pose, landing_velocity, lam, new_q, new_dq, new_x, f_z, friction_ratio, cop,
+     lift, ke_before, ke_after, sdot) = native.flat_impact(biped, side, q, dq, stance_x, gait)
+    desc = biped.description
+    # the frozen dataclass's fields set at once: its __init__ sets them one by one through
+    # object.__setattr__ (2.2 against 0.9 us, of a call of 6 us); it has no __post_init__, and
+    # tests/test_impact_native.py checks that the result has every field
+    result = object.__new__(ImpactResult)
+    result.__dict__.update(
+        side=side, new_side=other_side(side), q_f=q_f, v_f_before=v_before, v_f_after=v_after,
+        landing_pose=landing_pose, landing_velocity=landing_velocity, impulse=lam, q=new_q, dq=new_dq,
+        stance_x=new_x, sdot=sdot, mu=float(mu), normal_impulse=f_z, friction_ratio=friction_ratio,
+        impulse_cop=cop, sole_extent=(desc.heel_x, desc.toe_x), lift_velocity=lift,
+        kinetic_energy_before=ke_before, kinetic_energy_after=ke_after)
+    return result
 
 
 def toe_impact(biped: Biped, side: str, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray,

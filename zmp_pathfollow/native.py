@@ -17,6 +17,9 @@ and otherwise solves by Eigen's Cholesky; a plant of other dynamics runs `aba` o
 other with the simulator's per-sample work (statistics, checks, log rows, measurements, the
 touchdown's location) until a sample that the Python loop must handle, without the GIL
 (`simulate.simulate_many` runs walks on threads).
+The touchdown's flat-foot impact has its own call, `flat_impact` (`impact.native_impact`): the Python
+route's configuration, sole kinematics, velocity map and Pinocchio's impulseDynamics on copies of the
+biped's floating and fixed models (`impact_solver`).
 
 Every dynamic quantity is Pinocchio's own: the extension compiles Pinocchio's algorithms from its
 headers and runs them on copies of the Python models (`model_spec` → `_stepper.Model`), so nothing
@@ -39,7 +42,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .description import SIDES
+from .description import SIDES, other_side
 from .errors import DependencyError, GaitError, ModelError
 from .gait import Gait
 from .model import Biped, StanceModel
@@ -148,6 +151,52 @@ def same_dynamics(a: pin.Model, b: pin.Model) -> bool:
     (their `model_spec`s' bytes): then every Pinocchio algorithm returns the same numbers on both, so
     one evaluation serves both."""
     return a is b or _spec_bytes(a) == _spec_bytes(b)
+
+
+#: per floating model (`Biped.model`), by id: a weak reference to it (whose callback drops the entry when
+#: the model dies, so an id is never met again by a stale entry), a weak reference to the fixed model and
+#: the description the extension's impact was made from, and that impact (`impact_solver`). Not a
+#: WeakKeyDictionary: its lookups compare models with `pin.Model.__eq__`, a whole-model comparison
+#: (0.9 of its 1.1 us); this one costs 0.2 us.
+_IMPACTS: dict[int, tuple] = {}
+_SIDE_INDEX = {side: i for i, side in enumerate(SIDES)}
+
+
+def impact_solver(biped: Biped) -> "_stepper.Impact":
+    """The extension's flat-foot impact (`_stepper.Impact`) on copies of `biped`'s floating and fixed models
+    (`native_model`), with its sole frames, role-ordered joint indices and sole extent. Made once per
+    floating model (the entry dies with the model, so a biped of other parameters, whose models are new
+    objects, never meets a stale copy), and again if the biped's fixed model or description is not the one
+    it was made from."""
+    model = biped.model
+    entry = _IMPACTS.get(id(model))
+    if (entry is not None and entry[0]() is model and entry[1]() is biped.fixed_model
+            and entry[2] is biped.description):
+        return entry[3]
+    require()
+    fixed, desc = biped.fixed_model, biped.description
+    # the role order of `Biped.configuration`: the stance leg's joints, then the swing leg's
+    fixed_q = [[int(fixed.joints[fixed.getJointId(name)].idx_q)
+                for name in desc.joints(side) + desc.joints(other_side(side))] for side in SIDES]
+    solver = _stepper.Impact(native_model(model), native_model(fixed),
+                             [biped.sole_frame_id(side) for side in SIDES],
+                             [int(fixed.getFrameId(desc.sole(side))) for side in SIDES], fixed_q,
+                             [[int(i) for i in biped.joint_indices(side)] for side in SIDES],
+                             float(desc.heel_x), float(desc.toe_x))
+    key = id(model)
+    _IMPACTS[key] = (weakref.ref(model, lambda _, key=key: _IMPACTS.pop(key, None)), weakref.ref(fixed), desc,
+                     solver)
+    return solver
+
+
+def flat_impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance_x: float, gait: Gait | None) -> tuple:
+    """The swing sole of stance `side` landing flat at (q, q̇) (role order), the stance sole at (stance_x, 0),
+    in one call of the extension (`impact_solver`; without the GIL): (q_f, v_f_before, v_f_after,
+    landing_pose, landing_velocity, impulse, q, dq, stance_x, normal_impulse, friction_ratio, impulse_cop,
+    lift_velocity, kinetic_energy_before, kinetic_energy_after, sdot) as `impact.impact` computes them
+    (`impact.native_impact` makes its `ImpactResult` of them); sdot is eq. 32's ṡ⁺ for `gait`, None without."""
+    return impact_solver(biped).solve(_SIDE_INDEX[side], q, dq, stance_x,
+                                      None if gait is None else gait.derivative_stack)
 
 
 def native_state(q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:

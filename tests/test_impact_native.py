@@ -1,0 +1,238 @@
+"""The flat-foot impact in one extension call (`impact.native_impact`) against the Python route
+(`impact.impact`): every field of `ImpactResult`, at a walk's touchdowns and on random states near them,
+both stance sides, admissible or not, on bipeds of other masses; the impact's own balance on the native
+result; the per-model cache; threads."""
+from __future__ import annotations
+
+import copy
+import gc
+import math
+import threading
+import weakref
+from dataclasses import fields, replace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from helpers_gait import ik_gait
+from helpers_native import needs_native
+
+from zmp_pathfollow import native
+from zmp_pathfollow.controller import Controller
+from zmp_pathfollow.description import DEFAULT_URDF, SIDES
+from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
+from zmp_pathfollow.errors import DependencyError
+from zmp_pathfollow.impact import ImpactResult, impact, native_impact
+from zmp_pathfollow.model import Biped
+from zmp_pathfollow.simulate import initial_state_on_path, simulate
+
+pytestmark = needs_native
+
+#: Relative tolerance of the two routes' agreement, on each quantity's own scale (positions: |q_f| or
+#: 1 m; velocities: |q̇_f|; the impulse: |Λ|; energies: the energy before). Both routes run the same
+#: algorithms (Pinocchio's impulseDynamics is the same code), but the base velocity's 3x3 solve and
+#: the small products sum in another order (LAPACK and BLAS against Eigen): a few ulp in q̇_f⁻, which the
+#: KKT solve amplifies by at most its conditioning, cond(M_f) <= 3.5e3 and cond(J_2 M_f⁻¹ J_2ᵀ) <= 2.2e3
+#: over 2000 random states like these: 2.2e-16 x 3.5e3 ≈ 8e-13. Measured differences: <= 3e-14.
+TOL = 1e-12
+FIELDS = {f.name for f in fields(ImpactResult)}
+
+
+def _close(name: str, got, want, scale: float) -> None:
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape and got.dtype == want.dtype == np.float64, name
+    np.testing.assert_allclose(got, want, rtol=0.0, atol=TOL * scale, err_msg=name)
+
+
+def assert_same_impact(got: ImpactResult, want: ImpactResult, gait=None) -> None:
+    """Every field of `got` equals `want`'s: the exact ones exactly, the computed ones to `TOL`."""
+    assert set(vars(got)) == FIELDS  # built field by field: none missing, none extra
+    for name in ("side", "new_side", "mu", "sole_extent"):
+        assert getattr(got, name) == getattr(want, name), name
+    assert isinstance(got.stance_x, float) and isinstance(got.kinetic_energy_before, float)
+    length = max(1.0, float(np.abs(want.q_f).max()))
+    for name in ("q_f", "landing_pose", "q", "stance_x"):
+        _close(name, getattr(got, name), getattr(want, name), length)
+    speed = float(max(np.abs(want.v_f_before).max(), np.abs(want.v_f_after).max()))
+    for name in ("v_f_before", "v_f_after", "landing_velocity", "dq", "lift_velocity"):
+        _close(name, getattr(got, name), getattr(want, name), speed)
+    lam = float(np.abs(want.impulse).max())
+    _close("impulse", got.impulse, want.impulse, lam)
+    _close("normal_impulse", got.normal_impulse, want.normal_impulse, lam)
+    # -M_y / F_z and |F_x| / F_z: the impulse's round-off over F_z, and the ratio's own share of F_z's
+    f_z = abs(want.normal_impulse)
+    _close("impulse_cop", got.impulse_cop, want.impulse_cop, lam * (1.0 + abs(want.impulse_cop)) / f_z)
+    if want.normal_ok:
+        _close("friction_ratio", got.friction_ratio, want.friction_ratio, lam * (1.0 + want.friction_ratio) / f_z)
+    else:
+        assert got.friction_ratio == want.friction_ratio == math.inf
+    for name in ("kinetic_energy_before", "kinetic_energy_after"):
+        _close(name, getattr(got, name), getattr(want, name), want.kinetic_energy_before)
+    if gait is None:
+        assert got.sdot is None and want.sdot is None
+    else:  # ṡ⁺ = q_d'(0)ᵀ q̇⁺ / |q_d'(0)|²: q̇⁺'s round-off over |q_d'(0)|
+        assert isinstance(got.sdot, float)
+        _close("sdot", got.sdot, want.sdot, speed / float(np.linalg.norm(gait.path(0.0)[1])))
+    assert got.violations() == want.violations()
+    assert (got.normal_ok, got.friction_ok, got.cop_ok, got.lift_ok) == (
+        want.normal_ok, want.friction_ok, want.cop_ok, want.lift_ok)
+
+
+def _near(q, dq, rng, spread=0.05):
+    return q + rng.normal(size=6) * spread, dq * rng.uniform(0.7, 1.6) + rng.normal(size=6) * 0.3
+
+
+def test_native_impact_equals_impact_at_every_touchdown_of_a_default_gait_walk(biped, gait):
+    """Two steps of the shipped gait: each touchdown's pre-impact state, both sides, gives the walk's own
+    ImpactResult by either route."""
+    run = simulate(biped, Controller(biped, gait), initial_state_on_path(gait, sdot=1.3), steps=2)
+    assert run.status == "walking" and [s.stance_side for s in run.steps] == ["left", "right"]
+    stance_x = 0.0
+    for step in run.steps:
+        walked = step.impact
+        idx = biped.joint_indices(walked.side)
+        q, dq = walked.q_f[idx], walked.v_f_before[idx]
+        want = impact(biped, walked.side, q, dq, stance_x, gait=gait)
+        np.testing.assert_array_equal(want.q_f, walked.q_f)  # the pre-impact state is the walk's
+        assert want.admissible
+        assert_same_impact(native_impact(biped, walked.side, q, dq, stance_x, gait=gait), want, gait)
+        stance_x = walked.stance_x
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_native_impact_equals_impact_on_random_states_near_the_touchdown(biped, gait, rng, side):
+    """Joint states around the shipped gait's landing posture, stance soles away from the origin."""
+    q0, dq0, _ = gait.path(1.0)
+    for _ in range(40):
+        q, dq = _near(q0, dq0, rng)
+        stance_x = float(rng.uniform(-2.0, 5.0))
+        assert_same_impact(native_impact(biped, side, q, dq, stance_x, gait=gait),
+                           impact(biped, side, q, dq, stance_x, gait=gait), gait)
+
+
+def test_without_a_gait_sdot_is_none_and_mu_is_taken_as_given(biped, gait):
+    q, dq, _ = gait.path(1.0)
+    got = native_impact(biped, "right", list(q), list(dq * 1.5), 0.25, mu=1)  # lists, an int mu: as impact()
+    assert got.sdot is None and got.mu == 1.0 and isinstance(got.mu, float)
+    assert_same_impact(got, impact(biped, "right", q, dq * 1.5, 0.25, mu=1))
+
+
+def test_inadmissible_impacts_report_the_same_violations():
+    """Each admissibility condition broken (tests/test_impact.py's cases): the same flags and messages."""
+    biped, gait = Biped(), ik_gait()
+    q, dq, _ = gait.path(1.0)
+    spin = dq * 1.5
+    spin[5] -= 10.0
+    cases = {"pulled": (q, -dq * 1.5, {}), "slippery": (q, dq * 1.5, {"mu": 0.01}), "tipped": (q, spin, {})}
+    bent = ik_gait(step_length=0.25, hip_height=0.84, hip_lead=0.0)
+    qb, dqb, _ = bent.path(1.0)
+    cases["trailing foot down"] = (qb, dqb, {})
+    seen = set()
+    for name, (qc, dqc, kw) in cases.items():
+        for side in SIDES:
+            want = impact(biped, side, qc, dqc, 0.5, gait=gait, **kw)
+            got = native_impact(biped, side, qc, dqc, 0.5, gait=gait, **kw)
+            assert not want.admissible, name
+            assert_same_impact(got, want, gait)
+            seen |= {v.split(" ")[0] + " " + v.split(" ")[1] for v in got.violations()}
+    assert seen == {"normal impulse", "impulse friction", "impulse centre", "old stance"}
+
+
+def test_native_result_balances_momentum_and_stops_the_landing_sole(biped, gait, rng):
+    """Independent of the Python route: M_f (q̇⁺ - q̇⁻) = J_2ᵀ Λ, J_2 q̇⁺ = 0, J_1 q̇⁻ = 0 (the stance sole
+    at rest before), q̇⁻ = T q̇, and the Carnot loss ½ Δq̇ᵀ M_f Δq̇, on Python Pinocchio's M_f and J."""
+    q0, dq0, _ = gait.path(1.0)
+    data = biped.model.createData()
+    for side in SIDES:
+        for _ in range(5):
+            q, dq = _near(q0, dq0, rng)
+            r = native_impact(biped, side, q, dq, 0.7, gait=gait)
+            M = pin.crba(biped.model, data, r.q_f)
+            J2, J1 = biped.sole_jacobian(r.new_side, r.q_f), biped.sole_jacobian(side, r.q_f)
+            dv = r.v_f_after - r.v_f_before
+            scale = np.abs(M @ r.v_f_before).max()
+            np.testing.assert_allclose(M @ dv, J2.T @ r.impulse, rtol=0, atol=1e-13 * scale)
+            speed = np.abs(r.v_f_before).max()
+            np.testing.assert_allclose(J2 @ r.v_f_after, 0.0, atol=1e-13 * speed)
+            np.testing.assert_allclose(J1 @ r.v_f_before, 0.0, atol=1e-13 * speed)
+            np.testing.assert_allclose(r.v_f_before, biped.velocity_map(side, r.q_f) @ dq, rtol=0, atol=1e-13 * speed)
+            np.testing.assert_allclose(r.q_f, biped.configuration(side, q, 0.7), rtol=0, atol=1e-13)
+            loss = 0.5 * dv @ M @ dv
+            assert r.kinetic_energy_before - r.kinetic_energy_after == pytest.approx(loss, rel=1e-10)
+            assert r.kinetic_energy_before == pytest.approx(0.5 * r.v_f_before @ M @ r.v_f_before, rel=1e-13)
+
+
+def test_bipeds_of_other_masses_each_get_their_own_models_not_a_stale_cache(tmp_path, biped, gait, rng):
+    """Heavier torso, lighter and stiffer tibia, heavier femur: bipeds made and dropped in turn with the
+    default one in between; every impact equals that biped's own Python one (a cache that handed out
+    another biped's copies would not), and a dropped biped's model dies (the cache holds it weakly, so no
+    entry outlives its model to meet a successor at the same address)."""
+    q0, dq0, _ = gait.path(1.0)
+    changes = ([LinkChange("torso", mass_scale=1.3, com_shift=(0.02, -0.01))],
+               [LinkChange("left_tibia", mass_scale=0.7, inertia_scale=1.5)],
+               [LinkChange("right_femur", mass_scale=1.6, inertia_scale=0.6)])
+    q, dq = _near(q0, dq0, rng)
+    default = native_impact(biped, "left", q, dq, 0.1, gait=gait)
+    for k, change in enumerate(changes):
+        other = Biped(perturbed_urdf(DEFAULT_URDF, change, tmp_path / f"b{k}.urdf"))
+        for side in SIDES:
+            got = native_impact(other, side, q, dq, 0.1, gait=gait)
+            assert_same_impact(got, impact(other, side, q, dq, 0.1, gait=gait), gait)
+            # the masses matter: the default biped's impulse is not this one's
+            assert np.abs(got.impulse - impact(biped, side, q, dq, 0.1, gait=gait).impulse).max() > 1e-3
+        model = weakref.ref(other.model)
+        del other, got
+        gc.collect()
+        assert model() is None  # the cache does not keep a dropped biped's model alive
+        assert_same_impact(native_impact(biped, "left", q, dq, 0.1, gait=gait), default, gait)
+
+
+def test_the_solver_is_made_once_per_model_and_again_for_another_description(biped, gait):
+    solver = native.impact_solver(biped)
+    assert native.impact_solver(biped) is solver
+    other = Biped()
+    assert native.impact_solver(other) is not solver
+    assert native.impact_solver(other) is native.impact_solver(other)
+    # the same models under another sole extent (a shallow copy): the heel's lift and the extent follow it
+    clone = copy.copy(biped)
+    clone.description = replace(biped.description, heel_x=-0.09, toe_x=0.25)
+    assert native.impact_solver(clone) is not solver
+    q, dq, _ = gait.path(1.0)
+    got = native_impact(clone, "left", q, dq * 1.5, gait=gait)
+    assert got.sole_extent == (-0.09, 0.25)
+    assert_same_impact(got, impact(clone, "left", q, dq * 1.5, gait=gait), gait)
+    assert not np.array_equal(got.lift_velocity, native_impact(biped, "left", q, dq * 1.5, gait=gait).lift_velocity)
+
+
+def test_threads_share_one_biped_and_get_the_serial_results(biped, gait, rng):
+    """The call runs without the GIL, its work arrays behind a lock: two threads on one biped."""
+    q0, dq0, _ = gait.path(1.0)
+    states = [(side, *_near(q0, dq0, rng)) for side in SIDES for _ in range(50)]
+    serial = [native_impact(biped, side, q, dq, 0.3, gait=gait) for side, q, dq in states]
+    out: list[list[ImpactResult]] = [[], []]
+
+    def work(k: int) -> None:
+        for _ in range(5):
+            out[k] = [native_impact(biped, side, q, dq, 0.3, gait=gait) for side, q, dq in states]
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for results in out:
+        for a, b in zip(results, serial, strict=True):
+            for name in ("q_f", "v_f_after", "impulse", "dq", "lift_velocity"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+            assert a.sdot == b.sdot and a.kinetic_energy_after == b.kinetic_energy_after
+
+
+def test_bad_arguments_are_refused_and_a_missing_extension_is_named(biped, monkeypatch):
+    q = np.zeros(6)
+    with pytest.raises(KeyError):
+        native_impact(biped, "middle", q, q)
+    with pytest.raises(ValueError, match="6-vectors"):
+        native_impact(biped, "left", np.zeros(5), q)
+    monkeypatch.setattr(native, "AVAILABLE", False)  # as without a C++ compiler (a biped not yet cached)
+    with pytest.raises(DependencyError, match="zmp_pathfollow._stepper"):
+        native_impact(Biped(), "left", q, q)
