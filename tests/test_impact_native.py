@@ -46,7 +46,7 @@ def _close(name: str, got, want, scale: float) -> None:
 
 def assert_same_impact(got: ImpactResult, want: ImpactResult, gait=None) -> None:
     """Every field of `got` equals `want`'s: the exact ones exactly, the computed ones to `TOL`."""
-    assert set(vars(got)) == FIELDS  # built field by field: none missing, none extra
+    assert set(vars(got)) == FIELDS  # none missing, none extra
     for name in ("side", "new_side", "mu", "sole_extent"):
         assert getattr(got, name) == getattr(want, name), name
     assert isinstance(got.stance_x, float) and isinstance(got.kinetic_energy_before, float)

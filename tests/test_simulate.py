@@ -487,13 +487,14 @@ def test_a_non_finite_state_after_an_impact_ends_the_run_after_that_step(plant, 
     import dataclasses
 
     import zmp_pathfollow.simulate as sim
-    real = sim.impact
 
-    def overflowing_impact(*args, **kwargs):
-        result = real(*args, **kwargs)
-        return dataclasses.replace(result, dq=np.full(6, np.inf))
+    def overflowing(real):
+        def overflowing_impact(*args, **kwargs):
+            return dataclasses.replace(real(*args, **kwargs), dq=np.full(6, np.inf))
+        return overflowing_impact
 
-    monkeypatch.setattr(sim, "impact", overflowing_impact)
+    for name in ("impact", "native_impact"):  # the reference route's and the native route's
+        monkeypatch.setattr(sim, name, overflowing(getattr(sim, name)))
     result = simulate(plant, controller, initial_state_on_path(controller.gait, sdot=1.5), steps=3)
     f = _failure(result, "non_finite")
     assert f.message == "non-finite state after the impact" and f.step == 0 and len(result.steps) == 1

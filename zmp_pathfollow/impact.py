@@ -130,17 +130,12 @@ def native_impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance
     (q_f, v_before, v_after, landing_pose, landing_velocity, lam, new_q, new_dq, new_x, f_z, friction_ratio, cop,
      lift, ke_before, ke_after, sdot) = native.flat_impact(biped, side, q, dq, stance_x, gait)
     desc = biped.description
-    # the frozen dataclass's fields set at once: its __init__ sets them one by one through
-    # object.__setattr__ (2.2 against 0.9 us, of a call of 6 us); it has no __post_init__, and
-    # tests/test_impact_native.py checks that the result has every field
-    result = object.__new__(ImpactResult)
-    result.__dict__.update(
+    return ImpactResult(
         side=side, new_side=other_side(side), q_f=q_f, v_f_before=v_before, v_f_after=v_after,
         landing_pose=landing_pose, landing_velocity=landing_velocity, impulse=lam, q=new_q, dq=new_dq,
         stance_x=new_x, sdot=sdot, mu=float(mu), normal_impulse=f_z, friction_ratio=friction_ratio,
         impulse_cop=cop, sole_extent=(desc.heel_x, desc.toe_x), lift_velocity=lift,
         kinetic_energy_before=ke_before, kinetic_energy_after=ke_after)
-    return result
 
 
 def toe_impact(biped: Biped, side: str, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray,

@@ -100,7 +100,7 @@ from .description import SIDES
 from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNoise, push_jump, toe_push_jump
 from .errors import ControlError, OptionError
 from .gait import Gait
-from .impact import DEFAULT_MU, ImpactResult, impact, toe_impact
+from .impact import DEFAULT_MU, ImpactResult, impact, native_impact, toe_impact
 from .model import Biped, StanceModel, heel_toe_heights
 
 FAILURE_REASONS: tuple[str, ...] = (
@@ -1861,8 +1861,9 @@ class Run:
         if rotating:  # the stance foot stands on its toe
             theta, dtheta = integ.foot(x)
             result = toe_impact(self.plant, side, theta, q, dtheta, dq, stance_x, mu=mu, gait=gait)
-        else:
-            result = impact(self.plant, side, q, dq, stance_x, mu=mu, gait=gait)
+        else:  # the native route's in one extension call, the same statements (`impact.native_impact`)
+            flat_impact = native_impact if isinstance(self.flat, NativeIntegrator) else impact
+            result = flat_impact(self.plant, side, q, dq, stance_x, mu=mu, gait=gait)
         # the law's own restart: eq. 32 on the post-impact state (`Controller`), or a clock's (`TimeTracking`)
         sdot_plus = self.controller.sdot_after_impact(float(result.sdot))
         min_rz, max_ratio, min_toe, max_toe = monitor.step_statistics()
