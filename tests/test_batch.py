@@ -108,3 +108,28 @@ def test_native_loop_objects_are_the_runs_own_when_private():
     assert shared.integrator.laws()[0] is controller.native("left")
     assert own.integrator.laws()[0] is not controller.native("left")
     assert isinstance(own.loop, type(native.new_loop()))
+
+
+def test_the_native_loop_refuses_a_log_table_it_cannot_write_into():
+    """`Loop.run` writes its rows into the caller's table without the GIL: a table of another type,
+    width or layout, a read-only one, a start row outside it, or a loop without its floating map is
+    refused with a message naming it."""
+    gait = ik_gait()
+    run = Run.create(Biped(), Controller(Biped(), gait), SimulationSettings(), private=True)
+    loop, integ = run.loop, run.integrator
+    init = initial_state_on_path(gait, sdot=1.5)
+    x = integ.enter(init.q, init.dq, init.s, init.ds)
+    good = np.empty((64, native.LOG_WIDTH))
+    read_only = good.copy()
+    read_only.setflags(write=False)
+    for table in (good.astype(np.float32), np.empty((64, native.LOG_WIDTH - 1)),
+                  np.empty((native.LOG_WIDTH, 64)).T, read_only):
+        with pytest.raises(ValueError, match="log table"):
+            loop.run(integ.stepper, 0, x, table)
+    loop.rows = 65
+    with pytest.raises(IndexError, match="outside the log table"):
+        loop.run(integ.stepper, 0, x, good)
+    bare = native.new_loop()
+    bare.dt = 1e-3
+    with pytest.raises(ValueError, match="set_floating"):
+        bare.run(integ.stepper, 0, x, good)
