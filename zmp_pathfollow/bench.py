@@ -16,7 +16,7 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   the run's set-up and the log's conversion, spread over the step's grid samples);
 - one call per sample: the same walk with one extension call per grid sample (`native_loop=False`);
 - batch: `simulate_many` of `BATCH_WALKS` walks from the orbit (starts 1 % apart in ṡ) on 1 and on 2
-  threads, median walls, `batch_speedup_2` their ratio;
+  threads, timed in pairs back to back, `batch_speedup_2` the median of the pairs' ratios;
 - floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA per
   plant evaluation that cannot share them, one frame placement per grid sample), each timed alone and
   summed, both from Python (what a Python loop around Pinocchio cannot beat) and from C++ inside the
@@ -139,7 +139,8 @@ class Breakdown:
 @dataclass(frozen=True)
 class BatchTiming:
     """`simulate_many` of `walks` walks of `steps` steps on 1 thread and on `threads`: median walls [s]
-    over the repeats, and the wall samples."""
+    over the repeats, and the wall samples, in pairs (sample i on 1 thread, then sample i on
+    `threads`)."""
 
     walks: int
     steps: int
@@ -151,8 +152,11 @@ class BatchTiming:
 
     @property
     def speedup(self) -> float:
-        """Wall on 1 thread over wall on `threads` [-]."""
-        return self.wall_1 / self.wall_n
+        """Wall on 1 thread over wall on `threads` [-]: the median of the pairs' ratios. The machine's
+        speed drifts by ±15 % within a minute (a VM's vCPUs, measured), more than the ratio's own
+        spread; a pair, timed back to back, sees one speed, and its ratio does not carry the drift
+        that the ratio of the two medians does (`wall_1 / wall_n`, also reported)."""
+        return statistics.median(a / b for a, b in zip(self.samples_1, self.samples_n, strict=True))
 
 
 @dataclass(frozen=True)
@@ -350,7 +354,8 @@ class BenchResult:
             "walks on threads (simulate_many, batch_speedup_2): " + (
                 "skipped" if self.batch is None else
                 f"{self.batch.walks} walks of {self.batch.steps} steps in {self.batch.wall_1:.3f} s on 1 thread, "
-                f"{self.batch.wall_n:.3f} s on {self.batch.threads} ({self.batch.speedup:.2f}x)"),
+                f"{self.batch.wall_n:.3f} s on {self.batch.threads} ({self.batch.speedup:.2f}x, the median of "
+                f"paired runs; {self.batch.wall_1 / self.batch.wall_n:.2f}x of the medians)"),
             "robustness cases (10-step walks) per second: " + (
                 "skipped" if self.cases_per_s_1 is None else
                 f"{self.cases_per_s_1:.2f} on 1 worker, {self.cases_per_s_2:.2f} on 2 "
