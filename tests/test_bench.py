@@ -44,10 +44,15 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
     assert out["cases_per_s_1"] is None and out["cases_per_s_2"] is None  # skipped here: timed in test_robustness
     assert out["mujoco_walk_rtf"] == quick.mujoco_walk.rtf and quick.mujoco_walk.status == "walking"
     c, s = quick.continuous, quick.sampled
-    # the gap to the Pinocchio-in-C++ floor measured in the same run (issue 16 asks for <= 1.3); near 1 the
-    # walk and the floor, timed apart on a shared machine, may come out either way round
-    assert out["floor_ratio_continuous"] == c.us_per_step / quick.floor.continuous > 0.0
-    assert out["floor_ratio_sampled"] == s.us_per_step / quick.floor.sampled > 0.0
+    # the gap to the Pinocchio-in-C++ floor measured in the same run (issue 16 asks for <= 1.3): per round,
+    # a walk's µs per step over the floor timed right after it, and the median of the rounds
+    f = quick.floor
+    for walk, floors, key in ((c, f.rounds_continuous, "floor_ratio_continuous"),
+                              (s, f.rounds_sampled, "floor_ratio_sampled")):
+        assert len(floors) == len(walk.samples) >= 3
+        per_step = [w / (walk.simulated_time / bench.DT) * 1e6 for w in walk.samples]
+        ratios = sorted(w / fl for w, fl in zip(per_step, floors, strict=True))
+        assert out[key] == pytest.approx(ratios[len(ratios) // 2], rel=1e-12) and out[key] > 0.0
     assert c.status == s.status == "walking" and c.steps == s.steps == 1
     # the timed walks are the gait's periodic orbit (they start on it): one step lasts the analytic period
     orbit = analyse(Biped(), load_gait(DEFAULT_GAIT))

@@ -20,7 +20,8 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
 - floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA per
   plant evaluation that cannot share them, one frame placement per grid sample), each timed alone and
   summed, both from Python (what a Python loop around Pinocchio cannot beat) and from C++ inside the
-  extension (what this route cannot beat);
+  extension (what this route cannot beat); the walks and the C++ timings are made in rounds, back to
+  back (`walks_beside_floor`), and `floor_ratio_*` is the median of the rounds' ratios;
 - optionally (`with_reference`) the role-ordered numpy route, `simulate(..., route="reference")`;
 - peer: MuJoCo stepping the same URDF at 1 kHz under a Python PD loop (`peer.mujoco_pd_walk`), RK4
   (like for like: `mujoco_ratio`) and its default Euler; ratio = our cost per simulated second over
@@ -42,7 +43,7 @@ import platform
 import statistics
 import time
 import timeit
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -178,30 +179,35 @@ class Floor:
     native_aba: float
     native_frame_placement: float
 
+    #: the C++ sums (`continuous`, `sampled`) of each round's own timings (`walks_beside_floor`)
+    rounds_continuous: tuple[float, ...] = ()
+    rounds_sampled: tuple[float, ...] = ()
+
     @staticmethod
-    def _sums(crba: float, nle: float, aba: float, ufp: float) -> tuple[float, float]:
+    def sums(crba: float, nle: float, aba: float, ufp: float) -> tuple[float, float]:
+        """(continuous, sampled) sums of one step's calls from per-call costs [µs]."""
         return 4 * (crba + nle) + ufp, (crba + nle) + 3 * aba + ufp
 
     @property
     def python_continuous(self) -> float:
         """Continuous step's Pinocchio calls timed from Python [µs]: 4 (crba + nle) + frame placement."""
-        return self._sums(self.crba, self.nonlinear_effects, self.aba, self.frame_placement)[0]
+        return self.sums(self.crba, self.nonlinear_effects, self.aba, self.frame_placement)[0]
 
     @property
     def python_sampled(self) -> float:
         """Sampled step's Pinocchio calls timed from Python [µs]: crba + nle + 3 aba + frame placement."""
-        return self._sums(self.crba, self.nonlinear_effects, self.aba, self.frame_placement)[1]
+        return self.sums(self.crba, self.nonlinear_effects, self.aba, self.frame_placement)[1]
 
     @property
     def continuous(self) -> float:
         """The continuous step's calls timed in C++ [µs]."""
-        return self._sums(self.native_crba, self.native_nonlinear_effects, self.native_aba,
+        return self.sums(self.native_crba, self.native_nonlinear_effects, self.native_aba,
                           self.native_frame_placement)[0]
 
     @property
     def sampled(self) -> float:
         """The sampled step's calls timed in C++ [µs]."""
-        return self._sums(self.native_crba, self.native_nonlinear_effects, self.native_aba,
+        return self.sums(self.native_crba, self.native_nonlinear_effects, self.native_aba,
                           self.native_frame_placement)[1]
 
 
@@ -236,15 +242,26 @@ class BenchResult:
     #: `simulate_many` on 1 and 2 threads
     batch: BatchTiming | None = None
 
+    @staticmethod
+    def _paired_ratio(walk: WalkTiming, floors: tuple[float, ...], floor: float) -> float:
+        """The median over rounds of the round's µs per step over its own floor [µs]
+        (`walks_beside_floor`): each ratio sees one speed of the machine, whose drift (±15 % within a
+        minute on this VM, measured) the ratio of the two medians carries; that ratio without rounds."""
+        if len(floors) != len(walk.samples):
+            return walk.us_per_step / floor
+        per_step = walk.us_per_step / walk.wall_time  # µs per step per second of wall
+        return statistics.median(w * per_step / f for w, f in zip(walk.samples, floors, strict=True))
+
     @property
     def floor_ratio_continuous(self) -> float:
-        """The continuous step over its Pinocchio calls timed in C++ (issue 16 aims at <= 1.3)."""
-        return self.continuous.us_per_step / self.floor.continuous
+        """The continuous step over its Pinocchio calls timed in C++ (issue 16 aims at <= 1.3): the
+        median over rounds (`_paired_ratio`)."""
+        return self._paired_ratio(self.continuous, self.floor.rounds_continuous, self.floor.continuous)
 
     @property
     def floor_ratio_sampled(self) -> float:
-        """The sampled-data step over its Pinocchio calls timed in C++."""
-        return self.sampled.us_per_step / self.floor.sampled
+        """The sampled-data step over its Pinocchio calls timed in C++, likewise."""
+        return self._paired_ratio(self.sampled, self.floor.rounds_sampled, self.floor.sampled)
 
     @property
     def mujoco_ratio(self) -> float:
@@ -330,7 +347,7 @@ class BenchResult:
             f"{s.us_per_step / f.python_sampled:15.2f}x",
             f"{'Pinocchio floor in C++':34s}{f.continuous:14.1f}{f.sampled:16.1f}",
             f"{'  gap to it (floor_ratio_*)':34s}{self.floor_ratio_continuous:13.2f}x"
-            f"{self.floor_ratio_sampled:15.2f}x",
+            f"{self.floor_ratio_sampled:15.2f}x   (median of rounds: each walk beside its floor)",
             f"{'MuJoCo RK4 PD loop [us/step]':34s}{m4.us_per_step:14.1f}"
             f"   (its robot {'falls' if m4.fell else 'stays up'}: a joint PD loop does not balance it)",
             f"{'  ratio ours / MuJoCo RK4':34s}{c.us_per_step / m4.us_per_step:13.2f}x"
@@ -409,18 +426,52 @@ def _simulated_time(result: SimulationResult) -> float:
     return result.log.t[-1]
 
 
-def walk_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, control_rate: float | None,
-                repeats: int, steps: int = WALK_STEPS, route: str = "native", native_loop: bool = True) -> WalkTiming:
-    """Median wall time of `simulate` over `repeats` walks (default logging: every grid sample)."""
+def _walk(plant: Biped, controller: Controller, gait: Gait, sdot: float, control_rate: float | None, steps: int,
+          route: str = "native", native_loop: bool = True) -> Callable[[], SimulationResult]:
+    """One benchmark walk from the orbit (default logging: every grid sample), to be timed."""
     init = initial_state_on_path(gait, sdot=sdot)
     settings = SimulationSettings(dt=DT, control_rate=control_rate, route=route, native_loop=native_loop)
-    wall, samples, result = _median_wall(lambda: simulate(plant, controller, init, steps=steps, settings=settings),
-                                         repeats)
-    sim_t = _simulated_time(result)
+    return lambda: simulate(plant, controller, init, steps=steps, settings=settings)
+
+
+def _walk_timing(samples: tuple[float, ...], result: SimulationResult, control_rate: float | None,
+                 route: str = "native") -> WalkTiming:
+    """The `WalkTiming` of wall samples [s] of one walk, `result` one of its runs."""
+    wall, sim_t = statistics.median(samples), _simulated_time(result)
     mode = "continuous" if control_rate is None else f"sampled {control_rate:g} Hz"
     return WalkTiming(mode=mode if route == "native" else f"{mode}, {route} route",
                       status=result.status, steps=len(result.steps), simulated_time=sim_t, wall_time=wall,
                       us_per_step=wall / (sim_t / DT) * 1e6, real_time_factor=sim_t / wall, samples=samples)
+
+
+def walk_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, control_rate: float | None,
+                repeats: int, steps: int = WALK_STEPS, route: str = "native", native_loop: bool = True) -> WalkTiming:
+    """Median wall time of `simulate` over `repeats` walks (default logging: every grid sample)."""
+    _, samples, result = _median_wall(_walk(plant, controller, gait, sdot, control_rate, steps, route, native_loop),
+                                      repeats)
+    return _walk_timing(samples, result, control_rate, route)
+
+
+def walks_beside_floor(plant: Biped, controller: Controller, gait: Gait, sdot: float, repeats: int,
+                       steps: int = WALK_STEPS, side: str = "left"
+                       ) -> tuple[WalkTiming, WalkTiming, tuple[dict[str, float], ...]]:
+    """The continuous walk, the sampled-data walk and the extension's own timings of the Pinocchio calls
+    (`Stepper.time_calls`), back to back in each of `repeats` rounds (at least 3): the two walks'
+    `WalkTiming`s and each round's per-call timings [µs], so that each round's floor ratio compares
+    a walk with the floor timed within a fraction of a second of it (`BenchResult.floor_ratio_*`)."""
+    walks = {rate: _walk(plant, controller, gait, sdot, rate, steps) for rate in (None, CONTROL_RATE)}
+    stepper, x = NativeIntegrator(plant, controller).stepper, _mid_step(gait)
+    samples: dict[float | None, list[float]] = {rate: [] for rate in walks}
+    results: dict[float | None, SimulationResult] = {}
+    rounds = []
+    for _ in range(max(repeats, 3)):
+        for rate, walk in walks.items():
+            t0 = time.perf_counter()
+            results[rate] = walk()
+            samples[rate].append(time.perf_counter() - t0)
+        rounds.append(stepper.time_calls(SIDES.index(side), x, 20000))
+    cont, samp = (_walk_timing(tuple(samples[rate]), results[rate], rate) for rate in walks)
+    return cont, samp, tuple(rounds)
 
 
 def _mid_step(gait: Gait) -> np.ndarray:
@@ -429,9 +480,12 @@ def _mid_step(gait: Gait) -> np.ndarray:
     return native.native_state(qd + 0.002, dqd * 1.2, 0.5, 1.2)
 
 
-def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: int, side: str = "left") -> Floor:
+def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: int, side: str = "left",
+                    rounds: Sequence[dict[str, float]] = ()) -> Floor:
     """Each Pinocchio call of one native-route step timed alone at a mid-step state, from Python on the
-    Python models and from C++ inside the extension (`Stepper.time_calls`), and their sums (`Floor`)."""
+    Python models and from C++ inside the extension (`Stepper.time_calls`; `rounds`, if given, are such
+    timings already made, `walks_beside_floor`), and their sums (`Floor`): medians, and the C++ sums of
+    each round."""
     st = controller.biped.stance_model(side)
     x = _mid_step(gait)
     q9, v9, y, dy = x[:9], x[9:18], x[native.Y0:native.Y0 + 6], x[native.DY0:native.DY0 + 6]
@@ -442,17 +496,25 @@ def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: i
     nle = _median_call_us(lambda: pin.nonLinearEffects(m, d, q9, v9), repeats)
     aba = _median_call_us(lambda: pin.aba(wm, wd, y, dy, tau), repeats)
     ufp = _median_call_us(lambda: pin.updateFramePlacement(m, d, fid), repeats)
-    inside = _native_calls(plant, controller, x, repeats, side)
+    if not rounds:
+        stepper = NativeIntegrator(plant, controller).stepper
+        rounds = [stepper.time_calls(SIDES.index(side), x, 20000) for _ in range(max(repeats, 3))]
+    inside = _median_calls(rounds)
+    sums = [Floor.sums(r["crba"], r["nonlinear_effects"], r["aba"], r["frame_placement"]) for r in rounds]
     return Floor(crba=crba, nonlinear_effects=nle, aba=aba, frame_placement=ufp, native_crba=inside["crba"],
                  native_nonlinear_effects=inside["nonlinear_effects"], native_aba=inside["aba"],
-                 native_frame_placement=inside["frame_placement"])
+                 native_frame_placement=inside["frame_placement"],
+                 rounds_continuous=tuple(c for c, _ in sums), rounds_sampled=tuple(s for _, s in sums))
 
 
 def _native_calls(plant: Biped, controller: Controller, x: np.ndarray, repeats: int, side: str) -> dict[str, float]:
     """Median over `repeats` of the extension's own per-call timings [µs] (`Stepper.time_calls`)."""
     stepper = NativeIntegrator(plant, controller).stepper
-    runs = [stepper.time_calls(SIDES.index(side), x, 20000) for _ in range(max(repeats, 3))]
-    return {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+    return _median_calls([stepper.time_calls(SIDES.index(side), x, 20000) for _ in range(max(repeats, 3))])
+
+
+def _median_calls(rounds: Sequence[dict[str, float]]) -> dict[str, float]:
+    return {key: statistics.median(r[key] for r in rounds) for key in rounds[0]}
 
 
 def native_loop_us(plant: Biped, controller: Controller, gait: Gait, sdot: float, sampled: bool,
@@ -564,15 +626,14 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     warm = initial_state_on_path(gait, sdot=sdot)
     simulate(plant, controller, warm, steps=1, dt=DT)  # first calls (imports, caches) before any timing
     simulate(plant, controller, warm, steps=1, dt=DT, control_rate=CONTROL_RATE)
-    say("walks")
-    cont = walk_timing(plant, controller, gait, sdot, None, repeats, steps)
-    samp = walk_timing(plant, controller, gait, sdot, CONTROL_RATE, repeats, steps)
+    say("walks and their floor")
+    cont, samp, rounds = walks_beside_floor(plant, controller, gait, sdot, repeats, steps)
     say("breakdown and floor")
     bc = breakdown(plant, controller, gait, sdot, cont, False, repeats, steps)
     bs = breakdown(plant, controller, gait, sdot, samp, True, repeats, steps)
     say("walks on 1 and 2 threads")
     batch = batch_timing(plant, controller, gait, sdot, repeats, steps)
-    floor = pinocchio_floor(plant, controller, gait, repeats)
+    floor = pinocchio_floor(plant, controller, gait, repeats, rounds=rounds)
     say("MuJoCo")
     duration = cont.simulated_time / max(cont.steps, 1)
     m4 = median_peer(gait, duration, steps, "RK4", repeats)
