@@ -75,8 +75,11 @@ DT = DEFAULT_DT
 CONTROL_RATE = 1000.0
 #: Calls per timing sample of a micro-benchmark.
 _MICRO_CALLS = 2000
-#: Walks of the batch timing (`batch_timing`), and the threads it compares [-].
-BATCH_WALKS = 8
+#: Walks of the batch timing (`batch_timing`), and the threads it compares [-]. 16 walks, not 8: the
+#: pool hands walks to whichever thread is free, so a vCPU running 10-15 % slower for a while ends a
+#: batch of 8 split 5 to 3 (measured), and the last walk alone on one thread; 16 halve that loss, as
+#: a study's hundreds of walks do away with it.
+BATCH_WALKS = 16
 BATCH_THREADS = 2
 
 
