@@ -12,8 +12,8 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   and multiplied by its count per step; the extension's single-support loop per grid sample
   (`_stepper.Loop.run` over a whole step from the orbit's start to its located touchdown), whose rest
   beyond those two is the RK4 combinations, the swing sole, the checks, statistics, log rows and the
-  touchdown search; the rest of the measured step is Python's (the touchdown's checks, the impacts,
-  the run's set-up and the log's conversion, spread over the step's grid samples);
+  touchdown search; the rest of the measured step is Python's (the touchdowns' checks and leg swaps,
+  the run's set-up and its results, spread over the step's grid samples);
 - one call per sample: the same walk with one extension call per grid sample (`native_loop=False`);
 - batch: `simulate_many` of `BATCH_WALKS` walks from the orbit (starts 1 % apart in ṡ) on 1 and on 2
   threads, timed in pairs back to back, `batch_speedup_2` the median of the pairs' ratios;
@@ -340,7 +340,7 @@ class BenchResult:
             f"{'    controller':34s}{bc.controller:14.1f}{bs.controller:16.1f}",
             f"{'    plant dynamics (Cholesky, ABA)':34s}{bc.dynamics:14.1f}{bs.dynamics:16.1f}",
             f"{'    RK4, sole, checks, log, search':34s}{bc.loop_rest:14.1f}{bs.loop_rest:16.1f}",
-            f"{'  Python (impact, log, set-up)':34s}{bc.python:14.1f}{bs.python:16.1f}",
+            f"{'  Python (touchdowns, set-up)':34s}{bc.python:14.1f}{bs.python:16.1f}",
             f"{'one extension call per sample':34s}{bc.per_sample:14.1f}{bs.per_sample:16.1f}",
             *([] if self.reference is None else [
                 f"{'reference route [us/step]':34s}{self.reference[0].us_per_step:14.1f}"

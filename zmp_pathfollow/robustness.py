@@ -504,8 +504,8 @@ class ThreadRunner(Runner):
     """Cases on `threads` threads of this process, in batches through `simulate.simulate_many`: each
     walk's single-support phases run in the extension without the GIL, on its own copies of the plant
     and the extension's objects, so walks on other threads run meanwhile (no processes to start, no
-    cases or models to send). What Python does in a walk (impacts, a push's or a force's edges, the
-    log's conversion) holds the GIL, so two threads gain somewhat less than two processes
+    cases or models to send). What Python does in a walk (the touchdowns' checks and leg swaps, a push's
+    or a force's edges, the results) holds the GIL, so two threads gain somewhat less than two processes
     (`PoolRunner`). The regulated controller's walks (`speed.simulate_regulated`, a regulator choosing
     every step in Python) run here in turn after the batches. Outcomes are `run_case`'s, bit for bit."""
 
