@@ -75,8 +75,7 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
         assert 0.0 < b.controller and 0.0 < b.native_loop and 0.0 < b.measured < b.per_sample
     assert quick.breakdown_sampled.dynamics > 0.0  # held, the plant is solved at every stage
     batch = quick.batch
-    pairs = sorted(a / b for a, b in zip(batch.samples_1, batch.samples_n, strict=True))
-    assert out["batch_speedup_2"] == batch.speedup == pairs[len(pairs) // 2] > 0.0  # an odd count: the middle
+    assert out["batch_speedup_2"] == batch.speedup == batch.wall_1 / batch.wall_n > 0.0
     assert (batch.walks, batch.steps, batch.threads) == (bench.BATCH_WALKS, 1, 2) and len(batch.samples_1) >= 3
     assert out["versions"]["pin"] != "not installed"
     assert out["machine"]["logical_cpus"] >= 1

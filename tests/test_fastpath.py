@@ -461,8 +461,8 @@ _LOOP_CASES = {
 
 
 def _assert_same_walk(fast, slow) -> None:
-    """Two walks are the same bit for bit: status, failure, counts, every logged array, step record (but
-    its `ImpactResult`, whose arrays the records' fields repeat), disturbance and the final state."""
+    """Two walks are the same bit for bit: status, failure, counts, every logged array, step record and
+    its `ImpactResult`, disturbance and the final state."""
     assert (fast.status, fast.failure, fast.rhs_evaluations, fast.saturated_samples) == (
         slow.status, slow.failure, slow.rhs_evaluations, slow.saturated_samples)
     for name in fast.log.__dataclass_fields__:
@@ -472,6 +472,8 @@ def _assert_same_walk(fast, slow) -> None:
         for name in a.__dataclass_fields__:
             if name != "impact":
                 np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        for name in a.impact.__dataclass_fields__:
+            np.testing.assert_array_equal(getattr(a.impact, name), getattr(b.impact, name), err_msg=name)
     assert [(d.time, d.s) for d in fast.disturbances] == [(d.time, d.s) for d in slow.disturbances]
     if fast.final is not None:
         np.testing.assert_array_equal(fast.final.dq, slow.final.dq)
@@ -521,6 +523,20 @@ def test_a_log_table_that_fills_mid_step_grows_and_the_walk_stays_the_same(biped
     assert grown.used > 8 * 64 and len(grown.table) <= 2 * grown.used + 64  # grown often, to twice at most
     assert any(not isinstance(seg, sim._NativeBlock) for seg in grown.segments)  # the samples Python ran
     assert runs[0].native_samples > 0.9 * len(fast.log)
+
+
+def test_a_walk_all_in_the_loop_keeps_its_table_as_its_log_cut_to_its_rows(biped):
+    """Every row the native loop's: the log's arrays are views of the run's own table (no conversion,
+    no copy), which keeps exactly the rows used, not the steps' reservation up to `max_step_time`."""
+    gait = ik_gait()
+    from zmp_pathfollow.simulate import SimulationSettings
+    run = Run.create(biped, Controller(Biped(), gait), SimulationSettings())
+    result = run.walk(initial_state_on_path(gait, sdot=1.5), 2)
+    assert result.status == "walking" and run.log_rows(2) > 2 * len(result.log)
+    table = run.log.table
+    assert table.shape == (len(result.log), native.LOG_WIDTH)
+    for name in ("q", "dq", "tau", "q_f", "t"):
+        assert np.shares_memory(getattr(result.log, name), table), name
 
 
 def test_the_native_loop_hands_a_grazing_candidate_to_python(monkeypatch):

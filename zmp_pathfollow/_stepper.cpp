@@ -1385,8 +1385,18 @@ py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in, py::arr
                                 + std::to_string(LOG_WIDTH) + " columns");
   if (loop.rows < 0 || loop.rows > table.shape(0))
     throw std::out_of_range("the loop's row " + std::to_string(loop.rows) + " lies outside the log table");
-  loop.table = static_cast<double *>(table.mutable_data());
-  loop.capacity = static_cast<long>(table.shape(0));
+  // the table is the caller's for this call only: the pointer goes whichever way the call ends
+  struct Lend {
+    Loop & loop;
+    Lend(Loop & l, py::array & t) : loop(l) {
+      loop.table = static_cast<double *>(t.mutable_data());
+      loop.capacity = static_cast<long>(t.shape(0));
+    }
+    ~Lend() {
+      loop.table = nullptr;
+      loop.capacity = 0;
+    }
+  } lend(loop, table);
   State x;
   std::copy(x_in.data(), x_in.data() + NX, x.begin());
   int stop;
@@ -1394,8 +1404,6 @@ py::tuple run_loop(Loop & loop, S & stepper, int side, const Arr & x_in, py::arr
     py::gil_scoped_release release;
     stop = loop.run(stepper, side, x);
   }
-  loop.table = nullptr;
-  loop.capacity = 0;
   py::list pieces;
   for (long i = std::min<long>(loop.processed, 2) - 1; i >= 0; --i) {
     const Piece & p = loop.last[i];

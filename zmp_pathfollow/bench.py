@@ -16,7 +16,7 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   the run's set-up and its results, spread over the step's grid samples);
 - one call per sample: the same walk with one extension call per grid sample (`native_loop=False`);
 - batch: `simulate_many` of `BATCH_WALKS` walks from the orbit (starts 1 % apart in ṡ) on 1 and on 2
-  threads, timed in pairs back to back, `batch_speedup_2` the median of the pairs' ratios;
+  threads, timed in turn (the order alternating), median walls, `batch_speedup_2` their ratio;
 - floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA per
   plant evaluation that cannot share them, one frame placement per grid sample), each timed alone and
   summed, both from Python (what a Python loop around Pinocchio cannot beat) and from C++ inside the
@@ -143,8 +143,8 @@ class Breakdown:
 @dataclass(frozen=True)
 class BatchTiming:
     """`simulate_many` of `walks` walks of `steps` steps on 1 thread and on `threads`: median walls [s]
-    over the repeats, and the wall samples, in pairs (sample i on 1 thread, then sample i on
-    `threads`)."""
+    over the repeats, and the wall samples (timed in turn, the order alternating: 1 then `threads`,
+    `threads` then 1, so that a steady drift of the machine's speed favours neither)."""
 
     walks: int
     steps: int
@@ -156,11 +156,8 @@ class BatchTiming:
 
     @property
     def speedup(self) -> float:
-        """Wall on 1 thread over wall on `threads` [-]: the median of the pairs' ratios. The machine's
-        speed drifts by ±15 % within a minute (a VM's vCPUs, measured), more than the ratio's own
-        spread; a pair, timed back to back, sees one speed, and its ratio does not carry the drift
-        that the ratio of the two medians does (`wall_1 / wall_n`, also reported)."""
-        return statistics.median(a / b for a, b in zip(self.samples_1, self.samples_n, strict=True))
+        """Median wall on 1 thread over median wall on `threads` [-]."""
+        return self.wall_1 / self.wall_n
 
 
 @dataclass(frozen=True)
@@ -248,8 +245,8 @@ class BenchResult:
     @staticmethod
     def _paired_ratio(walk: WalkTiming, floors: tuple[float, ...], floor: float) -> float:
         """The median over rounds of the round's µs per step over its own floor [µs]
-        (`walks_beside_floor`): each ratio sees one speed of the machine, whose drift (±15 % within a
-        minute on this VM, measured) the ratio of the two medians carries; that ratio without rounds."""
+        (`walks_beside_floor`: each walk and the floor timed right after it); the ratio of the medians
+        where there are no rounds. (On this machine the two agree to a few thousandths.)"""
         if len(floors) != len(walk.samples):
             return walk.us_per_step / floor
         per_step = walk.us_per_step / walk.wall_time  # µs per step per second of wall
@@ -374,8 +371,7 @@ class BenchResult:
             "walks on threads (simulate_many, batch_speedup_2): " + (
                 "skipped" if self.batch is None else
                 f"{self.batch.walks} walks of {self.batch.steps} steps in {self.batch.wall_1:.3f} s on 1 thread, "
-                f"{self.batch.wall_n:.3f} s on {self.batch.threads} ({self.batch.speedup:.2f}x, the median of "
-                f"paired runs; {self.batch.wall_1 / self.batch.wall_n:.2f}x of the medians)"),
+                f"{self.batch.wall_n:.3f} s on {self.batch.threads} ({self.batch.speedup:.2f}x)"),
             "robustness cases (10-step walks) per second: " + (
                 "skipped" if self.cases_per_s_1 is None else
                 f"{self.cases_per_s_1:.2f} on 1 worker, {self.cases_per_s_2:.2f} on 2 "
@@ -564,8 +560,8 @@ def batch_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, 
     settings = SimulationSettings(dt=DT)
     simulate_many(plant, controller, starts[:threads], steps=1, settings=settings, threads=threads)
     samples: dict[int, list[float]] = {1: [], threads: []}
-    for _ in range(max(repeats, 3)):
-        for n in (1, threads):
+    for r in range(max(repeats, 3)):
+        for n in ((1, threads) if r % 2 == 0 else (threads, 1)):
             t0 = time.perf_counter()
             simulate_many(plant, controller, starts, steps=steps, settings=settings, threads=n)
             samples[n].append(time.perf_counter() - t0)

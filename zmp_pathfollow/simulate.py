@@ -1064,6 +1064,16 @@ class LogRecorder:
         self.rows.append((x, out.tau, out.sole_x + stance_x, out.sole_z, out.pitch, t, zmp, l_d, out.f_x, out.f_z,
                           out.base, stance_x, _SIDE_INDEX[side], step))
 
+    def _trimmed(self) -> np.ndarray:
+        """`table` cut to its used rows, so that the log does not keep the rows the run reserved and
+        did not use (`Run.log_rows` reserves for every step's `max_step_time`): in place where nothing
+        else refers to it (a realloc, no copy), else a copy."""
+        try:
+            self.table.resize((self.used, native.LOG_WIDTH))
+        except ValueError:  # referenced elsewhere (a view, a tool): cut by a copy
+            self.table = self.table[:self.used].copy()
+        return self.table
+
     def record_block(self, stop: int, side: str, stance_x: float, step: int) -> None:
         """Log the rows the native loop wrote into `table` (`_stepper.Loop.run`) up to row `stop`, all of
         one step."""
@@ -1146,7 +1156,7 @@ class LogRecorder:
                 tables.append(self._table(seg, integrator, plant))
                 per_row.append((seg.stance_x, seg.side, seg.step))
         if all(isinstance(seg, _NativeBlock) for seg in self.segments):  # the native loop's rows in order
-            table = self.table[:self.used]
+            table = self._trimmed()
         else:
             table = np.concatenate(tables) if tables else np.empty((0, native.LOG_WIDTH))
         # the log's columns are views of its own table, read-only (before any view is taken: a view keeps
