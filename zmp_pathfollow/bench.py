@@ -243,7 +243,7 @@ class BenchResult:
     batch: BatchTiming | None = None
 
     @staticmethod
-    def _paired_ratio(walk: WalkTiming, floors: tuple[float, ...], floor: float) -> float:
+    def _rounds_ratio(walk: WalkTiming, floors: tuple[float, ...], floor: float) -> float:
         """The median over rounds of the round's µs per step over its own floor [µs]
         (`walks_beside_floor`: each walk and the floor timed right after it); the ratio of the medians
         where there are no rounds. (On this machine the two agree to a few thousandths.)"""
@@ -255,13 +255,13 @@ class BenchResult:
     @property
     def floor_ratio_continuous(self) -> float:
         """The continuous step over its Pinocchio calls timed in C++ (issue 16 aims at <= 1.3): the
-        median over rounds (`_paired_ratio`)."""
-        return self._paired_ratio(self.continuous, self.floor.rounds_continuous, self.floor.continuous)
+        median over rounds (`_rounds_ratio`)."""
+        return self._rounds_ratio(self.continuous, self.floor.rounds_continuous, self.floor.continuous)
 
     @property
     def floor_ratio_sampled(self) -> float:
         """The sampled-data step over its Pinocchio calls timed in C++, likewise."""
-        return self._paired_ratio(self.sampled, self.floor.rounds_sampled, self.floor.sampled)
+        return self._rounds_ratio(self.sampled, self.floor.rounds_sampled, self.floor.sampled)
 
     @property
     def mujoco_ratio(self) -> float:
@@ -495,9 +495,7 @@ def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: i
     nle = _median_call_us(lambda: pin.nonLinearEffects(m, d, q9, v9), repeats)
     aba = _median_call_us(lambda: pin.aba(wm, wd, y, dy, tau), repeats)
     ufp = _median_call_us(lambda: pin.updateFramePlacement(m, d, fid), repeats)
-    if not rounds:
-        stepper = NativeIntegrator(plant, controller).stepper
-        rounds = [stepper.time_calls(SIDES.index(side), x, 20000) for _ in range(max(repeats, 3))]
+    rounds = rounds or _native_call_rounds(plant, controller, x, repeats, side)
     inside = _median_calls(rounds)
     sums = [Floor.sums(r["crba"], r["nonlinear_effects"], r["aba"], r["frame_placement"]) for r in rounds]
     return Floor(crba=crba, nonlinear_effects=nle, aba=aba, frame_placement=ufp, native_crba=inside["crba"],
@@ -506,10 +504,16 @@ def pinocchio_floor(plant: Biped, controller: Controller, gait: Gait, repeats: i
                  rounds_continuous=tuple(c for c, _ in sums), rounds_sampled=tuple(s for _, s in sums))
 
 
+def _native_call_rounds(plant: Biped, controller: Controller, x: np.ndarray, repeats: int, side: str
+                        ) -> list[dict[str, float]]:
+    """`repeats` (at least 3) rounds of the extension's own per-call timings [µs] (`Stepper.time_calls`)."""
+    stepper = NativeIntegrator(plant, controller).stepper
+    return [stepper.time_calls(SIDES.index(side), x, 20000) for _ in range(max(repeats, 3))]
+
+
 def _native_calls(plant: Biped, controller: Controller, x: np.ndarray, repeats: int, side: str) -> dict[str, float]:
     """Median over `repeats` of the extension's own per-call timings [µs] (`Stepper.time_calls`)."""
-    stepper = NativeIntegrator(plant, controller).stepper
-    return _median_calls([stepper.time_calls(SIDES.index(side), x, 20000) for _ in range(max(repeats, 3))])
+    return _median_calls(_native_call_rounds(plant, controller, x, repeats, side))
 
 
 def _median_calls(rounds: Sequence[dict[str, float]]) -> dict[str, float]:

@@ -1146,18 +1146,14 @@ class LogRecorder:
     def freeze(self, integrator: Integrator, plant: Biped) -> SimulationLog:
         """The log as read-only arrays in role order."""
         self._flush()
-        tables, per_row = [], []
-        for seg in self.segments:
-            if isinstance(seg, _NativeBlock):  # one stance x, side and step for its rows
-                n = seg.stop - seg.start
-                tables.append(self.table[seg.start:seg.stop])
-                per_row.append((np.full(n, seg.stance_x), np.full(n, seg.side), np.full(n, seg.step)))
-            else:
-                tables.append(self._table(seg, integrator, plant))
-                per_row.append((seg.stance_x, seg.side, seg.step))
+        per_row = [(np.full(seg.stop - seg.start, seg.stance_x), np.full(seg.stop - seg.start, seg.side),
+                    np.full(seg.stop - seg.start, seg.step)) if isinstance(seg, _NativeBlock)  # one of each
+                   else (seg.stance_x, seg.side, seg.step) for seg in self.segments]
         if all(isinstance(seg, _NativeBlock) for seg in self.segments):  # the native loop's rows in order
             table = self._trimmed()
         else:
+            tables = [self.table[seg.start:seg.stop] if isinstance(seg, _NativeBlock)
+                      else self._table(seg, integrator, plant) for seg in self.segments]
             table = np.concatenate(tables) if tables else np.empty((0, native.LOG_WIDTH))
         # the log's columns are views of its own table, read-only (before any view is taken: a view keeps
         # the flag its base had then) like every array of the log
