@@ -1,7 +1,8 @@
 """The flat-foot impact in one extension call (`impact.native_impact`) against the Python route
 (`impact.impact`): every field of `ImpactResult`, at a walk's touchdowns and on random states near them,
 both stance sides, admissible or not, on bipeds of other masses; the impact's own balance on the native
-result; the per-model cache; threads."""
+result; the per-model cache; threads. The same for the impact with the stance foot on its toe edge
+(`impact.native_toe_impact` against `impact.toe_impact`), at the rotation gait's touchdowns."""
 from __future__ import annotations
 
 import copy
@@ -18,13 +19,15 @@ from helpers_gait import ik_gait
 from helpers_native import needs_native
 
 from zmp_pathfollow import native
+from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.controller import Controller
 from zmp_pathfollow.description import DEFAULT_URDF, SIDES
 from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
 from zmp_pathfollow.errors import DependencyError
-from zmp_pathfollow.impact import ImpactResult, impact, native_impact
+from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
+from zmp_pathfollow.impact import ImpactResult, impact, native_impact, native_toe_impact, toe_impact
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.simulate import initial_state_on_path, simulate
+from zmp_pathfollow.simulate import Run, SimulationSettings, initial_state_on_path, simulate
 
 pytestmark = needs_native
 
@@ -236,3 +239,165 @@ def test_bad_arguments_are_refused_and_a_missing_extension_is_named(biped, monke
     monkeypatch.setattr(native, "AVAILABLE", False)  # as without a C++ compiler (a biped not yet cached)
     with pytest.raises(DependencyError, match="zmp_pathfollow._stepper"):
         native_impact(Biped(), "left", q, q)
+
+
+# -- the impact on the toe (the rotation gait's touchdown) -------------------------------------------------
+
+@pytest.fixture(scope="module")
+def rotation(biped):
+    """The shipped rotation gait and the pre-impact states (side, θ, q, θ̇, q̇, stance_x) of its first two
+    touchdowns on its orbit, as the native route's walk hands them to `native_toe_impact`, with the walk's
+    ImpactResults."""
+    import zmp_pathfollow.simulate as sim
+    gait = load_gait(DEFAULT_GAIT.parent / "rotation_gait.json")
+    calls = []
+
+    def recorded(*args, **kwargs):
+        calls.append((args[1:7], kwargs))
+        return native_toe_impact(*args, **kwargs)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(sim, "native_toe_impact", recorded)
+    try:
+        run = simulate(biped, Controller(biped, gait),
+                       initial_state_on_path(gait, sdot=analyse(biped, gait).sdot_after_impact), steps=2)
+    finally:
+        mp.undo()
+    assert run.status == "walking" and [s.stance_side for s in run.steps] == ["left", "right"]
+    assert len(calls) == 2 and all(kwargs == {"mu": 0.7, "gait": gait} for _, kwargs in calls)
+    return gait, [args for args, _ in calls], [step.impact for step in run.steps]
+
+
+def test_native_toe_impact_equals_toe_impact_at_every_touchdown_of_the_rotation_gait_walk(biped, rotation):
+    """Two steps of the shipped rotation gait (the foot at θ ≈ 0.1 rad, turning at 2.5 rad/s): the walk's
+    ImpactResult is the native call's, bit for bit, and every field equals `toe_impact`'s."""
+    gait, states, walked = rotation
+    for (side, theta, q, dtheta, dq, stance_x), result in zip(states, walked, strict=True):
+        assert isinstance(theta, float) and theta > 0.05 and dtheta > 1.0
+        want = toe_impact(biped, side, theta, q, dtheta, dq, stance_x, gait=gait)
+        assert want.admissible
+        assert_same_impact(result, want, gait)
+        again = native_toe_impact(biped, side, theta, q, dtheta, dq, stance_x, gait=gait)
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(again, name), getattr(result, name), err_msg=name)
+
+
+@pytest.mark.parametrize("route", ["native", "reference"])
+def test_the_rotation_gaits_touchdown_takes_its_routes_toe_impact(biped, route, monkeypatch):
+    """`Run.touchdown` on the toe: `native_toe_impact` on the native route, `toe_impact` on the reference
+    route, one call per step (and no flat impact)."""
+    import zmp_pathfollow.simulate as sim
+    gait = load_gait(DEFAULT_GAIT.parent / "rotation_gait.json")
+    called = []
+
+    def counting(name):
+        real = getattr(sim, name)
+
+        def counted(*args, **kwargs):
+            called.append(name)
+            return real(*args, **kwargs)
+        return counted
+
+    for name in ("impact", "native_impact", "toe_impact", "native_toe_impact"):
+        monkeypatch.setattr(sim, name, counting(name))
+    run = Run.create(biped, Controller(biped, gait), SimulationSettings(route=route))
+    result = run.walk(initial_state_on_path(gait, sdot=analyse(biped, gait).sdot_after_impact), 2)
+    assert result.status == "walking"
+    assert called == ["native_toe_impact" if route == "native" else "toe_impact"] * 2
+
+
+def _near_toe(theta, dtheta, rng):
+    return theta + rng.normal() * 0.05, dtheta * rng.uniform(0.5, 1.5) + rng.normal() * 0.3
+
+
+@pytest.mark.parametrize("side", SIDES)
+def test_native_toe_impact_equals_toe_impact_on_random_states_near_the_touchdown(biped, rotation, rng, side):
+    """Joint states, pitches and rates around the rotation gait's touchdowns, stance soles away from the
+    origin; the pitch also exactly 0 and negative (the heel below the toe edge), the rate also 0."""
+    gait, states, _ = rotation
+    for _, theta0, q0, dtheta0, dq0, _ in states:
+        for k in range(20):
+            q, dq = _near(q0, dq0, rng)
+            theta, dtheta = _near_toe(theta0, dtheta0, rng)
+            theta = {0: 0.0, 1: -abs(theta), 2: -0.2}.get(k, theta)
+            dtheta = 0.0 if k == 3 else dtheta
+            stance_x = float(rng.uniform(-2.0, 5.0))
+            assert_same_impact(native_toe_impact(biped, side, theta, q, dtheta, dq, stance_x, gait=gait),
+                               toe_impact(biped, side, theta, q, dtheta, dq, stance_x, gait=gait), gait)
+
+
+def test_the_toe_impact_at_zero_pitch_and_rate_is_the_flat_impact(biped, rotation, rng):
+    """θ = θ̇ = 0: the foot flat on the floor, so the same impact as `native_impact` (to round-off: the
+    turn about the toe edge adds and subtracts its x); without a gait, sdot is None and mu as given."""
+    gait, states, _ = rotation
+    for side, _, q0, _, dq0, _ in states:
+        q, dq = _near(q0, dq0, rng)
+        assert_same_impact(native_toe_impact(biped, side, 0.0, q, 0.0, dq, 1.5, gait=gait),
+                           native_impact(biped, side, q, dq, 1.5, gait=gait), gait)
+        got = native_toe_impact(biped, side, 0.1, list(q), 2, list(dq), 0.25, mu=1)  # lists, an int: as toe_impact
+        assert got.sdot is None and got.mu == 1.0 and isinstance(got.mu, float)
+        assert_same_impact(got, toe_impact(biped, side, 0.1, q, 2, dq, 0.25, mu=1))
+
+
+def test_inadmissible_toe_impacts_report_the_same_violations(biped, rotation):
+    """Each admissibility condition broken at the rotation gait's touchdown: the same flags and messages."""
+    gait, states, _ = rotation
+    _, theta, q, dtheta, dq, _ = states[0]
+    tipped, dragging = dq.copy(), dq.copy()
+    tipped[5] -= 40.0  # the landing ankle: the impulse's centre of pressure behind the heel
+    dragging[4] += 20.0  # the landing knee: it slides, and the old stance toe stays down
+    cases = {"pulled": (-dtheta, -dq, {}), "slippery": (dtheta, dq, {"mu": 0.01}), "tipped": (dtheta, tipped, {}),
+             "dragging": (dtheta, dragging, {})}
+    seen = set()
+    for name, (dthetac, dqc, kw) in cases.items():
+        for side in SIDES:
+            want = toe_impact(biped, side, theta, q, dthetac, dqc, 0.5, gait=gait, **kw)
+            got = native_toe_impact(biped, side, theta, q, dthetac, dqc, 0.5, gait=gait, **kw)
+            assert not want.admissible, name
+            assert_same_impact(got, want, gait)
+            seen |= {v.split(" ")[0] + " " + v.split(" ")[1] for v in got.violations()}
+    assert seen == {"normal impulse", "impulse friction", "impulse centre", "old stance"}
+
+
+def test_native_toe_result_balances_momentum_and_stops_the_landing_sole(biped, rotation, rng):
+    """Independent of the Python route: M_f (q̇⁺ - q̇⁻) = J_2ᵀ Λ, J_2 q̇⁺ = 0, the stance toe edge at rest
+    before and on the floor at (stance_x + toe_x, 0) with the sole pitched θ, q̇⁻ = T₇ (θ̇, q̇), and the
+    Carnot loss ½ Δq̇ᵀ M_f Δq̇, on Python Pinocchio's M_f and J."""
+    gait, states, _ = rotation
+    data = biped.model.createData()
+    toe_x = biped.description.toe_x
+    for side, theta0, q0, dtheta0, dq0, _ in states:
+        for _ in range(5):
+            q, dq = _near(q0, dq0, rng)
+            theta, dtheta = _near_toe(theta0, dtheta0, rng)
+            r = native_toe_impact(biped, side, theta, q, dtheta, dq, 0.7, gait=gait)
+            M = pin.crba(biped.model, data, r.q_f)
+            M = np.triu(M) + np.triu(M, 1).T
+            J2, J1 = biped.sole_jacobian(r.new_side, r.q_f), biped.sole_jacobian(side, r.q_f)
+            dv = r.v_f_after - r.v_f_before
+            scale = np.abs(M @ r.v_f_before).max()
+            np.testing.assert_allclose(M @ dv, J2.T @ r.impulse, rtol=0, atol=1e-13 * scale)
+            speed = np.abs(r.v_f_before).max()
+            np.testing.assert_allclose(J2 @ r.v_f_after, 0.0, atol=1e-13 * speed)
+            pose = biped.sole_pose(side, r.q_f)
+            feet = biped.foot_points(pose, J1 @ r.v_f_before)
+            assert pose[2] == pytest.approx(theta, abs=1e-13)
+            np.testing.assert_allclose(feet.toe, (0.7 + toe_x, 0.0), rtol=0, atol=1e-13)
+            np.testing.assert_allclose(feet.toe_velocity, 0.0, atol=1e-13 * speed)
+            assert (J1 @ r.v_f_before)[2] == pytest.approx(dtheta, abs=1e-13 * speed)
+            T7 = biped.toe_velocity_map(side, r.q_f, 0.7)
+            np.testing.assert_allclose(r.v_f_before, T7 @ np.r_[dtheta, dq], rtol=0, atol=1e-13 * speed)
+            np.testing.assert_allclose(r.q_f, biped.toe_configuration(side, theta, q, 0.7), rtol=0, atol=1e-13)
+            loss = 0.5 * dv @ M @ dv
+            assert r.kinetic_energy_before - r.kinetic_energy_after == pytest.approx(loss, rel=1e-10)
+            assert r.kinetic_energy_before == pytest.approx(0.5 * r.v_f_before @ M @ r.v_f_before, rel=1e-13)
+
+
+def test_bad_toe_arguments_are_refused(biped):
+    q = np.zeros(6)
+    with pytest.raises(KeyError):
+        native_toe_impact(biped, "middle", 0.1, q, 0.0, q)
+    with pytest.raises(ValueError, match="6-vectors"):
+        native_toe_impact(biped, "left", 0.1, q, 0.0, np.zeros(7))
+    with pytest.raises(TypeError):
+        native_toe_impact(biped, "left", np.zeros(2), q, 0.0, q)  # θ is one number

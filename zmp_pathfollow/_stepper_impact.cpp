@@ -1,5 +1,7 @@
 // The flat-foot impact and the leg swap (`impact.impact`, docs/method.md "Impact and leg swap") in one
-// extension call, `_stepper.Impact.solve`, for `impact.native_impact`.
+// extension call, `_stepper.Impact.solve`, for `impact.native_impact`; and the same impact with the
+// stance foot on its toe edge (`impact.toe_impact`, docs/rotation.md), `Impact.solve_toe`, for
+// `impact.native_toe_impact`.
 //
 // The Python route's statements in order, on the extension's copies of the biped's two models
 // (`native.native_model`): `Biped.configuration` (forward kinematics of the fixed model, the stance
@@ -11,6 +13,11 @@
 // M's U D Uᵀ factorisation and the Cholesky of J M⁻¹ Jᵀ), whose crba also gives the kinetic energies,
 // the old stance foot's heel and toe (`Biped.foot_points`), the admissibility values and the new
 // stance state; and ṡ⁺ of eq. 32 (`Gait.path_sdot` at s = 0) from the gait's derivative stack.
+// On the toe, two statements more, where the Python route has them: `Biped.toe_configuration` turns the
+// flat configuration by θ about the toe edge at (stance_x + toe_x, 0) before the kinematics pass, and
+// `Biped.toe_velocity_map`'s first column (r_z, -r_x, 1) θ̇ starts the base velocity's sums. The Python
+// route's second kinematics pass at the same q_f (`Biped.velocity_map`'s `sole_jacobian`, then
+// `floating_impact`'s `Biped.soles`) gives the same numbers as its first, so one serves here.
 // Pinocchio's algorithms are the same code on the same numbers (q_f and the soles' poses come out bit
 // for bit the Python route's); the base velocity's 3x3 solve, the small products and the energies sum
 // in Eigen's order instead of LAPACK's and BLAS's (and the Python route's energies take `pin.crba`'s
@@ -64,6 +71,11 @@ struct SideIds {
   Indices fixed_q{}, v{};
 };
 
+// The stance foot on its toe edge: its pitch θ [rad] (heel up) and rate θ̇ [rad/s].
+struct Toe {
+  double theta, dtheta;
+};
+
 // What one impact computes, in the order `native.flat_impact` returns it.
 struct Outputs {
   double *q_f, *v_before, *v_after, *landing_pose, *landing_velocity, *impulse, *q, *dq, *lift;
@@ -101,6 +113,20 @@ class Impact {
   // ṡ⁺, or None. Returns (q_f, v_f_before, v_f_after, landing_pose, landing_velocity, impulse, q, dq,
   // stance_x, normal_impulse, friction_ratio, impulse_cop, lift_velocity, KE before, KE after, sdot).
   py::tuple solve(int side, const Arr & q_in, const Arr & dq_in, double stance_x, const py::object & stack) {
+    return run(side, q_in, dq_in, stance_x, stack, nullptr);
+  }
+
+  // The same impact with the stance foot on its toe edge, pitched θ and turning at θ̇ (`impact.toe_impact`):
+  // q_f = `Biped.toe_configuration`, q̇_f⁻ = `Biped.toe_velocity_map` (θ̇, q̇). The same tuple as `solve`.
+  py::tuple solve_toe(int side, double theta, const Arr & q_in, double dtheta, const Arr & dq_in, double stance_x,
+                      const py::object & stack) {
+    const Toe toe{theta, dtheta};
+    return run(side, q_in, dq_in, stance_x, stack, &toe);
+  }
+
+ private:
+  py::tuple run(int side, const Arr & q_in, const Arr & dq_in, double stance_x, const py::object & stack,
+                const Toe * toe) {
     if (side < 0 || side >= NSIDES) throw std::out_of_range("side must be 0 (left) or 1 (right)");
     if (q_in.ndim() != 1 || q_in.shape(0) != NJ || dq_in.ndim() != 1 || dq_in.shape(0) != NJ)
       throw std::invalid_argument("q and dq must be 6-vectors (role order)");
@@ -123,7 +149,7 @@ class Impact {
     {
       py::gil_scoped_release release;  // other walks' threads run meanwhile
       const std::lock_guard<std::mutex> lock(mutex_);
-      compute(side, q, dq, stance_x, with_gait ? &tangent : nullptr, out);
+      compute(side, q, dq, stance_x, toe, with_gait ? &tangent : nullptr, out);
     }
     py::object sdot = with_gait ? py::object(py::float_(out.sdot)) : py::object(py::none());
     return py::make_tuple(q_f, v_before, v_after, landing_pose, landing_velocity, impulse, new_q, new_dq,
@@ -131,7 +157,6 @@ class Impact {
                           out.ke_before, out.ke_after, sdot);
   }
 
- private:
   static pin::FrameIndex frame(const Model & model, int id, const char * what) {
     if (id < 0 || id >= model.nframes)
       throw std::invalid_argument(std::string(what) + " frame " + std::to_string(id) + " is not a frame of its model");
@@ -159,8 +184,9 @@ class Impact {
     J.row(2) = J6_.row(4);
   }
 
+  // `toe` nullptr: the flat impact; otherwise the stance foot's pitch and rate on its toe edge.
   void compute(int side, const std::array<double, NJ> & q, const std::array<double, NJ> & dq, double stance_x,
-               const std::array<double, NJ> * tangent, Outputs & out) {
+               const Toe * toe, const std::array<double, NJ> * tangent, Outputs & out) {
     const SideIds & stance = sides_[side];
     const SideIds & landing = sides_[1 - side];
 
@@ -175,6 +201,22 @@ class Impact {
     q_f_[1] = -(-s * rel[0] + c * rel[1]);
     q_f_[2] = th;
     for (int i = 0; i < NJ; ++i) q_f_[stance.v[i]] = q[i];
+    // the base velocity's first column: zero flat, `Biped.toe_velocity_map`'s (r_z, -r_x, 1) on the toe
+    double turn[3] = {0.0, 0.0, 0.0};
+    if (toe != nullptr) {
+      // Biped.toe_configuration: turned by θ about the toe edge, R_y(θ)(x, z) = (c x + s z, -s x + c z)
+      const double edge = stance_x + toe_x_;
+      const double px = q_f_[0] - edge, pz = q_f_[1];
+      const double ct = std::cos(toe->theta), st = std::sin(toe->theta);
+      q_f_[0] = edge + ct * px + st * pz;
+      q_f_[1] = -st * px + ct * pz;
+      q_f_[2] = q_f_[2] + toe->theta;
+      // Biped.toe_velocity_map: the base turns about the edge, (ω × r)_x = ω r_z, (ω × r)_z = -ω r_x
+      const double rx = q_f_[0] - (stance_x + toe_x_), rz = q_f_[1];
+      turn[0] = rz;
+      turn[1] = -rx;
+      turn[2] = 1.0;
+    }
 
     // Biped.soles: one kinematics pass, both soles' poses and Jacobians
     pin::computeJointJacobians(floating_, fdata_, q_f_);
@@ -183,12 +225,13 @@ class Impact {
     sole_jacobian(stance.sole, J1_);
     sole_jacobian(landing.sole, J2_);
 
-    // Biped.velocity_map: the base rows -J_b⁻¹ J_q with the stance sole still, applied to q̇
+    // Biped.velocity_map: the base rows -J_b⁻¹ J_q with the stance sole still, applied to q̇ (on the toe,
+    // after T₇'s first column times θ̇)
     Eigen::Matrix<double, 3, NJ> Jq;
     for (int i = 0; i < NJ; ++i) Jq.col(i) = J1_.col(stance.v[i]);
     const Eigen::Matrix<double, 3, NJ> solved = Eigen::PartialPivLU<Eigen::Matrix3d>(J1_.leftCols<3>()).solve(Jq);
     for (int r = 0; r < 3; ++r) {
-      double acc = 0.0;
+      double acc = toe != nullptr ? turn[r] * toe->dtheta : 0.0;
       for (int i = 0; i < NJ; ++i) acc += -solved(r, i) * dq[i];
       v_before_[r] = acc;
     }
@@ -262,7 +305,8 @@ class Impact {
 
 void bind_impact(py::module_ & m) {
   py::class_<Impact>(m, "Impact",
-                     "The flat-foot impact and leg swap of one biped in one call (`impact.native_impact`).")
+                     "The landing sole's impact and the leg swap of one biped in one call, the stance foot flat "
+                     "(`solve`, `impact.native_impact`) or on its toe edge (`solve_toe`, `impact.native_toe_impact`).")
       .def(py::init<const Model &, const Model &, const std::vector<int> &, const std::vector<int> &,
                     const std::vector<std::vector<int>> &, const std::vector<std::vector<int>> &, double, double>(),
            py::arg("floating"), py::arg("fixed"), py::arg("soles"), py::arg("fixed_soles"), py::arg("fixed_q"),
@@ -272,7 +316,11 @@ void bind_impact(py::module_ & m) {
            "(q_f, v_f_before, v_f_after, landing_pose, landing_velocity, impulse, q, dq, stance_x, normal_impulse, "
            "friction_ratio, impulse_cop, lift_velocity, kinetic_energy_before, kinetic_energy_after, sdot) of the "
            "swing sole's impact for stance `side` (0 left, 1 right) at (q, dq) in role order; sdot None without "
-           "a gait's derivative `stack`.");
+           "a gait's derivative `stack`.")
+      .def("solve_toe", &Impact::solve_toe, py::arg("side"), py::arg("theta"), py::arg("q"), py::arg("dtheta"),
+           py::arg("dq"), py::arg("stance_x"), py::arg("stack") = py::none(),
+           "`solve`'s tuple for the impact with the stance foot on its toe edge, pitched `theta` [rad] (heel up) "
+           "and turning at `dtheta` [rad/s], the edge at (stance_x + toe_x, 0) (`impact.toe_impact`).");
 }
 
 }  // namespace zmp_stepper

@@ -1,5 +1,6 @@
 // The flat-foot impact of the swing sole and the leg swap in one call (`_stepper.Impact`, used by
-// `impact.native_impact` through `native.flat_impact`), in its own translation unit
+// `impact.native_impact` through `native.flat_impact`, and on the toe by `impact.native_toe_impact`
+// through `native.toe_impact`), in its own translation unit
 // (`_stepper_impact.cpp`); `_stepper.cpp`'s module init binds it.
 #pragma once
 

@@ -13,7 +13,8 @@ stance foot's heel and toe move up afterwards. Then the roles swap, s <- 0 and
 
 `native_impact` is `impact` in one call of the C++ extension (`native.flat_impact`): the same
 statements on the extension's copies of the models, every field equal to round-off, in 6 instead of
-about 60 us.
+about 60 us; `native_toe_impact` is `toe_impact` (the stance foot on its toe edge) so
+(`native.toe_impact`).
 """
 from __future__ import annotations
 
@@ -127,8 +128,13 @@ def native_impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance
     extension's copies of the biped's models, every field equal to `impact`'s to round-off
     (tests/test_impact_native.py). Needs the extension (`native.require`).
     """
+    return _native_result(biped, side, mu, native.flat_impact(biped, side, q, dq, stance_x, gait))
+
+
+def _native_result(biped: Biped, side: str, mu: float, solved: tuple) -> ImpactResult:
+    """The `ImpactResult` of the extension's tuple (`native.flat_impact`, `native.toe_impact`)."""
     (q_f, v_before, v_after, landing_pose, landing_velocity, lam, new_q, new_dq, new_x, f_z, friction_ratio, cop,
-     lift, ke_before, ke_after, sdot) = native.flat_impact(biped, side, q, dq, stance_x, gait)
+     lift, ke_before, ke_after, sdot) = solved
     desc = biped.description
     return ImpactResult(
         side=side, new_side=other_side(side), q_f=q_f, v_f_before=v_before, v_f_after=v_after,
@@ -147,6 +153,15 @@ def toe_impact(biped: Biped, side: str, theta: float, q: np.ndarray, dtheta: flo
     q_f = biped.toe_configuration(side, theta, np.asarray(q, dtype=float), stance_x)
     v_before = biped.toe_velocity_map(side, q_f, stance_x) @ np.r_[dtheta, np.asarray(dq, dtype=float)]
     return floating_impact(biped, side, q_f, v_before, mu, gait)
+
+
+def native_toe_impact(biped: Biped, side: str, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray,
+                      stance_x: float = 0.0, mu: float = DEFAULT_MU, gait: Gait | None = None) -> ImpactResult:
+    """`toe_impact` in one call of the C++ extension (`native.toe_impact`): `native_impact`'s statements
+    after the toe's configuration and velocity map, every field equal to `toe_impact`'s to round-off
+    (tests/test_impact_native.py). Needs the extension (`native.require`).
+    """
+    return _native_result(biped, side, mu, native.toe_impact(biped, side, theta, q, dtheta, dq, stance_x, gait))
 
 
 def floating_impact(biped: Biped, side: str, q_f: np.ndarray, v_before: np.ndarray, mu: float = DEFAULT_MU,

@@ -19,7 +19,8 @@ touchdown's location) until a sample that the Python loop must handle, without t
 (`simulate.simulate_many` runs walks on threads).
 The touchdown's flat-foot impact has its own call, `flat_impact` (`impact.native_impact`): the Python
 route's configuration, sole kinematics, velocity map and Pinocchio's impulseDynamics on copies of the
-biped's floating and fixed models (`impact_solver`).
+biped's floating and fixed models (`impact_solver`); and so has the rotation phase's, the stance foot on
+its toe edge, `toe_impact` (`impact.native_toe_impact`).
 
 Every dynamic quantity is Pinocchio's own: the extension compiles Pinocchio's algorithms from its
 headers and runs them on copies of the Python models (`model_spec` → `_stepper.Model`), so nothing
@@ -197,6 +198,16 @@ def flat_impact(biped: Biped, side: str, q: np.ndarray, dq: np.ndarray, stance_x
     (`impact.native_impact` makes its `ImpactResult` of them); sdot is eq. 32's ṡ⁺ for `gait`, None without."""
     return impact_solver(biped).solve(_SIDE_INDEX[side], q, dq, stance_x,
                                       None if gait is None else gait.derivative_stack)
+
+
+def toe_impact(biped: Biped, side: str, theta: float, q: np.ndarray, dtheta: float, dq: np.ndarray, stance_x: float,
+               gait: Gait | None) -> tuple:
+    """`flat_impact`'s tuple for the impact with the `side` foot on its toe edge, pitched θ [rad] (heel up)
+    and turning at θ̇ [rad/s], the edge at (stance_x + toe_x, 0), as `impact.toe_impact` computes it
+    (q_f = `Biped.toe_configuration`, q̇_f⁻ = `Biped.toe_velocity_map` (θ̇, q̇)), in one call of the
+    extension (`impact_solver`; without the GIL)."""
+    return impact_solver(biped).solve_toe(_SIDE_INDEX[side], theta, q, dtheta, dq, stance_x,
+                                          None if gait is None else gait.derivative_stack)
 
 
 def native_state(q: np.ndarray, dq: np.ndarray, s: float, ds: float) -> np.ndarray:

@@ -71,7 +71,8 @@ integrator (`ReferenceRotationIntegrator`, `NativeRotationIntegrator`): the plan
 toe edge (`model.ToeModel`, 7 DOF) and the law on the pivot row (`Controller.compute_rotation`); the
 state is continuous there (θ_f = θ̇_f = 0), the switch is a control instant of the sampled-data mode.
 The stance checks become the toe's (R_z > 0, friction, the heel up); the ZMP is at the toe by
-construction. The touchdown's impact is `impact.toe_impact`. Where a rotation gait's plant has its ZMP
+construction. The touchdown's impact is `impact.toe_impact` (`impact.native_toe_impact` on the native
+route). Where a rotation gait's plant has its ZMP
 pass the toe before s_r (a plant off the controller's model, noise, a delay), its foot turns there
 (`Run.tip`: the crossing located by Brent's method on the re-integrated ZMP, the grid step integrated
 again from it) on the plant on its toe under the flat phase's law, which does not see the foot's pitch;
@@ -100,7 +101,7 @@ from .description import SIDES
 from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNoise, push_jump, toe_push_jump
 from .errors import ControlError, OptionError
 from .gait import Gait
-from .impact import DEFAULT_MU, ImpactResult, impact, native_impact, toe_impact
+from .impact import DEFAULT_MU, ImpactResult, impact, native_impact, native_toe_impact, toe_impact
 from .model import Biped, StanceModel, heel_toe_heights
 
 FAILURE_REASONS: tuple[str, ...] = (
@@ -1864,11 +1865,15 @@ class Run:
             raise _Failed(failure)
         q, dq = integ.roles(x)
         gait, mu = self.controller.gait, self.settings.mu
+        # the native route's impacts in one extension call each, the same statements (`impact.native_impact`,
+        # `impact.native_toe_impact`)
+        on_native = isinstance(self.flat, NativeIntegrator)
         if rotating:  # the stance foot stands on its toe
             theta, dtheta = integ.foot(x)
-            result = toe_impact(self.plant, side, theta, q, dtheta, dq, stance_x, mu=mu, gait=gait)
-        else:  # the native route's in one extension call, the same statements (`impact.native_impact`)
-            flat_impact = native_impact if isinstance(self.flat, NativeIntegrator) else impact
+            at_toe = native_toe_impact if on_native else toe_impact
+            result = at_toe(self.plant, side, theta, q, dtheta, dq, stance_x, mu=mu, gait=gait)
+        else:
+            flat_impact = native_impact if on_native else impact
             result = flat_impact(self.plant, side, q, dq, stance_x, mu=mu, gait=gait)
         # the law's own restart: eq. 32 on the post-impact state (`Controller`), or a clock's (`TimeTracking`)
         sdot_plus = self.controller.sdot_after_impact(float(result.sdot))
