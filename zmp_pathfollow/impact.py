@@ -13,7 +13,7 @@ stance foot's heel and toe move up afterwards. Then the roles swap, s <- 0 and
 
 `native_impact` is `impact` in one call of the C++ extension (`native.flat_impact`): the same
 statements on the extension's copies of the models, every field equal to round-off, in 6 instead of
-about 60 us; `native_toe_impact` is `toe_impact` (the stance foot on its toe edge) so
+about 60 us; `native_toe_impact` does the same for `toe_impact`, the stance foot on its toe edge
 (`native.toe_impact`).
 """
 from __future__ import annotations
