@@ -150,19 +150,26 @@ def test_native_result_balances_momentum_and_stops_the_landing_sole(biped, gait,
         for _ in range(5):
             q, dq = _near(q0, dq0, rng)
             r = native_impact(biped, side, q, dq, 0.7, gait=gait)
-            M = pin.crba(biped.model, data, r.q_f)
-            J2, J1 = biped.sole_jacobian(r.new_side, r.q_f), biped.sole_jacobian(side, r.q_f)
-            dv = r.v_f_after - r.v_f_before
-            scale = np.abs(M @ r.v_f_before).max()
-            np.testing.assert_allclose(M @ dv, J2.T @ r.impulse, rtol=0, atol=1e-13 * scale)
-            speed = np.abs(r.v_f_before).max()
-            np.testing.assert_allclose(J2 @ r.v_f_after, 0.0, atol=1e-13 * speed)
+            J1, speed = _assert_balanced(biped, data, r)
             np.testing.assert_allclose(J1 @ r.v_f_before, 0.0, atol=1e-13 * speed)
             np.testing.assert_allclose(r.v_f_before, biped.velocity_map(side, r.q_f) @ dq, rtol=0, atol=1e-13 * speed)
             np.testing.assert_allclose(r.q_f, biped.configuration(side, q, 0.7), rtol=0, atol=1e-13)
-            loss = 0.5 * dv @ M @ dv
-            assert r.kinetic_energy_before - r.kinetic_energy_after == pytest.approx(loss, rel=1e-10)
-            assert r.kinetic_energy_before == pytest.approx(0.5 * r.v_f_before @ M @ r.v_f_before, rel=1e-13)
+
+
+def _assert_balanced(biped: Biped, data, r: ImpactResult) -> tuple[np.ndarray, float]:
+    """The impact's own balance on Python Pinocchio's M_f and J: M_f (q̇⁺ - q̇⁻) = J_2ᵀ Λ, J_2 q̇⁺ = 0,
+    and the energies (the loss ½ Δq̇ᵀ M_f Δq̇); returns the old stance sole's J_1 and the speed scale."""
+    M = pin.crba(biped.model, data, r.q_f)
+    J2, J1 = biped.sole_jacobian(r.new_side, r.q_f), biped.sole_jacobian(r.side, r.q_f)
+    dv = r.v_f_after - r.v_f_before
+    scale = np.abs(M @ r.v_f_before).max()
+    np.testing.assert_allclose(M @ dv, J2.T @ r.impulse, rtol=0, atol=1e-13 * scale)
+    speed = float(np.abs(r.v_f_before).max())
+    np.testing.assert_allclose(J2 @ r.v_f_after, 0.0, atol=1e-13 * speed)
+    loss = 0.5 * dv @ M @ dv
+    assert r.kinetic_energy_before - r.kinetic_energy_after == pytest.approx(loss, rel=1e-10)
+    assert r.kinetic_energy_before == pytest.approx(0.5 * r.v_f_before @ M @ r.v_f_before, rel=1e-13)
+    return J1, speed
 
 
 def test_bipeds_of_other_masses_each_get_their_own_models_not_a_stale_cache(tmp_path, biped, gait, rng):
@@ -371,14 +378,7 @@ def test_native_toe_result_balances_momentum_and_stops_the_landing_sole(biped, r
             q, dq = _near(q0, dq0, rng)
             theta, dtheta = _near_toe(theta0, dtheta0, rng)
             r = native_toe_impact(biped, side, theta, q, dtheta, dq, 0.7, gait=gait)
-            M = pin.crba(biped.model, data, r.q_f)
-            M = np.triu(M) + np.triu(M, 1).T
-            J2, J1 = biped.sole_jacobian(r.new_side, r.q_f), biped.sole_jacobian(side, r.q_f)
-            dv = r.v_f_after - r.v_f_before
-            scale = np.abs(M @ r.v_f_before).max()
-            np.testing.assert_allclose(M @ dv, J2.T @ r.impulse, rtol=0, atol=1e-13 * scale)
-            speed = np.abs(r.v_f_before).max()
-            np.testing.assert_allclose(J2 @ r.v_f_after, 0.0, atol=1e-13 * speed)
+            J1, speed = _assert_balanced(biped, data, r)
             pose = biped.sole_pose(side, r.q_f)
             feet = biped.foot_points(pose, J1 @ r.v_f_before)
             assert pose[2] == pytest.approx(theta, abs=1e-13)
@@ -388,9 +388,6 @@ def test_native_toe_result_balances_momentum_and_stops_the_landing_sole(biped, r
             T7 = biped.toe_velocity_map(side, r.q_f, 0.7)
             np.testing.assert_allclose(r.v_f_before, T7 @ np.r_[dtheta, dq], rtol=0, atol=1e-13 * speed)
             np.testing.assert_allclose(r.q_f, biped.toe_configuration(side, theta, q, 0.7), rtol=0, atol=1e-13)
-            loss = 0.5 * dv @ M @ dv
-            assert r.kinetic_energy_before - r.kinetic_energy_after == pytest.approx(loss, rel=1e-10)
-            assert r.kinetic_energy_before == pytest.approx(0.5 * r.v_f_before @ M @ r.v_f_before, rel=1e-13)
 
 
 def test_bad_toe_arguments_are_refused(biped):
