@@ -130,3 +130,22 @@ def test_a_gait_without_a_periodic_orbit_is_a_one_line_error(tmp_path):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "no stable periodic orbit" in lines[0] and str(path) in lines[0], proc.stderr
+
+
+def test_the_impact_and_push_timings_are_taken_on_walks_that_walk():
+    """The flat impact timed both ways at a real touchdown, and the pushed walk walks its steps with
+    every push applied (the benchmark's quick run skips the pushes: it walks 1 step)."""
+    if not native.AVAILABLE:
+        pytest.skip("the benchmark times the native route: the C++ extension is not built")
+    plant, gait = Biped(), load_gait(DEFAULT_GAIT)
+    from zmp_pathfollow.controller import Controller
+    controller = Controller(Biped(), gait)
+    sdot = analyse(plant, gait).sdot_after_impact
+    native_us, python_us = bench.impact_us(plant, controller, gait, sdot, repeats=1)
+    assert 0.0 < native_us and 0.0 < python_us
+    steps = max(bench.PUSH_STEPS) + 1
+    pushed = bench.push_timing(plant, controller, gait, sdot, repeats=1, steps=steps)
+    assert pushed.status == "walking" and pushed.steps == steps and pushed.us_per_step > 0.0
+    walk = bench._walk(plant, controller, gait, sdot, None, steps, pushes=bench.pushes(steps))()
+    assert [d.push.step for d in walk.disturbances] == list(bench.PUSH_STEPS)  # each push applied, in its step
+

@@ -22,6 +22,9 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   summed, both from Python (what a Python loop around Pinocchio cannot beat) and from C++ inside the
   extension (what this route cannot beat); the walks and the C++ timings are made in rounds, back to
   back (`walks_beside_floor`), and `floor_ratio_*` is the median of the rounds' ratios;
+- impact and pushes: one flat impact at the orbit's touchdown, warm, in one extension call and in
+  Python (µs); the continuous walk with an impulsive push at mid-step of steps `PUSH_STEPS`, and what
+  a push costs its walk beyond its grid samples' undisturbed cost (ms);
 - optionally (`with_reference`) the role-ordered numpy route, `simulate(..., route="reference")`;
 - peer: MuJoCo stepping the same URDF at 1 kHz under a Python PD loop (`peer.mujoco_pd_walk`), RK4
   (like for like: `mujoco_ratio`) and its default Euler; ratio = our cost per simulated second over
@@ -50,9 +53,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import analysis, design, mujoco_engine, native, peer, poincare, robustness
+from . import analysis, design, impact, mujoco_engine, native, peer, poincare, robustness
 from .controller import Controller
 from .description import SIDES
+from .disturbance import Push
 from .errors import GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped
@@ -75,6 +79,9 @@ DT = DEFAULT_DT
 CONTROL_RATE = 1000.0
 #: Calls per timing sample of a micro-benchmark.
 _MICRO_CALLS = 2000
+#: Impulsive pushes of the pushed walk (`push_timing`): one at mid-step of each of these steps, forward [N·s].
+PUSH_STEPS = (1, 2, 3, 4, 5)
+PUSH_IMPULSE = (3.0, 0.0)
 #: Walks of the batch timing (`batch_timing`), and the threads it compares [-]. 16 walks, not 8: the
 #: pool hands walks to whichever thread is free, so a vCPU running 10-15 % slower for a while ends a
 #: batch of 8 split 5 to 3 (measured), and the last walk alone on one thread; 16 halve that loss, as
@@ -241,6 +248,20 @@ class BenchResult:
     mujoco_walk: mujoco_engine.MujocoWalkTiming | None = None
     #: `simulate_many` on 1 and 2 threads
     batch: BatchTiming | None = None
+    #: one flat impact at the orbit's touchdown [µs], warm: `impact.native_impact` and `impact.impact`
+    impact_native_us: float | None = None
+    impact_python_us: float | None = None
+    #: the continuous walk with `PUSH_STEPS`' pushes (`push_timing`)
+    pushed: WalkTiming | None = None
+
+    @property
+    def push_ms(self) -> float | None:
+        """What a push costs its walk [ms]: the pushed walk's wall over what its grid samples cost
+        undisturbed (the continuous walk's µs per step), per push."""
+        if self.pushed is None:
+            return None
+        steps = self.pushed.simulated_time / DT
+        return (self.pushed.wall_time - steps * self.continuous.us_per_step * 1e-6) / len(PUSH_STEPS) * 1e3
 
     @staticmethod
     def _rounds_ratio(walk: WalkTiming, floors: tuple[float, ...], floor: float) -> float:
@@ -296,6 +317,9 @@ class BenchResult:
             "cases_per_s_1": self.cases_per_s_1,
             "cases_per_s_2": self.cases_per_s_2,
             "cases_per_s_threads_2": self.cases_per_s_threads_2,
+            "impact_native_us": self.impact_native_us,
+            "impact_python_us": self.impact_python_us,
+            "push_ms": self.push_ms,
             "machine": asdict(self.machine),
             "versions": self.versions,
             "repeats": self.repeats,
@@ -368,6 +392,14 @@ class BenchResult:
             f"analytic return map: {self.return_map_ms:.2f} ms per gait",
             f"gait design (step {design.TIMING_STEP_LENGTH_M} m, multi-start on every core): {design_s}",
             f"full-order Poincare map (one step from the impact state): {self.poincare_step_ms:.1f} ms",
+            "flat impact at the touchdown (warm): " + (
+                "skipped" if self.impact_native_us is None else
+                f"{self.impact_native_us:.1f} us in one extension call (impact.native_impact), "
+                f"{self.impact_python_us:.1f} us in Python (impact.impact)"),
+            "pushes (one at mid-step of steps " + ", ".join(map(str, PUSH_STEPS)) + "): " + (
+                "skipped" if self.pushed is None else
+                f"{self.pushed.us_per_step:.2f} against {self.continuous.us_per_step:.2f} us per control step "
+                f"undisturbed, {self.push_ms:.2f} ms a push ({self.pushed.status})"),
             "walks on threads (simulate_many, batch_speedup_2): " + (
                 "skipped" if self.batch is None else
                 f"{self.batch.walks} walks of {self.batch.steps} steps in {self.batch.wall_1:.3f} s on 1 thread, "
@@ -426,10 +458,12 @@ def _simulated_time(result: SimulationResult) -> float:
 
 
 def _walk(plant: Biped, controller: Controller, gait: Gait, sdot: float, control_rate: float | None, steps: int,
-          route: str = "native", native_loop: bool = True) -> Callable[[], SimulationResult]:
+          route: str = "native", native_loop: bool = True, pushes: tuple[Push, ...] = ()
+          ) -> Callable[[], SimulationResult]:
     """One benchmark walk from the orbit (default logging: every grid sample), to be timed."""
     init = initial_state_on_path(gait, sdot=sdot)
-    settings = SimulationSettings(dt=DT, control_rate=control_rate, route=route, native_loop=native_loop)
+    settings = SimulationSettings(dt=DT, control_rate=control_rate, route=route, native_loop=native_loop,
+                                  pushes=pushes)
     return lambda: simulate(plant, controller, init, steps=steps, settings=settings)
 
 
@@ -591,6 +625,30 @@ def design_seconds(biped: Biped, repeats: int) -> tuple[float, float, str]:
             "feasible" if ok else "infeasible")
 
 
+def impact_us(plant: Biped, controller: Controller, gait: Gait, sdot: float, repeats: int) -> tuple[float, float]:
+    """Median cost of one flat impact [µs], warm, at the touchdown of a step from the orbit: in one
+    extension call (`impact.native_impact`) and in Python (`impact.impact`)."""
+    log = simulate(plant, controller, initial_state_on_path(gait, sdot=sdot), steps=1, dt=DT).log
+    side, q, dq, x = SIDES[int(log.stance_side[-1])], log.q[-1], log.dq[-1], float(log.stance_x[-1])
+    return tuple(_median_call_us(lambda f=f: f(plant, side, q, dq, x, gait=gait), repeats, calls=500)
+                 for f in (impact.native_impact, impact.impact))
+
+
+def pushes(steps: int) -> tuple[Push, ...]:
+    """The pushed walk's pushes (`push_timing`): `PUSH_IMPULSE` at s = 0.5 of each step of `PUSH_STEPS`
+    that a walk of `steps` steps has."""
+    return tuple(Push(k, 0.5, PUSH_IMPULSE) for k in PUSH_STEPS if k < steps)
+
+
+def push_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, repeats: int,
+                steps: int = WALK_STEPS) -> WalkTiming:
+    """The continuous benchmark walk with an impulsive push `PUSH_IMPULSE` at s = 0.5 of each step of
+    `PUSH_STEPS` that the walk has (each stops the native loop: Python locates and applies it)."""
+    _, samples, result = _median_wall(_walk(plant, controller, gait, sdot, None, steps, pushes=pushes(steps)),
+                                      repeats)
+    return _walk_timing(samples, result, None)
+
+
 def poincare_step_ms(plant: Biped, controller: Controller, orbit: analysis.OrbitAnalysis, repeats: int) -> float:
     """Median time of one full-order Poincaré map evaluation, `poincare.step_map` from the analytic
     orbit's post-impact point to the next impact [ms]."""
@@ -645,6 +703,9 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     say("return map and Poincaré step")
     rmap = return_map_ms(plant, gait, repeats)
     pstep = poincare_step_ms(plant, controller, orbit, repeats)
+    say("impact and pushes")
+    imp_native, imp_python = impact_us(plant, controller, gait, sdot, repeats)
+    pushed = push_timing(plant, controller, gait, sdot, repeats, steps) if steps > max(PUSH_STEPS) else None
     reference = None
     if with_reference:
         say("reference route")
@@ -664,7 +725,8 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
                        speed_design_s=speed_design_s,
                        poincare_step_ms=pstep, reference=reference, cases_per_s_1=cases[0], cases_per_s_2=cases[1],
                        cases_per_s_threads_2=cases[2],
-                       mujoco_walk=mj_walk, batch=batch)
+                       mujoco_walk=mj_walk, batch=batch, impact_native_us=imp_native, impact_python_us=imp_python,
+                       pushed=pushed)
 
 
 def median_peer(gait: Gait, step_duration: float, steps: int, integrator: str, repeats: int) -> peer.PeerTiming:

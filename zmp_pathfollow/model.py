@@ -708,6 +708,15 @@ class Biped:
         """Pinocchio frame id (floating model) of a leg's sole."""
         return self._sole_id[side]
 
+    def fixed_joint_indices(self, side: str) -> np.ndarray:
+        """Indices into the fixed model's q of the 6 joints in role order, for stance `side`
+        (`configuration`)."""
+        return self._fixed_q_idx[side]
+
+    def fixed_sole_frame_id(self, side: str) -> int:
+        """Pinocchio frame id (fixed model) of a leg's sole."""
+        return self._fixed_sole_id[side]
+
     # -- kinematics ---------------------------------------------------------------------------
     def configuration(self, side: str, q: np.ndarray, stance_x: float = 0.0) -> np.ndarray:
         """Floating configuration q_f with the `side` sole flat on the ground at (stance_x, 0)."""

@@ -43,7 +43,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .description import SIDES, other_side
+from .description import SIDES
 from .errors import DependencyError, GaitError, ModelError
 from .gait import Gait
 from .model import Biped, StanceModel
@@ -176,13 +176,11 @@ def impact_solver(biped: Biped) -> "_stepper.Impact":
         return entry[3]
     require()
     fixed, desc = biped.fixed_model, biped.description
-    # the role order of `Biped.configuration`: the stance leg's joints, then the swing leg's
-    fixed_q = [[int(fixed.joints[fixed.getJointId(name)].idx_q)
-                for name in desc.joints(side) + desc.joints(other_side(side))] for side in SIDES]
     solver = _stepper.Impact(native_model(model), native_model(fixed),
                              [biped.sole_frame_id(side) for side in SIDES],
-                             [int(fixed.getFrameId(desc.sole(side))) for side in SIDES], fixed_q,
-                             [[int(i) for i in biped.joint_indices(side)] for side in SIDES],
+                             [int(biped.fixed_sole_frame_id(side)) for side in SIDES],
+                             [biped.fixed_joint_indices(side).tolist() for side in SIDES],
+                             [biped.joint_indices(side).tolist() for side in SIDES],
                              float(desc.heel_x), float(desc.toe_x))
     key = id(model)
     _IMPACTS[key] = (weakref.ref(model, lambda _, key=key: _IMPACTS.pop(key, None)), weakref.ref(fixed), desc,
