@@ -144,8 +144,10 @@ def test_the_impact_and_push_timings_are_taken_on_walks_that_walk():
     native_us, python_us = bench.impact_us(plant, controller, gait, sdot, repeats=1)
     assert 0.0 < native_us and 0.0 < python_us
     steps = max(bench.PUSH_STEPS) + 1
-    pushed = bench.push_timing(plant, controller, gait, sdot, repeats=1, steps=steps)
-    assert pushed.status == "walking" and pushed.steps == steps and pushed.us_per_step > 0.0
+    timing = bench.push_timing(plant, controller, gait, sdot, repeats=1, steps=steps)
+    assert timing.pushes == len(bench.PUSH_STEPS) and math.isfinite(timing.push_ms)
+    for walk in (timing.pushed, timing.undisturbed):
+        assert walk.status == "walking" and walk.steps == steps and walk.us_per_step > 0.0
     walk = bench._walk(plant, controller, gait, sdot, None, steps, pushes=bench.pushes(steps))()
     assert [d.push.step for d in walk.disturbances] == list(bench.PUSH_STEPS)  # each push applied, in its step
 

@@ -219,6 +219,18 @@ class Floor:
 
 
 @dataclass(frozen=True)
+class PushTiming:
+    """The continuous walk with `pushes` pushes and the same walk undisturbed, timed in turn (`push_timing`);
+    `push_ms` what a push costs its walk [ms]: per round, the pushed walk's wall less its grid samples at
+    the undisturbed walk's cost per sample of the same round, per push; the median of the rounds."""
+
+    pushed: WalkTiming
+    undisturbed: WalkTiming
+    pushes: int
+    push_ms: float
+
+
+@dataclass(frozen=True)
 class BenchResult:
     """Everything `python -m scripts.bench` reports (`to_json` gives the issue's keys and the detail)."""
 
@@ -251,17 +263,8 @@ class BenchResult:
     #: one flat impact at the orbit's touchdown [µs], warm: `impact.native_impact` and `impact.impact`
     impact_native_us: float | None = None
     impact_python_us: float | None = None
-    #: the continuous walk with `PUSH_STEPS`' pushes (`push_timing`)
-    pushed: WalkTiming | None = None
-
-    @property
-    def push_ms(self) -> float | None:
-        """What a push costs its walk [ms]: the pushed walk's wall over what its grid samples cost
-        undisturbed (the continuous walk's µs per step), per push."""
-        if self.pushed is None:
-            return None
-        steps = self.pushed.simulated_time / DT
-        return (self.pushed.wall_time - steps * self.continuous.us_per_step * 1e-6) / len(PUSH_STEPS) * 1e3
+    #: the continuous walk with `PUSH_STEPS`' pushes beside the undisturbed one (`push_timing`)
+    pushes: PushTiming | None = None
 
     @staticmethod
     def _rounds_ratio(walk: WalkTiming, floors: tuple[float, ...], floor: float) -> float:
@@ -319,7 +322,7 @@ class BenchResult:
             "cases_per_s_threads_2": self.cases_per_s_threads_2,
             "impact_native_us": self.impact_native_us,
             "impact_python_us": self.impact_python_us,
-            "push_ms": self.push_ms,
+            "push_ms": None if self.pushes is None else self.pushes.push_ms,
             "machine": asdict(self.machine),
             "versions": self.versions,
             "repeats": self.repeats,
@@ -397,9 +400,9 @@ class BenchResult:
                 f"{self.impact_native_us:.1f} us in one extension call (impact.native_impact), "
                 f"{self.impact_python_us:.1f} us in Python (impact.impact)"),
             "pushes (one at mid-step of steps " + ", ".join(map(str, PUSH_STEPS)) + "): " + (
-                "skipped" if self.pushed is None else
-                f"{self.pushed.us_per_step:.2f} against {self.continuous.us_per_step:.2f} us per control step "
-                f"undisturbed, {self.push_ms:.2f} ms a push ({self.pushed.status})"),
+                "skipped" if self.pushes is None else
+                f"{self.pushes.pushed.us_per_step:.2f} against {self.pushes.undisturbed.us_per_step:.2f} us per "
+                f"control step undisturbed, {self.pushes.push_ms:.2f} ms a push ({self.pushes.pushed.status})"),
             "walks on threads (simulate_many, batch_speedup_2): " + (
                 "skipped" if self.batch is None else
                 f"{self.batch.walks} walks of {self.batch.steps} steps in {self.batch.wall_1:.3f} s on 1 thread, "
@@ -641,12 +644,25 @@ def pushes(steps: int) -> tuple[Push, ...]:
 
 
 def push_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, repeats: int,
-                steps: int = WALK_STEPS) -> WalkTiming:
-    """The continuous benchmark walk with an impulsive push `PUSH_IMPULSE` at s = 0.5 of each step of
-    `PUSH_STEPS` that the walk has (each stops the native loop: Python locates and applies it)."""
-    _, samples, result = _median_wall(_walk(plant, controller, gait, sdot, None, steps, pushes=pushes(steps)),
-                                      repeats)
-    return _walk_timing(samples, result, None)
+                steps: int = WALK_STEPS) -> PushTiming:
+    """The continuous benchmark walk with `pushes(steps)` (each stops the native loop: Python locates and
+    applies it) and undisturbed, in turn over `repeats` rounds (at least 3), and what a push costs
+    (`PushTiming`)."""
+    kicks = pushes(steps)
+    walks = (_walk(plant, controller, gait, sdot, None, steps, pushes=kicks), _walk(plant, controller, gait, sdot,
+                                                                                    None, steps))
+    samples: tuple[list[float], list[float]] = ([], [])
+    results = [None, None]
+    for _ in range(max(repeats, 3)):
+        for i, walk in enumerate(walks):
+            t0 = time.perf_counter()
+            results[i] = walk()
+            samples[i].append(time.perf_counter() - t0)
+    pushed, undisturbed = (_walk_timing(tuple(w), r, None) for w, r in zip(samples, results, strict=True))
+    per_sample = [w / len(results[1].log) for w in samples[1]]  # a row per grid sample and touchdown, both
+    cost = statistics.median((w - len(results[0].log) * c) / len(kicks) for w, c in zip(samples[0], per_sample,
+                                                                                         strict=True))
+    return PushTiming(pushed=pushed, undisturbed=undisturbed, pushes=len(kicks), push_ms=cost * 1e3)
 
 
 def poincare_step_ms(plant: Biped, controller: Controller, orbit: analysis.OrbitAnalysis, repeats: int) -> float:
@@ -726,7 +742,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
                        poincare_step_ms=pstep, reference=reference, cases_per_s_1=cases[0], cases_per_s_2=cases[1],
                        cases_per_s_threads_2=cases[2],
                        mujoco_walk=mj_walk, batch=batch, impact_native_us=imp_native, impact_python_us=imp_python,
-                       pushed=pushed)
+                       pushes=pushed)
 
 
 def median_peer(gait: Gait, step_duration: float, steps: int, integrator: str, repeats: int) -> peer.PeerTiming:
