@@ -575,6 +575,9 @@ def test_the_table_pool_hands_out_the_smallest_table_that_fits_and_keeps_the_lar
     assert len(pool) == 2  # the 10-row one dropped
     assert pool.take(15) is tables[2] and pool.take(15) is tables[0] and len(pool) == 0
     assert pool.take(40).shape == (40, native.LOG_WIDTH)
+    pool.give(tables[1])
+    pool.clear()
+    assert len(pool) == 0
 
 
 def test_the_native_loop_hands_a_grazing_candidate_to_python(monkeypatch):

@@ -80,6 +80,7 @@ the rotation law takes over at s_r as scheduled. A flat-foot gait's ZMP off the 
 """
 from __future__ import annotations
 
+import collections
 import copy
 import logging
 import math
@@ -1005,9 +1006,10 @@ _SOLE, _T, _ZMP, _LD, _REACTION, _FOOT_PITCH, _QF = slice(20, 23), 23, 24, 25, s
 LOG_CHUNK = 4096
 #: rows a walk reserves in the log's table at most, before its first step (`Run.log_rows`; 38 MB)
 LOG_MAX_ROWS = 1 << 17
-#: free log tables `TablePool` keeps for the next runs (each up to `LOG_MAX_ROWS` rows of address space;
-#: only the pages a run wrote hold memory)
-TABLE_POOL_SIZE = 8
+#: free log tables `TablePool` keeps for the next runs: a batch's (`simulate_many`, the benchmark's 16
+#: walks, a robustness study's 4 per thread). Each is up to `LOG_MAX_ROWS` rows of address space, of
+#: which only the pages a run wrote hold memory (2.9 MB for 10 steps of the default gait).
+TABLE_POOL_SIZE = 16
 
 
 class _LentRows:
@@ -1018,8 +1020,9 @@ class _LentRows:
 
     def __init__(self, table: np.ndarray, rows: int) -> None:
         self.table = table
+        address = table.__array_interface__["data"][0]
         self.__array_interface__ = {"shape": (rows, table.shape[1]), "typestr": table.dtype.str,
-                                    "data": (table.ctypes.data, False), "strides": None, "version": 3}
+                                    "data": (address, False), "strides": None, "version": 3}
 
 
 class TablePool:
@@ -1028,10 +1031,11 @@ class TablePool:
 
     Why: a fresh table's pages fault in as the loop first writes them, inside the walk. On a VM whose
     balloon reports free memory back to the host (this machine's), the host faults them in again, and
-    that cost comes and goes with the host. Measured on this machine in 48 rounds of the benchmark's
+    that cost comes and goes with the host. Measured on this machine in rounds of the benchmark's
     sequence (`bench.walks_beside_floor`: a continuous and a sampled walk of 10 steps, then the floor's
-    calls), fresh and pooled tables in alternate blocks of 3: the continuous walk's floor ratio had a
-    median of 1.253 and a worst of 2.35 on fresh tables, 1.219 and 1.31 on pooled ones.
+    calls), fresh and pooled tables in alternate blocks of 3 rounds: the continuous walk's median floor
+    ratio was 1.253 on fresh tables against 1.219 on pooled ones over 48 rounds each, and 1.227 against
+    1.210 in a second set (a single slow round, up to 2.35, came on either).
 
     `lend` hands a table's used rows to a log; the table comes back here once the log and every view
     of it are gone, never before. Thread-safe (`simulate_many`'s walks take and give concurrently);
@@ -1041,20 +1045,28 @@ class TablePool:
         self.size = size
         self._free: list[np.ndarray] = []
         self._lock = threading.Lock()
+        #: tables given back, not yet among the free ones: `give` runs in finalizers, which may fire
+        #: anywhere (a collection inside `take`, holding the lock), so it only appends (atomic)
+        self._returned: collections.deque[np.ndarray] = collections.deque()
 
     def take(self, rows: int) -> np.ndarray:
         """A table of at least `rows` rows (`native.LOG_WIDTH` columns): the smallest free one that
         fits, else a new one of `rows` rows."""
         with self._lock:
+            self._collect()
             fits = [i for i, table in enumerate(self._free) if len(table) >= rows]
             if fits:
                 return self._free.pop(min(fits, key=lambda i: len(self._free[i])))
         return np.empty((rows, native.LOG_WIDTH))
 
     def give(self, table: np.ndarray) -> None:
-        """`table` among the free ones, which keep the `size` largest; a table no log refers to."""
-        with self._lock:
-            self._free.append(table)
+        """`table` back to the pool; a table no log refers to."""
+        self._returned.append(table)
+
+    def _collect(self) -> None:
+        """The tables given back among the free ones, which keep the `size` largest (under the lock)."""
+        while self._returned:
+            self._free.append(self._returned.popleft())
             if len(self._free) > self.size:
                 self._free.pop(min(range(len(self._free)), key=lambda i: len(self._free[i])))
 
@@ -1065,8 +1077,17 @@ class TablePool:
         weakref.finalize(lent, self.give, table).atexit = False
         return np.asarray(lent)
 
+    def clear(self) -> None:
+        """Let go of the free tables (their memory goes back to the system)."""
+        with self._lock:
+            self._collect()
+            self._free.clear()
+
     def __len__(self) -> int:
-        return len(self._free)
+        """The free tables."""
+        with self._lock:
+            self._collect()
+            return len(self._free)
 
 
 #: the process's pool of log tables (`LogRecorder`)
