@@ -30,7 +30,7 @@ def quick() -> bench.BenchResult:
     pytest.importorskip("mujoco", exc_type=ImportError)
     if not native.AVAILABLE:
         pytest.skip("the benchmark times the native route: the C++ extension is not built")
-    return bench.run_benchmark(repeats=1, with_design=False, steps=1, with_throughput=False)
+    return bench.run_benchmark(repeats=1, with_design=False, steps=1, with_throughput=False, floor_rounds=3)
 
 
 def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
@@ -151,3 +151,10 @@ def test_the_impact_and_push_timings_are_taken_on_walks_that_walk():
     walk = bench._walk(plant, controller, gait, sdot, None, steps, pushes=bench.pushes(steps))()
     assert [d.push.step for d in walk.disturbances] == list(bench.PUSH_STEPS)  # each push applied, in its step
 
+
+
+@pytest.mark.parametrize("option", ["repeats", "design_repeats", "steps", "floor_rounds"])
+def test_a_count_below_one_is_refused_naming_its_option(option):
+    with pytest.raises(OptionError, match="must be >= 1") as raised:
+        bench.run_benchmark(**{option: 0}, with_design=False, with_throughput=False)
+    assert raised.value.option == option

@@ -34,7 +34,8 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   evaluation (one simulated step from the post-impact
   state to the next impact, log thinned to the touchdown row, ms).
 
-A warm-up walk of each mode runs before any timing.
+Before any timing, `WARM_UP_WALKS` walks of each timed mode and one batch run (imports, caches, and
+the log tables the timed walks reuse); the walks and their floor take `FLOOR_ROUNDS` rounds.
 """
 from __future__ import annotations
 
@@ -88,6 +89,14 @@ PUSH_IMPULSE = (3.0, 0.0)
 #: a study's hundreds of walks do away with it.
 BATCH_WALKS = 16
 BATCH_THREADS = 2
+#: Rounds of the walks beside their floor (`walks_beside_floor`; at least `repeats`) [-]. A slow spell
+#: of this VM lasts about a second, 3 rounds, and has taken 3 of 5 rounds (measured): 15 rounds keep
+#: one out of the median.
+FLOOR_ROUNDS = 15
+#: Warm-up walks of each timed mode before any timing [-]: the first walks of a process fault in their
+#: log tables' memory (up to 50 % slower, measured), and the tables they leave in the pool
+#: (`simulate.TablePool`) serve the timed walks.
+WARM_UP_WALKS = 2
 
 
 @dataclass(frozen=True)
@@ -353,7 +362,8 @@ class BenchResult:
             f"machine: {self.machine.cpu_model} ({self.machine.logical_cpus} logical CPUs), "
             f"{self.machine.platform}, OMP_NUM_THREADS={self.machine.omp_num_threads}",
             "versions: " + ", ".join(f"{k} {v}" for k, v in self.versions.items()),
-            f"medians over {self.repeats} runs; {WALK_STEPS} steps of the default gait at dt = {DT * 1e3:g} ms RK4",
+            f"medians over {self.repeats} runs (the walks beside their floor: {len(c.samples)} rounds); "
+            f"{WALK_STEPS} steps of the default gait at dt = {DT * 1e3:g} ms RK4",
             "",
             f"{'':34s}{'continuous':>14s}{'sampled 1 kHz':>16s}",
             f"{'wall time [s]':34s}{c.wall_time:14.3f}{s.wall_time:16.3f}",
@@ -599,7 +609,7 @@ def batch_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, 
     alternately, median walls over `repeats` (module docstring)."""
     starts = [initial_state_on_path(gait, sdot=sdot * (1.0 + 0.01 * i)) for i in range(walks)]
     settings = SimulationSettings(dt=DT)
-    simulate_many(plant, controller, starts[:threads], steps=1, settings=settings, threads=threads)
+    simulate_many(plant, controller, starts, steps=steps, settings=settings, threads=threads)  # warm-up
     samples: dict[int, list[float]] = {1: [], threads: []}
     for r in range(max(repeats, 3)):
         for n in ((1, threads) if r % 2 == 0 else (threads, 1)):
@@ -676,17 +686,21 @@ def poincare_step_ms(plant: Biped, controller: Controller, orbit: analysis.Orbit
 
 def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design_repeats: int = 1,
                   with_design: bool = True, steps: int = WALK_STEPS, with_reference: bool = False,
-                  progress: Callable[[str], None] | None = None, with_throughput: bool = True) -> BenchResult:
+                  progress: Callable[[str], None] | None = None, with_throughput: bool = True,
+                  floor_rounds: int = FLOOR_ROUNDS) -> BenchResult:
     """Measure every timing of the module docstring in one process; `with_reference` also times the
     role-ordered numpy route (`simulate(..., route="reference")`), about 10 times slower;
     `with_throughput` the robustness studies' cases per second on 1 and 2 worker processes and 2 threads
-    (`robustness.throughput`: pools of spawned processes, a few seconds)."""
+    (`robustness.throughput`: pools of spawned processes, a few seconds); the walks and their floor in
+    `max(repeats, floor_rounds)` rounds."""
     if repeats < 1:
         raise OptionError(f"must be >= 1, got {repeats}", option="repeats", value=repeats)
     if design_repeats < 1:
         raise OptionError(f"must be >= 1, got {design_repeats}", option="design_repeats", value=design_repeats)
     if steps < 1:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
+    if floor_rounds < 1:
+        raise OptionError(f"must be >= 1, got {floor_rounds}", option="floor_rounds", value=floor_rounds)
     say = progress or (lambda _msg: None)
     plant = Biped()
     gait = load_gait(gait_path, robot=plant.description)
@@ -701,10 +715,11 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     native.require()  # the benchmark times the native route
     sdot = orbit.sdot_after_impact
     warm = initial_state_on_path(gait, sdot=sdot)
-    simulate(plant, controller, warm, steps=1, dt=DT)  # first calls (imports, caches) before any timing
-    simulate(plant, controller, warm, steps=1, dt=DT, control_rate=CONTROL_RATE)
+    for _ in range(WARM_UP_WALKS):  # first calls (imports, caches, log tables) before any timing
+        for rate in (None, CONTROL_RATE):
+            simulate(plant, controller, warm, steps=steps, dt=DT, control_rate=rate)
     say("walks and their floor")
-    cont, samp, rounds = walks_beside_floor(plant, controller, gait, sdot, repeats, steps)
+    cont, samp, rounds = walks_beside_floor(plant, controller, gait, sdot, max(repeats, floor_rounds), steps)
     say("breakdown and floor")
     bc = breakdown(plant, controller, gait, sdot, cont, False, repeats, steps)
     bs = breakdown(plant, controller, gait, sdot, samp, True, repeats, steps)
