@@ -56,25 +56,6 @@ def test_a_batch_on_two_threads_is_the_walks_one_by_one(tmp_path):
         _same(a, b)
 
 
-def test_the_walks_of_a_batch_write_into_tables_of_their_own_and_reuse_them_after(monkeypatch):
-    """Two threads take and give log tables at once (`simulate.TablePool`): no two live logs share
-    memory, and a second batch, once the first's results are gone, writes into the first's tables."""
-    from zmp_pathfollow import simulate as sim
-    monkeypatch.setattr(sim, "TABLES", sim.TablePool())
-    gait = ik_gait()
-    controller, plant = Controller(Biped(), gait), Biped()
-    starts = [initial_state_on_path(gait, sdot=1.4 + 0.02 * i) for i in range(6)]
-    first = simulate_many(plant, controller, starts, steps=2, threads=2)
-    assert not any(np.shares_memory(a.log.q, b.log.q) for i, a in enumerate(first) for b in first[i + 1:])
-    tables = [r.log.q.base.base.table for r in first]  # the pool's tables under the lent rows
-    del first
-    assert len(sim.TABLES) == len(starts)
-    second = simulate_many(plant, controller, starts, steps=2, threads=2)
-    assert all(any(np.shares_memory(r.log.q, t) for t in tables) for r in second)
-    for a, b in zip(second, (simulate(plant, controller, x, steps=2) for x in starts), strict=True):
-        _same(a, b)
-
-
 def test_one_value_serves_every_walk_and_wrong_lengths_are_refused():
     gait = ik_gait()
     controller = Controller(Biped(), gait)

@@ -513,14 +513,6 @@ def test_a_log_table_that_fills_mid_step_grows_and_the_walk_stays_the_same(biped
     from zmp_pathfollow import simulate as sim
     monkeypatch.setattr(sim, "LOG_MAX_ROWS", 10)
     monkeypatch.setattr(sim, "LOG_CHUNK", 64)
-    taken: list[int] = []
-
-    class Counted(sim.TablePool):
-        def take(self, rows):
-            taken.append(rows)
-            return super().take(rows)
-
-    monkeypatch.setattr(sim, "TABLES", Counted())
     gait = ik_gait()
     init = initial_state_on_path(gait, sdot=1.5, joint_error=KNEE_ERROR)
     runs = [Run.create(biped, Controller(Biped(), gait), sim.SimulationSettings(native_loop=flag, control_rate=500.0))
@@ -528,56 +520,23 @@ def test_a_log_table_that_fills_mid_step_grows_and_the_walk_stays_the_same(biped
     fast, slow = (run.walk(init, 2) for run in runs)
     _assert_same_walk(fast, slow)
     grown = runs[0].log
-    assert taken[0] == 10 and len(taken) > 4 and grown.used > 8 * 64
-    assert all(b <= 2 * a + 64 for a, b in zip(taken, taken[1:], strict=False))  # grown often, to twice at most
-    assert taken[-1] <= 2 * grown.used + 64
+    assert grown.used > 8 * 64 and len(grown.table) <= 2 * grown.used + 64  # grown often, to twice at most
     assert any(not isinstance(seg, sim._NativeBlock) for seg in grown.segments)  # the samples Python ran
     assert runs[0].native_samples > 0.9 * len(fast.log)
-    # every table the run took is free again: the outgrown ones at once, the last once its rows were joined
-    assert len(sim.TABLES) == min(len(taken), sim.TABLE_POOL_SIZE)
 
 
-def test_a_walk_all_in_the_loop_lends_its_table_as_its_log_and_the_pool_takes_it_back(biped, monkeypatch):
-    """Every row the native loop's: the log's arrays are views of the table the loop wrote (no conversion,
-    no copy), cut to the rows used. While any of them lives no other walk gets that table (a second walk
-    writes elsewhere and the first log stays as it was); once the last is gone, the table is the pool's
-    again and the next walk writes into the same memory."""
-    from zmp_pathfollow import simulate as sim
-    monkeypatch.setattr(sim, "TABLES", sim.TablePool())
+def test_a_walk_all_in_the_loop_keeps_its_table_as_its_log_cut_to_its_rows(biped):
+    """Every row the native loop's: the log's arrays are views of the run's own table (no conversion,
+    no copy), which keeps exactly the rows used, not the steps' reservation up to `max_step_time`."""
     gait = ik_gait()
-    init = initial_state_on_path(gait, sdot=1.5)
-    run = Run.create(biped, Controller(Biped(), gait), sim.SimulationSettings())
-    result = run.walk(init, 2)
+    from zmp_pathfollow.simulate import SimulationSettings
+    run = Run.create(biped, Controller(Biped(), gait), SimulationSettings())
+    result = run.walk(initial_state_on_path(gait, sdot=1.5), 2)
     assert result.status == "walking" and run.log_rows(2) > 2 * len(result.log)
     table = run.log.table
     assert table.shape == (len(result.log), native.LOG_WIDTH)
     for name in ("q", "dq", "tau", "q_f", "t"):
         assert np.shares_memory(getattr(result.log, name), table), name
-    written = table.base.table  # the pool's table under the lent rows
-    q, knee = result.log.q.copy(), result.log.q[:, 2]  # a view of a view keeps the table lent too
-    del result, run, table
-    assert len(sim.TABLES) == 0
-    other = simulate(biped, Controller(Biped(), gait), init, steps=2)
-    assert not np.shares_memory(other.log.q, written) and np.array_equal(knee, q[:, 2])
-    del knee
-    assert len(sim.TABLES) == 1
-    again = simulate(biped, Controller(Biped(), gait), init, steps=2)
-    assert np.shares_memory(again.log.q, written) and np.array_equal(again.log.q, q)
-
-
-def test_the_table_pool_hands_out_the_smallest_table_that_fits_and_keeps_the_largest():
-    from zmp_pathfollow.simulate import TablePool
-    pool = TablePool(size=2)
-    assert pool.take(5).shape == (5, native.LOG_WIDTH)  # none free: a new one
-    tables = [np.empty((n, native.LOG_WIDTH)) for n in (30, 10, 20)]
-    for table in tables:
-        pool.give(table)
-    assert len(pool) == 2  # the 10-row one dropped
-    assert pool.take(15) is tables[2] and pool.take(15) is tables[0] and len(pool) == 0
-    assert pool.take(40).shape == (40, native.LOG_WIDTH)
-    pool.give(tables[1])
-    pool.clear()
-    assert len(pool) == 0
 
 
 def test_the_native_loop_hands_a_grazing_candidate_to_python(monkeypatch):

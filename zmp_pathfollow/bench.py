@@ -34,8 +34,8 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   evaluation (one simulated step from the post-impact
   state to the next impact, log thinned to the touchdown row, ms).
 
-Before any timing, `WARM_UP_WALKS` walks of each timed mode and one batch run (imports, caches, and
-the log tables the timed walks reuse); the walks and their floor take `FLOOR_ROUNDS` rounds.
+Before any timing, `WARM_UP_WALKS` walks of each timed mode and one batch of the timed size run
+(imports, caches, first-use costs); the walks and their floor take `FLOOR_ROUNDS` rounds.
 """
 from __future__ import annotations
 
@@ -93,9 +93,9 @@ BATCH_THREADS = 2
 #: of this VM lasts about a second, 3 rounds, and has taken 3 of 5 rounds (measured): 15 rounds keep
 #: one out of the median.
 FLOOR_ROUNDS = 15
-#: Warm-up walks of each timed mode before any timing [-]: the first walks of a process fault in their
-#: log tables' memory (up to 50 % slower, measured), and the tables they leave in the pool
-#: (`simulate.TablePool`) serve the timed walks.
+#: Warm-up walks of each timed mode, the timed walks themselves, before any timing [-]: after 1-step
+#: warm-up walks, the second round's continuous walk ran 1.54, 2.17 and 1.56 times its floor in 3
+#: processes, against about 1.25 in the later rounds (measured).
 WARM_UP_WALKS = 2
 
 
@@ -715,7 +715,7 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
     native.require()  # the benchmark times the native route
     sdot = orbit.sdot_after_impact
     warm = initial_state_on_path(gait, sdot=sdot)
-    for _ in range(WARM_UP_WALKS):  # first calls (imports, caches, log tables) before any timing
+    for _ in range(WARM_UP_WALKS):  # first calls (imports, caches, first-use costs) before any timing
         for rate in (None, CONTROL_RATE):
             simulate(plant, controller, warm, steps=steps, dt=DT, control_rate=rate)
     say("walks and their floor")

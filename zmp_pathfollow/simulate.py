@@ -80,14 +80,12 @@ the rotation law takes over at s_r as scheduled. A flat-foot gait's ZMP off the 
 """
 from __future__ import annotations
 
-import collections
 import copy
 import logging
 import math
 import os
 import threading
 import time
-import weakref
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -1006,92 +1004,6 @@ _SOLE, _T, _ZMP, _LD, _REACTION, _FOOT_PITCH, _QF = slice(20, 23), 23, 24, 25, s
 LOG_CHUNK = 4096
 #: rows a walk reserves in the log's table at most, before its first step (`Run.log_rows`; 38 MB)
 LOG_MAX_ROWS = 1 << 17
-#: free log tables `TablePool` keeps for the next runs: a batch's (`simulate_many`, the benchmark's 16
-#: walks, a robustness study's 4 per thread). Each is up to `LOG_MAX_ROWS` rows of address space, of
-#: which only the pages a run wrote hold memory (2.9 MB for 10 steps of the default gait).
-TABLE_POOL_SIZE = 16
-
-
-class _LentRows:
-    """The first `rows` rows of a pooled table, as an object numpy makes arrays of (`TablePool.lend`):
-    every array or view made of it keeps it alive, and its end gives the table back."""
-
-    __slots__ = ("__array_interface__", "__weakref__", "table")
-
-    def __init__(self, table: np.ndarray, rows: int) -> None:
-        self.table = table
-        address = table.__array_interface__["data"][0]
-        self.__array_interface__ = {"shape": (rows, table.shape[1]), "typestr": table.dtype.str,
-                                    "data": (address, False), "strides": None, "version": 3}
-
-
-class TablePool:
-    """The log tables the native loop writes into (`LogRecorder.table`), reused from one run to the next,
-    so that a walk writes its rows into memory the process already holds.
-
-    Why: a fresh table's pages fault in as the loop first writes them, inside the walk. On a VM whose
-    balloon reports free memory back to the host (this machine's), the host faults them in again, and
-    that cost comes and goes with the host. Measured on this machine in rounds of the benchmark's
-    sequence (`bench.walks_beside_floor`: a continuous and a sampled walk of 10 steps, then the floor's
-    calls), fresh and pooled tables in alternate blocks of 3 rounds: the continuous walk's median floor
-    ratio was 1.253 on fresh tables against 1.219 on pooled ones over 48 rounds each, and 1.227 against
-    1.210 in a second set (a single slow round, up to 2.35, came on either).
-
-    `lend` hands a table's used rows to a log; the table comes back here once the log and every view
-    of it are gone, never before. Thread-safe (`simulate_many`'s walks take and give concurrently);
-    at most `size` free tables are kept, the largest."""
-
-    def __init__(self, size: int = TABLE_POOL_SIZE) -> None:
-        self.size = size
-        self._free: list[np.ndarray] = []
-        self._lock = threading.Lock()
-        #: tables given back, not yet among the free ones: `give` runs in finalizers, which may fire
-        #: anywhere (a collection inside `take`, holding the lock), so it only appends (atomic)
-        self._returned: collections.deque[np.ndarray] = collections.deque()
-
-    def take(self, rows: int) -> np.ndarray:
-        """A table of at least `rows` rows (`native.LOG_WIDTH` columns): the smallest free one that
-        fits, else a new one of `rows` rows."""
-        with self._lock:
-            self._collect()
-            fits = [i for i, table in enumerate(self._free) if len(table) >= rows]
-            if fits:
-                return self._free.pop(min(fits, key=lambda i: len(self._free[i])))
-        return np.empty((rows, native.LOG_WIDTH))
-
-    def give(self, table: np.ndarray) -> None:
-        """`table` back to the pool; a table no log refers to."""
-        self._returned.append(table)
-
-    def _collect(self) -> None:
-        """The tables given back among the free ones, which keep the `size` largest (under the lock)."""
-        while self._returned:
-            self._free.append(self._returned.popleft())
-            if len(self._free) > self.size:
-                self._free.pop(min(range(len(self._free)), key=lambda i: len(self._free[i])))
-
-    def lend(self, table: np.ndarray, rows: int) -> np.ndarray:
-        """The first `rows` rows of `table` (one that `take` gave) as an array that gives `table` back
-        to the pool once it and every array made of it are gone."""
-        lent = _LentRows(table, rows)
-        weakref.finalize(lent, self.give, table).atexit = False
-        return np.asarray(lent)
-
-    def clear(self) -> None:
-        """Let go of the free tables (their memory goes back to the system)."""
-        with self._lock:
-            self._collect()
-            self._free.clear()
-
-    def __len__(self) -> int:
-        """The free tables."""
-        with self._lock:
-            self._collect()
-            return len(self._free)
-
-
-#: the process's pool of log tables (`LogRecorder`)
-TABLES = TablePool()
 
 
 class _NativeBlock(NamedTuple):
@@ -1122,11 +1034,10 @@ class LogRecorder:
     """The logged samples as they come: one tuple per sample the Python loop logs (the integrated state x
     in the run's own layout, τ as the integrator has it, the swing sole's world x, z, pitch, t, ZMP, l_d,
     R_x, R_z, the floating base's pose where the extension gave it, the stance x, side and step), and the
-    native loop's rows, which it writes in the log's columns into `table` (`record_block`; a table of
-    `TABLES`), in the order they came. Every x and τ the run logs is a fresh object it never writes
-    again, so a sample costs one list append; `freeze` converts them to the `SimulationLog` arrays at once
-    (role order, floating configurations), and where every row is the native loop's the log is `table`'s
-    rows as they are, lent (`TablePool.lend`)."""
+    native loop's rows, which it writes in the log's columns into `table` (`record_block`), in the order
+    they came. Every x and τ the run logs is a fresh object it never writes again, so a sample costs one
+    list append; `freeze` converts them to the `SimulationLog` arrays at once (role order, floating
+    configurations), and where every row is the native loop's the log is `table`'s rows as they are."""
 
     def __init__(self) -> None:
         self.rows: list[tuple] = []
@@ -1141,14 +1052,11 @@ class LogRecorder:
         return self._count + len(self.rows)
 
     def reserve(self, rows: int) -> None:
-        """Room in `table` for `rows` more rows of the native loop (at least doubling it when it grows),
-        in a table from `TABLES`."""
+        """Room in `table` for `rows` more rows of the native loop (at least doubling it when it grows)."""
         need = self.used + rows
         if need > len(self.table):
-            table = TABLES.take(max(need, 2 * len(self.table)))
+            table = np.empty((max(need, 2 * len(self.table)), native.LOG_WIDTH))
             table[:self.used] = self.table[:self.used]
-            if len(self.table):
-                TABLES.give(self.table)
             self.table = table
 
     def record(self, side: str, x: np.ndarray, out, stance_x: float, t: float, zmp: float, l_d: float,
@@ -1156,6 +1064,16 @@ class LogRecorder:
         """Log the grid sample `out` (`GridStep` or the extension's result) taken at state x."""
         self.rows.append((x, out.tau, out.sole_x + stance_x, out.sole_z, out.pitch, t, zmp, l_d, out.f_x, out.f_z,
                           out.base, stance_x, _SIDE_INDEX[side], step))
+
+    def _trimmed(self) -> np.ndarray:
+        """`table` cut to its used rows, so that the log does not keep the rows the run reserved and
+        did not use (`Run.log_rows` reserves for every step's `max_step_time`): in place where nothing
+        else refers to it (a realloc, no copy), else a copy."""
+        try:
+            self.table.resize((self.used, native.LOG_WIDTH))
+        except ValueError:  # referenced elsewhere (a view, a tool): cut by a copy
+            self.table = self.table[:self.used].copy()
+        return self.table
 
     def record_block(self, stop: int, side: str, stance_x: float, step: int) -> None:
         """Log the rows the native loop wrote into `table` (`_stepper.Loop.run`) up to row `stop`, all of
@@ -1232,17 +1150,12 @@ class LogRecorder:
         per_row = [(np.full(seg.stop - seg.start, seg.stance_x), np.full(seg.stop - seg.start, seg.side),
                     np.full(seg.stop - seg.start, seg.step)) if isinstance(seg, _NativeBlock)  # one of each
                    else (seg.stance_x, seg.side, seg.step) for seg in self.segments]
-        pooled = len(self.table) > 0
-        if pooled and all(isinstance(seg, _NativeBlock) for seg in self.segments):  # the loop's rows in order
-            table = TABLES.lend(self.table, self.used)  # back to the pool with the log
+        if all(isinstance(seg, _NativeBlock) for seg in self.segments):  # the native loop's rows in order
+            table = self._trimmed()
         else:
             tables = [self.table[seg.start:seg.stop] if isinstance(seg, _NativeBlock)
                       else self._table(seg, integrator, plant) for seg in self.segments]
             table = np.concatenate(tables) if tables else np.empty((0, native.LOG_WIDTH))
-            del tables
-            if pooled:
-                TABLES.give(self.table)
-        self.table = table  # the log's own rows from now on, never a table the pool may hand out
         # the log's columns are views of its own table, read-only (before any view is taken: a view keeps
         # the flag its base had then) like every array of the log
         table.setflags(write=False)
