@@ -152,7 +152,6 @@ def test_the_impact_and_push_timings_are_taken_on_walks_that_walk():
     assert [d.push.step for d in walk.disturbances] == list(bench.PUSH_STEPS)  # each push applied, in its step
 
 
-
 @pytest.mark.parametrize("option", ["repeats", "design_repeats", "steps", "floor_rounds"])
 def test_a_count_below_one_is_refused_naming_its_option(option):
     with pytest.raises(OptionError, match="must be >= 1") as raised:
