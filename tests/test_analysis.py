@@ -182,9 +182,18 @@ def test_landed_configuration_is_the_swapped_start_of_the_next_step(biped, gait,
     np.testing.assert_allclose(gait.path(0.0)[0], swap_roles(q1), atol=1e-12)
 
 
-def test_impact_on_the_orbit_loses_energy_and_is_admissible(orbit):
+def test_impact_on_the_orbit_is_the_impact_solvers_at_the_orbits_touchdown_and_is_admissible(biped, gait, orbit):
+    """The orbit's impact (the impact map's matrices times q_d'(1) ṡ⁻*) against `impact.impact`'s
+    floating KKT solve at that state: the impulse, the old stance heel's and toe's rise, the energy
+    loss 1 - E⁺/E⁻ of its kinetic energies (which `test_impact` holds to the Carnot identity)."""
     imp = orbit.impact
-    assert 0.0 < imp.energy_loss < 1.0
+    q1, dq1, _ = gait.path(1.0)
+    solved = impact(biped, "left", q1, dq1 * orbit.sdot_before_impact)
+    np.testing.assert_allclose(imp.impulse, solved.impulse, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose([imp.liftoff_heel_velocity[1], imp.liftoff_toe_velocity[1]], solved.lift_velocity,
+                               rtol=1e-10, atol=1e-12)
+    loss = 1.0 - solved.kinetic_energy_after / solved.kinetic_energy_before
+    assert imp.energy_loss == pytest.approx(loss, rel=1e-10) and 0.0 < loss < 1.0
     assert imp.admissible, [str(c) for c in imp.conditions if not c.holds]
     assert imp.impulse[1] > 0 and abs(imp.impulse[0]) <= 0.7 * imp.impulse[1]
 

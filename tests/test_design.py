@@ -14,6 +14,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from zmp_pathfollow import analysis, derivatives, design, speed
@@ -369,6 +370,50 @@ def test_the_shipped_gait_meets_every_design_constraint_on_a_fine_grid(biped, sh
     assert fine.exists and fine.unique and fine.stable and fine.admissible
     assert shipped.zmp_end - shipped.zmp_start >= 0.12 - 1e-9, "the ZMP travels along the sole (Fig. 6)"
 
+
+def landing_point_velocities(biped: Biped, configuration, sdot: float, landing: str = "right") -> np.ndarray:
+    """(ẋ, ż) of the landing sole's heel and toe [m/s] just before the impact: Pinocchio's placements
+    of those two points along the path (`configuration(s)`, the floating q_f) differentiated in s at
+    s = 1 (`_central4`, h = 1e-4: about 1e-11 m/s) times ṡ⁻ — no Jacobian, no velocity map."""
+    m, d = biped.model, biped.data
+    fid = biped.sole_frame_id(landing)
+    points = [np.array([x, 0.0, 0.0]) for x in (biped.description.heel_x, biped.description.toe_x)]
+
+    def at(e: float) -> np.ndarray:
+        pin.framesForwardKinematics(m, d, configuration(1.0 + e))
+        return np.array([d.oMf[fid].act(r)[[0, 2]] for r in points])
+    return _central4(at, 1e-4) * sdot
+
+
+def landing_margins(st: design.DesignSettings, v: np.ndarray) -> tuple[float, float]:
+    """The gentle landing's margins of heel and toe velocities `v` (rows): v_max² - |v|² and -ż - ż_min,
+    the smaller of the two points."""
+    return (st.landing_speed_max ** 2 - float(np.max(np.sum(v * v, axis=1))),
+            float(np.min(-v[:, 1])) - st.landing_descent_min)
+
+
+def test_the_landing_and_lift_off_margins_are_the_soles_velocities_by_pinocchio(biped, shipped):
+    """The designer's landing speed and descent and its lift-off margins on the fine grid (its own
+    planar sole kinematics on the chain's rates) are those of the heel and toe velocities by another
+    route: the landing sole's by differentiating Pinocchio's placements along the path, the old stance
+    sole's from `impact.impact`'s post-impact q̇_f through Pinocchio's frame velocity."""
+    from zmp_pathfollow import impact
+    fine = analysis.analyse(biped, shipped, "left", samples=801)
+    report = {c.name: c for c in design.constraint_report(biped, SHIPPED_SETTINGS, shipped, fine, fine.step_length)}
+    sdot = fine.sdot_before_impact
+    v = landing_point_velocities(biped, lambda s: biped.configuration("left", shipped.path(s)[0]), sdot)
+    speed, descent = landing_margins(SHIPPED_SETTINGS, v)
+    assert report["landing_speed"].fine_margin == pytest.approx(speed, abs=1e-10)
+    assert report["landing_descent"].fine_margin == pytest.approx(descent, abs=1e-10)
+    q1, dq1, _ = shipped.path(1.0)
+    jump = impact.impact(biped, "left", q1, dq1 * sdot)
+    m, d, fid = biped.model, biped.data, biped.sole_frame_id("left")
+    pin.forwardKinematics(m, d, jump.q_f, jump.v_f_after)
+    pin.updateFramePlacements(m, d)
+    twist = pin.getFrameVelocity(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+    rise = [float((twist.linear + np.cross(twist.angular, d.oMf[fid].rotation @ [x, 0.0, 0.0]))[2])
+            for x in (biped.description.heel_x, biped.description.toe_x)]
+    assert report["liftoff"].fine_margin == pytest.approx(min(rise) - SHIPPED_SETTINGS.liftoff_speed_min, abs=1e-12)
 
 def _cost_in_time(a: analysis.OrbitAnalysis) -> float:
     """(1/L) ∫ τᵀτ dt by the trapezoidal rule in time on the fine orbit samples (independent of the

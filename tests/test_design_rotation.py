@@ -10,13 +10,21 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
-from test_design import DERIVATIVE_RTOL, _central4, assert_path_partials, offset_urdf
+from test_design import (
+    DERIVATIVE_RTOL,
+    _central4,
+    assert_path_partials,
+    landing_margins,
+    landing_point_velocities,
+    offset_urdf,
+)
 
 from zmp_pathfollow import analysis, derivatives, design
 from zmp_pathfollow.cli import design as design_cli
 from zmp_pathfollow.derivatives import PlanarChain, StanceModel
 from zmp_pathfollow.errors import DesignError
 from zmp_pathfollow.gait import load_gait
+from zmp_pathfollow.impact import toe_impact
 from zmp_pathfollow.model import Biped
 
 ROTATION_GAIT = design.__file__.rsplit("/", 1)[0] + "/data/rotation_gait.json"
@@ -244,8 +252,10 @@ def test_a_rotation_design_is_feasible_checked_by_the_analysis_and_the_same_for_
     assert r.cost == pytest.approx(design.analyse_rotation(biped, rotation_gait).cost, rel=1e-6)
 
 
-def test_the_shipped_rotation_gait_meets_every_condition_and_design_constraint(biped, rotation_gait):
-    """Every condition of the rotation check on 2001 samples, and its record's numbers."""
+def test_the_shipped_rotation_gait_meets_every_condition_of_the_rotation_check_and_its_records_numbers(
+        biped, rotation_gait):
+    """Every condition of the rotation check on 2001 samples, and the numbers its record
+    (`rotation_gait.md`) states."""
     a = design.analyse_rotation(biped, rotation_gait, samples=2001)
     assert a.admissible, a.failed
     assert a.eigenvalue == pytest.approx(0.88062, abs=1e-5) and a.speed == pytest.approx(0.5738, abs=1e-4)
@@ -253,6 +263,39 @@ def test_the_shipped_rotation_gait_meets_every_condition_and_design_constraint(b
     rot = a.samples["s"] > rotation_gait.foot_rotation.start
     assert np.min(a.samples["R_z"][rot]) > 150.0 and np.min(a.samples["foot_pitch"][rot]) > 0.0
 
+
+def test_the_shipped_rotation_gait_meets_every_design_constraint_and_its_landing_and_lift_off_are_pinocchios(
+        biped, rotation_gait):
+    """The designer's margins of the shipped rotation gait on its fine grid (`_rotation_fine_check`)
+    all hold; its landing speed and descent are those of the flat landing sole's heel and toe by
+    Pinocchio's placements along the two-phase path (the stance foot turned to θ_d(s) about its toe),
+    and its lift-off that of the old stance toe and heel by Pinocchio's `impulseDynamics`
+    (`RotationImpact`), which is `impact.toe_impact`'s floating KKT solve, its energy loss included. The
+    landing speed and the toe's rise are active: 0 to within their tolerance."""
+    st = design.DesignSettings(**SHIPPED_REQUEST)
+    param = design.RotationParametrisation.create(st.degree, st.step_length)
+    x = param.from_gait(biped, rotation_gait, "left")
+    checked = design._rotation_fine_check(biped, design._problem(biped, param, st, x, nodes=analysis.DEFAULT_NODES),
+                                          x, "the shipped gait")
+    report = {c.name: c for c in checked.report}
+    assert all(c.holds for c in checked.report), [str(c) for c in checked.report if not c.holds]
+    rotation = rotation_gait.foot_rotation
+    v = landing_point_velocities(biped, lambda s: biped.toe_configuration(
+        "left", float(rotation.pitch(s)[0]), rotation_gait.path(s)[0]), checked.fine.sdot_before_impact)
+    speed, descent = landing_margins(st, v)
+    assert report["landing_speed"].fine_margin == pytest.approx(speed, abs=1e-10)
+    assert report["landing_descent"].fine_margin == pytest.approx(descent, abs=1e-10)
+    jump = checked.fine.impact
+    lift = min(jump.toe_rise, jump.heel_rise) - st.liftoff_speed_min
+    assert report["liftoff"].fine_margin == pytest.approx(lift, abs=1e-12)
+    # that impact (impulseDynamics) is the floating KKT solve of `impact.toe_impact`, its energy loss too
+    sdot = checked.fine.sdot_before_impact
+    (th1, dth1), (q1, dq1, _) = rotation.pitch(1.0)[:2], rotation_gait.path(1.0)
+    solved = toe_impact(biped, "left", float(th1), q1, float(dth1) * sdot, dq1 * sdot)
+    np.testing.assert_allclose(jump.impulse, solved.impulse, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose([jump.heel_rise, jump.toe_rise], solved.lift_velocity, rtol=1e-9, atol=1e-12)
+    assert jump.energy_loss == pytest.approx(1.0 - solved.kinetic_energy_after / solved.kinetic_energy_before,
+                                             rel=1e-10)
 
 # -- requests and the command line -------------------------------------------------------------------
 @pytest.mark.parametrize("kw, setting", [

@@ -13,7 +13,7 @@ from zmp_pathfollow.analysis import analyse
 from zmp_pathfollow.disturbance import Delay, Push, SensorNoise, push_jump, torso_com_jacobian
 from zmp_pathfollow.errors import OptionError
 from zmp_pathfollow.gait import DEFAULT_GAIT, load_gait
-from zmp_pathfollow.simulate import Run, SimulationSettings, initial_state_on_path, simulate
+from zmp_pathfollow.simulate import Run, SimulationSettings, initial_state_on_path, simulate, torque_limits
 
 FORWARD = Push(step=1, s=0.5, impulse=(13.0, 0.0))
 
@@ -348,6 +348,66 @@ def test_both_routes_clip_alike_and_count_the_same_samples(gait):
     assert fast.steps[0].max_abs_torque == pytest.approx(ref.steps[0].max_abs_torque, rel=1e-12)
     np.testing.assert_allclose(fast.log.tau, ref.log.tau, rtol=0, atol=1e-6)
 
+
+#: Six limits in role order [N m]: from 0.03 rad errors the law asks up to 142, 65 and 79 N m of the
+#: stance hip, stance knee and swing hip; these bind on those three and leave the others free
+SIX_LIMITS = (135.0, 62.0, 1000.0, 60.0, 1000.0, 1000.0)
+
+
+@pytest.mark.parametrize("route", ROUTES)
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_six_limits_clip_each_role_to_its_own_with_either_leg_standing(gait, route, side):
+    """Per joint, not one value: the plant gets clip(law_j, ±limit_j) in role order at every logged
+    sample (the law recomputed at the logged state), each binding joint peaks at its own limit and
+    the others at what the law asked. The native route takes the limits through its signed
+    permutation of the joints, the reference route in role order."""
+    start = initial_state_on_path(gait, side, sdot=analyse(Biped(), gait).sdot_after_impact, joint_error=0.03)
+    ctrl, limit = Controller(Biped(), gait), np.array(SIX_LIMITS)
+    result = simulate(Biped(), ctrl, start, steps=1, route=route, torque_limit=SIX_LIMITS)
+    assert result.status == "walking"
+    log, asked = result.log, []
+    for k in range(len(log) - 1):  # the grid samples (the last row is the touchdown)
+        law, _ = ctrl.command(side, log.q[k], log.dq[k], log.s[k], log.ds[k])
+        np.testing.assert_allclose(log.tau[k], np.clip(law, -limit, limit), rtol=0, atol=1e-6)  # ψ: 1e-8
+        asked.append(np.abs(law))
+    asked, got = np.max(asked, axis=0), np.abs(log.tau[:-1]).max(axis=0)
+    binding = asked > limit
+    assert list(np.flatnonzero(binding)) == [0, 1, 3]
+    np.testing.assert_allclose(got[binding], limit[binding], rtol=1e-12)
+    np.testing.assert_array_less(got[~binding], limit[~binding])
+
+
+@needs_native
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_urdf_efforts_limit_each_joint_by_name_on_both_routes(tmp_path, gait, side):
+    """"urdf" reads each joint's own effort: with the left hip's at 135 N m and every other at 400
+    (read back by yourdfpy), the left hip clips while it stands (the law asks 142 N m) and not while
+    it swings; the right-standing walk, whose stance hip is the right one, is not clipped at all.
+    Both routes give the same walk."""
+    import yourdfpy
+
+    from zmp_pathfollow.description import DEFAULT_URDF
+    path = tmp_path / "weak_left_hip.urdf"
+    text = DEFAULT_URDF.read_text()
+    hip = text.index('<joint name="left_hip"')
+    limit_at = text.index('effort="400"', hip)
+    path.write_text(text[:limit_at] + 'effort="135"' + text[limit_at + len('effort="400"'):])
+    efforts = {j.name: j.limit.effort for j in yourdfpy.URDF.load(str(path), load_meshes=False).robot.joints
+               if j.limit is not None}
+    plant = Biped(path)
+    names = plant.description.joints(side) + plant.description.joints("right" if side == "left" else "left")
+    np.testing.assert_array_equal(torque_limits(plant, "urdf")[side], [efforts[n] for n in names])
+    start = initial_state_on_path(gait, side, sdot=analyse(Biped(), gait).sdot_after_impact, joint_error=0.03)
+    fast, ref = (simulate(Biped(path), Controller(Biped(), gait), start, steps=1, route=route, torque_limit="urdf")
+                 for route in ("native", "reference"))
+    assert fast.status == ref.status == "walking"
+    assert fast.saturated_samples == ref.saturated_samples
+    np.testing.assert_allclose(fast.log.tau, ref.log.tau, rtol=0, atol=1e-6)
+    stance_hip_peak = np.abs(fast.log.tau[:, 0]).max()
+    if side == "left":
+        assert fast.saturated_samples > 0 and stance_hip_peak == pytest.approx(135.0, rel=1e-12)
+    else:
+        assert fast.saturated_samples == 0 and stance_hip_peak > 140.0
 
 @pytest.mark.parametrize("limit, message", [(-1.0, "positive torque"), ((1.0, 2.0), "six of them"),
                                             ("max", "'urdf'")])

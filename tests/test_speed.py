@@ -32,11 +32,13 @@ def line(family):
 
 @pytest.mark.parametrize("zmp", [(-0.04, 0.08), (-0.03, 0.05), (-0.02, 0.02), (0.0, 0.1), (0.05, -0.03)])
 def test_the_familys_orbit_of_a_zmp_path_is_analyses_to_round_off(gait, family, zmp):
-    """λ, w*, period, speed, the smallest R_z, the friction ratio, the torque margin and admissibility
-    from the l-affine parts of the joint path against `analyse` of the gait with that ZMP path."""
+    """Φ, λ = δ² Φ (so δ), w*, period, speed, the smallest R_z, the friction ratio, the torque margin and
+    admissibility from the l-affine parts of the joint path against `analyse` of the gait with that ZMP
+    path (whose torques `test_analysis` holds to Pinocchio's inverse dynamics)."""
     other = dataclasses.replace(gait, zmp_start=zmp[0], zmp_end=zmp[1])
     a = analyse(Biped(), other)
     o = family.orbits(*zmp)
+    assert o.Phi[0] == pytest.approx(a.Phi, rel=1e-12)
     assert o.eigenvalue[0] == pytest.approx(a.eigenvalue, rel=1e-12)
     assert o.admissible[0] == (not a.failed)
     if a.w_min > 0:  # an orbit: w > 0 all along the step
@@ -45,6 +47,8 @@ def test_the_familys_orbit_of_a_zmp_path_is_analyses_to_round_off(gait, family, 
         assert o.speed[0] == pytest.approx(a.speed, rel=1e-12)
         assert o.min_normal_force[0] == pytest.approx(a.min_normal_force, rel=1e-12)
         assert o.max_friction_ratio[0] == pytest.approx(a.max_friction_ratio, rel=1e-12, abs=1e-15)
+        torque = next(c for c in a.conditions if c.name == "torque_limits")
+        assert o.torque_margin[0] == pytest.approx(torque.value, rel=1e-12)
 
 
 def test_the_speed_range_holds_only_admissible_orbits_sorted_by_speed(gait, family, line):
