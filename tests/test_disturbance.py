@@ -299,6 +299,7 @@ def test_noise_or_delay_in_continuous_mode_is_refused(kwargs, message):
 @pytest.mark.parametrize("build, message", [
     (lambda: SensorNoise(q_std=-1.0), "q_std: must be a standard deviation >= 0"),
     (lambda: SensorNoise(seed=1.5), "seed: must be an integer"),
+    (lambda: SensorNoise(seed=-1), "seed: must be an integer >= 0"),
     (lambda: Delay(-1), "delay: must be an integer >= 0"),
 ])
 def test_bad_noise_or_delay_is_refused_naming_it(build, message):

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -129,6 +130,28 @@ def test_non_finite_coefficient_is_named(tmp_path):
         load_gait(path)
     assert info.value.key == "joint_path.coefficients.stance_hip[0]"
 
+
+def test_an_integer_beyond_a_floats_range_is_named_not_overflowed(tmp_path):
+    path = tmp_path / "huge.json"
+    path.write_text(json.dumps(_valid()).replace('"stance_hip": [0.1,', '"stance_hip": [1' + "0" * 400 + ","))
+    with pytest.raises(GaitError, match="finite number, got an integer of 401 digits") as info:
+        load_gait(path)
+    assert info.value.key == "joint_path.coefficients.stance_hip[0]"
+
+
+@pytest.mark.parametrize("content, words", [
+    (b'{"format": "caf\xe9"}', "not UTF-8 text (byte 0xe9 at offset 15)"),
+    (b"\x89PNG\r\n\x1a\n\x00", "not UTF-8 text (byte 0x89 at offset 0)"),
+    (b"[" * 100000, "nested too deeply"),
+])
+def test_a_file_that_is_not_json_text_is_refused_naming_it(tmp_path, content, words):
+    """Bytes that are not UTF-8 (a Latin-1 file, an image) and JSON nested beyond Python's recursion
+    limit: a `GaitError` naming the file, not a UnicodeDecodeError or RecursionError."""
+    path = tmp_path / "bad.json"
+    path.write_bytes(content)
+    with pytest.raises(GaitError, match=re.escape(words)) as info:
+        load_gait(path)
+    assert str(path) in str(info.value)
 
 def test_constant_joint_path_is_refused(tmp_path):
     obj = _valid()

@@ -131,7 +131,7 @@ def test_a_gait_whose_conditions_fail_exits_1_and_says_which(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--dt", "0"], "error: --dt: must be a positive time step in seconds, got 0.0"),
+    (["--poincare", "--dt", "0"], "error: --dt: must be a time step in [1e-05, 0.02] s, got 0.0"),
     (["--gait", "/nonexistent.json"], "gait file not found"),
     (["--json", "/nonexistent-folder/a.json"], "does not exist"),
     (["--bogus"], "unrecognized arguments"),

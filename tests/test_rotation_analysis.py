@@ -393,9 +393,11 @@ def test_zmp_analyse_prints_and_writes_the_two_phase_orbit_and_every_condition(t
 @pytest.mark.parametrize("option", ["--speed-range", "--poincare"])
 def test_zmp_analyse_refuses_what_a_rotation_gait_cannot_take_naming_the_option(tmp_path, capsys, rotating, option):
     """`--speed-range` sweeps flat-foot ZMP paths; `--poincare` needs a simulated orbit (this gait has
-    none; the simulator may not take rotation gaits either): one line, exit status 2, the option named."""
+    none; the simulator may not take rotation gaits either): one line, exit status 2, the option named
+    (and the gait file, whose orbit `--poincare` lacks)."""
     path = tmp_path / "rotation.json"
     save_gait(rotating, path)
     assert analyse_main(["--gait", str(path), option]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"error: {option}: ") and err.count("\n") == 1
+    named = f"error: {path}: {option}: " if option == "--poincare" else f"error: {option}: "
+    assert err.startswith(named) and err.count("\n") == 1

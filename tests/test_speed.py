@@ -136,6 +136,7 @@ def test_the_walk_reports_the_regulated_steps(tmp_path):
 
 @pytest.mark.parametrize("args, words", [
     (["--target-speed", "3"], ("--target-speed", "outside the gait's speed range", "m/s")),
+    (["--speed-schedule", "0:0.4,1:100"], ("--speed-schedule", "outside the gait's speed range")),
     (["--target-speed", "-1"], ("--target-speed", "positive speed")),
     (["--speed-schedule", "0:0.4,x"], ("--speed-schedule", "expected K:V")),
     (["--speed-schedule", "1:0.4"], ("--speed-schedule", "from step 0")),

@@ -93,9 +93,12 @@ def test_malformed_urdf_is_named(tmp_path):
     assert_bad_input(run_cli("--urdf", str(bad)), str(bad))
 
 
-@pytest.mark.parametrize("option,value", [("--steps", "0"), ("--steps", "-3"), ("--dt", "0"), ("--dt", "-1e-3")])
-def test_non_positive_steps_or_dt_are_refused(option, value):
-    assert_bad_input(run_cli(f"{option}={value}"), option, "positive")
+@pytest.mark.parametrize("option, value, words", [
+    ("--steps", "0", "positive"), ("--steps", "-3", "positive"),
+    ("--dt", "0", "[1e-05, 0.02] s"), ("--dt", "-1e-3", "[1e-05, 0.02] s"),
+])
+def test_non_positive_steps_or_dt_are_refused(option, value, words):
+    assert_bad_input(run_cli(f"{option}={value}"), option, words)
 
 
 @pytest.mark.parametrize("args", [("--sdot0", "1e308"), ("--sdot0", "60"), ("--sdot0", "6", "--dt", "0.01")])

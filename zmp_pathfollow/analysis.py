@@ -219,10 +219,11 @@ def _flat_phase(biped: Biped, gait: Gait, side: str, s: np.ndarray) -> PathDynam
         _, b_g = zmp_row(sup.W, w_g, zmp[i])  # the row's constant at rest (W depends on q only)
         b_c = b - b_g
         d = a @ dq[i]
-        al = -(a @ ddq[i] + b_c) / d
-        be = -b_g / d
-        acc_w = dq[i] * al + ddq[i]
-        acc_0 = dq[i] * be
+        with np.errstate(invalid="ignore", divide="ignore"):  # d = 0: no zero dynamics, the conditions fail
+            al = -(a @ ddq[i] + b_c) / d
+            be = -b_g / d
+            acc_w = dq[i] * al + ddq[i]
+            acc_0 = dq[i] * be
         alpha[i], beta[i], den[i] = al, be, d
         tau_w[i] = sup.M @ acc_w + sup.h - h_g
         tau_0[i] = sup.M @ acc_0 + h_g
@@ -365,8 +366,9 @@ def impact_factor(impact: ImpactMap, dq_end: np.ndarray, dq_start: np.ndarray) -
     """δ = q_d'(0)ᵀ Δ q_d'(1) / |q_d'(0)|² (seed eq. 32) and the compatibility residual
     |Δ q_d'(1) - δ q_d'(0)| / |Δ q_d'(1)|."""
     post = impact.Delta @ dq_end
-    delta = float(dq_start @ post / (dq_start @ dq_start))
-    residual = float(np.linalg.norm(post - delta * dq_start) / np.linalg.norm(post))
+    with np.errstate(invalid="ignore", divide="ignore"):  # a path at rest at its ends: NaN, which fails
+        delta = float(dq_start @ post / (dq_start @ dq_start))
+        residual = float(np.linalg.norm(post - delta * dq_start) / np.linalg.norm(post))
     return delta, residual
 
 
@@ -939,7 +941,8 @@ def orbit_samples(biped: Biped, gait: Gait, rmap: ReturnMap | RotationReturnMap,
 
 def _denominator_sign(den: np.ndarray) -> float:
     """min_s den(s) sign(den(0)) / max_s |den(s)|: positive iff eq. 28's denominator keeps one sign."""
-    return float(np.min(den * np.sign(den[0])) / np.max(np.abs(den)))
+    with np.errstate(invalid="ignore", divide="ignore"):  # den = 0 everywhere: NaN, not positive
+        return float(np.min(den * np.sign(den[0])) / np.max(np.abs(den)))
 
 
 def _periodicity(gait: Gait) -> float:

@@ -716,13 +716,20 @@ class Parametrisation:
         _, dq0, _ = gait.path(0.0)
         qi = [gait.path(s)[0] for s in interior_points(self.degree)]
         u = analysis.impact_map(biped, side, q1).Delta @ dq1
-        kappa = float(dq0 @ u / (u @ u))
+        kappa = _kappa_fit(dq0, u)
         x = np.concatenate([landing_variables(biped, side, q1), *qi, dq1,
                             [kappa, gait.zmp_start / ZMP_UNIT_M, gait.zmp_end / ZMP_UNIT_M]])
         if self.free_length:
             x = np.append(x, PlanarChain.of(biped, side).poses(q1).pose[0, 0])
         return x
 
+
+
+def _kappa_fit(dq0: np.ndarray, u: np.ndarray) -> float:
+    """κ of a gait's q_d'(0) ≈ κ u, u = Δ q_d'(1) the post-impact velocity per unit ṡ⁻ (least squares);
+    NaN where u = 0 (a path at rest at s = 1), which `_design` refuses as a warm start."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return float(dq0 @ u / (u @ u))
 
 # -- inverse kinematics on the URDF's chain ---------------------------------------------------------
 def _angle(v: np.ndarray) -> float:
@@ -2317,8 +2324,12 @@ def check_zmp_request(biped: Biped, st: DesignSettings) -> None:
     start = st.zmp_start if st.zmp_start is not None else lo
     end = st.zmp_end if st.zmp_end is not None else hi
     if end - start < st.zmp_travel_min:
-        raise DesignError(f"a ZMP travel of {st.zmp_travel_min} m does not fit between {start:.4g} and "
-                          f"{end:.4g} m on the sole", setting="zmp_travel_min", value=st.zmp_travel_min)
+        if st.zmp_travel_min > 0.0:
+            raise DesignError(f"a ZMP travel of {st.zmp_travel_min} m does not fit between {start:.4g} and "
+                              f"{end:.4g} m on the sole", setting="zmp_travel_min", value=st.zmp_travel_min)
+        setting = "zmp_end" if st.zmp_end is not None else "zmp_start"  # one of them is given: lo < hi
+        raise DesignError(f"l_d(1) = {end:.4g} m lies behind l_d(0) = {start:.4g} m: the ZMP path must run "
+                          "forward", setting=setting, value=getattr(st, setting))
 
 
 def check_request(step_length: float | None, speed: float | None, degree: int) -> None:
@@ -2414,7 +2425,13 @@ def _design(biped: Biped, st: DesignSettings, warm_start: Gait | None,
     else:
         if warm_start is not None:
             bounds = np.array(_rotation_bounds(biped, param, st) if st.foot_rotation else _bounds(biped, param, st))
-            starts = [np.clip(param.from_gait(biped, warm_start, st.side), bounds[:, 0], bounds[:, 1])]
+            x0 = param.from_gait(biped, warm_start, st.side)
+            if not np.all(np.isfinite(x0)):  # e.g. a path at rest at s = 1: κ = 0/0
+                raise DesignError(f"the gait of {warm_start.source or 'the warm start'} gives no start: "
+                                  f"{int(np.sum(~np.isfinite(x0)))} of its {x0.size} design variables are not "
+                                  "finite (does its joint path move at s = 1?)", setting="warm_start",
+                                  value=warm_start.source)
+            starts = [np.clip(x0, bounds[:, 0], bounds[:, 1])]
         elif st.foot_rotation:
             starts = rotation_start_points(biped, param, st)
         else:
@@ -2587,7 +2604,7 @@ class RotationParametrisation(Parametrisation):
             s_r = gait.foot_rotation.start
             th1, rate1, _ = (float(v) for v in gait.foot_rotation.pitch(1.0))
             u = toe_impact_terms(biped, side, th1, q1, chain).Delta @ np.r_[rate1, dq1]
-        kappa = float(dq0 @ u / (u @ u))
+        kappa = _kappa_fit(dq0, u)
         torso = chain.torso_row() @ q1 + chain.torso_offset + (th1 if gait.foot_rotation is not None else 0.0)
         x = np.concatenate([[q1[1], q1[4], torso], *qi, dq1, [kappa, gait.zmp_start / ZMP_UNIT_M, s_r, th1, rate1]])
         if self.free_length:

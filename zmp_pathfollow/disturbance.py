@@ -225,8 +225,8 @@ class SensorNoise:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0.0):
                 raise OptionError(f"must be a standard deviation >= 0, got {value}", option=name, value=value)
-        if not isinstance(self.seed, (int, np.integer)):
-            raise OptionError(f"must be an integer, got {self.seed!r}", option="seed", value=self.seed)
+        if not (isinstance(self.seed, (int, np.integer)) and self.seed >= 0):  # numpy's generators need >= 0
+            raise OptionError(f"must be an integer >= 0, got {self.seed!r}", option="seed", value=self.seed)
 
     def generator(self) -> np.random.Generator:
         """The run's generator, fresh for each run."""

@@ -182,9 +182,14 @@ class Gait:
 
 
 def _number(value: object, key: str, path: str | None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise GaitError(f"{key} must be a finite number, got {value!r}", path=path, key=key)
-    return float(value)
+    try:  # JSON integers are unbounded: one beyond a float's range is as bad as an infinity
+        number = float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        shown = f"an integer of {len(str(value))} digits" if isinstance(value, int) else repr(value)
+        raise GaitError(f"{key} must be a finite number, got {shown}", path=path, key=key)
+    return number
 
 
 def _check_keys(obj: object, allowed: set[str], required: set[str], where: str, path: str | None) -> dict:
@@ -281,13 +286,18 @@ def load_gait(path: str | Path = DEFAULT_GAIT, robot: RobotDescription | None = 
     """Read and validate a gait file; `GaitError` names the file and the offending key."""
     spath = str(path)
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise GaitError("gait file not found", path=spath) from None
     except OSError as exc:
         raise GaitError(f"cannot read gait file ({exc.strerror})", path=spath) from None
+    except UnicodeDecodeError as exc:
+        raise GaitError(f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}), "
+                        "so not a gait file", path=spath) from None
     try:
         obj = json.loads(text, object_pairs_hook=_unique_keys)
+    except RecursionError:
+        raise GaitError("JSON nested too deeply to be a gait file", path=spath) from None
     except _DuplicateKey as exc:
         raise GaitError(f"key '{exc.key}' appears twice in one object (a later value would silently win)",
                         path=spath, key=exc.key) from None

@@ -66,6 +66,7 @@ from .simulate import (
     InitialState,
     SimulationResult,
     SimulationSettings,
+    check_time_step,
     initial_state_on_path,
     simulate,
     simulate_many,
@@ -724,12 +725,6 @@ def _check_positive_int(value: int, option: str, minimum: int = 1) -> int:
     return int(value)
 
 
-def _check_dt(dt: float) -> float:
-    if not (math.isfinite(dt) and 0.0 < dt <= 0.02):
-        raise OptionError(f"must be a time step in (0, 0.02] s, got {dt}", option="--dt", value=dt)
-    return float(dt)
-
-
 def _push(step: int, phase: float, impulse: float, duration: float) -> Push:
     """A horizontal push (impulse, 0) [N·s] at s = phase of `step`, over `duration` [s] (0: impulsive)."""
     if duration > 0.0:
@@ -803,7 +798,7 @@ class PushStudy:
         _check_positive_int(self.push_step, "--push-step", 0)
         _check_positive_int(self.steps_after, "--steps-after", 0)
         _check_push_duration(self.duration, orbit.step_duration)
-        _check_dt(self.dt)
+        check_time_step(self.dt)
         for option, value in (("--push-max", self.push_max), ("--push-scan", self.scan),
                               ("--push-resolution", self.resolution)):
             if not (math.isfinite(value) and value > 0.0):
@@ -941,7 +936,7 @@ class GridStudy:
         _check_positive_int(self.push_step, "--push-step", 0)
         _check_positive_int(self.steps_after, "--steps-after", 0)
         _check_push_duration(self.duration, orbit.step_duration)
-        _check_dt(self.dt)
+        check_time_step(self.dt)
         return [Case(study=self.name, controller=c,
                      params=(("phase", label), ("phase_value", value), ("impulse", p), ("duration", self.duration)),
                      model=self.model, steps=self.push_step + 1 + self.steps_after, dt=self.dt,
@@ -1023,7 +1018,7 @@ class MismatchStudy:
         scales = _check_numbers(self.mass_scales, "--mass-scales", positive=True)
         shifts = _check_numbers(self.com_shifts, "--com-shifts")
         _check_positive_int(self.steps, "--steps")
-        _check_dt(self.dt)
+        check_time_step(self.dt)
         return [Case(study=self.name, controller=c,
                      params=(("mass_scale", m), ("com_shift", dx), ("all_links", self.all_links)),
                      model=self.model, steps=self.steps, dt=self.dt, plant_changes=self.changes(m, dx))
@@ -1070,7 +1065,7 @@ class NoiseStudy:
         levels_dq = _check_numbers(self.noise_dq, "--noise-dq", nonnegative=True)
         _check_positive_int(self.seeds, "--seeds")
         _check_positive_int(self.steps, "--steps")
-        _check_dt(self.dt)
+        check_time_step(self.dt)
         try:
             SimulationSettings(dt=self.dt, control_rate=self.control_rate)
         except OptionError as exc:
@@ -1142,7 +1137,7 @@ class InitialStudy:
         fractions = _check_numbers(self.sdot_fractions, "--sdot-fractions", positive=True)
         errors = _check_numbers(self.joint_errors, "--joint-errors", nonnegative=True)
         _check_positive_int(self.steps, "--steps")
-        dt = _check_dt(self.dt)
+        dt = check_time_step(self.dt)
         ctx = context(self.model)
         sdot_plus = ctx.orbit.sdot_after_impact
         for f in fractions:

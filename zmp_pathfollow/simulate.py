@@ -110,6 +110,9 @@ FAILURE_REASONS: tuple[str, ...] = (
 )
 #: Default integration step [s].
 DEFAULT_DT = 1e-3
+#: The integration steps a command line takes [s]: above the upper one RK4 no longer resolves a step
+#: (about 1 s long), below the lower one a 10-step walk would take 10⁶ grid samples per second of walk.
+DT_RANGE = (1e-5, 0.02)
 #: Default limit on one step's duration [s].
 DEFAULT_MAX_STEP_TIME = 3.0
 #: The swing sole must rise above this height [m] before a touchdown can be detected.
@@ -397,6 +400,13 @@ class SimulationSettings:
             return None
         return int(round(1.0 / (self.control_rate * self.dt)))
 
+
+def check_time_step(dt: float, option: str = "--dt") -> float:
+    """`dt` [s] if it is finite and within `DT_RANGE`, else `OptionError` naming `option`."""
+    lo, hi = DT_RANGE
+    if not (math.isfinite(dt) and lo <= dt <= hi):
+        raise OptionError(f"must be a time step in [{lo:g}, {hi:g}] s, got {dt}", option=option, value=dt)
+    return float(dt)
 
 def torque_limits(plant: Biped, limit: float | str | tuple[float, ...] | None) -> dict[str, np.ndarray] | None:
     """|τ| the plant's joints can give with each side standing (role order) for a

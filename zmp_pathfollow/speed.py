@@ -31,7 +31,7 @@ from scipy.optimize import brentq
 from .analysis import DEFAULT_NODES, DEFAULT_SAMPLES, OrbitAnalysis, analyse, joint_limits, spectral_grid
 from .controller import Controller
 from .description import N_JOINTS
-from .errors import OptionError
+from .errors import GaitError, OptionError
 from .gait import Gait
 from .impact import DEFAULT_MU
 from .model import Biped
@@ -78,8 +78,9 @@ class PathParts:
     def alpha_beta(self, l: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(α, β, den) at the points for ZMP positions l (points x candidates)."""
         den = self.d[:, :1] + l * self.d[:, 1:]
-        alpha = -((self.n[:, :1] + self.c[:, :1]) + l * (self.n[:, 1:] + self.c[:, 1:])) / den
-        beta = -(self.g[:, :1] + l * self.g[:, 1:]) / den
+        with np.errstate(invalid="ignore", divide="ignore"):  # den = 0: a candidate without zero dynamics
+            alpha = -((self.n[:, :1] + self.c[:, :1]) + l * (self.n[:, 1:] + self.c[:, 1:])) / den
+            beta = -(self.g[:, :1] + l * self.g[:, 1:]) / den
         return alpha, beta, den
 
 
@@ -231,8 +232,8 @@ class ZmpFamily:
             duration = (grid.cumulative @ (1.0 / np.sqrt(w_nodes)))[-1]
         w_min = np.minimum(np.min(w_nodes, axis=0), np.min(w, axis=0))
         r_z, ratio, torque = self._along(self.samples, w, alpha, beta)
-        den_sign = np.min(den * np.sign(den[:1]), axis=0) / np.max(np.abs(den), axis=0)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore"):  # den = 0 everywhere: NaN, not admissible
+            den_sign = np.min(den * np.sign(den[:1]), axis=0) / np.max(np.abs(den), axis=0)
             admissible = (self.joint_path_ok & self._zmp_ok(l0, l1) & (den_sign > 0.0) & (w_star > 0.0)
                           & (w_min > 0.0) & (lam < 1.0) & (lam >= 0.0) & (r_z > 0.0) & (ratio <= self.mu)
                           & (torque >= 0.0))
@@ -349,9 +350,9 @@ def speed_range(family: ZmpFamily, spacing: float = DEFAULT_ZMP_SPACING_M,
     orbits = family.orbits(l0, l1)
     ok = np.flatnonzero(orbits.admissible)
     if ok.size == 0:
-        raise OptionError(f"no linear ZMP path in [{lo:.3f}, {hi:.3f}] m gives an admissible orbit "
-                          f"({', '.join(family.joint_path_failures) or 'every candidate fails a condition'})",
-                          option="gait", value=family.gait.source)
+        raise GaitError(f"no linear ZMP path in [{lo:.3f}, {hi:.3f}] m gives an admissible orbit "
+                        f"({', '.join(family.joint_path_failures) or 'every candidate fails a condition'})",
+                        path=family.gait.source)
     speeds = orbits.speed[ok]
     bins = np.floor(speeds / speed_bin).astype(int)
     rows = []
@@ -503,14 +504,15 @@ class SpeedRegulator:
     """
 
     def __init__(self, family: ZmpFamily, line: ZmpLine, schedule: tuple[tuple[int, float], ...],
-                 prediction_gain: float = 1.0, speed_gain: float = 1.0):
+                 prediction_gain: float = 1.0, speed_gain: float = 1.0, *, option: str = "schedule"):
+        # `option`: what gave the schedule (a command line's option), named in a refusal
         if not schedule or min(k for k, _ in schedule) != 0:
-            raise OptionError("a speed schedule starts at step 0", option="--speed-schedule", value=schedule)
+            raise OptionError("a speed schedule starts at step 0", option=option, value=schedule)
         for _, v in schedule:
             if not line.min_speed <= v <= line.max_speed:
                 raise OptionError(f"target speed {v:g} m/s is outside the gait's speed range "
                                   f"[{line.min_speed:.3f}, {line.max_speed:.3f}] m/s through its ZMP path",
-                                  option="--target-speed", value=v)
+                                  option=option, value=v)
         self.family, self.line = family, line
         self.schedule = tuple(sorted(schedule))
         self.prediction_gain, self.speed_gain = float(prediction_gain), float(speed_gain)

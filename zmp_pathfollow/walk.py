@@ -14,6 +14,8 @@ import math
 import os
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Callable
@@ -26,7 +28,7 @@ from .analysis import OrbitAnalysis, analyse
 from .controller import Controller, ControllerParams
 from .description import DEFAULT_URDF, ROLES, SIDES, other_side
 from .disturbance import Delay, Force, ForceRecord, Push, PushRecord, SensorNoise
-from .errors import GaitError, OptionError
+from .errors import ControlError, GaitError, OptionError
 from .gait import DEFAULT_GAIT, Gait, load_gait
 from .model import Biped, heel_toe_heights
 from .mujoco_engine import DEFAULT_CONTROL_RATE as ENGINE_CONTROL_RATE
@@ -77,6 +79,29 @@ def check_output_file(path: Path | None, option: str) -> None:
     if (path.exists() and not os.access(path, os.W_OK)) or not os.access(parent, os.W_OK):
         raise OptionError(f"cannot write '{path}': permission denied", option=option, value=str(path))
 
+
+def check_distinct_outputs(*outputs: tuple[Path | None, str]) -> None:
+    """`OptionError` if two output options, (path, option) pairs, name one file: the later write would
+    silently replace the earlier."""
+    seen: dict[Path, str] = {}
+    for path, option in outputs:
+        if path is None:
+            continue
+        key = path.resolve()
+        if key in seen:
+            raise OptionError(f"'{path}' is also the file of {seen[key]}: one output would overwrite the other",
+                              option=option, value=str(path))
+        seen[key] = option
+
+
+@contextmanager
+def writing(path: Path, option: str) -> Iterator[None]:
+    """Around the writes of one output: an `OSError` (a full disk, a path under /proc) becomes an
+    `OptionError` naming `option` and the file."""
+    try:
+        yield
+    except OSError as exc:
+        raise OptionError(f"cannot write '{path}' ({exc.strerror or exc})", option=option, value=str(path)) from None
 
 def check_output_dir(path: Path | None, option: str) -> None:
     """`OptionError` unless `path` is, or can be made, a writable directory (created now)."""
@@ -155,12 +180,7 @@ class WalkOptions:
         """Raise `OptionError` naming the first unusable option; prepares the output directory."""
         if not (isinstance(self.steps, int) and self.steps > 0):
             raise OptionError(f"must be a positive integer, got {self.steps}", option="--steps", value=self.steps)
-        if not (math.isfinite(self.dt) and self.dt > 0.0):
-            raise OptionError(f"must be a positive time step in seconds, got {self.dt}", option="--dt",
-                              value=self.dt)
-        if self.dt > 0.02:
-            raise OptionError(f"{self.dt} s is too coarse to integrate a step (at most 0.02 s)", option="--dt",
-                              value=self.dt)
+        sim.check_time_step(self.dt)
         if self.control_rate is not None:
             if not (math.isfinite(self.control_rate) and self.control_rate > 0.0):
                 raise OptionError(f"must be a positive rate in Hz, got {self.control_rate}",
@@ -190,6 +210,8 @@ class WalkOptions:
         for option, value in (("--noise-q", self.noise_q), ("--noise-dq", self.noise_dq)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise OptionError(f"must be a standard deviation >= 0, got {value}", option=option, value=value)
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise OptionError(f"must be an integer >= 0, got {self.seed}", option="--seed", value=self.seed)
         if self.delay < 0:
             raise OptionError(f"must be a number of control periods >= 0, got {self.delay}", option="--delay",
                               value=self.delay)
@@ -262,6 +284,7 @@ class WalkOptions:
                                   option="--push", value=push.step)
         check_output_file(self.json_path, "--json")
         check_output_file(self.html_path, "--html")
+        check_distinct_outputs((self.json_path, "--json"), (self.html_path, "--html"))
         check_output_dir(self.plots_dir, "--plots")
 
 
@@ -324,9 +347,9 @@ class OrbitReport:
 
     sdot_before_impact: float | None
     sdot_after_impact: float | None
-    eigenvalue: float
+    eigenvalue: float | None
     step_duration: float | None
-    step_length: float
+    step_length: float | None
     speed: float | None
     exists: bool
     stable: bool
@@ -530,8 +553,8 @@ def orbit_report(orbit: OrbitAnalysis) -> OrbitReport:
     """The analytic orbit's numbers for the report."""
     return OrbitReport(
         sdot_before_impact=_finite(orbit.sdot_before_impact), sdot_after_impact=_finite(orbit.sdot_after_impact),
-        eigenvalue=float(orbit.eigenvalue), step_duration=_finite(orbit.step_duration),
-        step_length=float(orbit.step_length), speed=_finite(orbit.speed), exists=bool(orbit.exists),
+        eigenvalue=_finite(orbit.eigenvalue), step_duration=_finite(orbit.step_duration),
+        step_length=_finite(orbit.step_length), speed=_finite(orbit.speed), exists=bool(orbit.exists),
         stable=bool(orbit.stable), admissible=bool(orbit.admissible),
         failed_conditions=tuple(c.name for c in orbit.failed))
 
@@ -777,6 +800,23 @@ def format_step(st: sim.StepRecord | EngineStep) -> str:
                    + f"impact {'ok' if st.impact_admissible else 'NOT admissible'}")
 
 
+def check_disturbance_timing(options: WalkOptions, orbit: OrbitAnalysis) -> None:
+    """Refuse (`OptionError`) a disturbance the walk would misreport: a finite push longer than the
+    orbit's step (it would run into the next steps, or past the walk's end with less than its impulse
+    delivered; a lasting load is a --force), and a force starting after `steps` of the longest step the
+    simulator allows (`simulate.DEFAULT_MAX_STEP_TIME`), which no walk of `steps` steps reaches."""
+    step = orbit.step_duration if math.isfinite(orbit.step_duration) else sim.DEFAULT_MAX_STEP_TIME
+    for push in options.pushes:
+        if push.duration > step:
+            raise OptionError(f"{push.duration:g} s is longer than the orbit's step ({step:.3f} s); a force that "
+                              "lasts is a --force", option="--push-duration", value=push.duration)
+    latest = options.steps * sim.DEFAULT_MAX_STEP_TIME
+    for force in options.forces:
+        if force.t0 >= latest:
+            raise OptionError(f"starts at t = {force.t0:g} s, after any walk of {options.steps} step(s) has ended "
+                              f"(each at most {sim.DEFAULT_MAX_STEP_TIME:g} s): it would never act",
+                              option="--force", value=force.t0)
+
 def check_control_period(control_rate: float | None, orbit: OrbitAnalysis) -> None:
     """Refuse (`OptionError` on --control-rate) a sampled-data controller slower than one control per
     step: its period may not exceed the orbit's step duration (or, without an orbit, the longest step
@@ -816,17 +856,22 @@ def run_walk(options: WalkOptions, progress: Progress | None = None) -> WalkOutc
     with np.errstate(all="ignore"):
         orbit = analyse(biped, gait, side=options.side, mu=options.mu)
     check_control_period(options.control_rate, orbit)
+    check_disturbance_timing(options, orbit)
     sdot0 = options.sdot0 if options.sdot0 is not None else default_sdot0(biped, gait, orbit, options.mu)
     # The plant and the controller are separate model instances, so the controller cannot read the
     # plant's state from shared Pinocchio data (docs/method.md, "The simulator").
     plant = Biped(options.plant_urdf or options.urdf)
     controller = Controller(Biped(options.urdf), gait, ControllerParams())
-    error = initial_joint_error(controller, options.side, options.initial_error, sdot0)
+    try:
+        error = initial_joint_error(controller, options.side, options.initial_error, sdot0)
+    except ControlError as exc:  # the law cannot start on this gait: the file's fault, said before any step
+        raise GaitError(f"the controller cannot start on this gait: {exc}", path=gait.source) from None
     initial = sim.initial_state_on_path(gait, options.side, sdot=sdot0, joint_error=error)
     regulator = None
     if options.schedule:  # refused before anything is said or simulated if a target is out of reach
         family = zmp_family(controller.biped, gait, options.side, options.mu)
-        regulator = SpeedRegulator(family, zmp_line(family), options.schedule)
+        regulator = SpeedRegulator(family, zmp_line(family), options.schedule,
+                                   option="--target-speed" if options.target_speed is not None else "--speed-schedule")
     if progress is not None:
         progress(f"gait {options.gait}: orbit sdot- = {orbit.sdot_before_impact:.4f} 1/s, "
                  f"lambda = {orbit.eigenvalue:.4f}; start sdot = {sdot0:.4f} 1/s, "

@@ -19,18 +19,18 @@ with the fit's samples, residual RMS and condition number.
 """
 from __future__ import annotations
 
-import argparse
-
 from zmp_pathfollow import Biped, load_gait
+from zmp_pathfollow.cli.parser import OneLineParser, comma_choices, non_negative_float, positive_int
 from zmp_pathfollow.gait import DEFAULT_GAIT
 from zmp_pathfollow.identification import TorsoParameters
 from zmp_pathfollow.mujoco_engine import EngineSettings
 
+from . import guarded
 from .mujoco_authority import line
-from .mujoco_speed import plants, run, walk_start
+from .mujoco_speed import plant_changes, plants, run, walk_start
 
 MODES = ("none", "both", "adapt", "adapt+both")
-DEFAULT_PLANTS = "shipped,torso_x1.2,torso_x1.3,com_-1cm,com_-2cm"
+DEFAULT_PLANTS = ("shipped", "torso_x1.2", "torso_x1.3", "com_-1cm", "com_-2cm")
 
 
 def settings(mode: str, adapt_after: int, observer_time: float) -> EngineSettings:
@@ -60,20 +60,25 @@ def estimate_line(result, truth: TorsoParameters) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the study and print one line per walk and per estimate."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--plants", default=DEFAULT_PLANTS)
-    parser.add_argument("--modes", default=",".join(MODES))
-    parser.add_argument("--adapt-after", type=int, default=1)
-    parser.add_argument("--steps", type=int, default=20)
+    parser = OneLineParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plants", type=comma_choices(tuple(plant_changes())), default=DEFAULT_PLANTS)
+    parser.add_argument("--modes", type=comma_choices(MODES), default=MODES)
+    parser.add_argument("--adapt-after", type=positive_int, default=1)
+    parser.add_argument("--steps", type=positive_int, default=20)
     parser.add_argument("--target", type=float, default=0.42)
-    parser.add_argument("--observer-time", type=float, default=0.3)
+    parser.add_argument("--observer-time", type=non_negative_float, default=0.3)
     parser.add_argument("--unregulated", action="store_true", help="also walk each plant unregulated")
     args = parser.parse_args(argv)
+    return guarded(lambda: study(args))
+
+
+def study(args) -> None:
+    """The walks of `main`, printed as they end."""
     gait = load_gait(DEFAULT_GAIT)
     start = walk_start(Biped(), gait)
     for name, biped in plants(args.plants):
         truth = TorsoParameters.of(biped)
-        for mode in args.modes.split(","):
+        for mode in args.modes:
             schedules = ((None,) if args.unregulated else ()) + (((0, args.target),),)
             for schedule in schedules:
                 result, _ = run(biped, gait, start, args.steps,
@@ -82,7 +87,6 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name:11s} {mode:10s} {what:12s} {line(result, args.target)}", flush=True)
                 if mode.startswith("adapt"):
                     print(f"{name:11s} {'':10s} {'':12s} estimate {estimate_line(result, truth)}", flush=True)
-    return 0
 
 
 if __name__ == "__main__":

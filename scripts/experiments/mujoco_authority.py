@@ -16,16 +16,17 @@ the target, the largest CoP error after the transient over steps 5 on (and its m
 """
 from __future__ import annotations
 
-import argparse
 import math
 
 import numpy as np
 
 from zmp_pathfollow import Biped, load_gait
+from zmp_pathfollow.cli.parser import OneLineParser, comma_choices, non_negative_float, positive_int
 from zmp_pathfollow.gait import DEFAULT_GAIT
 from zmp_pathfollow.mujoco_engine import EngineSettings
 
-from .mujoco_speed import plants, run, walk_start
+from . import guarded
+from .mujoco_speed import plant_changes, plants, run, walk_start
 
 CORRECTIONS = ("none", "wrench", "observer", "both")
 
@@ -52,22 +53,27 @@ def line(result, target: float, last: int = 5, settled: int = 5) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the study and print one line per walk."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--plants", default="torso_x1.2,torso_x1.3,com_-1cm,com_-2cm")
-    parser.add_argument("--corrections", default=",".join(CORRECTIONS))
-    parser.add_argument("--steps", type=int, default=20)
+    parser = OneLineParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plants", type=comma_choices(tuple(plant_changes())),
+                        default=("torso_x1.2", "torso_x1.3", "com_-1cm", "com_-2cm"))
+    parser.add_argument("--corrections", type=comma_choices(CORRECTIONS), default=CORRECTIONS)
+    parser.add_argument("--steps", type=positive_int, default=20)
     parser.add_argument("--target", type=float, default=0.42)
-    parser.add_argument("--observer-time", type=float, default=0.3)
+    parser.add_argument("--observer-time", type=non_negative_float, default=0.3)
     args = parser.parse_args(argv)
+    return guarded(lambda: study(args))
+
+
+def study(args) -> None:
+    """The walks of `main`, printed as they end."""
     gait = load_gait(DEFAULT_GAIT)
     start = walk_start(Biped(), gait)
     for name, biped in plants(args.plants):
-        for correction in args.corrections.split(","):
+        for correction in args.corrections:
             for schedule in (None, ((0, args.target),)):
                 result, _ = run(biped, gait, start, args.steps, settings(correction, args.observer_time), schedule)
                 what = "unregulated" if schedule is None else f"target {args.target:g}"
                 print(f"{name:11s} {correction:9s} {what:12s} {line(result, args.target)}", flush=True)
-    return 0
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ the last 5 steps and its error against the target, the largest CoP error after t
 """
 from __future__ import annotations
 
-import argparse
 import math
 import tempfile
 from collections.abc import Iterator
@@ -21,12 +20,15 @@ import numpy as np
 from zmp_pathfollow import Biped, Controller, analyse, load_gait
 from zmp_pathfollow import simulate as sim
 from zmp_pathfollow import walk as wk
+from zmp_pathfollow.cli.parser import OneLineParser, comma_choices, positive_int, speed_schedule
 from zmp_pathfollow.description import DEFAULT_URDF
 from zmp_pathfollow.disturbance import LinkChange, perturbed_urdf
 from zmp_pathfollow.gait import DEFAULT_GAIT
-from zmp_pathfollow.mujoco_engine import EngineSettings, mujoco_walk
+from zmp_pathfollow.mujoco_engine import SDOT_ESTIMATES, EngineSettings, mujoco_walk
 from zmp_pathfollow.robustness import massive_links
 from zmp_pathfollow.speed import SpeedRegulator, zmp_family, zmp_line
+
+from . import guarded
 
 
 def plant_changes() -> dict[str, list[LinkChange]]:
@@ -42,11 +44,11 @@ def plant_changes() -> dict[str, list[LinkChange]]:
     return out
 
 
-def plants(names: str) -> Iterator[tuple[str, Biped]]:
-    """(name, `Biped`) of each plant of the comma-separated `names`, their URDFs in a temporary folder
+def plants(names: tuple[str, ...]) -> Iterator[tuple[str, Biped]]:
+    """(name, `Biped`) of each plant of `names` (`plant_changes`), their URDFs in a temporary folder
     that lasts while the plants are walked."""
     with tempfile.TemporaryDirectory() as tmp:
-        for name in names.split(","):
+        for name in names:
             changes = plant_changes()[name]
             yield name, (Biped(perturbed_urdf(DEFAULT_URDF, changes, Path(tmp) / f"{name}.urdf")) if changes
                          else Biped())
@@ -61,12 +63,12 @@ def walk_start(biped: Biped, gait) -> sim.InitialState:
 
 
 def run(plant_biped: Biped, gait, start, steps: int, settings: EngineSettings,
-        schedule: tuple[tuple[int, float], ...] | None):
-    """One MuJoCo walk, regulated to `schedule` (None: unregulated); (result, regulator)."""
+        schedule: tuple[tuple[int, float], ...] | None, option: str = "--target"):
+    """One MuJoCo walk, regulated to `schedule` (None: unregulated; given by `option`); (result, regulator)."""
     regulator = None
     if schedule:
         family = zmp_family(Biped(), gait)
-        regulator = SpeedRegulator(family, zmp_line(family), schedule)
+        regulator = SpeedRegulator(family, zmp_line(family), schedule, option=option)
     result = mujoco_walk(Controller(Biped(), gait), start, steps, settings, plant=plant_biped, regulator=regulator)
     return result, regulator
 
@@ -83,36 +85,44 @@ def summary(result, target: float | None, last: int = 5) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the study and print one line per walk, then the schedule's steps."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20)
+    parser = OneLineParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=positive_int, default=20)
     parser.add_argument("--target", type=float, default=0.42)
-    parser.add_argument("--estimates", default="eq32,impact_factor")
-    parser.add_argument("--plants", default=",".join(plant_changes()))
-    parser.add_argument("--schedule", default="0:0.42,6:0.8,14:0.5")
+    parser.add_argument("--estimates", type=comma_choices(SDOT_ESTIMATES), default=SDOT_ESTIMATES)
+    parser.add_argument("--plants", type=comma_choices(tuple(plant_changes())), default=tuple(plant_changes()))
+    parser.add_argument("--schedule", type=lambda text: speed_schedule(text) if text else (),
+                        default="0:0.42,6:0.8,14:0.5", help="K:V[,K:V...] on the shipped plant ('' for none)")
     parser.add_argument("--unregulated", action="store_true", help="also walk each plant unregulated")
     parser.add_argument("--per-step", action="store_true", help="print every step's speed and ZMP path")
     args = parser.parse_args(argv)
+    return guarded(lambda: study(args.steps, args.target, args.estimates, args.plants, args.schedule,
+                                 args.unregulated, args.per_step))
+
+
+def study(steps: int, target: float, estimates: tuple[str, ...], names: tuple[str, ...],
+          schedule: tuple[tuple[int, float], ...], unregulated: bool, per_step: bool) -> None:
+    """The walks of `main`, printed as they end."""
     gait = load_gait(DEFAULT_GAIT)
     start = walk_start(Biped(), gait)
-    for name, biped in plants(args.plants):
-        for estimate in args.estimates.split(","):
+    for name, biped in plants(names):
+        for estimate in estimates:
             settings = EngineSettings(sdot_estimate=estimate)
-            for schedule in ((None,) if args.unregulated else ()) + (((0, args.target),),):
-                result, _ = run(biped, gait, start, args.steps, settings, schedule)
-                what = "unregulated" if schedule is None else f"target {args.target:g}"
-                print(f"{name:12s} {estimate:13s} {what:12s} {summary(result, args.target)}", flush=True)
-                if args.per_step:
+            for pairs in ((None,) if unregulated else ()) + (((0, target),),):
+                result, _ = run(biped, gait, start, steps, settings, pairs)
+                what = "unregulated" if pairs is None else f"target {target:g}"
+                print(f"{name:12s} {estimate:13s} {what:12s} {summary(result, target)}", flush=True)
+                if per_step:
                     print("   " + " ".join(f"{st.speed:.3f}@{st.zmp_end:+.3f}" for st in result.steps))
-        if args.schedule:
-            pairs = tuple((int(k), float(v)) for k, v in (p.split(":") for p in args.schedule.split(",")))
-            for estimate in args.estimates.split(","):
-                result, _ = run(Biped(), gait, start, args.steps, EngineSettings(sdot_estimate=estimate), pairs)
-                print(f"schedule {args.schedule} {estimate}: {result.status}, {len(result.steps)} steps")
-                for st in result.steps:
-                    gap = (st.speed / st.target_speed - 1) * 100
-                    print(f"  step {st.index:2d} target {st.target_speed:.3f} speed {st.speed:.4f} ({gap:+.2f} %) "
-                          f"ZMP ({st.zmp_start:+.4f}, {st.zmp_end:+.4f})")
-    return 0
+    if schedule:
+        text = ",".join(f"{k}:{v:g}" for k, v in schedule)
+        for estimate in estimates:
+            result, _ = run(Biped(), gait, start, steps, EngineSettings(sdot_estimate=estimate), schedule,
+                            "--schedule")
+            print(f"schedule {text} {estimate}: {result.status}, {len(result.steps)} steps")
+            for st in result.steps:
+                gap = (st.speed / st.target_speed - 1) * 100
+                print(f"  step {st.index:2d} target {st.target_speed:.3f} speed {st.speed:.4f} ({gap:+.2f} %) "
+                      f"ZMP ({st.zmp_start:+.4f}, {st.zmp_end:+.4f})")
 
 
 if __name__ == "__main__":

@@ -24,11 +24,11 @@ from zmp_pathfollow import poincare, speed
 from zmp_pathfollow.analysis import Condition, OrbitAnalysis, analyse
 from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.controller import Controller
-from zmp_pathfollow.errors import OptionError, ZmpPathfollowError
+from zmp_pathfollow.errors import GaitError, OptionError, PoincareError, ZmpPathfollowError
 from zmp_pathfollow.gait import Gait, load_gait
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.simulate import DEFAULT_DT, SimulationSettings
-from zmp_pathfollow.walk import check_output_file, orbit_report
+from zmp_pathfollow.simulate import DEFAULT_DT, SimulationSettings, check_time_step
+from zmp_pathfollow.walk import check_output_file, orbit_report, writing
 
 #: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
 PROG = "zmp-analyse"
@@ -49,8 +49,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--poincare", action="store_true",
                    help="also linearise the full-order Poincare map at its fixed point (about 100 simulated "
                         "steps)")
-    p.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="SECONDS",
-                   help=f"integration step of the simulated map [s] (default {DEFAULT_DT})")
+    p.add_argument("--dt", type=float, default=None, metavar="SECONDS",
+                   help=f"with --poincare: integration step of the simulated map [s] (default {DEFAULT_DT})")
     p.add_argument("--speed-range", action="store_true",
                    help="also sweep the linear ZMP paths over the sole (within the design's margin) and print the "
                         "speeds the gait's joint path walks at through its ZMP path, with the path of each (flat-foot "
@@ -121,8 +121,10 @@ def _poincare(biped: Biped, gait: Gait, orbit: OrbitAnalysis, args: argparse.Nam
     simulator's rotation phase may not take the gait, and then the map cannot be taken)."""
     try:
         return poincare.analyse_poincare(Biped(args.urdf), Controller(biped, gait), orbit,
-                                         SimulationSettings(dt=args.dt))
+                                         SimulationSettings(dt=DEFAULT_DT if args.dt is None else args.dt))
     except ZmpPathfollowError as exc:
+        if isinstance(exc, PoincareError) and exc.reason == "no_orbit":  # the gait's fault, not the option's
+            raise GaitError(f"--poincare: {exc}", path=gait.source) from None
         if gait.foot_rotation is None:
             raise
         raise OptionError(f"cannot take the Poincare map of a gait with a foot rotation: {exc}",
@@ -133,8 +135,10 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     """Run `zmp-analyse` with `argv` (default: the process's arguments); returns the exit status."""
     args = parser(prog).parse_args(argv)
     try:
-        if not args.dt > 0.0:
-            raise OptionError(f"must be a positive time step in seconds, got {args.dt}", option="--dt")
+        if args.dt is not None:
+            if not args.poincare:
+                raise OptionError("is the step of the simulated Poincare map: give --poincare", option="--dt")
+            check_time_step(args.dt)
         check_output_file(args.json, "--json")
         biped = Biped(args.urdf)
         gait = load_gait(args.gait, biped.description)
@@ -156,7 +160,8 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
             print(result.summary(), flush=True)
             record["speed_range"] = speed_range_record(result)
         if args.json is not None:
-            args.json.write_text(json.dumps(record, indent=2, allow_nan=False) + "\n")
+            with writing(args.json, "--json"):
+                args.json.write_text(json.dumps(record, indent=2, allow_nan=False) + "\n")
     except ZmpPathfollowError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 
 from zmp_pathfollow import bench
-from zmp_pathfollow.cli.parser import OneLineParser
-from zmp_pathfollow.errors import ZmpPathfollowError
+from zmp_pathfollow.cli.parser import OneLineParser, positive_int
+from zmp_pathfollow.errors import OptionError, ZmpPathfollowError
 from zmp_pathfollow.gait import DEFAULT_GAIT
 from zmp_pathfollow.walk import check_output_file
 
@@ -24,16 +24,6 @@ from zmp_pathfollow.walk import check_output_file
 PROG = "zmp-bench"
 #: Exit statuses [-]: done, bad input.
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def parser(prog: str = PROG) -> argparse.ArgumentParser:
@@ -44,14 +34,14 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                                   "design and a full-order Poincare step; medians over repeated runs.")
     p.add_argument("--json", type=Path, default=None, metavar="FILE",
                    help="also write the results here as JSON (timings, ratios, machine, versions)")
-    p.add_argument("--repeats", type=_positive_int, default=5, metavar="N",
+    p.add_argument("--repeats", type=positive_int, default=5, metavar="N",
                    help="runs per timing (default 5)")
-    p.add_argument("--design-repeats", type=_positive_int, default=1, metavar="N",
+    p.add_argument("--design-repeats", type=positive_int, default=None, metavar="N",
                    help="gait designs to time (default 1: one takes seconds)")
     p.add_argument("--no-design", action="store_true", help="skip the gait design timing")
     p.add_argument("--reference", action="store_true",
                    help="also time the role-ordered numpy reference route (about 2 s per 10-step walk)")
-    p.add_argument("--steps", type=_positive_int, default=bench.WALK_STEPS, metavar="N",
+    p.add_argument("--steps", type=positive_int, default=bench.WALK_STEPS, metavar="N",
                    help=f"steps per benchmark walk (default {bench.WALK_STEPS})")
     p.add_argument("--no-throughput", action="store_true",
                    help="skip the robustness cases per second on 1 and 2 worker processes")
@@ -68,9 +58,12 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
         print(f"bench: {line}", file=sys.stderr, flush=True)
 
     try:
+        if args.no_design and args.design_repeats is not None:
+            raise OptionError("times the gait design that --no-design skips", option="--design-repeats")
         if args.json is not None:
             check_output_file(Path(args.json), "--json")
-        result = bench.run_benchmark(repeats=args.repeats, gait_path=args.gait, design_repeats=args.design_repeats,
+        result = bench.run_benchmark(repeats=args.repeats, gait_path=args.gait,
+                                     design_repeats=1 if args.design_repeats is None else args.design_repeats,
                                      with_design=not args.no_design, steps=args.steps,
                                      with_reference=args.reference, with_throughput=not args.no_throughput,
                                      progress=None if args.quiet else say)

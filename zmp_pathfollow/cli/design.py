@@ -21,10 +21,10 @@ from typing import Callable
 from zmp_pathfollow import design
 from zmp_pathfollow.cli.parser import OneLineParser
 from zmp_pathfollow.description import DEFAULT_URDF
-from zmp_pathfollow.errors import DesignError, DesignFailure, ZmpPathfollowError
+from zmp_pathfollow.errors import DesignError, DesignFailure, OptionError, ZmpPathfollowError
 from zmp_pathfollow.gait import Gait, load_gait, save_gait
 from zmp_pathfollow.model import Biped
-from zmp_pathfollow.walk import check_output_dir, check_output_file
+from zmp_pathfollow.walk import check_distinct_outputs, check_output_dir, check_output_file, writing
 
 #: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
 PROG = "zmp-design"
@@ -38,7 +38,7 @@ OPTION_OF_SETTING = {
     "zmp_end": "--zmp-end", "impact_min": "--impact-min", "max_iterations": "--max-iter", "objective": "--objective",
     "torque_budget": "--torque-budget", "seed": "--seed", "starts": "--starts", "workers": "--workers",
     "foot_rotation": "--foot-rotation", "rotation_start": "--rotation-start",
-    "rotation_pitch_min": "--rotation-pitch-min",
+    "rotation_pitch_min": "--rotation-pitch-min", "warm_start": "--warm-start",
 }
 
 
@@ -91,7 +91,7 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help=f"polynomial degree of q_d, 3 to {design.DEGREE_MAX} (default 4)")
     p.add_argument("--seed", type=int, default=design.SEED, metavar="N",
                    help=f"seed of the multi-start search's starts, >= 0 (default {design.SEED})")
-    p.add_argument("--starts", type=int, default=design.STARTS, metavar="N",
+    p.add_argument("--starts", type=int, default=None, metavar="N",
                    help=f"starts of the multi-start search (default {design.STARTS})")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="processes the starts run on (default: every CPU this process may use, "
@@ -146,7 +146,8 @@ def _settings(args: argparse.Namespace, step_length: float | None, speed: float 
                                  landing_speed_max=args.landing_speed, eigenvalue_max=args.eigenvalue_max,
                                  zmp_travel_min=args.zmp_travel, impact_min=args.impact_min,
                                  zmp_start=args.zmp_start, zmp_end=args.zmp_end,
-                                 max_iterations=args.max_iter, seed=args.seed, starts=args.starts, workers=workers,
+                                 max_iterations=args.max_iter, seed=args.seed,
+                                 starts=design.STARTS if args.starts is None else args.starts, workers=workers,
                                  foot_rotation=args.foot_rotation, rotation_start=args.rotation_start,
                                  rotation_pitch_min=args.rotation_pitch_min)
 
@@ -182,6 +183,14 @@ def _check(args: argparse.Namespace) -> None:
         raise DesignError(f"--max-iter must be >= 1, got {args.max_iter}")
     if not 0.0 < args.eigenvalue_max < 1.0:
         raise DesignError(f"--eigenvalue-max must be in (0, 1), got {args.eigenvalue_max}")
+    # options that this request would silently ignore
+    if args.out_dir is not None and not args.sweep:
+        raise OptionError("writes the gaits of a --sweep; one design's gait goes to --out", option="--out-dir")
+    if args.out is not None and args.sweep:
+        raise OptionError("a --sweep writes one gait per step length: give --out-dir", option="--out")
+    if args.warm_start is not None and args.starts is not None:
+        raise OptionError(f"a --warm-start is the one start; --starts {args.starts} would be ignored",
+                          option="--starts")
     for value in ((args.sweep or [args.step_length]) if args.speed is None else []):
         design.check_request(value, None, args.degree)
         _settings(args, value, None)  # every setting's own check, before any output
@@ -190,12 +199,14 @@ def _check(args: argparse.Namespace) -> None:
         _settings(args, None, args.speed)
     check_output_file(args.out, "--out")
     check_output_file(args.json, "--json")
+    check_distinct_outputs((args.out, "--out"), (args.json, "--json"))
     check_output_dir(args.out_dir, "--out-dir")
 
 
 def _write_json(path: Path | None, reports: list[dict] | dict) -> None:
     if path is not None:
-        path.write_text(json.dumps(reports, indent=2) + "\n")
+        with writing(path, "--json"):
+            path.write_text(json.dumps(reports, indent=2) + "\n")
         print(f"wrote {path}")
 
 
@@ -216,7 +227,8 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
                   file=sys.stderr)
             return EXIT_NOT_FOUND
         if args.out is not None:
-            save_gait(result.gait, args.out)
+            with writing(args.out, "--out"):
+                save_gait(result.gait, args.out)
             print(f"wrote {args.out}")
     except DesignFailure as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -240,7 +252,9 @@ def _sweep(biped: Biped, args: argparse.Namespace, warm: Gait | None) -> int:
         rows.append((length, r, ok))
         if ok and args.out_dir is not None:
             args.out_dir.mkdir(parents=True, exist_ok=True)
-            save_gait(r.gait, args.out_dir / f"gait_{length:.2f}m.json")
+            path = args.out_dir / f"gait_{length:.2f}m.json"
+            with writing(path, "--out-dir"):
+                save_gait(r.gait, path)
     print(f"{'L [m]':>6} {'speed [m/s]':>11} {'period [s]':>10} {'lambda':>7} {'cost [N^2m^2s/m]':>16} "
           f"{'ZMP [m]':>15} {'iter':>5} {'time [s]':>8} feasible")
     for _, r, ok in rows:

@@ -19,7 +19,13 @@ from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
 from zmp_pathfollow.errors import OptionError, ZmpPathfollowError
 from zmp_pathfollow.gait import load_gait
 from zmp_pathfollow.simulate import DEFAULT_DT
-from zmp_pathfollow.walk import check_output_dir, check_output_file, initial_joint_error
+from zmp_pathfollow.walk import (
+    check_distinct_outputs,
+    check_output_dir,
+    check_output_file,
+    initial_joint_error,
+    writing,
+)
 
 #: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
 PROG = "zmp-robustness"
@@ -165,23 +171,21 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     try:
         check_output_file(args.json, "--json")
         check_output_file(args.csv, "--csv")
+        check_distinct_outputs((args.json, "--json"), (args.csv, "--csv"))
         check_output_dir(args.plots, "--plots")
         chosen = build_study(args)
         rb.context(chosen.model)  # the model, the gait and the orbit, checked before any worker starts
         progress = rb.Progress(not args.quiet, description=args.study)
         with rb.open_runner(args.workers, args.scheduler, progress, threads=args.threads) as runner:
             result = chosen.run(runner)
-        option = "--json"
-        try:
+        with writing(args.json, "--json"):
             args.json.write_text(result.to_json())
-            if args.csv is not None:
-                option = "--csv"
+        if args.csv is not None:
+            with writing(args.csv, "--csv"):
                 args.csv.write_text(result.to_csv())
-            if args.plots is not None:
-                option = "--plots"
+        if args.plots is not None:
+            with writing(args.plots, "--plots"):
                 rb.write_figures(result, args.plots)
-        except OSError as exc:
-            raise OptionError(f"cannot write ({exc.strerror or exc})", option=option) from None
         if not args.quiet:
             print(rb.format_summary(result), flush=True)
     except ZmpPathfollowError as exc:

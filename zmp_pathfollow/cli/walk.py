@@ -4,7 +4,8 @@
 
 (`python -m scripts.walk` from the repository runs the same command.) Exit status: 0 the robot walked
 every step, 1 it fell (the JSON and figures keep what was computed), 2 bad input (one-line message on
-stderr, nothing simulated).
+stderr, nothing simulated) or an output that could not be written after a walk that walked (a walk
+that fell still exits 1, with both lines).
 """
 from __future__ import annotations
 
@@ -16,9 +17,9 @@ import sys
 from pathlib import Path
 
 from zmp_pathfollow import walk
-from zmp_pathfollow.cli.parser import OneLineParser, add_model_options
+from zmp_pathfollow.cli.parser import OneLineParser, add_model_options, speed_schedule
 from zmp_pathfollow.disturbance import MIN_DURATION, Force, Push
-from zmp_pathfollow.errors import ZmpPathfollowError
+from zmp_pathfollow.errors import OptionError, ZmpPathfollowError
 from zmp_pathfollow.mujoco_engine import ROW_CORRECTIONS
 
 #: The command's name as installed (`pyproject.toml`, `[project.scripts]`).
@@ -90,7 +91,7 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--target-speed", type=float, default=None, metavar="M_PER_S",
                    help="regulate the walking speed [m/s] step to step through the ZMP path (refused, with the "
                         "range, outside the speeds the gait's joint path can walk at)")
-    p.add_argument("--speed-schedule", type=_schedule, default=(), metavar="K:V[,K:V...]",
+    p.add_argument("--speed-schedule", type=speed_schedule, default=(), metavar="K:V[,K:V...]",
                    help="regulated target speeds: from step K on, V [m/s] (the first K is 0)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the JSON report here")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG figures here")
@@ -144,21 +145,6 @@ def _force(text: str) -> Force:
         raise argparse.ArgumentTypeError(f"{text!r}: {exc.args[0].split(': ', 1)[-1]}") from None
 
 
-def _schedule(text: str) -> tuple[tuple[int, float], ...]:
-    """K:V[,K:V...] -> ((K, V), ...)."""
-    pairs = []
-    for item in text.split(","):
-        parts = item.split(":")
-        try:
-            if len(parts) != 2:
-                raise ValueError
-            pairs.append((int(parts[0]), float(parts[1])))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected K:V[,K:V...] (from step K, speed V in m/s), got {text!r}") \
-                from None
-    return tuple(pairs)
-
-
 def _torque_limit(text: str) -> float | str:
     if text == "urdf":
         return text
@@ -197,14 +183,17 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
         p.error("argument --push-duration: spreads the pushes of --push, and none is given")
     signal.signal(signal.SIGTERM, _terminate)
     options = _options(args)
+    unwritten = None
     try:
         outcome = walk.run_walk(options, progress=None if args.quiet else _say)
-        written = walk.write_outputs(outcome, options)
-        for note in written.skipped:
-            _say(note)
+        try:  # an output that fails after the walk (a full disk) must not hide how the walk ended
+            for note in walk.write_outputs(outcome, options).skipped:
+                _say(note)
+        except OptionError as exc:
+            unwritten = exc
         if not args.quiet:
             print(walk.format_summary(outcome.report), flush=True)
-        if args.viz:
+        if args.viz and unwritten is None:
             walk.live_view(outcome, announce=_say)
     except ZmpPathfollowError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -212,8 +201,10 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if unwritten is not None:
+        print(f"error: {unwritten}", file=sys.stderr)
     if outcome.fell:
         f = outcome.report.failure
         _say(f"the robot fell: {f.reason}: {f.message}" if f else f"walk stopped: {outcome.report.status}")
         return EXIT_FELL
-    return EXIT_WALKED
+    return EXIT_WALKED if unwritten is None else EXIT_BAD_INPUT
