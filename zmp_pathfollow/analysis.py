@@ -212,25 +212,25 @@ def _flat_phase(biped: Biped, gait: Gait, side: str, s: np.ndarray) -> PathDynam
     wr_0 = np.empty((n, 3))
     sw_pose = np.empty((n, 3))
     sw_rate = np.empty((n, 3))
-    for i in range(n):
-        sup = biped.support(side, q[i], dq[i])
-        _, h_g, _, w_g = stance.terms(q[i], zero)
-        a, b = zmp_row(sup.W, sup.w, zmp[i])
-        _, b_g = zmp_row(sup.W, w_g, zmp[i])  # the row's constant at rest (W depends on q only)
-        b_c = b - b_g
-        d = a @ dq[i]
-        with np.errstate(invalid="ignore", divide="ignore"):  # d = 0: no zero dynamics, the conditions fail
+    with np.errstate(invalid="ignore", divide="ignore"):  # a·q_d' = 0: no zero dynamics, the conditions fail
+        for i in range(n):
+            sup = biped.support(side, q[i], dq[i])
+            _, h_g, _, w_g = stance.terms(q[i], zero)
+            a, b = zmp_row(sup.W, sup.w, zmp[i])
+            _, b_g = zmp_row(sup.W, w_g, zmp[i])  # the row's constant at rest (W depends on q only)
+            b_c = b - b_g
+            d = a @ dq[i]
             al = -(a @ ddq[i] + b_c) / d
             be = -b_g / d
             acc_w = dq[i] * al + ddq[i]
             acc_0 = dq[i] * be
-        alpha[i], beta[i], den[i] = al, be, d
-        tau_w[i] = sup.M @ acc_w + sup.h - h_g
-        tau_0[i] = sup.M @ acc_0 + h_g
-        wr_w[i] = sup.W @ acc_w + sup.w - w_g
-        wr_0[i] = sup.W @ acc_0 + w_g
-        sw_pose[i] = sup.swing_pose
-        sw_rate[i] = sup.swing_velocity
+            alpha[i], beta[i], den[i] = al, be, d
+            tau_w[i] = sup.M @ acc_w + sup.h - h_g
+            tau_0[i] = sup.M @ acc_0 + h_g
+            wr_w[i] = sup.W @ acc_w + sup.w - w_g
+            wr_0[i] = sup.W @ acc_0 + w_g
+            sw_pose[i] = sup.swing_pose
+            sw_rate[i] = sup.swing_velocity
     torso = -np.sum(q[:, :3], axis=1)
     return PathDynamics(s=s, q=q, dq=dq, ddq=ddq, zmp=zmp, alpha=alpha, beta=beta, denominator=den,
                         tau_w=tau_w, tau_0=tau_0, wrench_w=wr_w, wrench_0=wr_0,
