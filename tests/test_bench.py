@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -30,7 +31,7 @@ def quick() -> bench.BenchResult:
     pytest.importorskip("mujoco", exc_type=ImportError)
     if not native.AVAILABLE:
         pytest.skip("the benchmark times the native route: the C++ extension is not built")
-    return bench.run_benchmark(repeats=1, with_design=False, steps=1, with_throughput=False, floor_rounds=3)
+    return bench.run_benchmark(repeats=1, with_design=False, steps=1, with_throughput=False, paired_rounds=3)
 
 
 def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
@@ -75,7 +76,9 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
         assert 0.0 < b.controller and 0.0 < b.native_loop and 0.0 < b.measured < b.per_sample
     assert quick.breakdown_sampled.dynamics > 0.0  # held, the plant is solved at every stage
     batch = quick.batch
-    assert out["batch_speedup_2"] == batch.speedup == batch.wall_1 / batch.wall_n > 0.0
+    ratios = sorted(a / b for a, b in zip(batch.samples_1, batch.samples_n, strict=True))
+    assert out["batch_speedup_2"] == batch.speedup == ratios[len(ratios) // 2] > 0.0  # an odd count: the middle one
+    assert batch.wall_1 == statistics.median(batch.samples_1) and batch.wall_n == statistics.median(batch.samples_n)
     assert (batch.walks, batch.steps, batch.threads) == (bench.BATCH_WALKS, 1, 2) and len(batch.samples_1) >= 3
     assert out["versions"]["pin"] != "not installed"
     assert out["machine"]["logical_cpus"] >= 1
@@ -152,7 +155,7 @@ def test_the_impact_and_push_timings_are_taken_on_walks_that_walk():
     assert [d.push.step for d in walk.disturbances] == list(bench.PUSH_STEPS)  # each push applied, in its step
 
 
-@pytest.mark.parametrize("option", ["repeats", "design_repeats", "steps", "floor_rounds"])
+@pytest.mark.parametrize("option", ["repeats", "design_repeats", "steps", "paired_rounds"])
 def test_a_count_below_one_is_refused_naming_its_option(option):
     with pytest.raises(OptionError, match="must be >= 1") as raised:
         bench.run_benchmark(**{option: 0}, with_design=False, with_throughput=False)

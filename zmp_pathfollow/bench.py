@@ -16,7 +16,8 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   the run's set-up and its results, spread over the step's grid samples);
 - one call per sample: the same walk with one extension call per grid sample (`native_loop=False`);
 - batch: `simulate_many` of `BATCH_WALKS` walks from the orbit (starts 1 % apart in ṡ) on 1 and on 2
-  threads, timed in turn (the order alternating), median walls, `batch_speedup_2` their ratio;
+  threads, back to back in rounds (the order alternating), `batch_speedup_2` the median of the rounds'
+  ratios, as for the floor;
 - floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA per
   plant evaluation that cannot share them, one frame placement per grid sample), each timed alone and
   summed, both from Python (what a Python loop around Pinocchio cannot beat) and from C++ inside the
@@ -35,7 +36,8 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
   state to the next impact, log thinned to the touchdown row, ms).
 
 Before any timing, `WARM_UP_WALKS` walks of each timed mode and one batch of the timed size run
-(imports, caches, first-use costs); the walks and their floor take `FLOOR_ROUNDS` rounds.
+(imports, caches, first-use costs); the walks beside their floor and the batches take `PAIRED_ROUNDS`
+rounds.
 """
 from __future__ import annotations
 
@@ -89,10 +91,11 @@ PUSH_IMPULSE = (3.0, 0.0)
 #: a study's hundreds of walks do away with it.
 BATCH_WALKS = 16
 BATCH_THREADS = 2
-#: Rounds of the walks beside their floor (`walks_beside_floor`; at least `repeats`) [-]. A slow spell
-#: of this VM lasts about a second, 3 rounds, and has taken 3 of 5 rounds (measured): 15 rounds keep
-#: one out of the median.
-FLOOR_ROUNDS = 15
+#: Rounds of the paired timings, the walks beside their floor (`walks_beside_floor`) and the batches on
+#: 1 and 2 threads (`batch_timing`), at least `repeats` [-]. A slow spell of this VM lasts about a
+#: second, 3 rounds of the walks, and has taken 3 of 5 rounds (measured): 15 rounds keep one out of the
+#: median. One batch round's ratio ranged 1.45-2.20 within a run of 5 (measured, 4 runs).
+PAIRED_ROUNDS = 15
 #: Warm-up walks of each timed mode, the timed walks themselves, before any timing [-]: after 1-step
 #: warm-up walks, the second round's continuous walk ran 1.54, 2.17 and 1.56 times its floor in 3
 #: processes, against about 1.25 in the later rounds (measured).
@@ -172,8 +175,9 @@ class BatchTiming:
 
     @property
     def speedup(self) -> float:
-        """Median wall on 1 thread over median wall on `threads` [-]."""
-        return self.wall_1 / self.wall_n
+        """The median over rounds of the round's wall on 1 thread over its wall on `threads` [-]: the
+        two of a round are timed back to back, so that a slow spell of the machine slows both."""
+        return statistics.median(a / b for a, b in zip(self.samples_1, self.samples_n, strict=True))
 
 
 @dataclass(frozen=True)
@@ -606,7 +610,8 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, sdot: float, mea
 def batch_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, repeats: int,
                  steps: int = WALK_STEPS, walks: int = BATCH_WALKS, threads: int = BATCH_THREADS) -> BatchTiming:
     """`simulate_many` of `walks` walks from the orbit (ṡ⁺ 1 % apart) on 1 thread and on `threads`,
-    alternately, median walls over `repeats` (module docstring)."""
+    back to back in each of `repeats` rounds (at least 3; the order alternating), median walls and
+    every round's (module docstring)."""
     starts = [initial_state_on_path(gait, sdot=sdot * (1.0 + 0.01 * i)) for i in range(walks)]
     settings = SimulationSettings(dt=DT)
     simulate_many(plant, controller, starts, steps=steps, settings=settings, threads=threads)  # warm-up
@@ -687,20 +692,20 @@ def poincare_step_ms(plant: Biped, controller: Controller, orbit: analysis.Orbit
 def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design_repeats: int = 1,
                   with_design: bool = True, steps: int = WALK_STEPS, with_reference: bool = False,
                   progress: Callable[[str], None] | None = None, with_throughput: bool = True,
-                  floor_rounds: int = FLOOR_ROUNDS) -> BenchResult:
+                  paired_rounds: int = PAIRED_ROUNDS) -> BenchResult:
     """Measure every timing of the module docstring in one process; `with_reference` also times the
     role-ordered numpy route (`simulate(..., route="reference")`), about 10 times slower;
     `with_throughput` the robustness studies' cases per second on 1 and 2 worker processes and 2 threads
-    (`robustness.throughput`: pools of spawned processes, a few seconds); the walks and their floor in
-    `max(repeats, floor_rounds)` rounds."""
+    (`robustness.throughput`: pools of spawned processes, a few seconds); the walks beside their floor
+    and the batches in `max(repeats, paired_rounds)` rounds."""
     if repeats < 1:
         raise OptionError(f"must be >= 1, got {repeats}", option="repeats", value=repeats)
     if design_repeats < 1:
         raise OptionError(f"must be >= 1, got {design_repeats}", option="design_repeats", value=design_repeats)
     if steps < 1:
         raise OptionError(f"must be >= 1, got {steps}", option="steps", value=steps)
-    if floor_rounds < 1:
-        raise OptionError(f"must be >= 1, got {floor_rounds}", option="floor_rounds", value=floor_rounds)
+    if paired_rounds < 1:
+        raise OptionError(f"must be >= 1, got {paired_rounds}", option="paired_rounds", value=paired_rounds)
     say = progress or (lambda _msg: None)
     plant = Biped()
     gait = load_gait(gait_path, robot=plant.description)
@@ -719,12 +724,12 @@ def run_benchmark(repeats: int = 5, gait_path: str | Path = DEFAULT_GAIT, design
         for rate in (None, CONTROL_RATE):
             simulate(plant, controller, warm, steps=steps, dt=DT, control_rate=rate)
     say("walks and their floor")
-    cont, samp, rounds = walks_beside_floor(plant, controller, gait, sdot, max(repeats, floor_rounds), steps)
+    cont, samp, rounds = walks_beside_floor(plant, controller, gait, sdot, max(repeats, paired_rounds), steps)
     say("breakdown and floor")
     bc = breakdown(plant, controller, gait, sdot, cont, False, repeats, steps)
     bs = breakdown(plant, controller, gait, sdot, samp, True, repeats, steps)
     say("walks on 1 and 2 threads")
-    batch = batch_timing(plant, controller, gait, sdot, repeats, steps)
+    batch = batch_timing(plant, controller, gait, sdot, max(repeats, paired_rounds), steps)
     floor = pinocchio_floor(plant, controller, gait, repeats, rounds=rounds)
     say("MuJoCo")
     duration = cont.simulated_time / max(cont.steps, 1)
