@@ -159,3 +159,16 @@ def test_an_experiment_script_turns_the_packages_refusal_into_one_line(capsys):
     status = mujoco_speed.main(["--target", "-1", "--plants", "shipped", "--estimates", "eq32", "--steps", "1",
                                 "--schedule", ""])
     refused(status, capsys, "--target", "outside the gait's speed range")
+
+
+def test_the_install_provides_every_command_pyproject_declares():
+    """The README's commands (`zmp-walk`, ...) are the installed distribution's console scripts, each the
+    `main` of its module: an install older than `[project.scripts]` lacks them."""
+    import importlib.metadata
+
+    import tomllib
+    declared = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    installed = {ep.name: ep for ep in importlib.metadata.distribution("zmp_pathfollow").entry_points
+                 if ep.group == "console_scripts"}
+    assert {name: ep.value for name, ep in installed.items()} == declared
+    assert all(callable(ep.load()) for ep in installed.values())
