@@ -172,3 +172,15 @@ def test_the_install_provides_every_command_pyproject_declares():
                  if ep.group == "console_scripts"}
     assert {name: ep.value for name, ep in installed.items()} == declared
     assert all(callable(ep.load()) for ep in installed.values())
+
+
+def test_the_walks_summary_prints_a_dash_for_an_orbit_number_that_is_null():
+    """The report's orbit numbers are null where the analysis gives NaN (a JSON-safe float); the
+    summary prints `-` for them, as for every other null, instead of failing."""
+    import dataclasses
+
+    from zmp_pathfollow import walk
+    report = walk.run_walk(walk.WalkOptions(steps=1)).report
+    nulls = dataclasses.replace(report, orbit=dataclasses.replace(report.orbit, eigenvalue=None, step_length=None))
+    text = walk.format_summary(nulls)
+    assert "lambda (return-map eigenvalue): -" in text and "(orbit - m)" in text

@@ -971,14 +971,14 @@ def format_summary(report: WalkReport) -> str:
     lines.append(f"steps: {s.steps_walked} walked, {s.distance:.3f} m in {s.walk_time:.3f} s")
     lines.append(f"speed: {num(s.speed, '.4f')} m/s over the last step, {num(s.mean_speed, '.4f')} m/s mean "
                  f"(orbit {num(o.speed, '.4f')} m/s)")
-    lines.append(f"step length: {num(s.step_length, '.4f')} m (orbit {o.step_length:.4f} m)")
+    lines.append(f"step length: {num(s.step_length, '.4f')} m (orbit {num(o.step_length, '.4f')} m)")
     lines.append(f"period: {num(s.step_period, '.4f')} s (orbit {num(o.step_duration, '.4f')} s)")
     lines.append(f"sdot before impact per step [1/s] (analytic fixed point {num(o.sdot_before_impact, '.5f')}, "
                  "return-map prediction in brackets):")
     for st in report.steps:
         lines.append(f"  step {st.index:2d}: {num(st.sdot_before_impact, '.5f')}  "
                      f"[{num(st.predicted_sdot_before_impact, '.5f')}]")
-    lines.append(f"lambda (return-map eigenvalue): {o.eigenvalue:.5f}"
+    lines.append(f"lambda (return-map eigenvalue): {num(o.eigenvalue, '.5f')}"
                  + ("" if o.stable else "  (NOT in [0, 1): no stable orbit)"))
     lines.append(f"max ZMP error: {num(s.max_zmp_error, '.2e')} m")
     cop = [st.max_cop_error for st in report.steps if st.max_cop_error is not None]
