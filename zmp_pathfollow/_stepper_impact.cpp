@@ -212,7 +212,7 @@ class Impact {
       q_f_[1] = -st * px + ct * pz;
       q_f_[2] = q_f_[2] + toe->theta;
       // Biped.toe_velocity_map: the base turns about the edge, (ω × r)_x = ω r_z, (ω × r)_z = -ω r_x
-      const double rx = q_f_[0] - (stance_x + toe_x_), rz = q_f_[1];
+      const double rx = q_f_[0] - edge, rz = q_f_[1];
       turn[0] = rz;
       turn[1] = -rx;
       turn[2] = 1.0;

@@ -918,43 +918,39 @@ def write_outputs(outcome: WalkOutcome, options: WalkOptions) -> WrittenOutputs:
     """Write the JSON report, the figures and the HTML animation that `options` ask for.
 
     The JSON goes first, so that it survives if a later output fails; an `OSError` while writing
-    becomes an `OptionError` naming the option and the file. A walk that fell at its first samples
-    has too few to draw: the outputs it cannot have are listed in `skipped`, with the reason.
+    becomes an `OptionError` naming the option and the file (`writing`). A walk that fell at its first
+    samples has too few to draw: the outputs it cannot have are listed in `skipped`, with the reason.
     """
     log = outcome.result.log
     n = len(np.asarray(log.t))
     json_path = html = None
     figures: tuple[Path, ...] = ()
     skipped: list[str] = []
-    option, target = "--json", options.json_path
-    try:
-        if options.json_path is not None:
+    if options.json_path is not None:
+        with writing(options.json_path, "--json"):
             options.json_path.write_text(outcome.report.to_json())
-            json_path = options.json_path
-        option, target = "--plots", options.plots_dir
-        if options.plots_dir is not None and n > 1:
-            from .plots import write_figures
+        json_path = options.json_path
+    if options.plots_dir is not None and n > 1:
+        from .plots import write_figures
 
+        with writing(options.plots_dir, "--plots"):
             figures = tuple(write_figures(options.plots_dir, log, tuple(outcome.result.steps), outcome.gait,
                                           outcome.biped.description, outcome.orbit, outcome.result.disturbances,
                                           outcome.decisions))
-        elif options.plots_dir is not None:
-            skipped.append(f"--plots: no figures written to '{options.plots_dir}': the walk logged {n} "
-                           "sample(s), too few to draw a curve")
-        option, target = "--html", options.html_path
-        if options.html_path is not None and n > 0:
-            from .viz import export_html, motion_from_log
+    elif options.plots_dir is not None:
+        skipped.append(f"--plots: no figures written to '{options.plots_dir}': the walk logged {n} "
+                       "sample(s), too few to draw a curve")
+    if options.html_path is not None and n > 0:
+        from .viz import export_html, motion_from_log
 
-            r = outcome.report
-            title = (f"zmp_pathfollow: {Path(r.gait).name}, {r.summary.steps_walked} steps, {r.status}"
-                     + (f" ({r.failure.reason})" if r.failure else ""))
+        r = outcome.report
+        title = (f"zmp_pathfollow: {Path(r.gait).name}, {r.summary.steps_walked} steps, {r.status}"
+                 + (f" ({r.failure.reason})" if r.failure else ""))
+        with writing(options.html_path, "--html"):
             export_html(outcome.biped, motion_from_log(log), options.html_path, title=title)
-            html = options.html_path
-        elif options.html_path is not None:
-            skipped.append(f"--html: '{options.html_path}' not written: the walk logged no sample to animate")
-    except OSError as exc:
-        raise OptionError(f"cannot write '{target}' ({exc.strerror or exc})", option=option,
-                          value=str(target)) from None
+        html = options.html_path
+    elif options.html_path is not None:
+        skipped.append(f"--html: '{options.html_path}' not written: the walk logged no sample to animate")
     return WrittenOutputs(json=json_path, figures=figures, html=html, skipped=tuple(skipped))
 
 
