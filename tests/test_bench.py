@@ -80,6 +80,15 @@ def test_json_has_the_issues_keys_from_walks_on_the_orbit(quick, tmp_path):
     assert out["batch_speedup_2"] == batch.speedup == ratios[len(ratios) // 2] > 0.0  # an odd count: the middle one
     assert batch.wall_1 == statistics.median(batch.samples_1) and batch.wall_n == statistics.median(batch.samples_n)
     assert (batch.walks, batch.steps, batch.threads) == (bench.BATCH_WALKS, 1, 2) and len(batch.samples_1) >= 3
+    # what the threads lose, split into the CPU ratio and the occupancy, each the median of the rounds' own:
+    # a round's CPU time is the walks' and cannot exceed what its threads had (the clocks are read around the
+    # walls, microseconds apart)
+    rounds = list(zip(batch.samples_1, batch.samples_n, batch.cpu_1, batch.cpu_n, strict=True))
+    for w_1, w_n, c_1, c_n in rounds:
+        assert 0.0 < c_1 <= w_1 + 1e-4 and 0.0 < c_n <= 2 * w_n + 1e-4
+    assert out["batch_cpu_ratio_2"] == batch.cpu_ratio == sorted(c_n / c_1 for _, _, c_1, c_n in rounds)[1]
+    assert out["batch_occupancy_2"] == batch.occupancy == sorted(c_n / (2 * w_n) for _, w_n, _, c_n in rounds)[1]
+    assert out["batch"]["cpu_ratio"] == batch.cpu_ratio and out["batch"]["cpu_n"] == list(batch.cpu_n)
     assert out["versions"]["pin"] != "not installed"
     assert out["machine"]["logical_cpus"] >= 1
 
@@ -89,7 +98,8 @@ def test_table_names_every_figure(quick):
     for label in ("real-time factor", "us per control step", "Pinocchio floor from Python", "Pinocchio floor in C++",
                   "gap to it",
                   "MuJoCo RK4", "MuJoCo Euler", "controller", "plant dynamics", "native loop per grid sample",
-                  "floor_ratio_*", "batch_speedup_2", "one extension call per sample", "return map", "gait design",
+                  "floor_ratio_*", "batch_speedup_2", "batch_cpu_ratio_2", "batch_occupancy_2",
+                  "one extension call per sample", "return map", "gait design",
                   "Poincare",
                   "versions: "):
         assert label in table, label

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import pytest
+from helpers_cli import assert_refused
 
 from zmp_pathfollow.cli import analyse as analyse_cli
 from zmp_pathfollow.cli import bench as bench_cli
@@ -34,13 +35,8 @@ def still_gait(tmp_path_factory) -> Path:
 
 
 def refused(status: int, capsys, *words: str) -> str:
-    """The one error line of a refused command (status 2), holding every one of `words`."""
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert status == 2, err
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    assert all(w in lines[0] for w in words), (words, lines[0])
-    return lines[0]
+    """The one error line of a command run in this process and refused (`assert_refused`)."""
+    return assert_refused(status, capsys.readouterr().err, *words)
 
 
 # -- analyse -----------------------------------------------------------------------------------------

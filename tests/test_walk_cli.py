@@ -14,6 +14,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from helpers_cli import assert_refused
 from test_viz import colour_masks
 
 from zmp_pathfollow import simulate, walk
@@ -33,13 +34,8 @@ def run_cli(*args: str, timeout: float = 240.0, module: str = "scripts.walk") ->
 
 
 def assert_bad_input(proc: subprocess.CompletedProcess, *words: str) -> None:
-    assert proc.returncode == 2, proc.stderr
-    assert "Traceback" not in proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith("error: ")
-    for word in words:
-        assert word in lines[0], f"{word!r} not in {lines[0]!r}"
+    """A command run as a process and refused (`assert_refused`)."""
+    assert_refused(proc.returncode, proc.stderr, *words)
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,8 @@ started on its analytic periodic orbit (`analysis.analyse`), 10 steps at dt = 1 
 - one call per sample: the same walk with one extension call per grid sample (`native_loop=False`);
 - batch: `simulate_many` of `BATCH_WALKS` walks from the orbit (starts 1 % apart in ṡ) on 1 and on 2
   threads, back to back in rounds (the order alternating), `batch_speedup_2` the median of the rounds'
-  ratios, as for the floor;
+  ratios, as for the floor, and what the threads lose split into the walks' CPU time on 2 threads over
+  on 1 (`batch_cpu_ratio_2`) and how busy the 2 threads were (`batch_occupancy_2`; `BatchTiming`);
 - floor: the Pinocchio calls one step needs (crba + nonLinearEffects per controller evaluation, ABA per
   plant evaluation that cannot share them, one frame placement per grid sample), each timed alone and
   summed, both from Python (what a Python loop around Pinocchio cannot beat) and from C++ inside the
@@ -163,7 +164,13 @@ class Breakdown:
 class BatchTiming:
     """`simulate_many` of `walks` walks of `steps` steps on 1 thread and on `threads`: median walls [s]
     over the repeats, and the wall samples (timed in turn, the order alternating: 1 then `threads`,
-    `threads` then 1, so that a steady drift of the machine's speed favours neither)."""
+    `threads` then 1, so that a steady drift of the machine's speed favours neither), with the CPU time
+    [s] the process spent in each (`time.process_time`, every thread's).
+
+    A round's speedup splits exactly into what the threads lose, W_1 / W_n = n (C_n / (n W_n)) /
+    ((C_1 / W_1) (C_n / C_1)): `occupancy` (the first factor, how busy the walks kept the n threads)
+    against `cpu_ratio` (the last, the same walks' CPU time on n threads over on 1); C_1 / W_1 is the
+    one thread's own occupancy, 1 but for the kernel's pauses."""
 
     walks: int
     steps: int
@@ -172,12 +179,32 @@ class BatchTiming:
     wall_n: float
     samples_1: tuple[float, ...]
     samples_n: tuple[float, ...]
+    cpu_1: tuple[float, ...]
+    cpu_n: tuple[float, ...]
+
+    def _median(self, ratio: Callable[[float, float, float, float], float]) -> float:
+        return statistics.median(ratio(*r) for r in zip(self.samples_1, self.samples_n, self.cpu_1, self.cpu_n,
+                                                        strict=True))
 
     @property
     def speedup(self) -> float:
         """The median over rounds of the round's wall on 1 thread over its wall on `threads` [-]: the
         two of a round are timed back to back, so that a slow spell of the machine slows both."""
-        return statistics.median(a / b for a, b in zip(self.samples_1, self.samples_n, strict=True))
+        return self._median(lambda w_1, w_n, c_1, c_n: w_1 / w_n)
+
+    @property
+    def cpu_ratio(self) -> float:
+        """The median over rounds of the CPU time on `threads` threads over that on 1 [-]: above 1, the
+        same walks cost more with `threads` cores busy (their shared caches and memory, a virtual
+        machine's host running other work beside its cores, the GIL's hand-overs between cores)."""
+        return self._median(lambda w_1, w_n, c_1, c_n: c_n / c_1)
+
+    @property
+    def occupancy(self) -> float:
+        """The median over rounds of the CPU time on `threads` threads over `threads` times their wall
+        [-]: below 1, threads wait (for the GIL or the lock under which a walk's run is built), or one
+        ends its last walk while the others have none left."""
+        return self._median(lambda w_1, w_n, c_1, c_n: c_n / (self.threads * w_n))
 
 
 @dataclass(frozen=True)
@@ -319,6 +346,8 @@ class BenchResult:
             "floor_ratio_continuous": self.floor_ratio_continuous,
             "floor_ratio_sampled": self.floor_ratio_sampled,
             "batch_speedup_2": None if self.batch is None else self.batch.speedup,
+            "batch_cpu_ratio_2": None if self.batch is None else self.batch.cpu_ratio,
+            "batch_occupancy_2": None if self.batch is None else self.batch.occupancy,
             "mujoco_us_per_step": self.mujoco_rk4.us_per_step,
             "mujoco_ratio": self.mujoco_ratio,
             "mujoco_euler_us_per_step": self.mujoco_euler.us_per_step,
@@ -341,7 +370,9 @@ class BenchResult:
             "repeats": self.repeats,
             "walk": {mode: {**asdict(w), "best_real_time_factor": w.best_real_time_factor}
                      for mode, w in (("continuous", self.continuous), ("sampled", self.sampled))},
-            "batch": None if self.batch is None else {**asdict(self.batch), "speedup": self.batch.speedup},
+            "batch": None if self.batch is None else {**asdict(self.batch), "speedup": self.batch.speedup,
+                                                      "cpu_ratio": self.batch.cpu_ratio,
+                                                      "occupancy": self.batch.occupancy},
             "breakdown_us": {
                 mode: {**asdict(b), "loop_rest": b.loop_rest, "python": b.python}
                 for mode, b in (("continuous", self.breakdown_continuous), ("sampled", self.breakdown_sampled))},
@@ -420,7 +451,9 @@ class BenchResult:
             "walks on threads (simulate_many, batch_speedup_2): " + (
                 "skipped" if self.batch is None else
                 f"{self.batch.walks} walks of {self.batch.steps} steps in {self.batch.wall_1:.3f} s on 1 thread, "
-                f"{self.batch.wall_n:.3f} s on {self.batch.threads} ({self.batch.speedup:.2f}x)"),
+                f"{self.batch.wall_n:.3f} s on {self.batch.threads} ({self.batch.speedup:.2f}x); on "
+                f"{self.batch.threads} the walks' CPU time {self.batch.cpu_ratio:.3f}x that on 1 (batch_cpu_ratio_2), "
+                f"the threads busy {self.batch.occupancy:.1%} of the wall (batch_occupancy_2)"),
             "robustness cases (10-step walks) per second: " + (
                 "skipped" if self.cases_per_s_1 is None else
                 f"{self.cases_per_s_1:.2f} on 1 worker, {self.cases_per_s_2:.2f} on 2 "
@@ -616,14 +649,16 @@ def batch_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, 
     settings = SimulationSettings(dt=DT)
     simulate_many(plant, controller, starts, steps=steps, settings=settings, threads=threads)  # warm-up
     samples: dict[int, list[float]] = {1: [], threads: []}
+    cpu: dict[int, list[float]] = {1: [], threads: []}
     for r in range(max(repeats, 3)):
         for n in ((1, threads) if r % 2 == 0 else (threads, 1)):
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             simulate_many(plant, controller, starts, steps=steps, settings=settings, threads=n)
             samples[n].append(time.perf_counter() - t0)
+            cpu[n].append(time.process_time() - c0)
     return BatchTiming(walks=walks, steps=steps, threads=threads, wall_1=statistics.median(samples[1]),
                        wall_n=statistics.median(samples[threads]), samples_1=tuple(samples[1]),
-                       samples_n=tuple(samples[threads]))
+                       samples_n=tuple(samples[threads]), cpu_1=tuple(cpu[1]), cpu_n=tuple(cpu[threads]))
 
 
 def return_map_ms(biped: Biped, gait: Gait, repeats: int) -> float:
