@@ -643,8 +643,8 @@ def breakdown(plant: Biped, controller: Controller, gait: Gait, sdot: float, mea
 def batch_timing(plant: Biped, controller: Controller, gait: Gait, sdot: float, repeats: int,
                  steps: int = WALK_STEPS, walks: int = BATCH_WALKS, threads: int = BATCH_THREADS) -> BatchTiming:
     """`simulate_many` of `walks` walks from the orbit (ṡ⁺ 1 % apart) on 1 thread and on `threads`,
-    back to back in each of `repeats` rounds (at least 3; the order alternating), median walls and
-    every round's (module docstring)."""
+    back to back in each of `repeats` rounds (at least 3; the order alternating): median walls, and
+    every round's wall and CPU time (`BatchTiming`; module docstring)."""
     starts = [initial_state_on_path(gait, sdot=sdot * (1.0 + 0.01 * i)) for i in range(walks)]
     settings = SimulationSettings(dt=DT)
     simulate_many(plant, controller, starts, steps=steps, settings=settings, threads=threads)  # warm-up
